@@ -1,0 +1,300 @@
+//! The joint-path file: CSV with a `#` metadata header, read as it is by pandas
+//! (`pd.read_csv(f, comment="#")`) and MATLAB (`readtable(f, "CommentStyle", "#")`).
+//! Angles in degrees, lengths in mm. See docs/trajectory-format.md.
+
+use crate::pathgen::{Active, JointPath, Objective, PathSample, PathSpec};
+use thiserror::Error;
+
+/// First line of every path file; the number is the format version.
+pub const MAGIC: &str = "# rdbd joint path v1";
+/// The column header, in order.
+pub const COLUMNS: &str = "phi_deg,theta1_deg,theta2_deg,theta3_deg,L_mm,psi_deg,psi_residual_deg,feasible,at_l_max,joint_bound,foot_active,pinned,delta1_deg,delta2_deg,delta3_deg,foot_margin_mm";
+
+#[derive(Debug, Error, PartialEq)]
+pub enum FormatError {
+    #[error("line 1: not an rdbd joint path (expected {MAGIC:?})")]
+    Magic,
+    #[error("line {line}: {message}")]
+    Line { line: usize, message: String },
+    #[error("header: missing `# {0} = ...`")]
+    MissingKey(&'static str),
+    #[error("expected {expected} samples for step {step_deg}°, found {found}")]
+    SampleCount {
+        expected: usize,
+        found: usize,
+        step_deg: f64,
+    },
+}
+
+/// Writes `path` with its metadata. `robot_toml` and `generator` go into the
+/// header so that a file says what made it.
+pub fn to_csv(path: &JointPath, robot_name: &str, robot_hash: u64, generator: &str) -> String {
+    let mut s = String::with_capacity(path.samples.len() * 160 + 512);
+    s += MAGIC;
+    s += "\n";
+    s += &format!("# l_max_mm = {}\n", path.spec.l_max);
+    s += &format!("# step_deg = {}\n", path.spec.step_deg);
+    s += &format!("# objective = {}\n", path.spec.objective.name());
+    s += &format!("# robot = {robot_name:?}\n");
+    s += &format!("# robot_hash = {robot_hash:016x}\n");
+    s += &format!("# generator = {generator}\n");
+    s += &format!("# evaluations = {}\n", path.evaluations);
+    s += COLUMNS;
+    s += "\n";
+    let d = |v: f64| v.to_degrees();
+    for p in &path.samples {
+        let a = p.active;
+        s += &format!(
+            "{:.4},{:.9},{:.9},{:.9},{:.9},{:.9},{:.3e},{},{},{},{},{},{:.9},{:.9},{:.9},{:.6}\n",
+            d(p.phi),
+            d(p.theta[0]),
+            d(p.theta[1]),
+            d(p.theta[2]),
+            p.length,
+            d(p.psi),
+            d(p.psi_residual),
+            u8::from(p.feasible()),
+            u8::from(a.has(Active::AT_L_MAX)),
+            (0..3).fold(0u8, |m, j| m
+                | (u8::from(a.has(Active::JOINT_BOUND[j])) << j)),
+            u8::from(a.has(Active::FOOT)),
+            u8::from(a.has(Active::PINNED)),
+            d(p.delta[0]),
+            d(p.delta[1]),
+            d(p.delta[2]),
+            p.foot_margin,
+        );
+    }
+    s
+}
+
+/// Metadata read back from a path file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathFileHeader {
+    pub robot_name: String,
+    pub robot_hash: u64,
+    pub generator: String,
+}
+
+/// Parses a path file written by [`to_csv`] (or by hand, in the same format).
+pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> {
+    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
+    match lines.next() {
+        Some((_, l)) if l.trim_end() == MAGIC => {}
+        _ => return Err(FormatError::Magic),
+    }
+    let mut l_max = None;
+    let mut step = None;
+    let mut objective = None;
+    let mut robot_name = String::new();
+    let mut robot_hash = 0;
+    let mut generator = String::new();
+    let mut evaluations = 0;
+    let mut samples = Vec::new();
+    let mut saw_columns = false;
+    for (n, line) in lines {
+        let bad = |message: String| FormatError::Line { line: n, message };
+        if let Some(meta) = line.strip_prefix('#') {
+            let Some((k, v)) = meta.split_once('=') else {
+                continue;
+            };
+            let (k, v) = (k.trim(), v.trim());
+            let num = |v: &str| v.parse::<f64>().map_err(|e| bad(format!("{k}: {e}")));
+            match k {
+                "l_max_mm" => l_max = Some(num(v)?),
+                "step_deg" => step = Some(num(v)?),
+                "objective" => {
+                    objective = Some(
+                        Objective::from_name(v)
+                            .ok_or_else(|| bad(format!("unknown objective {v:?}")))?,
+                    )
+                }
+                "robot" => robot_name = v.trim_matches('"').to_string(),
+                "robot_hash" => {
+                    robot_hash =
+                        u64::from_str_radix(v, 16).map_err(|e| bad(format!("robot_hash: {e}")))?
+                }
+                "generator" => generator = v.to_string(),
+                "evaluations" => {
+                    evaluations = v.parse().map_err(|e| bad(format!("evaluations: {e}")))?
+                }
+                _ => {}
+            }
+            continue;
+        }
+        if !saw_columns {
+            if line.trim_end() != COLUMNS {
+                return Err(bad(format!("expected the column header {COLUMNS:?}")));
+            }
+            saw_columns = true;
+            continue;
+        }
+        if line.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != 16 {
+            return Err(bad(format!(
+                "expected 16 comma-separated fields, found {}",
+                fields.len()
+            )));
+        }
+        let f = |i: usize| -> Result<f64, FormatError> {
+            let v: f64 = fields[i]
+                .trim()
+                .parse()
+                .map_err(|_| bad(format!("field {} ({:?}) is not a number", i + 1, fields[i])))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(bad(format!("field {} is not finite", i + 1)))
+            }
+        };
+        let flag = |i: usize| -> Result<bool, FormatError> {
+            match fields[i].trim() {
+                "0" => Ok(false),
+                "1" => Ok(true),
+                other => Err(bad(format!(
+                    "field {} must be 0 or 1, found {other:?}",
+                    i + 1
+                ))),
+            }
+        };
+        let r = f64::to_radians;
+        let mut active = 0u8;
+        if flag(8)? {
+            active |= Active::AT_L_MAX;
+        }
+        let bounds = f(9)? as u8;
+        for j in 0..3 {
+            if bounds & (1 << j) != 0 {
+                active |= Active::JOINT_BOUND[j];
+            }
+        }
+        if flag(10)? {
+            active |= Active::FOOT;
+        }
+        if flag(11)? {
+            active |= Active::PINNED;
+        }
+        let feasible = flag(7)?;
+        let residual = r(f(6)?);
+        if !feasible && residual.abs() >= crate::pathgen::PSI_TOLERANCE {
+            active |= Active::PSI_UNREACHED;
+        }
+        samples.push(PathSample {
+            phi: r(f(0)?),
+            theta: [r(f(1)?), r(f(2)?), r(f(3)?)],
+            delta: [r(f(12)?), r(f(13)?), r(f(14)?)],
+            length: f(4)?,
+            psi: r(f(5)?),
+            psi_residual: residual,
+            foot_margin: f(15)?,
+            active: Active(active),
+        });
+    }
+    let spec = PathSpec {
+        l_max: l_max.ok_or(FormatError::MissingKey("l_max_mm"))?,
+        step_deg: step.ok_or(FormatError::MissingKey("step_deg"))?,
+        objective: objective.ok_or(FormatError::MissingKey("objective"))?,
+    };
+    if !(spec.step_deg > 0.0 && spec.step_deg <= 10.0) {
+        return Err(FormatError::Line {
+            line: 3,
+            message: format!("step_deg {} outside (0, 10]", spec.step_deg),
+        });
+    }
+    if samples.len() != spec.sample_count() {
+        return Err(FormatError::SampleCount {
+            expected: spec.sample_count(),
+            found: samples.len(),
+            step_deg: spec.step_deg,
+        });
+    }
+    Ok((
+        JointPath {
+            spec,
+            samples,
+            evaluations,
+        },
+        PathFileHeader {
+            robot_name,
+            robot_hash,
+            generator,
+        },
+    ))
+}
+
+/// FNV-1a, 64 bit: a stable hash of a robot description for cache keys and
+/// file headers (std's hasher is not stable across releases).
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{generate, Robot};
+
+    fn small_path() -> JointPath {
+        let robot = Robot::default_rdb();
+        generate(
+            &robot,
+            &PathSpec {
+                l_max: 4.0,
+                step_deg: 2.0,
+                objective: Objective::MinArticulation,
+            },
+            |_, _| {},
+        )
+    }
+
+    #[test]
+    fn round_trips() {
+        let path = small_path();
+        let text = to_csv(&path, "rdb", 0xabcdef, "test");
+        let (back, header) = from_csv(&text).unwrap();
+        assert_eq!(header.robot_hash, 0xabcdef);
+        assert_eq!(header.robot_name, "rdb");
+        assert_eq!(back.spec, path.spec);
+        assert_eq!(back.samples.len(), path.samples.len());
+        for (a, b) in path.samples.iter().zip(&back.samples) {
+            for j in 0..3 {
+                assert!((a.theta[j] - b.theta[j]).abs() < 1e-9);
+            }
+            assert_eq!(
+                a.active.0 & !Active::PSI_UNREACHED,
+                b.active.0 & !Active::PSI_UNREACHED
+            );
+            assert_eq!(a.feasible(), b.feasible());
+        }
+    }
+
+    #[test]
+    fn bad_files_name_the_line() {
+        let text = to_csv(&small_path(), "rdb", 1, "test");
+        assert_eq!(from_csv("hello"), Err(FormatError::Magic));
+        let broken = text.replacen(",0,", ",x,", 1);
+        let e = from_csv(&broken).unwrap_err().to_string();
+        assert!(e.starts_with("line 10:"), "{e}");
+        let truncated: String = text.lines().take(50).map(|l| format!("{l}\n")).collect();
+        assert!(matches!(
+            from_csv(&truncated),
+            Err(FormatError::SampleCount { .. })
+        ));
+        let no_lmax = text.replace("# l_max_mm = 4\n", "");
+        assert_eq!(from_csv(&no_lmax), Err(FormatError::MissingKey("l_max_mm")));
+    }
+
+    #[test]
+    fn fnv_is_the_reference() {
+        // FNV-1a 64 test vectors.
+        assert_eq!(fnv1a(b""), 0xcbf29ce484222325);
+        assert_eq!(fnv1a(b"a"), 0xaf63dc4c8601ec8c);
+    }
+}

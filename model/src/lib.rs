@@ -1,0 +1,20 @@
+//! The RDB model: robot description, kinematics (paper eqs 1-3 and 8-10),
+//! joint-path generation (eqs 4-10), trajectories and gaits.
+//!
+//! Pure: no I/O, no clock, so everything here is unit- and property-testable
+//! and the daemon's controller can call it without surprises.
+
+pub mod format;
+pub mod gait;
+pub mod kinematics;
+pub mod pathgen;
+pub mod robot;
+pub mod summary;
+pub mod trajectory;
+
+pub use gait::{Gait, GaitKind};
+pub use kinematics::{grounded_link, CgOffset, Kinematics};
+pub use pathgen::{generate, Active, JointPath, Objective, PathSample, PathSpec};
+pub use robot::{Robot, RobotError};
+pub use summary::PathSummary;
+pub use trajectory::{RollingPlayback, Setpoint, Trajectory, TrajectoryName};
