@@ -391,13 +391,24 @@ pub fn generate(
         if e < PINNED_ENVELOPE {
             active.0 |= Active::PINNED;
         } else {
-            let solved = problem.solve(x);
-            let (a, p, _, _) = problem.along_across(&solved);
-            if p.atan2(a).abs() < PSI_TOLERANCE * 0.1 {
-                x = solved;
-            } else {
-                x = problem.solve_closest(solved);
+            let meets = |x: &[f64; 3]| {
+                let (a, p, _, _) = problem.along_across(x);
+                p.atan2(a).abs() < PSI_TOLERANCE * 0.1
+            };
+            // Warm start from sample k−1; where that basin fails, once more from
+            // the nominal shape; where both fail, the closest shape there is.
+            let mut solved = problem.solve(x);
+            if !meets(&solved) {
+                let fresh = problem.solve([0.0; 3]);
+                if meets(&fresh) {
+                    solved = fresh;
+                }
             }
+            x = if meets(&solved) {
+                solved
+            } else {
+                problem.solve_closest(solved)
+            };
         }
         let theta = problem.theta(&x);
         let cg = kin.cg_offset(&theta, problem.grounded);

@@ -1,1 +1,277 @@
-//! placeholder
+//! The trajectory catalogue: turns a name such as `8mm_10dps` into a
+//! [`Trajectory`] ready to play, generating the joint path once and keeping it in
+//! an on-disk cache so that rdbd starts in well under a second; plus the Fig. 4
+//! plot. Everything numeric lives in the `model` crate; this crate adds files.
+
+pub mod plot;
+
+use model::format::{self, FormatError};
+use model::{
+    generate, Gait, JointPath, Objective, PathSpec, Robot, RollingPlayback, Trajectory,
+    TrajectoryName,
+};
+use std::io;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Written into every path file and into the cache key: a new generator version
+/// invalidates old cache entries.
+pub const GENERATOR: &str = concat!("rdb-model ", env!("CARGO_PKG_VERSION"), " slsqp");
+
+#[derive(Debug, Error)]
+pub enum CatalogueError {
+    #[error(transparent)]
+    Name(#[from] model::trajectory::NameError),
+    #[error("path file {path}: {source}")]
+    Format { path: PathBuf, source: FormatError },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: io::Error },
+}
+
+/// Where generated paths are cached: `$RDBD_CACHE_DIR`, else
+/// `$XDG_CACHE_HOME/rdbd/paths`, else `~/.cache/rdbd/paths`.
+pub fn default_cache_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("RDBD_CACHE_DIR") {
+        return PathBuf::from(d);
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir);
+    base.join("rdbd").join("paths")
+}
+
+/// The hash that names a robot description in file headers and cache keys.
+pub fn robot_hash(robot: &Robot) -> u64 {
+    format::fnv1a(robot.to_toml_string().as_bytes())
+}
+
+/// Joint paths by spec, cached on disk.
+#[derive(Debug, Clone)]
+pub struct PathCache {
+    dir: Option<PathBuf>,
+}
+
+impl PathCache {
+    pub fn new(dir: impl Into<PathBuf>) -> PathCache {
+        PathCache {
+            dir: Some(dir.into()),
+        }
+    }
+
+    /// No cache: always generate.
+    pub fn disabled() -> PathCache {
+        PathCache { dir: None }
+    }
+
+    fn file_for(&self, robot: &Robot, spec: &PathSpec) -> Option<PathBuf> {
+        let key = format!(
+            "{}|{}|{}|{}|{}",
+            GENERATOR,
+            robot.to_toml_string(),
+            spec.l_max,
+            spec.step_deg,
+            spec.objective.name()
+        );
+        let name = format!(
+            "{}mm_{}deg_{}_{:016x}.csv",
+            spec.l_max,
+            spec.step_deg,
+            spec.objective.name(),
+            format::fnv1a(key.as_bytes())
+        );
+        self.dir.as_ref().map(|d| d.join(name))
+    }
+
+    /// The path from the cache, or generated (and stored) when the cache has no
+    /// valid entry. A corrupt entry is regenerated, never trusted.
+    pub fn get(
+        &self,
+        robot: &Robot,
+        spec: &PathSpec,
+        progress: impl FnMut(usize, usize),
+    ) -> JointPath {
+        let file = self.file_for(robot, spec);
+        if let Some(f) = &file {
+            if let Ok(text) = std::fs::read_to_string(f) {
+                if let Ok((path, header)) = format::from_csv(&text) {
+                    if header.robot_hash == robot_hash(robot) && path.spec == *spec {
+                        return path;
+                    }
+                }
+            }
+        }
+        let path = generate(robot, spec, progress);
+        if let Some(f) = &file {
+            // A cache that cannot be written only costs time next start.
+            let _ = write_atomically(f, &to_csv(robot, &path));
+        }
+        path
+    }
+}
+
+/// The path file text for `path`, with this generator's header.
+pub fn to_csv(robot: &Robot, path: &JointPath) -> String {
+    format::to_csv(path, &robot.name, robot_hash(robot), GENERATOR)
+}
+
+/// Reads a path file.
+pub fn read_path_file(file: &Path) -> Result<JointPath, CatalogueError> {
+    let text = std::fs::read_to_string(file).map_err(|source| CatalogueError::Io {
+        path: file.into(),
+        source,
+    })?;
+    format::from_csv(&text)
+        .map(|(p, _)| p)
+        .map_err(|source| CatalogueError::Format {
+            path: file.into(),
+            source,
+        })
+}
+
+/// Writes via a temporary file and a rename, so a reader never sees half a file.
+pub fn write_atomically(file: &Path, text: &str) -> io::Result<()> {
+    if let Some(dir) = file.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = file.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, file)
+}
+
+/// A named trajectory, ready to play, with the joint path it plays (rolling).
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    pub name: TrajectoryName,
+    pub trajectory: Trajectory,
+    pub path: Option<JointPath>,
+}
+
+/// Resolves `name` against `robot`, using `cache` for rolling paths.
+pub fn load(
+    name: &str,
+    robot: &Robot,
+    cache: &PathCache,
+    objective: Objective,
+) -> Result<Loaded, CatalogueError> {
+    let parsed = TrajectoryName::parse(name)?;
+    Ok(match parsed {
+        TrajectoryName::Rolling { l_max_mm, rate_dps } => {
+            let spec = PathSpec {
+                objective,
+                ..PathSpec::new(l_max_mm)
+            };
+            let path = cache.get(robot, &spec, |_, _| {});
+            Loaded {
+                name: parsed,
+                trajectory: Trajectory::Rolling(RollingPlayback::new(&path, rate_dps)),
+                path: Some(path),
+            }
+        }
+        TrajectoryName::Gait { kind, steps } => Loaded {
+            name: parsed,
+            trajectory: Trajectory::Gait(Gait::new(robot, kind, steps)),
+            path: None,
+        },
+    })
+}
+
+/// Generates several paths at once, one thread per core, each with its own
+/// warm-started sequence (a path is sequential in φ; different paths are not).
+pub fn generate_many(
+    robot: &Robot,
+    specs: &[PathSpec],
+    cache: &PathCache,
+    progress: impl Fn(usize, usize, usize) + Sync,
+) -> Vec<JointPath> {
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(specs.len().max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut out: Vec<Option<JointPath>> = vec![None; specs.len()];
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(spec) = specs.get(i) else { break mine };
+                        mine.push((
+                            i,
+                            cache.get(robot, spec, |done, total| progress(i, done, total)),
+                        ));
+                    }
+                })
+            })
+            .collect();
+        for h in handles {
+            for (i, path) in h.join().expect("path generation does not panic") {
+                out[i] = Some(path);
+            }
+        }
+    });
+    out.into_iter()
+        .map(|p| p.expect("every spec was taken by a worker"))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("rdb-traj-test-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn cache_returns_what_it_stored_and_survives_corruption() {
+        let robot = Robot::default_rdb();
+        let dir = temp_dir("cache");
+        let cache = PathCache::new(&dir);
+        let spec = PathSpec {
+            step_deg: 1.0,
+            ..PathSpec::new(4.0)
+        };
+        let mut calls = 0;
+        let first = cache.get(&robot, &spec, |_, _| calls += 1);
+        assert!(calls > 0);
+        let mut calls_again = 0;
+        let second = cache.get(&robot, &spec, |_, _| calls_again += 1);
+        assert_eq!(calls_again, 0, "second get must come from the cache");
+        assert_eq!(first.samples.len(), second.samples.len());
+        for (a, b) in first.samples.iter().zip(&second.samples) {
+            assert!((a.theta[1] - b.theta[1]).abs() < 1e-9);
+        }
+        // Corrupt the entry: it is regenerated, not trusted.
+        let file = std::fs::read_dir(&dir)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .path();
+        std::fs::write(&file, "# rdbd joint path v1\ngarbage\n").unwrap();
+        let mut regenerated = 0;
+        cache.get(&robot, &spec, |_, _| regenerated += 1);
+        assert!(regenerated > 0);
+        // A different robot does not hit the same entry.
+        let mut other = robot.clone();
+        other.links[1].mass += 1.0;
+        let mut other_calls = 0;
+        cache.get(&other, &spec, |_, _| other_calls += 1);
+        assert!(other_calls > 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn loads_rolling_and_gait_names() {
+        let robot = Robot::default_rdb();
+        let cache = PathCache::new(temp_dir("load"));
+        let l = load("flip_2", &robot, &cache, Objective::MinArticulation).unwrap();
+        assert!(matches!(l.trajectory, Trajectory::Gait(_)));
+        let e = load("8mm_fast", &robot, &cache, Objective::MinArticulation).unwrap_err();
+        assert!(e.to_string().contains("8mm_fast"), "{e}");
+    }
+}
