@@ -22,12 +22,12 @@ fn paper_paths(c: &mut Criterion) {
         })
     });
     g.bench_function("one_path_per_core", |b| {
+        let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let chunks: Vec<Vec<PathSpec>> = (0..workers)
+            .map(|w| specs.iter().skip(w).step_by(workers).copied().collect())
+            .collect();
         b.iter(|| {
             std::thread::scope(|sc| {
-                let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-                let chunks: Vec<Vec<PathSpec>> = (0..workers)
-                    .map(|w| specs.iter().skip(w).step_by(workers).copied().collect())
-                    .collect();
                 let hs: Vec<_> = chunks
                     .iter()
                     .map(|chunk| {

@@ -4,6 +4,9 @@
 //! Pure: no I/O, no clock, so everything here is unit- and property-testable
 //! and the daemon's controller can call it without surprises.
 
+// Index loops over joints 0..3 read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod format;
 pub mod gait;
 pub mod kinematics;

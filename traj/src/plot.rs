@@ -42,8 +42,7 @@ pub fn fig4(paths: &[JointPath], file: &Path) -> Result<(), Box<dyn std::error::
             .x_desc("CG offset angle ψ = φ (°)")
             .y_desc("θ (°)")
             .draw()?;
-        for j in 0..3 {
-            let c = JOINT_COLOURS[j];
+        for (j, &c) in JOINT_COLOURS.iter().enumerate() {
             joints
                 .draw_series(LineSeries::new(
                     phi.iter()
