@@ -1,0 +1,244 @@
+//! The host's side of the protocol, shared by every byte-stream board: decode
+//! what the board sent, keep the newest SAMPLE, count gaps and errors, number
+//! and encode COMMANDs. No I/O here: the boards move the bytes.
+
+use crate::board::{BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
+use rdb_protocol::{
+    Command, DecodeError, Decoder, Frame, Hello, HelloRequest, ProtocolVersion, SeqEvent,
+    SeqTracker, StatusFlags, MAX_WIRE_LEN,
+};
+
+/// Status bits that report events (cleared by the board once sent): these are
+/// OR-ed over SAMPLEs superseded before a read, so none is lost.
+const EVENT_FLAGS: StatusFlags = StatusFlags::from_bits(
+    StatusFlags::ADC_OVERRUN.bits()
+        | StatusFlags::RX_CRC_ERROR.bits()
+        | StatusFlags::RX_FRAME_ERROR.bits()
+        | StatusFlags::TX_OVERRUN.bits()
+        | StatusFlags::DUTY_CLAMPED.bits(),
+);
+
+/// What `on_bytes` saw besides SAMPLEs.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct RxEvents {
+    /// A HELLO arrived (the newest is in `HostLink::last_hello`).
+    pub hello: bool,
+    /// The board's seq went backwards: it reset.
+    pub backwards: bool,
+}
+
+#[derive(Debug)]
+pub(crate) struct HostLink {
+    decoder: Decoder,
+    seq: SeqTracker,
+    /// Newest SAMPLE not yet returned by `take_sample`.
+    pending: Option<RawSample>,
+    /// Events OR-ed over superseded samples since the last take.
+    pending_events: StatusFlags,
+    received_since: u32,
+    lost_since: u32,
+    last_hello: Option<Hello>,
+    newest_seq: u32,
+    cmd_seq: u32,
+    pub health: LinkHealth,
+}
+
+impl HostLink {
+    pub fn new() -> Self {
+        HostLink {
+            decoder: Decoder::new(),
+            seq: SeqTracker::new(),
+            pending: None,
+            pending_events: StatusFlags::empty(),
+            received_since: 0,
+            lost_since: 0,
+            last_hello: None,
+            newest_seq: 0,
+            cmd_seq: 0,
+            health: LinkHealth::default(),
+        }
+    }
+
+    /// Forget the stream position and any partial frame (new session or
+    /// reconnect); counters are kept.
+    pub fn reset_session(&mut self) {
+        self.decoder.reset();
+        self.seq.reset();
+        self.pending = None;
+        self.pending_events = StatusFlags::empty();
+        self.received_since = 0;
+        self.lost_since = 0;
+        self.last_hello = None;
+    }
+
+    pub fn last_hello(&self) -> Option<Hello> {
+        self.last_hello
+    }
+
+    /// Decodes received bytes. Returns whether any SAMPLE arrived, and the
+    /// other events.
+    pub fn on_bytes(&mut self, bytes: &[u8]) -> (bool, RxEvents) {
+        let mut got_sample = false;
+        let mut ev = RxEvents::default();
+        for &b in bytes {
+            let Some(result) = self.decoder.push(b) else {
+                continue;
+            };
+            match result {
+                Ok(Frame::Sample(s)) => {
+                    got_sample = true;
+                    self.health.samples_received += 1;
+                    match self.seq.observe(s.seq) {
+                        SeqEvent::First | SeqEvent::InOrder => {}
+                        SeqEvent::Gap { lost } => {
+                            self.health.samples_lost += u64::from(lost);
+                            self.lost_since = self.lost_since.saturating_add(lost);
+                        }
+                        SeqEvent::Duplicate => self.health.duplicates += 1,
+                        SeqEvent::Backwards => {
+                            self.health.board_resets += 1;
+                            ev.backwards = true;
+                        }
+                    }
+                    if let Some(old) = self.pending {
+                        self.pending_events |= old.status & EVENT_FLAGS;
+                    }
+                    self.received_since = self.received_since.saturating_add(1);
+                    self.newest_seq = s.seq;
+                    self.pending = Some(RawSample {
+                        seq: s.seq,
+                        board_time_us: s.board_time_us,
+                        pots: s.adc.pots,
+                        motor_shunt: s.adc.motor_shunt,
+                        magnet_shunt: s.adc.magnet_shunt,
+                        status: s.status,
+                        last_command_seq: s.last_command_seq,
+                        received: 0,
+                        lost: 0,
+                    });
+                }
+                Ok(Frame::Hello(h)) => {
+                    self.last_hello = Some(h);
+                    ev.hello = true;
+                }
+                Ok(_) => self.health.frame_errors += 1, // a host→board frame: echo?
+                Err(DecodeError::Crc { .. }) => self.health.crc_errors += 1,
+                Err(_) => self.health.frame_errors += 1,
+            }
+        }
+        (got_sample, ev)
+    }
+
+    /// The newest SAMPLE since the previous take, with the counts.
+    pub fn take_sample(&mut self) -> Option<RawSample> {
+        let mut s = self.pending.take()?;
+        s.status |= self.pending_events;
+        s.received = self.received_since;
+        s.lost = self.lost_since;
+        self.pending_events = StatusFlags::empty();
+        self.received_since = 0;
+        self.lost_since = 0;
+        Some(s)
+    }
+
+    /// Drops any SAMPLE waiting (e.g. from an earlier session).
+    pub fn discard_samples(&mut self) {
+        self.pending = None;
+        self.pending_events = StatusFlags::empty();
+        self.received_since = 0;
+        self.lost_since = 0;
+        self.seq.reset();
+    }
+
+    /// Encodes the next COMMAND; returns the wire length.
+    pub fn encode_command(&mut self, cmd: &RawCommand, out: &mut [u8; MAX_WIRE_LEN]) -> usize {
+        self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        if self.cmd_seq == 0 {
+            self.cmd_seq = 1; // 0 means "none" in last_command_seq
+        }
+        let frame = Frame::Command(Command {
+            seq: self.cmd_seq,
+            duty: cmd.duty,
+            magnets: cmd.magnets.known(),
+            last_sample_seq: self.newest_seq,
+        });
+        self.health.commands_sent += 1;
+        frame.encode(out).expect("MAX_WIRE_LEN holds every frame")
+    }
+
+    /// A leading 0x00 and a HELLO_REQUEST, ready to send; returns the length.
+    pub fn encode_hello_request(out: &mut [u8; MAX_WIRE_LEN + 1]) -> usize {
+        out[0] = 0;
+        let frame = Frame::HelloRequest(HelloRequest {
+            version: ProtocolVersion::CURRENT,
+        });
+        let mut buf = [0u8; MAX_WIRE_LEN];
+        let n = frame.encode(&mut buf).expect("fits");
+        out[1..=n].copy_from_slice(&buf[..n]);
+        n + 1
+    }
+
+    pub fn encode_simple(frame: Frame, out: &mut [u8; MAX_WIRE_LEN]) -> usize {
+        frame.encode(out).expect("fits")
+    }
+}
+
+/// Checks a HELLO against what the host expects: same major version, and the
+/// parameters the host's configuration assumes.
+pub(crate) fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardError> {
+    if !hello.version.is_compatible_with(ProtocolVersion::CURRENT) {
+        return Err(BoardError::new(
+            ErrorKind::Protocol,
+            format!(
+                "board speaks protocol {}.{}, host speaks {}.{}: major versions differ",
+                hello.version.major,
+                hello.version.minor,
+                ProtocolVersion::CURRENT.major,
+                ProtocolVersion::CURRENT.minor
+            ),
+        ));
+    }
+    let checks = [
+        ("adc_bits", u32::from(hello.adc_bits), u32::from(expected.adc_bits)),
+        (
+            "pwm_full_scale",
+            u32::from(hello.pwm_full_scale),
+            u32::from(expected.pwm_full_scale),
+        ),
+        (
+            "sample_period_us",
+            u32::from(hello.sample_period_us),
+            u32::from(expected.sample_period_us),
+        ),
+    ];
+    for (name, got, want) in checks {
+        if got != want {
+            return Err(BoardError::new(
+                ErrorKind::Protocol,
+                format!("board announces {name} = {got}, the host's configuration expects {want}"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The board parameters the host is configured for (checked against HELLO).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExpectedBoard {
+    /// ADC resolution (the calibration's).
+    pub adc_bits: u8,
+    /// PWM full scale.
+    pub pwm_full_scale: u16,
+    /// Sample period, µs.
+    pub sample_period_us: u16,
+}
+
+impl Default for ExpectedBoard {
+    fn default() -> Self {
+        ExpectedBoard {
+            adc_bits: rdb_protocol::ADC_BITS,
+            pwm_full_scale: rdb_protocol::PWM_FULL_SCALE as u16,
+            sample_period_us: rdb_protocol::SAMPLE_PERIOD_US,
+        }
+    }
+}
