@@ -1,0 +1,741 @@
+//! Shared-memory payloads: `#[repr(C)]`, self-contained (no pointers, no heap),
+//! explicit versioned type names, no implicit padding (layout pinned by tests).
+//!
+//! Enumerations travel as `u8` fields with a `from_u8` decoder: a reader never
+//! transmutes a byte it did not write into a Rust enum.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of this contract. Bumped (together with every `::vN` type name)
+/// whenever a payload's layout or meaning changes.
+pub const IPC_VERSION: u32 = 1;
+
+/// Number of servo joints (θ1, θ2, θ3).
+pub const JOINTS: usize = 3;
+
+/// Controller mode, carried as `State::mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Mode {
+    /// Loaded, outputs zero.
+    Idle = 0,
+    /// Moving slowly from the measured pose to the trajectory's first sample.
+    Approach = 1,
+    /// Following the trajectory.
+    Running = 2,
+    /// Paused: holding the current reference (servo active).
+    Holding = 3,
+    /// Trajectory finished; outputs zero.
+    Done = 4,
+    /// A fault latched; outputs zero until restart.
+    Fault = 5,
+}
+
+impl Mode {
+    /// Every mode, in wire order.
+    pub const ALL: [Mode; 6] = [
+        Mode::Idle,
+        Mode::Approach,
+        Mode::Running,
+        Mode::Holding,
+        Mode::Done,
+        Mode::Fault,
+    ];
+
+    /// Decodes a wire byte; `None` for an unknown value (a newer writer).
+    pub fn from_u8(v: u8) -> Option<Mode> {
+        Mode::ALL.get(v as usize).copied()
+    }
+
+    /// The name used in logs, CSV and `rdb-mon --print`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Idle => "Idle",
+            Mode::Approach => "Approach",
+            Mode::Running => "Running",
+            Mode::Holding => "Holding",
+            Mode::Done => "Done",
+            Mode::Fault => "Fault",
+        }
+    }
+}
+
+impl core::fmt::Display for Mode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Bits of `State::fault_flags` (and of `Event::code` for `EventKind::Fault`).
+/// The daemon owns their meaning; these names are what readers display.
+pub mod fault {
+    /// No sample from the board within the link timeout.
+    pub const LINK_LOST: u32 = 1 << 0;
+    /// The board reported its watchdog tripped (PWM zeroed by the board).
+    pub const BOARD_WATCHDOG: u32 = 1 << 1;
+    /// A joint left its configured range.
+    pub const JOINT_LIMIT: u32 = 1 << 2;
+    /// Motor-supply current above the limit.
+    pub const OVERCURRENT: u32 = 1 << 3;
+    /// |θ_ref − θ_meas| above the tracking limit.
+    pub const TRACKING_ERROR: u32 = 1 << 4;
+    /// Too many missed cycles in a row.
+    pub const DEADLINE: u32 = 1 << 5;
+    /// Emergency stop requested (control request or key).
+    pub const ESTOP: u32 = 1 << 6;
+    /// The board's status word carries an error bit.
+    pub const BOARD_STATUS: u32 = 1 << 7;
+    /// A board sample's checks failed (protocol, version, resets).
+    pub const PROTOCOL: u32 = 1 << 8;
+
+    /// (bit, name) of every known flag.
+    pub const NAMES: [(u32, &str); 9] = [
+        (LINK_LOST, "LINK_LOST"),
+        (BOARD_WATCHDOG, "BOARD_WATCHDOG"),
+        (JOINT_LIMIT, "JOINT_LIMIT"),
+        (OVERCURRENT, "OVERCURRENT"),
+        (TRACKING_ERROR, "TRACKING_ERROR"),
+        (DEADLINE, "DEADLINE"),
+        (ESTOP, "ESTOP"),
+        (BOARD_STATUS, "BOARD_STATUS"),
+        (PROTOCOL, "PROTOCOL"),
+    ];
+
+    /// Names of the set flags (unknown bits appear as `BIT<n>`).
+    pub fn names(flags: u32) -> impl Iterator<Item = std::borrow::Cow<'static, str>> {
+        (0..32u32).filter(move |b| flags & (1 << b) != 0).map(|b| {
+            match NAMES.iter().find(|(bit, _)| *bit == 1 << b) {
+                Some((_, n)) => std::borrow::Cow::Borrowed(*n),
+                None => std::borrow::Cow::Owned(format!("BIT{b}")),
+            }
+        })
+    }
+}
+
+/// Bits of `State::magnets` (the magnet byte of the command sent this cycle).
+pub mod magnet {
+    /// Magnet 0 (first foot) energised.
+    pub const M0: u8 = 1 << 0;
+    /// Magnet 1 (second foot) energised.
+    pub const M1: u8 = 1 << 1;
+}
+
+/// Timing of the loop, nanoseconds. `wake_latency_ns`, `read_ns`, `update_ns`
+/// and `write_ns` are this cycle's (known before it publishes); `publish_ns` is
+/// the previous cycle's publish (a cycle cannot time its own publish).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("rdb::CycleTiming::v1")]
+#[repr(C)]
+pub struct CycleTiming {
+    /// Wake-up time minus the absolute deadline.
+    pub wake_latency_ns: u64,
+    /// `board.read()` duration.
+    pub read_ns: u64,
+    /// `controller.update()` duration.
+    pub update_ns: u64,
+    /// `board.write()` duration.
+    pub write_ns: u64,
+    /// Previous cycle's `publish()` duration.
+    pub publish_ns: u64,
+}
+
+/// Published by rdbd once per cycle on `<prefix>/state`.
+///
+/// Units: angles rad, lengths mm, time ns, currents A, power W, energy J,
+/// duty −1..1. Fields are ordered by alignment; there is no implicit padding.
+/// `raw_*`, `board_*` and `cmd_*` are the wire values (docs/protocol.md) so a
+/// recording can be replayed bit-exactly.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("rdb::State::v1")]
+#[repr(C)]
+pub struct State {
+    /// Identifier of the run (nonzero, new per run; e.g. start time). 0: no run.
+    pub run_id: u64,
+    /// Cycle index since the run started (0, 1, 2, …; a missed cycle leaves a gap
+    /// here only if the daemon skips its index — it counts `missed_cycles`).
+    pub cycle: u64,
+    /// Host `CLOCK_MONOTONIC` at this cycle's wake-up, ns. Readers on the same
+    /// host compare it with [`crate::monotonic_ns`] to detect a stale publisher.
+    pub t_ns: u64,
+    /// Controller time since the run started, ns (cycle × period in replay too).
+    pub t_run_ns: u64,
+    /// Joint reference θ_ref, rad.
+    pub theta_ref: [f64; JOINTS],
+    /// Measured joints θ_meas (calibrated pots), rad.
+    pub theta_meas: [f64; JOINTS],
+    /// θ_ref − θ_meas, rad.
+    pub error: [f64; JOINTS],
+    /// Motor-supply current (shunt), A.
+    pub motor_current_a: f64,
+    /// Magnet-supply current (shunt), A.
+    pub magnet_current_a: f64,
+    /// Motor power, W.
+    pub motor_power_w: f64,
+    /// Magnet power, W.
+    pub magnet_power_w: f64,
+    /// Motor energy since the run started, J.
+    pub motor_energy_j: f64,
+    /// Magnet energy since the run started, J.
+    pub magnet_energy_j: f64,
+    /// Reference rolling angle φ_ref, rad.
+    pub phi_ref: f64,
+    /// ψ: the rolling angle that the measured joints imply (kinematics), rad.
+    pub psi: f64,
+    /// Distance travelled L, mm.
+    pub travel_mm: f64,
+    /// True φ from the simulator, rad; meaningful only when `has_truth != 0`.
+    pub phi_true: f64,
+    /// Loop timing (see [`CycleTiming`]).
+    pub timing: CycleTiming,
+    /// Periods missed (overruns, skipped deadlines) since the run started.
+    pub missed_cycles: u64,
+    /// Board samples lost on the link (sequence gaps) since the run started.
+    pub samples_lost: u64,
+    /// PWM duty commanded, −1..1.
+    pub duty: [f32; JOINTS],
+    /// Proportional gain per joint in use.
+    pub kp: [f32; JOINTS],
+    /// Latched fault bits ([`fault`]).
+    pub fault_flags: u32,
+    /// Sequence number of the board sample used this cycle.
+    pub board_seq: u32,
+    /// Board clock of that sample, µs (wraps).
+    pub board_time_us: u32,
+    /// The last command sequence number the board had applied.
+    pub board_last_command_seq: u32,
+    /// Raw potentiometer ADC counts.
+    pub raw_pots: [u16; JOINTS],
+    /// Raw motor-shunt ADC counts.
+    pub raw_motor_shunt: u16,
+    /// Raw magnet-shunt ADC counts.
+    pub raw_magnet_shunt: u16,
+    /// Raw board status word.
+    pub board_status: u16,
+    /// Duty sent on the wire (signed, board full scale).
+    pub cmd_duty: [i16; JOINTS],
+    /// [`Mode`] as `u8`.
+    pub mode: u8,
+    /// Magnets commanded this cycle ([`magnet`] bits; the command's magnet byte).
+    pub magnets: u8,
+    /// 1 when `phi_true` is valid (simulation), else 0.
+    pub has_truth: u8,
+    /// Zero. Keeps the size a multiple of 8 without implicit padding.
+    pub reserved: [u8; 3],
+}
+
+impl State {
+    /// The decoded mode, `None` for an unknown byte.
+    pub fn mode(&self) -> Option<Mode> {
+        Mode::from_u8(self.mode)
+    }
+
+    /// True φ if the publisher is a simulation.
+    pub fn truth(&self) -> Option<f64> {
+        (self.has_truth != 0).then_some(self.phi_true)
+    }
+}
+
+/// Kind of an [`Event`], carried as `Event::kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum EventKind {
+    /// A run starts. `text`: trajectory name. `aux`: IPC_VERSION. `values[0]`: period s.
+    /// Followed by `RunInfo` events carrying the run's documents.
+    RunStart = 1,
+    /// A run ends. `code`: [`RunEndReason`]. `values`: [distance mm, motor J, magnet J, duration s].
+    RunEnd = 2,
+    /// Mode changed. `key`: new mode, `code`: old mode.
+    ModeChange = 3,
+    /// Fault latched. `code`: newly set fault bits; `text`: description.
+    Fault = 4,
+    /// A reader's own loss (never published by rdbd; rdb-log records its gaps
+    /// with this kind). `aux`: first missing cycle, `code`: number missing.
+    Gap = 5,
+    /// A control request was handled. `aux`: request id, `code`: request kind,
+    /// `key`: response status, `values[0]`: request value.
+    ControlAck = 6,
+    /// One part of a run document. `key`: [`RunInfoKey`]; `part` of `parts`; `text`: chunk.
+    RunInfo = 7,
+    /// Free text (warnings, notes). `key`: 0 info, 1 warning, 2 error.
+    Message = 8,
+}
+
+impl EventKind {
+    /// Every kind, in wire order.
+    pub const ALL: [EventKind; 8] = [
+        EventKind::RunStart,
+        EventKind::RunEnd,
+        EventKind::ModeChange,
+        EventKind::Fault,
+        EventKind::Gap,
+        EventKind::ControlAck,
+        EventKind::RunInfo,
+        EventKind::Message,
+    ];
+
+    /// Decodes a wire byte; `None` for an unknown value.
+    pub fn from_u8(v: u8) -> Option<EventKind> {
+        EventKind::ALL.iter().copied().find(|k| *k as u8 == v)
+    }
+
+    /// Name used in MCAP/CSV.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::RunStart => "RunStart",
+            EventKind::RunEnd => "RunEnd",
+            EventKind::ModeChange => "ModeChange",
+            EventKind::Fault => "Fault",
+            EventKind::Gap => "Gap",
+            EventKind::ControlAck => "ControlAck",
+            EventKind::RunInfo => "RunInfo",
+            EventKind::Message => "Message",
+        }
+    }
+}
+
+/// Why a run ended (`Event::code` of `RunEnd`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum RunEndReason {
+    /// The trajectory finished.
+    Completed = 0,
+    /// Stop requested.
+    Stopped = 1,
+    /// Emergency stop.
+    EStop = 2,
+    /// A fault.
+    Fault = 3,
+    /// The daemon was told to exit (signal).
+    Shutdown = 4,
+}
+
+impl RunEndReason {
+    /// Decodes `Event::code`.
+    pub fn from_u32(v: u32) -> Option<RunEndReason> {
+        [
+            RunEndReason::Completed,
+            RunEndReason::Stopped,
+            RunEndReason::EStop,
+            RunEndReason::Fault,
+            RunEndReason::Shutdown,
+        ]
+        .into_iter()
+        .find(|r| *r as u32 == v)
+    }
+}
+
+/// Which document a `RunInfo` event carries (`Event::key`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[repr(u8)]
+pub enum RunInfoKey {
+    /// Trajectory name or file.
+    Trajectory = 1,
+    /// The daemon's configuration, TOML.
+    Config = 2,
+    /// The robot description, TOML.
+    Robot = 3,
+    /// rdbd version string.
+    Version = 4,
+    /// Board identity and protocol version (free text).
+    Board = 5,
+}
+
+impl RunInfoKey {
+    /// Every key.
+    pub const ALL: [RunInfoKey; 5] = [
+        RunInfoKey::Trajectory,
+        RunInfoKey::Config,
+        RunInfoKey::Robot,
+        RunInfoKey::Version,
+        RunInfoKey::Board,
+    ];
+
+    /// Decodes `Event::key`.
+    pub fn from_u8(v: u8) -> Option<RunInfoKey> {
+        RunInfoKey::ALL.iter().copied().find(|k| *k as u8 == v)
+    }
+
+    /// The MCAP metadata key.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunInfoKey::Trajectory => "trajectory",
+            RunInfoKey::Config => "config",
+            RunInfoKey::Robot => "robot",
+            RunInfoKey::Version => "rdbd_version",
+            RunInfoKey::Board => "board",
+        }
+    }
+}
+
+/// Capacity of `Event::text`, bytes of UTF-8.
+pub const EVENT_TEXT_MAX: usize = 1024;
+
+/// Published by rdbd on `<prefix>/events` when something happens (rare; not
+/// every cycle). Fixed size, no heap. Field use per kind: see [`EventKind`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("rdb::Event::v1")]
+#[repr(C)]
+pub struct Event {
+    /// The run this event belongs to (`State::run_id`).
+    pub run_id: u64,
+    /// Cycle index at which it happened.
+    pub cycle: u64,
+    /// Host `CLOCK_MONOTONIC`, ns.
+    pub t_ns: u64,
+    /// Kind-specific integer (request id, first missing cycle, IPC version).
+    pub aux: u64,
+    /// Kind-specific numbers.
+    pub values: [f64; 4],
+    /// Kind-specific code (fault bits, end reason, old mode, request kind).
+    pub code: u32,
+    /// Event sequence number of the publisher (0, 1, …): a reader sees its losses.
+    pub seq: u32,
+    /// [`EventKind`] as `u8`.
+    pub kind: u8,
+    /// Kind-specific key ([`RunInfoKey`], new mode, response status, level).
+    pub key: u8,
+    /// `RunInfo`: index of this part (0-based).
+    pub part: u16,
+    /// `RunInfo`: number of parts of this document.
+    pub parts: u16,
+    /// Bytes used in `text`.
+    pub text_len: u16,
+    /// UTF-8, `text_len` bytes used, the rest zero.
+    pub text: [u8; EVENT_TEXT_MAX],
+}
+
+impl Default for Event {
+    fn default() -> Self {
+        Event {
+            run_id: 0,
+            cycle: 0,
+            t_ns: 0,
+            aux: 0,
+            values: [0.0; 4],
+            code: 0,
+            seq: 0,
+            kind: 0,
+            key: 0,
+            part: 0,
+            parts: 0,
+            text_len: 0,
+            text: [0; EVENT_TEXT_MAX],
+        }
+    }
+}
+
+/// Largest prefix of `s` that fits in `max` bytes and ends on a char boundary.
+fn utf8_prefix(s: &str, max: usize) -> &str {
+    if s.len() <= max {
+        return s;
+    }
+    let mut end = max;
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
+
+impl Event {
+    /// An event of `kind` with everything else zero.
+    pub fn new(kind: EventKind, run_id: u64, cycle: u64, t_ns: u64) -> Event {
+        Event {
+            kind: kind as u8,
+            run_id,
+            cycle,
+            t_ns,
+            ..Event::default()
+        }
+    }
+
+    /// The decoded kind, `None` for an unknown byte.
+    pub fn kind(&self) -> Option<EventKind> {
+        EventKind::from_u8(self.kind)
+    }
+
+    /// Sets `text`, truncated at a char boundary to [`EVENT_TEXT_MAX`] bytes.
+    /// Returns the number of bytes of `s` stored. Never allocates.
+    pub fn set_text(&mut self, s: &str) -> usize {
+        let p = utf8_prefix(s, EVENT_TEXT_MAX);
+        self.text[..p.len()].copy_from_slice(p.as_bytes());
+        self.text[p.len()..].fill(0);
+        self.text_len = p.len() as u16;
+        p.len()
+    }
+
+    /// Builder form of [`Event::set_text`].
+    pub fn with_text(mut self, s: &str) -> Event {
+        self.set_text(s);
+        self
+    }
+
+    /// The text; invalid UTF-8 (a foreign writer) yields the valid prefix.
+    pub fn text(&self) -> &str {
+        let n = (self.text_len as usize).min(EVENT_TEXT_MAX);
+        let b = &self.text[..n];
+        match core::str::from_utf8(b) {
+            Ok(s) => s,
+            Err(e) => core::str::from_utf8(&b[..e.valid_up_to()]).unwrap_or(""),
+        }
+    }
+
+    /// Splits `doc` into `RunInfo` events of at most [`EVENT_TEXT_MAX`] bytes
+    /// each, split on char boundaries. An empty document is one empty part.
+    /// Allocates (a Vec): call at run start, not in the loop.
+    ///
+    /// # Panics
+    /// If `doc` needs more than 65535 parts (64 MiB).
+    pub fn run_info(run_id: u64, cycle: u64, t_ns: u64, key: RunInfoKey, doc: &str) -> Vec<Event> {
+        let mut chunks = Vec::new();
+        let mut rest = doc;
+        loop {
+            let p = utf8_prefix(rest, EVENT_TEXT_MAX);
+            chunks.push(p);
+            rest = &rest[p.len()..];
+            if rest.is_empty() {
+                break;
+            }
+        }
+        let parts = u16::try_from(chunks.len()).expect("run document larger than 64 MiB");
+        chunks
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let mut e = Event::new(EventKind::RunInfo, run_id, cycle, t_ns).with_text(c);
+                e.key = key as u8;
+                e.part = i as u16;
+                e.parts = parts;
+                e
+            })
+            .collect()
+    }
+}
+
+/// Reassembles `RunInfo` documents from their parts (readers: rdb-log).
+#[derive(Debug, Default, Clone)]
+pub struct RunInfoAssembler {
+    docs: std::collections::BTreeMap<u8, (u16, Vec<Option<String>>)>,
+}
+
+impl RunInfoAssembler {
+    /// Takes one event; ignores anything but `RunInfo`.
+    pub fn push(&mut self, e: &Event) {
+        if e.kind() != Some(EventKind::RunInfo) || e.parts == 0 || e.part >= e.parts {
+            return;
+        }
+        let entry = self
+            .docs
+            .entry(e.key)
+            .or_insert_with(|| (e.parts, vec![None; e.parts as usize]));
+        if entry.0 != e.parts {
+            // A new version of the document: start again.
+            *entry = (e.parts, vec![None; e.parts as usize]);
+        }
+        entry.1[e.part as usize] = Some(e.text().to_owned());
+    }
+
+    /// The complete documents as (key name, text); incomplete ones are
+    /// returned with a `[missing parts]` marker where parts are absent.
+    pub fn documents(&self) -> Vec<(String, String)> {
+        self.docs
+            .iter()
+            .map(|(k, (_, parts))| {
+                let name = RunInfoKey::from_u8(*k)
+                    .map(|k| k.name().to_owned())
+                    .unwrap_or_else(|| format!("info{k}"));
+                let mut s = String::new();
+                for p in parts {
+                    match p {
+                        Some(t) => s.push_str(t),
+                        None => s.push_str("[missing part]"),
+                    }
+                }
+                (name, s)
+            })
+            .collect()
+    }
+
+    /// Forgets everything (new run).
+    pub fn clear(&mut self) {
+        self.docs.clear();
+    }
+}
+
+/// What a control request asks (`ControlRequest::kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum ControlKind {
+    /// Running → Holding.
+    Pause = 1,
+    /// Holding → Running.
+    Resume = 2,
+    /// End the run normally (outputs ramp to zero).
+    Stop = 3,
+    /// Emergency stop: outputs zero now, fault latched.
+    EStop = 4,
+    /// Set Kp of `joint` (or all, [`JOINT_ALL`]) to `value`.
+    SetKp = 5,
+}
+
+impl ControlKind {
+    /// Every kind.
+    pub const ALL: [ControlKind; 5] = [
+        ControlKind::Pause,
+        ControlKind::Resume,
+        ControlKind::Stop,
+        ControlKind::EStop,
+        ControlKind::SetKp,
+    ];
+
+    /// Decodes a wire byte.
+    pub fn from_u8(v: u8) -> Option<ControlKind> {
+        ControlKind::ALL.iter().copied().find(|k| *k as u8 == v)
+    }
+}
+
+/// `ControlRequest::joint` meaning every joint.
+pub const JOINT_ALL: u8 = 255;
+
+/// Sent by a client (rdb-mon) on `<prefix>/control`; rdbd answers with one
+/// [`ControlResponse`] carrying the same `id`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("rdb::ControlRequest::v1")]
+#[repr(C)]
+pub struct ControlRequest {
+    /// Chosen by the client, echoed in the response.
+    pub id: u64,
+    /// `SetKp`: the new gain.
+    pub value: f32,
+    /// [`ControlKind`] as `u8`.
+    pub kind: u8,
+    /// `SetKp`: joint 0..=2 or [`JOINT_ALL`].
+    pub joint: u8,
+    /// Zero.
+    pub reserved: [u8; 2],
+}
+
+impl ControlRequest {
+    /// A request without arguments (Pause, Resume, Stop, EStop).
+    pub fn new(id: u64, kind: ControlKind) -> ControlRequest {
+        ControlRequest {
+            id,
+            kind: kind as u8,
+            ..ControlRequest::default()
+        }
+    }
+
+    /// `SetKp` for `joint` (0..=2 or [`JOINT_ALL`]).
+    pub fn set_kp(id: u64, joint: u8, value: f32) -> ControlRequest {
+        ControlRequest {
+            id,
+            kind: ControlKind::SetKp as u8,
+            joint,
+            value,
+            reserved: [0; 2],
+        }
+    }
+
+    /// The decoded kind.
+    pub fn kind(&self) -> Option<ControlKind> {
+        ControlKind::from_u8(self.kind)
+    }
+}
+
+/// `ControlResponse::status`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum ResponseStatus {
+    /// Done (or will be at the next cycle).
+    Accepted = 1,
+    /// Refused; see `reason`.
+    Rejected = 2,
+}
+
+/// `ControlResponse::reason`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum RejectReason {
+    /// Accepted.
+    None = 0,
+    /// `kind` unknown to this rdbd.
+    UnknownKind = 1,
+    /// `joint` not 0..=2 nor JOINT_ALL.
+    BadJoint = 2,
+    /// `value` outside the configured range (or not finite).
+    OutOfRange = 3,
+    /// Not possible in the current mode (e.g. Resume while Running).
+    WrongMode = 4,
+    /// Too many requests; try again.
+    Busy = 5,
+}
+
+impl RejectReason {
+    /// Decodes a wire byte.
+    pub fn from_u8(v: u8) -> Option<RejectReason> {
+        [
+            RejectReason::None,
+            RejectReason::UnknownKind,
+            RejectReason::BadJoint,
+            RejectReason::OutOfRange,
+            RejectReason::WrongMode,
+            RejectReason::Busy,
+        ]
+        .into_iter()
+        .find(|r| *r as u8 == v)
+    }
+}
+
+/// rdbd's answer to a [`ControlRequest`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("rdb::ControlResponse::v1")]
+#[repr(C)]
+pub struct ControlResponse {
+    /// The request's `id`.
+    pub id: u64,
+    /// Kp per joint after the request.
+    pub kp: [f32; JOINTS],
+    /// [`ResponseStatus`] as `u8`.
+    pub status: u8,
+    /// [`RejectReason`] as `u8`.
+    pub reason: u8,
+    /// [`Mode`] after the request.
+    pub mode: u8,
+    /// Zero.
+    pub reserved: u8,
+}
+
+impl ControlResponse {
+    /// Accepted, with the state after it.
+    pub fn accepted(id: u64, mode: Mode, kp: [f32; JOINTS]) -> ControlResponse {
+        ControlResponse {
+            id,
+            kp,
+            status: ResponseStatus::Accepted as u8,
+            reason: RejectReason::None as u8,
+            mode: mode as u8,
+            reserved: 0,
+        }
+    }
+
+    /// Rejected for `reason`.
+    pub fn rejected(
+        id: u64,
+        reason: RejectReason,
+        mode: Mode,
+        kp: [f32; JOINTS],
+    ) -> ControlResponse {
+        ControlResponse {
+            id,
+            kp,
+            status: ResponseStatus::Rejected as u8,
+            reason: reason as u8,
+            mode: mode as u8,
+            reserved: 0,
+        }
+    }
+
+    /// True when accepted.
+    pub fn is_accepted(&self) -> bool {
+        self.status == ResponseStatus::Accepted as u8
+    }
+}

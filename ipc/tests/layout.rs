@@ -1,0 +1,191 @@
+//! The payload layouts are a contract with other processes (and recordings):
+//! a change here must bump IPC_VERSION and the `::vN` type names.
+
+use core::mem::{align_of, offset_of, size_of};
+use iceoryx2::prelude::ZeroCopySend;
+use ipc::*;
+
+#[test]
+fn state_layout_is_pinned() {
+    assert_eq!(size_of::<State>(), 304);
+    assert_eq!(align_of::<State>(), 8);
+    assert_eq!(offset_of!(State, run_id), 0);
+    assert_eq!(offset_of!(State, cycle), 8);
+    assert_eq!(offset_of!(State, t_ns), 16);
+    assert_eq!(offset_of!(State, t_run_ns), 24);
+    assert_eq!(offset_of!(State, theta_ref), 32);
+    assert_eq!(offset_of!(State, theta_meas), 56);
+    assert_eq!(offset_of!(State, error), 80);
+    assert_eq!(offset_of!(State, motor_current_a), 104);
+    assert_eq!(offset_of!(State, phi_ref), 152);
+    assert_eq!(offset_of!(State, phi_true), 176);
+    assert_eq!(offset_of!(State, timing), 184);
+    assert_eq!(offset_of!(State, missed_cycles), 224);
+    assert_eq!(offset_of!(State, samples_lost), 232);
+    assert_eq!(offset_of!(State, duty), 240);
+    assert_eq!(offset_of!(State, kp), 252);
+    assert_eq!(offset_of!(State, fault_flags), 264);
+    assert_eq!(offset_of!(State, board_seq), 268);
+    assert_eq!(offset_of!(State, raw_pots), 280);
+    assert_eq!(offset_of!(State, cmd_duty), 292);
+    assert_eq!(offset_of!(State, mode), 298);
+    assert_eq!(offset_of!(State, magnets), 299);
+    assert_eq!(offset_of!(State, has_truth), 300);
+    assert_eq!(offset_of!(State, reserved), 301);
+}
+
+#[test]
+fn state_has_no_implicit_padding() {
+    // Sum of field sizes == struct size: no uninitialised bytes go to shared memory.
+    let fields = 4 * 8
+        + 3 * 3 * 8
+        + 10 * 8
+        + size_of::<CycleTiming>()
+        + 2 * 8
+        + 6 * 4
+        + 4 * 4
+        + 9 * 2
+        + 3
+        + 3;
+    assert_eq!(fields, size_of::<State>());
+    assert_eq!(size_of::<CycleTiming>(), 40);
+}
+
+#[test]
+fn event_layout_is_pinned() {
+    assert_eq!(EVENT_TEXT_MAX, 1024);
+    assert_eq!(size_of::<Event>(), 1104);
+    assert_eq!(align_of::<Event>(), 8);
+    assert_eq!(offset_of!(Event, values), 32);
+    assert_eq!(offset_of!(Event, code), 64);
+    assert_eq!(offset_of!(Event, seq), 68);
+    assert_eq!(offset_of!(Event, kind), 72);
+    assert_eq!(offset_of!(Event, key), 73);
+    assert_eq!(offset_of!(Event, part), 74);
+    assert_eq!(offset_of!(Event, parts), 76);
+    assert_eq!(offset_of!(Event, text_len), 78);
+    assert_eq!(offset_of!(Event, text), 80);
+}
+
+#[test]
+fn control_layouts_are_pinned() {
+    assert_eq!(size_of::<ControlRequest>(), 16);
+    assert_eq!(offset_of!(ControlRequest, value), 8);
+    assert_eq!(offset_of!(ControlRequest, kind), 12);
+    assert_eq!(offset_of!(ControlRequest, joint), 13);
+    assert_eq!(size_of::<ControlResponse>(), 24);
+    assert_eq!(offset_of!(ControlResponse, kp), 8);
+    assert_eq!(offset_of!(ControlResponse, status), 20);
+    assert_eq!(offset_of!(ControlResponse, reason), 21);
+    assert_eq!(offset_of!(ControlResponse, mode), 22);
+}
+
+#[test]
+fn type_names_carry_the_version() {
+    assert_eq!(IPC_VERSION, 1);
+    // SAFETY: `type_name` is unsafe only because implementors promise a unique
+    // name; reading it has no precondition.
+    let names = unsafe {
+        [
+            State::type_name(),
+            Event::type_name(),
+            ControlRequest::type_name(),
+            ControlResponse::type_name(),
+        ]
+    };
+    assert_eq!(
+        names,
+        [
+            "rdb::State::v1",
+            "rdb::Event::v1",
+            "rdb::ControlRequest::v1",
+            "rdb::ControlResponse::v1"
+        ]
+    );
+}
+
+#[test]
+fn enums_round_trip_and_reject_unknown_bytes() {
+    for m in Mode::ALL {
+        assert_eq!(Mode::from_u8(m as u8), Some(m));
+    }
+    assert_eq!(Mode::from_u8(6), None);
+    assert_eq!(Mode::Running as u8, 2);
+    for k in EventKind::ALL {
+        assert_eq!(EventKind::from_u8(k as u8), Some(k));
+    }
+    assert_eq!(EventKind::from_u8(0), None);
+    for k in ControlKind::ALL {
+        assert_eq!(ControlKind::from_u8(k as u8), Some(k));
+    }
+    assert_eq!(ControlKind::from_u8(0), None);
+    for k in RunInfoKey::ALL {
+        assert_eq!(RunInfoKey::from_u8(k as u8), Some(k));
+    }
+}
+
+#[test]
+fn event_text_truncates_on_char_boundary() {
+    let long = "é".repeat(EVENT_TEXT_MAX); // 2 bytes each
+    let mut e = Event::new(EventKind::Message, 1, 2, 3);
+    let n = e.set_text(&long);
+    assert_eq!(n, EVENT_TEXT_MAX);
+    assert_eq!(e.text().chars().count(), EVENT_TEXT_MAX / 2);
+    let odd = format!("a{long}");
+    let n = e.set_text(&odd);
+    assert_eq!(n, EVENT_TEXT_MAX - 1);
+    assert!(e.text().starts_with('a'));
+    e.set_text("short");
+    assert_eq!(e.text(), "short");
+    assert!(e.text[5..].iter().all(|b| *b == 0));
+}
+
+#[test]
+fn run_info_splits_and_reassembles() {
+    let doc: String = (0..3000)
+        .map(|i| if i % 7 == 0 { 'ü' } else { 'x' })
+        .collect();
+    let parts = Event::run_info(9, 0, 0, RunInfoKey::Config, &doc);
+    assert!(parts.len() >= 3);
+    assert!(parts.iter().all(|p| p.parts as usize == parts.len()));
+    let mut asm = RunInfoAssembler::default();
+    // out of order on purpose
+    for p in parts.iter().rev() {
+        asm.push(p);
+    }
+    let empty = Event::run_info(9, 0, 0, RunInfoKey::Trajectory, "");
+    assert_eq!(empty.len(), 1);
+    asm.push(&empty[0]);
+    let docs = asm.documents();
+    assert_eq!(
+        docs,
+        vec![("trajectory".into(), String::new()), ("config".into(), doc)]
+    );
+}
+
+#[test]
+fn gap_tracker_classifies() {
+    let mut g = GapTracker::default();
+    assert_eq!(g.observe(1, 0), Observation::NewRun);
+    assert_eq!(g.observe(1, 1), Observation::Next);
+    assert_eq!(g.observe(1, 5), Observation::Gap { first: 2, count: 3 });
+    assert_eq!(g.lost, 3);
+    assert_eq!(g.observe(1, 5), Observation::Duplicate);
+    assert_eq!(g.observe(1, 2), Observation::NewRun, "cycle reset");
+    assert_eq!(g.lost, 0);
+    assert_eq!(g.observe(2, 3), Observation::NewRun, "new run id");
+}
+
+#[test]
+fn fault_names() {
+    let n: Vec<_> = fault::names(fault::ESTOP | fault::LINK_LOST | (1 << 30)).collect();
+    assert_eq!(n, vec!["LINK_LOST", "ESTOP", "BIT30"]);
+}
+
+#[test]
+fn prefix_validation() {
+    assert_eq!(ServicePrefix::default().state(), "rdb/state");
+    assert_eq!(ServicePrefix::new("t1").unwrap().control(), "t1/control");
+    assert!(ServicePrefix::new("").is_err());
+    assert!(ServicePrefix::new("/x").is_err());
+}
