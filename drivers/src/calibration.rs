@@ -114,16 +114,16 @@ impl Calibration {
 
     fn from_file(f: CalibrationFile) -> Result<Calibration, CalibrationError> {
         let bits = f64::from(f.adc_bits);
-        check("adc_bits", bits, (1..=16).contains(&f.adc_bits), "must be 1..=16")?;
+        check(
+            "adc_bits",
+            bits,
+            (1..=16).contains(&f.adc_bits),
+            "must be 1..=16",
+        )?;
         check("adc_ref_v", f.adc_ref_v, f.adc_ref_v > 0.0, "must be > 0")?;
         for j in 0..3 {
             let z = f.pots.zero_counts[j];
-            check(
-                format!("pots.zero_counts[{j}]"),
-                z,
-                true,
-                "must be finite",
-            )?;
+            check(format!("pots.zero_counts[{j}]"), z, true, "must be finite")?;
             let g = f.pots.gain_deg_per_count[j];
             check(
                 format!("pots.gain_deg_per_count[{j}]"),
@@ -132,7 +132,10 @@ impl Calibration {
                 "must be finite and non-zero",
             )?;
         }
-        for (name, s) in [("motor_shunt", &f.motor_shunt), ("magnet_shunt", &f.magnet_shunt)] {
+        for (name, s) in [
+            ("motor_shunt", &f.motor_shunt),
+            ("magnet_shunt", &f.magnet_shunt),
+        ] {
             check(
                 format!("{name}.resistance_ohm"),
                 s.resistance_ohm,
@@ -233,7 +236,10 @@ impl Calibration {
         let c = |s: &Shunt, i: f64| {
             s.offset_counts + i * s.resistance_ohm * s.amp_gain / self.volts_per_count()
         };
-        (c(&self.motor_shunt, motor_a), c(&self.magnet_shunt, magnet_a))
+        (
+            c(&self.motor_shunt, motor_a),
+            c(&self.magnet_shunt, magnet_a),
+        )
     }
 
     /// Inverse of [`currents`](Self::currents): the ADC readings (motor,
@@ -276,15 +282,18 @@ mod tests {
 
     #[test]
     fn unknown_key_is_rejected_by_name() {
-        let text = DEFAULT_CALIBRATION_TOML.replace("adc_ref_v = 3.3", "adc_ref_v = 3.3\nadc_rev = 1");
+        let text =
+            DEFAULT_CALIBRATION_TOML.replace("adc_ref_v = 3.3", "adc_ref_v = 3.3\nadc_rev = 1");
         let err = Calibration::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("adc_rev"), "{err}");
     }
 
     #[test]
     fn zero_gain_is_rejected_by_name() {
-        let text = DEFAULT_CALIBRATION_TOML
-            .replace("gain_deg_per_count = [0.1, 0.1, 0.1]", "gain_deg_per_count = [0.1, 0.0, 0.1]");
+        let text = DEFAULT_CALIBRATION_TOML.replace(
+            "gain_deg_per_count = [0.1, 0.1, 0.1]",
+            "gain_deg_per_count = [0.1, 0.0, 0.1]",
+        );
         let err = Calibration::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("pots.gain_deg_per_count[1]"), "{err}");
     }
@@ -292,7 +301,10 @@ mod tests {
     #[test]
     fn other_tables_are_ignored() {
         let text = format!("[daemon]\nrate = 1000\n\n{DEFAULT_CALIBRATION_TOML}");
-        assert_eq!(Calibration::from_toml_str(&text).unwrap(), Calibration::default());
+        assert_eq!(
+            Calibration::from_toml_str(&text).unwrap(),
+            Calibration::default()
+        );
     }
 
     proptest! {

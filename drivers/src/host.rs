@@ -199,7 +199,11 @@ pub(crate) fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(),
         ));
     }
     let checks = [
-        ("adc_bits", u32::from(hello.adc_bits), u32::from(expected.adc_bits)),
+        (
+            "adc_bits",
+            u32::from(hello.adc_bits),
+            u32::from(expected.adc_bits),
+        ),
         (
             "pwm_full_scale",
             u32::from(hello.pwm_full_scale),

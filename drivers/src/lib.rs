@@ -22,11 +22,9 @@ pub mod serial;
 pub mod sim;
 pub mod sim_board;
 
-pub use board::{
-    Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, SimTruth,
-};
-pub use host::ExpectedBoard;
+pub use board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, SimTruth};
 pub use calibration::{Calibration, CalibrationError, DEFAULT_CALIBRATION_TOML};
+pub use host::ExpectedBoard;
 pub use rdb_protocol as protocol;
 pub use serial::{SerialBoard, SerialConfig};
 pub use sim::{SimError, SimParams, SimRobot, DEFAULT_SIM_TOML};

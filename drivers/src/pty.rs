@@ -1,1 +1,68 @@
-//! PTY helpers.
+//! Pseudo-terminals for `rdb-sim --pty` and the tests: a raw-mode pty pair
+//! whose slave path a SerialBoard can open like a USB-serial port.
+
+use nix::fcntl::{fcntl, FcntlArg, OFlag};
+use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
+use std::io;
+use std::os::fd::{AsFd, OwnedFd};
+use std::path::PathBuf;
+
+/// A pty pair: the simulator owns the master; the slave fd is kept open so
+/// that the master never sees EIO while no host has the slave open (hosts
+/// come and go; the board stays).
+#[derive(Debug)]
+pub struct Pty {
+    master: OwnedFd,
+    _slave: OwnedFd,
+    path: PathBuf,
+}
+
+fn to_io(what: &str, e: nix::Error) -> io::Error {
+    io::Error::new(io::Error::from(e).kind(), format!("{what}: {e}"))
+}
+
+impl Pty {
+    /// Opens a pty pair, puts the slave in raw mode (no echo, no line
+    /// discipline, no XON/XOFF: frames carry arbitrary bytes) and makes the
+    /// master non-blocking.
+    pub fn open() -> io::Result<Pty> {
+        let pair = nix::pty::openpty(None, None).map_err(|e| to_io("openpty", e))?;
+        let mut t = tcgetattr(pair.slave.as_fd()).map_err(|e| to_io("tcgetattr", e))?;
+        cfmakeraw(&mut t);
+        tcsetattr(pair.slave.as_fd(), SetArg::TCSANOW, &t).map_err(|e| to_io("tcsetattr", e))?;
+        let flags = fcntl(pair.master.as_fd(), FcntlArg::F_GETFL).map_err(|e| to_io("fcntl", e))?;
+        let flags = OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK;
+        fcntl(pair.master.as_fd(), FcntlArg::F_SETFL(flags)).map_err(|e| to_io("fcntl", e))?;
+        let path = nix::unistd::ttyname(pair.slave.as_fd()).map_err(|e| to_io("ttyname", e))?;
+        Ok(Pty {
+            master: pair.master,
+            _slave: pair.slave,
+            path,
+        })
+    }
+
+    /// The slave's path, e.g. `/dev/pts/7`.
+    pub fn path(&self) -> &std::path::Path {
+        &self.path
+    }
+
+    /// Reads what the host sent, without blocking: `Ok(0)` when nothing is
+    /// pending.
+    pub fn read(&self, buf: &mut [u8]) -> io::Result<usize> {
+        match nix::unistd::read(self.master.as_fd(), buf) {
+            Ok(n) => Ok(n),
+            Err(nix::errno::Errno::EAGAIN) => Ok(0),
+            Err(e) => Err(to_io("read pty master", e)),
+        }
+    }
+
+    /// Writes to the host without blocking; returns the bytes taken (0 if
+    /// the slave's input buffer is full).
+    pub fn write(&self, buf: &[u8]) -> io::Result<usize> {
+        match nix::unistd::write(self.master.as_fd(), buf) {
+            Ok(n) => Ok(n),
+            Err(nix::errno::Errno::EAGAIN) => Ok(0),
+            Err(e) => Err(to_io("write pty master", e)),
+        }
+    }
+}

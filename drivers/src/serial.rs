@@ -1,7 +1,425 @@
-//! SerialBoard (in progress).
-/// Placeholder.
+//! [`SerialBoard`]: the I/O board on a USB-serial port (or `rdb-sim --pty`).
+//!
+//! # Blocking and timing
+//!
+//! - [`SerialBoard::open`] blocks for the handshake: at most
+//!   [`SerialConfig::handshake_timeout`] (1 s by default), resending
+//!   HELLO_REQUEST every [`SerialConfig::hello_retry`] (100 ms).
+//! - [`Board::read`] and [`Board::write`] never block: the port is opened
+//!   `O_NONBLOCK` and polled with a zero timeout. A `read()` drains every
+//!   pending byte (a few `ppoll`+`read` system calls, 4 KiB at a time) and
+//!   keeps the newest SAMPLE.
+//! - While disconnected, a `read()` tries to reopen the port at most once per
+//!   [`SerialConfig::reopen_interval`] (100 ms); one attempt is an `open()`
+//!   plus termios set-up and one write, well under 1 ms on a local tty. The
+//!   handshake then proceeds over the following `read()` calls (no waiting
+//!   inside any call), and `read()` returns `Err(Disconnected)` until START
+//!   has been sent.
+//!
+//! # Link rules (docs/protocol.md section 6)
+//!
+//! - No SAMPLE for [`SerialConfig::lost_link_timeout`] (20 ms): `read()`
+//!   returns `Err(Timeout)` (the port stays open, the stream resumes if the
+//!   board does).
+//! - The port reports EIO/ENODEV/hang-up, or a read returns 0 bytes (a closed
+//!   pty): `Err(Disconnected)`, the port is closed and, if
+//!   [`SerialConfig::reconnect`], reopened and re-handshaken later.
+//! - An unsolicited HELLO or a SAMPLE seq that goes backwards: the board
+//!   reset (its outputs are off): `Err(Protocol)`; the driver redoes the
+//!   handshake only if [`SerialConfig::rehandshake_on_reset`].
+//!
+//! Low latency: the host writes each COMMAND with one `write()` and never
+//! waits for the output to drain. On FTDI-style USB-serial bridges the
+//! driver's latency timer (sysfs `latency_timer`, default 16 ms) matters far
+//! more than the tty's ASYNC_LOW_LATENCY flag; set it to 1 ms with a udev rule.
+//! CDC-ACM boards and ptys have no such timer.
+
+use crate::board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
+use crate::host::{check_hello, ExpectedBoard, HostLink};
+use rdb_protocol::{Frame, Hello, MAX_WIRE_LEN};
+use serialport::{DataBits, FlowControl, Parity, SerialPort, StopBits, TTYPort};
+use std::io::{self, Read, Write};
+use std::time::{Duration, Instant};
+
+/// How SerialBoard opens and watches the port.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SerialConfig {
+    /// Device path (`/dev/ttyACM0`, a pty slave, or a symlink to one).
+    pub path: String,
+    /// Baud rate for a UART bridge (ignored by CDC-ACM and ptys).
+    pub baud: u32,
+    /// Give up the handshake after this long.
+    pub handshake_timeout: Duration,
+    /// Resend HELLO_REQUEST this often during the handshake.
+    pub hello_retry: Duration,
+    /// No SAMPLE for this long is a lost link.
+    pub lost_link_timeout: Duration,
+    /// Reopen and re-handshake after a disconnect.
+    pub reconnect: bool,
+    /// At most one reopen attempt per this interval.
+    pub reopen_interval: Duration,
+    /// Redo the handshake when the board resets (default: no, a reset is a
+    /// fault of the run: its magnets dropped).
+    pub rehandshake_on_reset: bool,
+    /// Board parameters the host expects in HELLO.
+    pub expected: ExpectedBoard,
+}
+
+impl SerialConfig {
+    /// Defaults of docs/protocol.md for the port at `path`.
+    pub fn new(path: impl Into<String>) -> Self {
+        SerialConfig {
+            path: path.into(),
+            baud: 921_600,
+            handshake_timeout: Duration::from_secs(1),
+            hello_retry: Duration::from_millis(100),
+            lost_link_timeout: Duration::from_millis(20),
+            reconnect: true,
+            reopen_interval: Duration::from_millis(100),
+            rehandshake_on_reset: false,
+            expected: ExpectedBoard::default(),
+        }
+    }
+}
+
 #[derive(Debug)]
-pub struct SerialBoard;
-/// Placeholder.
+enum State {
+    /// No port open; `since` is the last open attempt.
+    Closed { last_attempt: Option<Instant> },
+    /// Port open, waiting for HELLO.
+    Handshaking {
+        started: Instant,
+        last_request: Instant,
+    },
+    /// START sent: SAMPLEs flow.
+    Streaming,
+    /// The handshake failed for a reason that retrying cannot fix (version
+    /// or parameter mismatch); every call returns this error.
+    Failed(BoardError),
+}
+
+/// The I/O board on a serial port. See the module docs for timing.
 #[derive(Debug)]
-pub struct SerialConfig;
+pub struct SerialBoard {
+    config: SerialConfig,
+    port: Option<TTYPort>,
+    state: State,
+    host: HostLink,
+    hello: Option<Hello>,
+    last_sample: Option<Instant>,
+    /// Time of the first read in the current streaming session without any
+    /// sample yet (for the lost-link timeout right after START).
+    streaming_since: Option<Instant>,
+    /// A previous write was cut short: start the next with a 0x00.
+    need_delimiter: bool,
+    sessions: u64,
+    buf: Box<[u8; 4096]>,
+}
+
+/// Any read or write error other than "nothing to do now" ends the port's
+/// usefulness: serialport maps EIO (a pty whose master closed), ENODEV and
+/// ENXIO (a USB device unplugged) to `Other`/`NotFound`, and poll's POLLHUP to
+/// `BrokenPipe`. All of them close the port and let the reconnect logic run.
+fn is_transient(e: &io::Error) -> bool {
+    matches!(
+        e.kind(),
+        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+    )
+}
+
+impl SerialBoard {
+    /// Opens the port and does the handshake (blocks up to
+    /// `config.handshake_timeout`). Errors name the port and what failed:
+    /// cannot open (Disconnected), no HELLO (Timeout), version or
+    /// parameter mismatch (Protocol).
+    pub fn open(config: SerialConfig) -> Result<SerialBoard, BoardError> {
+        let mut board = SerialBoard {
+            config,
+            port: None,
+            state: State::Closed { last_attempt: None },
+            host: HostLink::new(),
+            hello: None,
+            last_sample: None,
+            streaming_since: None,
+            need_delimiter: false,
+            sessions: 0,
+            buf: Box::new([0; 4096]),
+        };
+        board.try_open()?;
+        loop {
+            board.poll_handshake()?;
+            if matches!(board.state, State::Streaming) {
+                return Ok(board);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &SerialConfig {
+        &self.config
+    }
+
+    fn err(&self, kind: ErrorKind, what: impl std::fmt::Display) -> BoardError {
+        BoardError::new(kind, format!("{}: {what}", self.config.path))
+    }
+
+    /// Opens the port and sends 0x00 + HELLO_REQUEST.
+    fn try_open(&mut self) -> Result<(), BoardError> {
+        let now = Instant::now();
+        self.state = State::Closed {
+            last_attempt: Some(now),
+        };
+        let port = serialport::new(&self.config.path, self.config.baud)
+            .data_bits(DataBits::Eight)
+            .parity(Parity::None)
+            .stop_bits(StopBits::One)
+            .flow_control(FlowControl::None)
+            .timeout(Duration::ZERO)
+            .open_native()
+            .map_err(|e| self.err(ErrorKind::Disconnected, format!("cannot open: {e}")))?;
+        // Stale bytes of an earlier session would only be dropped later.
+        let _ = port.clear(serialport::ClearBuffer::Input);
+        self.port = Some(port);
+        self.host.reset_session();
+        self.hello = None;
+        self.state = State::Handshaking {
+            started: now,
+            last_request: now,
+        };
+        self.send_hello_request()
+    }
+
+    fn send_hello_request(&mut self) -> Result<(), BoardError> {
+        let mut out = [0u8; MAX_WIRE_LEN + 1];
+        let n = HostLink::encode_hello_request(&mut out);
+        self.send(&out[..n])
+    }
+
+    /// Writes all of `bytes` or fails; a partial write sets `need_delimiter`.
+    fn send(&mut self, bytes: &[u8]) -> Result<(), BoardError> {
+        let Some(port) = self.port.as_mut() else {
+            return Err(self.err(ErrorKind::Disconnected, "port not open"));
+        };
+        let mut off = 0;
+        while off < bytes.len() {
+            match port.write(&bytes[off..]) {
+                Ok(0) => break,
+                Ok(n) => off += n,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) if is_transient(&e) => break,
+                Err(e) => {
+                    self.drop_port();
+                    return Err(self.err(ErrorKind::Disconnected, format!("write failed: {e}")));
+                }
+            }
+        }
+        if off < bytes.len() {
+            self.need_delimiter = off > 0;
+            return Err(self.err(
+                ErrorKind::Timeout,
+                format!(
+                    "output buffer full: wrote {off} of {} bytes, frame dropped",
+                    bytes.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn drop_port(&mut self) {
+        self.port = None;
+        self.host.health.connected = false;
+        self.streaming_since = None;
+        self.state = State::Closed {
+            last_attempt: Some(Instant::now()),
+        };
+    }
+
+    /// Reads every pending byte into the host decoder. Returns the events.
+    fn drain(&mut self) -> Result<(bool, crate::host::RxEvents), BoardError> {
+        let mut got = false;
+        let mut events = crate::host::RxEvents::default();
+        loop {
+            let Some(port) = self.port.as_mut() else {
+                return Err(self.err(ErrorKind::Disconnected, "port not open"));
+            };
+            match port.read(&mut self.buf[..]) {
+                Ok(0) => {
+                    self.drop_port();
+                    return Err(self.err(
+                        ErrorKind::Disconnected,
+                        "read returned 0 bytes: the other end closed",
+                    ));
+                }
+                Ok(n) => {
+                    let (g, ev) = self.host.on_bytes(&self.buf[..n]);
+                    got |= g;
+                    events.hello |= ev.hello;
+                    events.backwards |= ev.backwards;
+                    if n < self.buf.len() {
+                        // Likely drained; one more poll would cost a syscall.
+                        return Ok((got, events));
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) if is_transient(&e) => return Ok((got, events)),
+                Err(e) => {
+                    self.drop_port();
+                    return Err(self.err(ErrorKind::Disconnected, format!("read failed: {e}")));
+                }
+            }
+        }
+    }
+
+    /// One step of the handshake: drain, check for HELLO, resend the
+    /// request, time out. Never waits.
+    fn poll_handshake(&mut self) -> Result<(), BoardError> {
+        let State::Handshaking {
+            started,
+            last_request,
+        } = self.state
+        else {
+            return Ok(());
+        };
+        self.drain()?;
+        if let Some(h) = self.host.last_hello() {
+            if let Err(e) = check_hello(&h, &self.config.expected) {
+                let e = self.err(e.kind(), e.message());
+                self.state = State::Failed(e.clone());
+                self.port = None;
+                return Err(e);
+            }
+            self.hello = Some(h);
+            let mut buf = [0u8; MAX_WIRE_LEN];
+            let n = HostLink::encode_simple(Frame::Start, &mut buf);
+            self.send(&buf[..n])?;
+            self.host.discard_samples();
+            self.state = State::Streaming;
+            self.streaming_since = Some(Instant::now());
+            self.last_sample = None;
+            self.host.health.connected = true;
+            if self.sessions > 0 {
+                self.host.health.reconnects += 1;
+            }
+            self.sessions += 1;
+            return Ok(());
+        }
+        let now = Instant::now();
+        if now.duration_since(started) >= self.config.handshake_timeout {
+            self.drop_port();
+            return Err(self.err(
+                ErrorKind::Timeout,
+                format!(
+                    "no HELLO within {} ms of HELLO_REQUEST: is a board (or rdb-sim) on this port?",
+                    self.config.handshake_timeout.as_millis()
+                ),
+            ));
+        }
+        if now.duration_since(last_request) >= self.config.hello_retry {
+            self.state = State::Handshaking {
+                started,
+                last_request: now,
+            };
+            self.send_hello_request()?;
+        }
+        Ok(())
+    }
+}
+
+impl Board for SerialBoard {
+    /// Never blocks; see the module docs. While the link is down, returns
+    /// `Err(Disconnected)` (and retries opening at most every 100 ms).
+    fn read(&mut self) -> Result<Option<RawSample>, BoardError> {
+        match &self.state {
+            State::Failed(e) => return Err(e.clone()),
+            State::Closed { last_attempt } => {
+                let due = last_attempt.is_none_or(|t| t.elapsed() >= self.config.reopen_interval);
+                if !self.config.reconnect || !due {
+                    return Err(self.err(ErrorKind::Disconnected, "port closed, reconnect pending"));
+                }
+                self.try_open()?;
+                return Err(self.err(
+                    ErrorKind::Disconnected,
+                    "port reopened, handshake in progress",
+                ));
+            }
+            State::Handshaking { .. } => {
+                self.poll_handshake()?;
+                return Err(self.err(ErrorKind::Disconnected, "handshake in progress"));
+            }
+            State::Streaming => {}
+        }
+        let (got, events) = self.drain()?;
+        let now = Instant::now();
+        if got {
+            self.last_sample = Some(now);
+            self.host.health.connected = true;
+        }
+        if events.hello || events.backwards {
+            if events.hello {
+                self.host.health.board_resets += 1;
+            }
+            self.host.discard_samples();
+            if self.config.rehandshake_on_reset {
+                self.state = State::Handshaking {
+                    started: now,
+                    last_request: now,
+                };
+                self.send_hello_request()?;
+            }
+            return Err(self.err(
+                ErrorKind::Protocol,
+                if events.hello {
+                    "unsolicited HELLO: the board reset (outputs off, magnets released)"
+                } else {
+                    "SAMPLE seq went backwards: the board reset (outputs off, magnets released)"
+                },
+            ));
+        }
+        if let Some(s) = self.host.take_sample() {
+            return Ok(Some(s));
+        }
+        let since = self.last_sample.or(self.streaming_since).unwrap_or(now);
+        let age = now.duration_since(since);
+        if age >= self.config.lost_link_timeout {
+            self.host.health.connected = false;
+            return Err(self.err(
+                ErrorKind::Timeout,
+                format!("no SAMPLE for {} ms: link lost", age.as_millis()),
+            ));
+        }
+        Ok(None)
+    }
+
+    /// One `write()` of the encoded COMMAND, no waiting. Fails with
+    /// Disconnected while the link is down, with Timeout if the output
+    /// buffer is full (the COMMAND is dropped; the board's watchdog covers it).
+    fn write(&mut self, cmd: &RawCommand) -> Result<(), BoardError> {
+        match &self.state {
+            State::Streaming => {}
+            State::Failed(e) => return Err(e.clone()),
+            _ => return Err(self.err(ErrorKind::Disconnected, "not streaming, COMMAND dropped")),
+        }
+        // buf[0] is a 0x00 sent only after a cut-short write, to end the
+        // board's partial frame.
+        let mut buf = [0u8; MAX_WIRE_LEN + 1];
+        let mut frame = [0u8; MAX_WIRE_LEN];
+        let n = self.host.encode_command(cmd, &mut frame);
+        buf[1..=n].copy_from_slice(&frame[..n]);
+        let start = usize::from(!self.need_delimiter);
+        self.need_delimiter = false;
+        self.send(&buf[start..=n])
+    }
+
+    fn health(&self) -> LinkHealth {
+        let mut h = self.host.health;
+        h.connected = h.connected && matches!(self.state, State::Streaming);
+        h.last_sample_age = self.last_sample.map(|t| t.elapsed());
+        h
+    }
+
+    fn hello(&self) -> Option<Hello> {
+        self.hello
+    }
+}

@@ -149,7 +149,8 @@ pub struct SimParams {
 
 impl Default for SimParams {
     fn default() -> Self {
-        SimParams::from_toml_str(DEFAULT_SIM_TOML).expect("the shipped drivers/config/sim.toml is valid")
+        SimParams::from_toml_str(DEFAULT_SIM_TOML)
+            .expect("the shipped drivers/config/sim.toml is valid")
     }
 }
 
@@ -165,10 +166,16 @@ impl SimParams {
         let positive = [
             ("supply.voltage_v", self.supply.voltage_v),
             ("motor.resistance_ohm", self.motor.resistance_ohm),
-            ("motor.torque_constant_nm_per_a", self.motor.torque_constant_nm_per_a),
+            (
+                "motor.torque_constant_nm_per_a",
+                self.motor.torque_constant_nm_per_a,
+            ),
             ("motor.rotor_inertia_kgm2", self.motor.rotor_inertia_kgm2),
             ("motor.gear_ratio", self.motor.gear_ratio),
-            ("rolling.gyration_radius_mm", self.rolling.gyration_radius_mm),
+            (
+                "rolling.gyration_radius_mm",
+                self.rolling.gyration_radius_mm,
+            ),
             ("rolling.gravity_m_s2", self.rolling.gravity_m_s2),
         ];
         for (key, value) in positive {
@@ -189,7 +196,10 @@ impl SimParams {
             ("rolling.kinetic_torque_nm", self.rolling.kinetic_torque_nm),
             ("rolling.viscous_nm_s", self.rolling.viscous_nm_s),
             ("sensors.pot_noise_counts", self.sensors.pot_noise_counts),
-            ("sensors.shunt_noise_counts", self.sensors.shunt_noise_counts),
+            (
+                "sensors.shunt_noise_counts",
+                self.sensors.shunt_noise_counts,
+            ),
             ("initial.phi_deg", self.initial.phi_deg.abs()),
         ];
         for (key, value) in non_negative {
@@ -471,7 +481,11 @@ impl SimRobot {
     fn step_joints(&mut self, dt: f64) {
         let m = self.params.motor;
         let v = self.params.supply.voltage_v;
-        let (kt, r, jm) = (m.torque_constant_nm_per_a, m.resistance_ohm, m.rotor_inertia_kgm2);
+        let (kt, r, jm) = (
+            m.torque_constant_nm_per_a,
+            m.resistance_ohm,
+            m.rotor_inertia_kgm2,
+        );
         for j in 0..3 {
             let w = self.motor_speed[j];
             let i = (v * self.duty[j] - kt * w) / r;
@@ -575,14 +589,16 @@ mod tests {
 
     #[test]
     fn unknown_key_is_rejected_by_name() {
-        let text = DEFAULT_SIM_TOML.replace("gear_ratio = 500.0", "gear_ratio = 500.0\ngear_ration = 1");
+        let text =
+            DEFAULT_SIM_TOML.replace("gear_ratio = 500.0", "gear_ratio = 500.0\ngear_ration = 1");
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("gear_ration"), "{err}");
     }
 
     #[test]
     fn kinetic_above_static_is_rejected() {
-        let text = DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.004", "kinetic_torque_nm = 0.01");
+        let text =
+            DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.004", "kinetic_torque_nm = 0.01");
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("rolling.kinetic_torque_nm"), "{err}");
     }
@@ -635,7 +651,11 @@ mod tests {
         let mut s = SimRobot::default_rdb(1);
         // A shape with L = 10 mm and ψ = 57° on links 0 and 1 (the segment
         // boundaries of the grounded link are at 0° and 60°: start inside).
-        let th = [120f64.to_radians(), 130f64.to_radians(), 110f64.to_radians()];
+        let th = [
+            120f64.to_radians(),
+            130f64.to_radians(),
+            110f64.to_radians(),
+        ];
         s.set_joint_angles(th);
         s.set_phi(10f64.to_radians());
         let t0 = s.truth();
@@ -656,10 +676,12 @@ mod tests {
         let run = |seed| {
             let mut s = SimRobot::default_rdb(seed);
             s.set_duty([3000, -2000, 1000]);
-            (0..500).map(|_| {
-                s.step_tick();
-                s.read_adc()
-            }).collect::<Vec<_>>()
+            (0..500)
+                .map(|_| {
+                    s.step_tick();
+                    s.read_adc()
+                })
+                .collect::<Vec<_>>()
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));

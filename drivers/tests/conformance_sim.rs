@@ -37,7 +37,7 @@ fn sim_positive_duty_increases_theta() {
 #[test]
 fn sim_watchdog_zeroes_pwm() {
     let mut b = SimBoard::default_rdb(3);
-    common::watchdog_zeroes_pwm(&mut b, &mut nothing, &Calibration::default(), 300);
+    common::watchdog_zeroes_pwm(&mut b, &mut nothing, &Calibration::default(), 300, 45);
     assert_eq!(b.endpoint().counters().watchdog_trips, 1);
 }
 
@@ -80,9 +80,9 @@ fn sim_constant_cg_offset_rolls_to_psi() {
         .unwrap();
     }
     let t = b.sim_truth().expect("SimBoard has truth");
-    for j in 0..3 {
+    for (j, want) in target.iter().enumerate() {
         assert!(
-            (t.theta[j] - target[j]).to_degrees().abs() < 3.0,
+            (t.theta[j] - want).to_degrees().abs() < 3.0,
             "joint {j} at {:.1} deg",
             t.theta[j].to_degrees()
         );
@@ -90,7 +90,12 @@ fn sim_constant_cg_offset_rolls_to_psi() {
     assert!(t.cg_length_mm > 8.0, "{t:?}");
     assert_eq!(t.phi_dot, 0.0, "still rolling: {t:?}");
     let err = wrap_pi(t.phi - t.cg_angle).to_degrees();
-    assert!(err.abs() < 5.0, "rest at φ = {:.1}°, ψ = {:.1}°", t.phi.to_degrees(), t.cg_angle.to_degrees());
+    assert!(
+        err.abs() < 5.0,
+        "rest at φ = {:.1}°, ψ = {:.1}°",
+        t.phi.to_degrees(),
+        t.cg_angle.to_degrees()
+    );
     assert!(t.phi.to_degrees() > 45.0, "did not roll: {t:?}");
     assert!(t.motor_energy_j > 0.0);
 }

@@ -8,7 +8,17 @@
 #![allow(dead_code)]
 
 use drivers::protocol::{Magnets, StatusFlags};
-use drivers::{Board, Calibration, RawCommand, RawSample};
+use drivers::{Board, Calibration, ErrorKind, RawCommand, RawSample};
+
+/// One `read()`: a lost-link Timeout is tolerated (a VM pause of 100 ms or
+/// more trips the 20 ms rule; the stream resumes), any other error fails.
+pub fn read<B: Board>(b: &mut B) -> Option<RawSample> {
+    match b.read() {
+        Ok(s) => s,
+        Err(e) if e.kind() == ErrorKind::Timeout => None,
+        Err(e) => panic!("read failed: {e}"),
+    }
+}
 
 /// Reads until a sample arrives or `max_cycles` pass; writes `cmd` every
 /// cycle if given.
@@ -19,7 +29,7 @@ pub fn next_sample<B: Board>(
     max_cycles: u32,
 ) -> Option<RawSample> {
     for _ in 0..max_cycles {
-        let s = b.read().expect("read failed");
+        let s = read(b);
         if let Some(c) = cmd {
             b.write(c).expect("write failed");
         }
@@ -40,7 +50,7 @@ pub fn run<B: Board>(
 ) -> Vec<RawSample> {
     let mut out = Vec::new();
     for _ in 0..cycles {
-        if let Some(s) = b.read().expect("read failed") {
+        if let Some(s) = read(b) {
             out.push(s);
         }
         b.write(cmd).expect("write failed");
@@ -85,10 +95,19 @@ pub fn samples_arrive_in_order<B: Board>(b: &mut B, pace: &mut dyn FnMut(), cycl
     );
     for w in samples.windows(2) {
         let d = w[1].seq.wrapping_sub(w[0].seq);
-        assert!(d >= 1 && d < 1 << 31, "seq {} after {}", w[1].seq, w[0].seq);
+        assert!(
+            (1..1 << 31).contains(&d),
+            "seq {} after {}",
+            w[1].seq,
+            w[0].seq
+        );
         // received counts this one plus those superseded: seq advanced at
         // least that much.
-        assert!(d >= w[1].received, "seq +{d} but received {}", w[1].received);
+        assert!(
+            d >= w[1].received,
+            "seq +{d} but received {}",
+            w[1].received
+        );
         assert_eq!(
             d,
             w[1].received + w[1].lost,
@@ -100,7 +119,10 @@ pub fn samples_arrive_in_order<B: Board>(b: &mut B, pace: &mut dyn FnMut(), cycl
     assert!(received <= after.samples_received - before.samples_received);
     assert!(received + 5 >= after.samples_received - before.samples_received);
     assert!(lost <= after.samples_lost - before.samples_lost);
-    assert_eq!(after.commands_sent - before.commands_sent, u64::from(cycles));
+    assert_eq!(
+        after.commands_sent - before.commands_sent,
+        u64::from(cycles)
+    );
     // Commands come back as last_command_seq.
     let last = samples.last().expect("samples");
     assert!(last.last_command_seq > 0, "board applied no COMMAND");
@@ -133,7 +155,10 @@ pub fn positive_duty_increases_theta<B: Board>(
             );
             for k in (0..3).filter(|&k| k != j) {
                 let other = (after[k] - before[k]).to_degrees().abs();
-                assert!(other < 1.0, "joint {k} moved {other:.2} deg while driving {j}");
+                assert!(
+                    other < 1.0,
+                    "joint {k} moved {other:.2} deg while driving {j}"
+                );
             }
         }
     }
@@ -146,6 +171,7 @@ pub fn watchdog_zeroes_pwm<B: Board>(
     pace: &mut dyn FnMut(),
     cal: &Calibration,
     silent_cycles: u32,
+    min_trip_cycles: u32,
 ) {
     let drive = RawCommand {
         duty: [5000, 0, 0],
@@ -162,7 +188,7 @@ pub fn watchdog_zeroes_pwm<B: Board>(
     let mut tripped_at = None;
     let mut after_trip = Vec::new();
     for i in 0..silent_cycles {
-        if let Some(s) = b.read().expect("read failed") {
+        if let Some(s) = read(b) {
             if s.status.contains(StatusFlags::WATCHDOG_TRIPPED) {
                 tripped_at.get_or_insert(i);
                 after_trip.push(s);
@@ -171,8 +197,15 @@ pub fn watchdog_zeroes_pwm<B: Board>(
         pace();
     }
     let tripped_at = tripped_at.expect("watchdog never tripped");
-    assert!(tripped_at >= 20, "tripped after only {tripped_at} cycles (timeout 50 ms)");
-    assert!(after_trip.len() >= 40, "{} samples after the trip", after_trip.len());
+    assert!(
+        tripped_at >= min_trip_cycles,
+        "tripped after only {tripped_at} cycles (timeout 50 ms)"
+    );
+    assert!(
+        after_trip.len() >= 40,
+        "{} samples after the trip",
+        after_trip.len()
+    );
     // Joints stand still once tripped (allow for the samples in flight).
     let settle = &after_trip[after_trip.len() / 2..];
     let first = cal.joint_angles(settle[0].pots)[0];

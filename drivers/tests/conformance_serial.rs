@@ -1,0 +1,246 @@
+//! The conformance suite against SerialBoard over a real pseudo-terminal to a
+//! real `rdb-sim --pty` child process, plus what only a real link shows:
+//! disconnect and reconnect.
+//!
+//! Timing margins are generous (the CI VM pauses for 100-280 ms at times):
+//! assertions are on order, counts and directions.
+
+mod common;
+
+use drivers::{Board, Calibration, ErrorKind, SerialBoard, SerialConfig};
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// An `rdb-sim --pty` child; killed (by its own handle) when dropped. It also
+/// exits by itself when our end of its stdin closes.
+struct Sim {
+    child: Child,
+    _stdin: ChildStdin,
+    lines: std::sync::mpsc::Receiver<String>,
+    path: String,
+}
+
+impl Sim {
+    fn start(extra: &[&str]) -> Sim {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rdb-sim"))
+            .args(["--pty", "--exit-on-stdin-eof"])
+            .args(extra)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("cannot start rdb-sim");
+        let stdin = child.stdin.take().unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = lines
+            .recv_timeout(Duration::from_secs(20))
+            .expect("rdb-sim printed no PTY line");
+        let path = first
+            .strip_prefix("PTY ")
+            .unwrap_or_else(|| panic!("first line {first:?} is not `PTY <path>`"))
+            .to_string();
+        Sim {
+            child,
+            _stdin: stdin,
+            lines,
+            path,
+        }
+    }
+
+    fn board(&self) -> SerialBoard {
+        SerialBoard::open(SerialConfig::new(&self.path)).expect("SerialBoard::open")
+    }
+}
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn pace() {
+    std::thread::sleep(Duration::from_millis(1));
+}
+
+#[test]
+fn serial_hello_is_announced() {
+    let sim = Sim::start(&[]);
+    common::hello_is_announced(&mut sim.board());
+}
+
+/// Issue 3 (a): 5 s against rdb-sim: samples in order, gaps counted, and
+/// commanded PWM moves the joints the right way.
+#[test]
+fn serial_five_seconds_in_order_and_duty_moves_joints() {
+    let sim = Sim::start(&["--seed", "11"]);
+    let mut b = sim.board();
+    let t0 = Instant::now();
+    let mut cycles = 0;
+    while t0.elapsed() < Duration::from_secs(3) {
+        common::samples_arrive_in_order(&mut b, &mut pace, 250);
+        cycles += 250;
+    }
+    let h = b.health();
+    assert!(h.samples_received as u32 >= cycles / 4, "{h:?}");
+    assert_eq!(h.crc_errors + h.frame_errors, 0, "{h:?}");
+    // The rest of the 5 s: every joint, both directions.
+    common::positive_duty_increases_theta(&mut b, &mut pace, &Calibration::default(), 300);
+    assert!(b.health().connected);
+}
+
+#[test]
+fn serial_gaps_are_counted_with_dropped_frames() {
+    let sim = Sim::start(&["--drop-rate", "0.05", "--seed", "3"]);
+    let mut b = sim.board();
+    let samples = common::run(&mut b, &mut pace, &Default::default(), 1500);
+    let h = b.health();
+    assert!(
+        h.samples_lost > 0,
+        "no gaps counted with 5 % dropped: {h:?}"
+    );
+    let lost: u64 = samples.iter().map(|s| u64::from(s.lost)).sum();
+    assert!(lost > 0 && lost <= h.samples_lost);
+    for w in samples.windows(2) {
+        assert_eq!(w[1].seq.wrapping_sub(w[0].seq), w[1].received + w[1].lost);
+    }
+}
+
+#[test]
+fn serial_corrupt_bytes_are_counted_not_fatal() {
+    let sim = Sim::start(&["--corrupt-rate", "0.002", "--seed", "4"]);
+    let mut b = sim.board();
+    let samples = common::run(&mut b, &mut pace, &Default::default(), 1500);
+    let h = b.health();
+    assert!(h.crc_errors + h.frame_errors > 0, "{h:?}");
+    assert!(samples.len() > 300, "{} samples", samples.len());
+}
+
+/// Issue 3 (c): stop sending COMMANDs: PWM zero within the timeout.
+#[test]
+fn serial_watchdog_zeroes_pwm() {
+    let sim = Sim::start(&["--seed", "12"]);
+    let mut b = sim.board();
+    common::watchdog_zeroes_pwm(&mut b, &mut pace, &Calibration::default(), 400, 0);
+}
+
+fn wait_for_error(b: &mut SerialBoard, kind: ErrorKind, within: Duration) -> Duration {
+    let t0 = Instant::now();
+    let mut slowest = Duration::ZERO;
+    loop {
+        let c = Instant::now();
+        let r = b.read();
+        slowest = slowest.max(c.elapsed());
+        match r {
+            Err(e) if e.kind() == kind => return slowest,
+            _ => {}
+        }
+        let _ = b.write(&Default::default());
+        assert!(t0.elapsed() < within, "no {kind:?} error within {within:?}");
+        pace();
+    }
+}
+
+/// Issue 3 (d): the simulator closes its pty: SerialBoard reports
+/// Disconnected cleanly (no panic, no hang) and keeps returning it quickly.
+#[test]
+fn serial_disconnect_is_reported() {
+    let sim = Sim::start(&["--disconnect-after-s", "0.5"]);
+    let mut b = sim.board();
+    let _ = wait_for_error(&mut b, ErrorKind::Disconnected, Duration::from_secs(20));
+    assert!(!b.health().connected);
+    // Each later call returns at once (at most one reopen attempt per 100 ms).
+    let t0 = Instant::now();
+    let mut slowest = Duration::ZERO;
+    for _ in 0..300 {
+        let c = Instant::now();
+        let e = b.read().expect_err("read after disconnect");
+        slowest = slowest.max(c.elapsed());
+        assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+        assert!(
+            e.to_string().contains(&sim.path),
+            "error names the port: {e}"
+        );
+        let w = b
+            .write(&Default::default())
+            .expect_err("write after disconnect");
+        assert_eq!(w.kind(), ErrorKind::Disconnected);
+        pace();
+    }
+    // Generous: a reopen attempt of a vanished pty is one failing open().
+    assert!(
+        slowest < Duration::from_millis(100),
+        "a read took {slowest:?}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(20));
+}
+
+/// The board comes back on the same (symlinked) path: SerialBoard
+/// re-handshakes by itself and samples flow again.
+#[test]
+fn serial_reconnects_after_the_board_returns() {
+    let dir = std::env::temp_dir().join(format!("rdb-sim-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link: PathBuf = dir.join("board");
+    let link_s = link.to_str().unwrap().to_string();
+    let sim = Sim::start(&[
+        "--link",
+        &link_s,
+        "--disconnect-after-s",
+        "0.5",
+        "--reopen-after-ms",
+        "300",
+    ]);
+    let mut b = SerialBoard::open(SerialConfig::new(&link_s)).expect("open via link");
+    let _ = wait_for_error(&mut b, ErrorKind::Disconnected, Duration::from_secs(20));
+    let second = sim
+        .lines
+        .recv_timeout(Duration::from_secs(20))
+        .expect("rdb-sim printed no second PTY line");
+    assert!(second.starts_with("PTY "), "{second}");
+    let t0 = Instant::now();
+    let mut after = 0;
+    while after < 100 {
+        if let Ok(Some(_)) = b.read() {
+            after += 1;
+        }
+        let _ = b.write(&Default::default());
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no reconnect: {:?}",
+            b.health()
+        );
+        pace();
+    }
+    let h = b.health();
+    assert_eq!(h.reconnects, 1, "{h:?}");
+    assert!(h.connected, "{h:?}");
+    drop(sim);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn serial_open_without_board_times_out_naming_the_port() {
+    // A pty nobody serves: our own pair, the master never answers.
+    let pty = drivers::pty::Pty::open().unwrap();
+    let path = pty.path().to_str().unwrap().to_string();
+    let mut cfg = SerialConfig::new(&path);
+    cfg.handshake_timeout = Duration::from_millis(300);
+    let e = SerialBoard::open(cfg).expect_err("no board");
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    assert!(e.to_string().contains(&path), "{e}");
+    let e = SerialBoard::open(SerialConfig::new("/dev/does-not-exist-rdb")).expect_err("no port");
+    assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+    assert!(e.to_string().contains("/dev/does-not-exist-rdb"), "{e}");
+}
