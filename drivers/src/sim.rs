@@ -686,4 +686,31 @@ mod tests {
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));
     }
+
+    #[test]
+    fn walking_distance_follows_the_free_foot() {
+        let robot = Robot::default_rdb();
+        let kin = Kinematics::new(&robot);
+        let mut s = SimRobot::default_rdb(1);
+        s.set_magnets(Magnets::MAGNET_0);
+        s.step_tick(); // foot one planted at the closed ring
+        let closed = s.theta();
+        let arch = model::gait::outward_arch(30f64.to_radians());
+        s.set_joint_angles(arch);
+        s.step_tick();
+        let t = s.truth();
+        let (off0, _) = model::gait::foot_two_offset(&kin, &closed);
+        let (off1, flat) = model::gait::foot_two_offset(&kin, &arch);
+        assert!(flat);
+        assert!((t.distance_mm - (off1 - off0) / 2.0).abs() < 1e-9, "{t:?}");
+        assert_eq!(t.phi, 0.0);
+        // Swap feet: foot two planted, return to the ring: the robot moves on.
+        s.set_magnets(Magnets::MAGNET_1);
+        s.step_tick();
+        s.set_joint_angles(closed);
+        s.step_tick();
+        let t2 = s.truth();
+        assert!((t2.distance_mm - (off1 - off0)).abs() < 1e-9, "{t2:?}");
+        assert!(s.truth().magnet_energy_j > 0.0);
+    }
 }

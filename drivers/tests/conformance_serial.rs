@@ -244,3 +244,82 @@ fn serial_open_without_board_times_out_naming_the_port() {
     assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
     assert!(e.to_string().contains("/dev/does-not-exist-rdb"), "{e}");
 }
+
+/// The board freezes for 150 ms twice a second (--stall-ms): the host sees
+/// lost-link Timeouts, then the stream resumes in order. (A frozen board does
+/// not tick, so it skips no seq; gaps appear only if the host itself is
+/// descheduled long enough for the pty buffer to fill, so they are allowed.)
+#[test]
+fn serial_stalls_are_survived() {
+    let sim = Sim::start(&["--stall-ms", "150", "--stall-every-s", "0.5"]);
+    let mut b = sim.board();
+    let mut timeouts = 0;
+    let mut samples = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(1600) {
+        match b.read() {
+            Ok(Some(s)) => samples.push(s),
+            Ok(None) => {}
+            Err(e) if e.kind() == ErrorKind::Timeout => timeouts += 1,
+            Err(e) => panic!("{e}"),
+        }
+        let _ = b.write(&Default::default());
+        pace();
+    }
+    assert!(timeouts > 0, "no Timeout during 150 ms stalls");
+    assert!(samples.len() > 300, "{} samples", samples.len());
+    for w in samples.windows(2) {
+        assert_eq!(w[1].seq.wrapping_sub(w[0].seq), w[1].received + w[1].lost);
+    }
+    assert!(b.health().connected || timeouts > 0);
+}
+
+/// SIGTERM ends rdb-sim cleanly (exit 0), and --truth-log writes CSV at 100 Hz.
+#[test]
+fn rdb_sim_exits_cleanly_on_sigterm_and_writes_truth() {
+    let log = std::env::temp_dir().join(format!("rdb-sim-truth-{}.csv", std::process::id()));
+    let log_s = log.to_str().unwrap().to_string();
+    let mut sim = Sim::start(&["--truth-log", &log_s]);
+    std::thread::sleep(Duration::from_millis(500));
+    let pid = nix::unistd::Pid::from_raw(sim.child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = sim.child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "rdb-sim ignored SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(status.success(), "{status}");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("time_s,phi_rad,"));
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.len() >= 10, "{} rows", rows.len());
+    assert_eq!(rows[0].split(',').count(), 9);
+    let _ = std::fs::remove_file(&log);
+}
+
+#[test]
+fn rdb_sim_rejects_bad_flags_with_a_message() {
+    let out = Command::new(env!("CARGO_BIN_EXE_rdb-sim"))
+        .args(["--pty", "--drop-rate", "1.5"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--drop-rate"), "{err}");
+    let out = Command::new(env!("CARGO_BIN_EXE_rdb-sim"))
+        .args(["--pty", "--sim-config", "/nonexistent/sim.toml"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/sim.toml"), "{err}");
+}

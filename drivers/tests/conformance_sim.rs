@@ -119,3 +119,39 @@ fn sim_one_magnet_walks_without_rolling() {
     let (_, magnet_a) = Calibration::default().currents(0, 0);
     assert_eq!(magnet_a, 0.0);
 }
+
+/// Injected frame drops: reads return None for a lost tick, the next sample
+/// carries the gap, and the totals agree.
+#[test]
+fn sim_dropped_frames_are_counted() {
+    use drivers::protocol::BoardConfig;
+    use drivers::sim_board::TxFaults;
+    use drivers::SimRobot;
+    let faults = TxFaults {
+        corrupt_rate: 0.0,
+        drop_rate: 0.1,
+    };
+    let mut b = SimBoard::with_config(SimRobot::default_rdb(1), BoardConfig::DEFAULT, faults, 7)
+        .expect("handshake survives 10 % drops");
+    let samples = common::run(&mut b, &mut nothing, &RawCommand::default(), 2000);
+    let lost: u64 = samples.iter().map(|s| u64::from(s.lost)).sum();
+    let h = b.health();
+    assert!(lost > 100, "{lost}");
+    assert!(lost <= h.samples_lost);
+    for w in samples.windows(2) {
+        assert_eq!(w[1].seq.wrapping_sub(w[0].seq), w[1].received + w[1].lost);
+    }
+}
+
+/// step_ms advances without reading: the next read returns the newest sample
+/// with the others counted.
+#[test]
+fn sim_step_ms_then_read_counts_the_samples() {
+    let mut b = SimBoard::default_rdb(1);
+    let first = b.read().unwrap().unwrap();
+    b.step_ms(9);
+    let s = b.read().unwrap().unwrap();
+    assert_eq!(s.received, 10);
+    assert_eq!(s.seq, first.seq + 10);
+    assert_eq!(b.health().last_sample_age, Some(std::time::Duration::ZERO));
+}
