@@ -141,6 +141,7 @@ pub struct RollingPlayback {
     theta: Vec<[f64; 3]>,
     step: f64,
     rate: f64,
+    revolutions: u32,
 }
 
 impl RollingPlayback {
@@ -150,17 +151,28 @@ impl RollingPlayback {
             theta: path.samples.iter().map(|s| s.theta).collect(),
             step: path.spec.step_deg.to_radians(),
             rate: rate_dps.to_radians(),
+            revolutions: 1,
         }
     }
 
-    /// One revolution: 360°/rate.
-    pub fn duration(&self) -> f64 {
-        TAU / self.rate
+    /// Plays the path `n` times in a row (n ≥ 1): φ_ref runs to n·360°.
+    pub fn with_revolutions(mut self, n: u32) -> RollingPlayback {
+        self.revolutions = n.max(1);
+        self
     }
 
-    /// φ_ref(t), held at 0 before the start and at 2π after the end.
+    pub fn revolutions(&self) -> u32 {
+        self.revolutions
+    }
+
+    /// n revolutions: n·360°/rate.
+    pub fn duration(&self) -> f64 {
+        f64::from(self.revolutions) * TAU / self.rate
+    }
+
+    /// φ_ref(t), held at 0 before the start and at n·2π after the end.
     pub fn phi_ref(&self, t: f64) -> f64 {
-        (self.rate * t).clamp(0.0, TAU)
+        (self.rate * t).clamp(0.0, f64::from(self.revolutions) * TAU)
     }
 
     /// θ along the path at rolling angle φ: uniform Catmull-Rom (C¹) between
@@ -188,9 +200,16 @@ impl RollingPlayback {
 
     pub fn setpoint(&self, t: f64) -> Setpoint {
         let phi = self.phi_ref(t);
+        // Each revolution plays the same path (it starts and ends at the
+        // nominal ring); the very end is the path's end, not its start.
+        let within = if phi >= TAU && phi.rem_euclid(TAU) == 0.0 {
+            TAU
+        } else {
+            phi.rem_euclid(TAU)
+        };
         // Rolling on carpet: the magnets have nothing to hold and stay off.
         Setpoint {
-            theta: self.theta_at(phi),
+            theta: self.theta_at(within),
             magnets: [false; 2],
             phi_ref: Some(phi),
         }
@@ -341,5 +360,10 @@ mod tests {
         assert!((sp.phi_ref.unwrap() - std::f64::consts::PI).abs() < 1e-12);
         assert_eq!(play.setpoint(-1.0).phi_ref, Some(0.0));
         assert_eq!(play.setpoint(1e9).phi_ref, Some(TAU));
+        let twice = play.clone().with_revolutions(2);
+        assert!((twice.duration() - 72.0).abs() < 1e-12);
+        let (a, b) = (twice.setpoint(9.0), twice.setpoint(45.0));
+        assert_eq!(a.theta, b.theta, "the second revolution replays the first");
+        assert!((b.phi_ref.unwrap() - 2.5 * std::f64::consts::PI).abs() < 1e-12);
     }
 }

@@ -1,0 +1,226 @@
+//! rdbd's configuration file: gains, playback, safety limits, supply. The
+//! board's calibration is its own section, parsed by the drivers crate.
+
+use serde::Deserialize;
+use thiserror::Error;
+
+/// The shipped configuration (`daemon/config/rdbd.toml`).
+pub const DEFAULT_CONFIG_TOML: &str = include_str!("../config/rdbd.toml");
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MagnetPolicy {
+    Keep,
+    Release,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    pub kp_per_deg: [f64; 3],
+    pub kp_min: f64,
+    pub kp_max: f64,
+    pub approach_speed_dps: f64,
+    pub approach_tolerance_deg: f64,
+    pub approach_timeout_s: f64,
+    pub hold_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfig {
+    pub link_stale_cycles: u32,
+    pub link_fault_ms: u32,
+    pub joint_limit_margin_deg: f64,
+    pub motor_current_limit_a: f64,
+    pub motor_current_time_ms: u32,
+    pub max_consecutive_overruns: u32,
+    pub magnets_on_stop: MagnetPolicy,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupplyConfig {
+    pub voltage_v: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub control: ControlConfig,
+    pub safety: SafetyConfig,
+    pub supply: SupplyConfig,
+}
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("not valid TOML, or missing/unknown keys: {0}")]
+    Parse(#[from] toml::de::Error),
+    #[error("{key} = {value}: {why}")]
+    Value {
+        key: &'static str,
+        value: String,
+        why: &'static str,
+    },
+}
+
+fn check(
+    ok: bool,
+    key: &'static str,
+    value: impl std::fmt::Debug,
+    why: &'static str,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Value {
+            key,
+            value: format!("{value:?}"),
+            why,
+        })
+    }
+}
+
+impl Config {
+    pub fn default_config() -> Config {
+        Config::from_toml_str(DEFAULT_CONFIG_TOML)
+            .expect("the shipped daemon/config/rdbd.toml is valid")
+    }
+
+    /// Parses the file's daemon sections; other top-level tables (the board's
+    /// `[calibration]`) are left to their owners.
+    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+        #[derive(Deserialize)]
+        struct Whole {
+            control: ControlConfig,
+            safety: SafetyConfig,
+            supply: SupplyConfig,
+        }
+        let value: toml::Table = toml::from_str(text)?;
+        for key in value.keys() {
+            if !["control", "safety", "supply", "calibration"].contains(&key.as_str()) {
+                return Err(ConfigError::Value {
+                    key: "top level",
+                    value: key.clone(),
+                    why: "unknown table (expected [control], [safety], [supply], [calibration])",
+                });
+            }
+        }
+        let mut only_ours = value.clone();
+        only_ours.remove("calibration");
+        let w: Whole = only_ours.try_into()?;
+        let c = Config {
+            control: w.control,
+            safety: w.safety,
+            supply: w.supply,
+        };
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let k = &self.control;
+        check(
+            k.kp_min >= 0.0 && k.kp_min <= k.kp_max && k.kp_max.is_finite(),
+            "control.kp_min/kp_max",
+            (k.kp_min, k.kp_max),
+            "need 0 <= kp_min <= kp_max, finite",
+        )?;
+        check(
+            k.kp_per_deg
+                .iter()
+                .all(|g| (k.kp_min..=k.kp_max).contains(g)),
+            "control.kp_per_deg",
+            k.kp_per_deg,
+            "each gain must lie in [kp_min, kp_max]",
+        )?;
+        check(
+            k.approach_speed_dps > 0.0 && k.approach_speed_dps <= 180.0,
+            "control.approach_speed_dps",
+            k.approach_speed_dps,
+            "must be in (0, 180]",
+        )?;
+        check(
+            k.approach_tolerance_deg > 0.0,
+            "control.approach_tolerance_deg",
+            k.approach_tolerance_deg,
+            "must be > 0",
+        )?;
+        check(
+            k.approach_timeout_s > 0.0,
+            "control.approach_timeout_s",
+            k.approach_timeout_s,
+            "must be > 0",
+        )?;
+        check(k.hold_s >= 0.0, "control.hold_s", k.hold_s, "must be >= 0")?;
+        let s = &self.safety;
+        check(
+            s.link_stale_cycles >= 1,
+            "safety.link_stale_cycles",
+            s.link_stale_cycles,
+            "must be >= 1",
+        )?;
+        check(
+            s.link_fault_ms >= 1,
+            "safety.link_fault_ms",
+            s.link_fault_ms,
+            "must be >= 1",
+        )?;
+        check(
+            s.motor_current_limit_a > 0.0,
+            "safety.motor_current_limit_a",
+            s.motor_current_limit_a,
+            "must be > 0",
+        )?;
+        check(
+            s.max_consecutive_overruns >= 1,
+            "safety.max_consecutive_overruns",
+            s.max_consecutive_overruns,
+            "must be >= 1",
+        )?;
+        check(
+            self.supply.voltage_v > 0.0,
+            "supply.voltage_v",
+            self.supply.voltage_v,
+            "must be > 0",
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_config_is_valid() {
+        let c = Config::default_config();
+        assert_eq!(c.safety.magnets_on_stop, MagnetPolicy::Keep);
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let e = Config::from_toml_str(&DEFAULT_CONFIG_TOML.replace(
+            "kp_per_deg = [0.1, 0.1, 0.1]",
+            "kp_per_deg = [0.1, 5.0, 0.1]",
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("control.kp_per_deg"), "{e}");
+        let e = Config::from_toml_str(
+            &DEFAULT_CONFIG_TOML.replace("hold_s = 2.0", "hold_s = 2.0\nhodl = 1"),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("hodl"), "{e}");
+        let e = Config::from_toml_str(&format!("{DEFAULT_CONFIG_TOML}\n[extra]\n")).unwrap_err();
+        assert!(e.to_string().contains("extra"), "{e}");
+    }
+
+    #[test]
+    fn calibration_section_is_accepted() {
+        let text = format!(
+            "{DEFAULT_CONFIG_TOML}\n{}",
+            drivers::DEFAULT_CALIBRATION_TOML
+        );
+        Config::from_toml_str(&text).unwrap();
+    }
+}

@@ -1,0 +1,689 @@
+//! The controller: playback of θ_ref(t), proportional servo per joint, the mode
+//! state machine and the safety checks. A pure function of (trajectory, config,
+//! measurement, cycle index): no clock, no I/O, no allocation — which is what
+//! makes replay exact and these tests cheap.
+
+use crate::config::{Config, MagnetPolicy};
+use model::{Robot, Trajectory};
+
+/// Cycle period (s): the loop runs at 1 kHz.
+pub const DT: f64 = 0.001;
+
+/// The visible state machine (the shared-memory contract's `Mode`):
+/// Idle → Approach → Running → Holding → Done, or Fault from anywhere.
+pub use ipc::Mode;
+
+/// The loop ends in these modes.
+pub fn is_final(mode: Mode) -> bool {
+    matches!(mode, Mode::Done | Mode::Fault)
+}
+
+/// Why a run faulted (or `None`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Fault {
+    None,
+    /// No sample for `safety.link_fault_ms`.
+    LinkLost,
+    /// Joint (1-based) outside its limits plus the margin.
+    JointLimit(u8),
+    /// Motor supply current above its limit for longer than the set time.
+    OverCurrent,
+    /// The robot did not reach the path's start in time.
+    ApproachTimeout,
+    /// Too many consecutive overrun wake-ups (reported by the loop).
+    Overrun,
+    /// E-stop requested (Ctrl-C twice, or rdb-mon).
+    EStop,
+    /// The board failed (reported by the loop).
+    Board,
+}
+
+impl Fault {
+    /// Stable numeric code, published in the shared-memory state.
+    pub fn code(self) -> u32 {
+        match self {
+            Fault::None => 0,
+            Fault::LinkLost => 1,
+            Fault::JointLimit(j) => 0x10 + u32::from(j),
+            Fault::OverCurrent => 2,
+            Fault::ApproachTimeout => 3,
+            Fault::Overrun => 4,
+            Fault::EStop => 5,
+            Fault::Board => 6,
+        }
+    }
+
+    /// Fault bits of the shared-memory state (`ipc::fault`).
+    pub fn flags(self) -> u32 {
+        use ipc::fault;
+        match self {
+            Fault::None => 0,
+            Fault::LinkLost => fault::LINK_LOST,
+            Fault::JointLimit(_) => fault::JOINT_LIMIT,
+            Fault::OverCurrent => fault::OVERCURRENT,
+            Fault::ApproachTimeout => fault::TRACKING_ERROR,
+            Fault::Overrun => fault::DEADLINE,
+            Fault::EStop => fault::ESTOP,
+            Fault::Board => fault::PROTOCOL,
+        }
+    }
+
+    /// What happened, for people. Static: the loop publishes it without allocating.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Fault::None => "none",
+            Fault::LinkLost => "link lost: no sample from the board for too long",
+            Fault::JointLimit(1) => "joint 1 outside its limits",
+            Fault::JointLimit(2) => "joint 2 outside its limits",
+            Fault::JointLimit(_) => "joint 3 outside its limits",
+            Fault::OverCurrent => "motor current above its limit for too long",
+            Fault::ApproachTimeout => "the robot did not reach the path's start in time",
+            Fault::Overrun => "too many consecutive overruns of the 1 kHz loop",
+            Fault::EStop => "e-stop",
+            Fault::Board => "board error",
+        }
+    }
+}
+
+/// Operator requests (Ctrl-C, rdb-mon); the controller validates each.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Request {
+    /// Freeze playback (the servo holds the current reference).
+    Pause,
+    Resume,
+    /// Orderly stop: PWM zero, magnets by policy, run ends as Done.
+    Stop,
+    /// Immediate stop: PWM zero, run ends as Fault(EStop).
+    EStop,
+    /// Set Kp (duty per degree) of one joint (0-based) or all (`None`).
+    SetKp {
+        joint: Option<usize>,
+        kp_per_deg: f64,
+    },
+}
+
+/// Why a request was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejected {
+    /// Kp outside [kp_min, kp_max].
+    KpOutOfRange,
+    /// No joint with that index.
+    NoSuchJoint,
+    /// The run is already over.
+    Finished,
+}
+
+/// One cycle's measurement, already calibrated.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// A new sample arrived this cycle; otherwise the fields repeat the last.
+    pub fresh: bool,
+    /// Joint angles (rad).
+    pub theta: [f64; 3],
+    /// Motor supply current (A).
+    pub motor_current: f64,
+}
+
+/// What the controller decided for one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// PWM duty per joint, −1..1.
+    pub duty: [f64; 3],
+    pub magnets: [bool; 2],
+    pub theta_ref: [f64; 3],
+    /// φ_ref (rad), NaN for gaits.
+    pub phi_ref: f64,
+    pub mode: Mode,
+    pub fault: Fault,
+    /// Playback time (s).
+    pub playback_s: f64,
+    /// PWM is held at zero because samples stopped coming.
+    pub link_stale: bool,
+}
+
+/// Everything the controller remembers between cycles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct State {
+    mode: Mode,
+    entered: u64,
+    fault: Fault,
+    stopped: bool,
+    paused: bool,
+    approach_from: [f64; 3],
+    approach_cycles: u64,
+    playback: u64,
+    stale: u32,
+    overcurrent: u32,
+    last_theta: [f64; 3],
+    magnets: [bool; 2],
+    kp: [f64; 3],
+    /// Tick of the previous update; ticks count deadlines, so a stall that
+    /// skipped periods advances playback by the real time that passed.
+    last_tick: Option<u64>,
+}
+
+/// Limits and gains in the units the controller uses (rad, cycles).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Params {
+    kp_min: f64,
+    kp_max: f64,
+    approach_speed: f64,
+    approach_tolerance: f64,
+    approach_timeout: u64,
+    hold: u64,
+    link_stale: u32,
+    link_fault: u32,
+    joint_min: [f64; 3],
+    joint_max: [f64; 3],
+    current_limit: f64,
+    current_cycles: u32,
+    release_on_stop: bool,
+}
+
+/// The controller for one run of one trajectory.
+#[derive(Debug, Clone)]
+pub struct Controller<'t> {
+    trajectory: &'t Trajectory,
+    duration_cycles: u64,
+    p: Params,
+    s: State,
+}
+
+fn cycles(seconds: f64) -> u64 {
+    (seconds / DT).round().max(0.0) as u64
+}
+
+impl<'t> Controller<'t> {
+    pub fn new(trajectory: &'t Trajectory, config: &Config, robot: &Robot) -> Controller<'t> {
+        let c = &config.control;
+        let s = &config.safety;
+        let margin = s.joint_limit_margin_deg.to_radians();
+        let p = Params {
+            kp_min: c.kp_min,
+            kp_max: c.kp_max,
+            approach_speed: c.approach_speed_dps.to_radians(),
+            approach_tolerance: c.approach_tolerance_deg.to_radians(),
+            approach_timeout: cycles(c.approach_timeout_s),
+            hold: cycles(c.hold_s),
+            link_stale: s.link_stale_cycles,
+            link_fault: s.link_fault_ms,
+            joint_min: robot.joint_min.map(|v| v - margin),
+            joint_max: robot.joint_max.map(|v| v + margin),
+            current_limit: s.motor_current_limit_a,
+            current_cycles: s.motor_current_time_ms,
+            release_on_stop: s.magnets_on_stop == MagnetPolicy::Release,
+        };
+        Controller {
+            trajectory,
+            duration_cycles: cycles(trajectory.duration()),
+            p,
+            s: State {
+                mode: Mode::Idle,
+                entered: 0,
+                fault: Fault::None,
+                stopped: false,
+                paused: false,
+                approach_from: [0.0; 3],
+                approach_cycles: 0,
+                playback: 0,
+                stale: u32::MAX / 2,
+                overcurrent: 0,
+                last_theta: [0.0; 3],
+                magnets: trajectory.setpoint(0.0).magnets,
+                kp: c.kp_per_deg,
+                last_tick: None,
+            },
+        }
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.s.mode
+    }
+
+    pub fn fault(&self) -> Fault {
+        self.s.fault
+    }
+
+    /// Whether the run ended by an operator stop rather than completing.
+    pub fn stopped(&self) -> bool {
+        self.s.stopped
+    }
+
+    pub fn paused(&self) -> bool {
+        self.s.paused
+    }
+
+    /// Kp per joint, duty per degree.
+    pub fn kp(&self) -> [f64; 3] {
+        self.s.kp
+    }
+
+    fn enter(&mut self, mode: Mode, cycle: u64) {
+        self.s.mode = mode;
+        self.s.entered = cycle;
+    }
+
+    /// Ends the run with `fault` (the loop reports overruns and board errors here).
+    pub fn fail(&mut self, fault: Fault, cycle: u64) {
+        if !is_final(self.s.mode) {
+            self.s.fault = fault;
+            self.enter(Mode::Fault, cycle);
+        }
+    }
+
+    /// Applies an operator request, or says why not.
+    pub fn request(&mut self, r: Request, cycle: u64) -> Result<(), Rejected> {
+        if is_final(self.s.mode) {
+            return Err(Rejected::Finished);
+        }
+        match r {
+            Request::Pause => self.s.paused = true,
+            Request::Resume => self.s.paused = false,
+            Request::Stop => {
+                self.s.stopped = true;
+                self.enter(Mode::Done, cycle);
+            }
+            Request::EStop => self.fail(Fault::EStop, cycle),
+            Request::SetKp { joint, kp_per_deg } => {
+                if !(self.p.kp_min..=self.p.kp_max).contains(&kp_per_deg) {
+                    return Err(Rejected::KpOutOfRange);
+                }
+                match joint {
+                    None => self.s.kp = [kp_per_deg; 3],
+                    Some(j) if j < 3 => self.s.kp[j] = kp_per_deg,
+                    Some(_) => return Err(Rejected::NoSuchJoint),
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn playback_time(&self) -> f64 {
+        self.s.playback as f64 * DT
+    }
+
+    /// One cycle. `cycle` is the deadline index (1 kHz ticks since the start):
+    /// it advances by more than one after a stall that skipped periods.
+    pub fn update(&mut self, m: &Measurement, cycle: u64) -> Output {
+        let ticks = self
+            .s
+            .last_tick
+            .map_or(1, |t| cycle.saturating_sub(t).max(1));
+        self.s.last_tick = Some(cycle);
+        if m.fresh {
+            self.s.stale = 0;
+            self.s.last_theta = m.theta;
+        } else {
+            self.s.stale = self
+                .s
+                .stale
+                .saturating_add(ticks.min(u64::from(u32::MAX)) as u32);
+        }
+        let theta = self.s.last_theta;
+        let link_ok = self.s.stale < self.p.link_stale;
+
+        if !is_final(self.s.mode) {
+            self.check_safety(m, cycle);
+        }
+        let start = self.trajectory.setpoint(0.0);
+        let mut reference = start;
+        match self.s.mode {
+            Mode::Idle => {
+                if m.fresh {
+                    let travel = (0..3)
+                        .map(|j| (start.theta[j] - theta[j]).abs())
+                        .fold(0.0, f64::max);
+                    self.s.approach_from = theta;
+                    self.s.approach_cycles = cycles(travel / self.p.approach_speed).max(1);
+                    self.enter(Mode::Approach, cycle);
+                }
+                reference.theta = theta;
+            }
+            Mode::Approach => {
+                let elapsed = cycle - self.s.entered;
+                let f = (elapsed as f64 / self.s.approach_cycles as f64).min(1.0);
+                for j in 0..3 {
+                    reference.theta[j] =
+                        self.s.approach_from[j] + f * (start.theta[j] - self.s.approach_from[j]);
+                }
+                let there =
+                    (0..3).all(|j| (start.theta[j] - theta[j]).abs() < self.p.approach_tolerance);
+                if f >= 1.0 && there && link_ok && !self.s.paused {
+                    self.s.playback = 0;
+                    self.enter(Mode::Running, cycle);
+                } else if elapsed > self.s.approach_cycles + self.p.approach_timeout {
+                    self.fail(Fault::ApproachTimeout, cycle);
+                }
+            }
+            Mode::Running => {
+                reference = self.trajectory.setpoint(self.playback_time());
+                if link_ok && !self.s.paused {
+                    self.s.playback += ticks;
+                }
+                if self.s.playback > self.duration_cycles {
+                    self.enter(Mode::Holding, cycle);
+                }
+            }
+            Mode::Holding => {
+                reference = self.trajectory.setpoint(self.trajectory.duration());
+                if cycle - self.s.entered >= self.p.hold {
+                    self.enter(Mode::Done, cycle);
+                }
+            }
+            Mode::Done | Mode::Fault => {
+                reference = self.trajectory.setpoint(self.playback_time());
+            }
+        }
+
+        let servo =
+            link_ok && matches!(self.s.mode, Mode::Approach | Mode::Running | Mode::Holding);
+        let mut duty = [0.0; 3];
+        if servo {
+            for j in 0..3 {
+                duty[j] =
+                    (self.s.kp[j] * (reference.theta[j] - theta[j]).to_degrees()).clamp(-1.0, 1.0);
+            }
+        }
+        if is_final(self.s.mode) {
+            if self.p.release_on_stop {
+                self.s.magnets = [false; 2];
+            }
+        } else if self.s.mode != Mode::Idle {
+            self.s.magnets = reference.magnets;
+        }
+        Output {
+            duty,
+            magnets: self.s.magnets,
+            theta_ref: reference.theta,
+            phi_ref: reference.phi_ref.unwrap_or(f64::NAN),
+            mode: self.s.mode,
+            fault: self.s.fault,
+            playback_s: self.playback_time(),
+            link_stale: !link_ok,
+        }
+    }
+
+    fn check_safety(&mut self, m: &Measurement, cycle: u64) {
+        if self.s.stale >= self.p.link_fault && self.s.mode != Mode::Idle {
+            return self.fail(Fault::LinkLost, cycle);
+        }
+        if self.s.mode == Mode::Idle
+            && self.s.stale >= self.p.link_fault
+            && cycle >= u64::from(self.p.link_fault)
+        {
+            return self.fail(Fault::LinkLost, cycle);
+        }
+        if !m.fresh {
+            return;
+        }
+        for j in 0..3 {
+            if !(self.p.joint_min[j]..=self.p.joint_max[j]).contains(&m.theta[j]) {
+                return self.fail(Fault::JointLimit(j as u8 + 1), cycle);
+            }
+        }
+        if m.motor_current > self.p.current_limit {
+            self.s.overcurrent += 1;
+            if self.s.overcurrent >= self.p.current_cycles {
+                self.fail(Fault::OverCurrent, cycle);
+            }
+        } else {
+            self.s.overcurrent = 0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use model::{Gait, GaitKind, JointPath, PathSpec, RollingPlayback};
+    use std::sync::OnceLock;
+
+    fn robot() -> Robot {
+        Robot::default_rdb()
+    }
+
+    fn path() -> &'static JointPath {
+        static P: OnceLock<JointPath> = OnceLock::new();
+        P.get_or_init(|| {
+            model::generate(
+                &robot(),
+                &PathSpec {
+                    step_deg: 1.0,
+                    ..PathSpec::new(4.0)
+                },
+                |_, _| {},
+            )
+        })
+    }
+
+    fn rolling(rate: f64) -> Trajectory {
+        Trajectory::Rolling(RollingPlayback::new(path(), rate))
+    }
+
+    fn meas(theta: [f64; 3]) -> Measurement {
+        Measurement {
+            fresh: true,
+            theta,
+            motor_current: 0.1,
+        }
+    }
+
+    /// A perfect servo: the measurement follows the reference of the previous cycle.
+    fn run_ideal(c: &mut Controller, start: [f64; 3], max_cycles: u64) -> Vec<Output> {
+        let mut theta = start;
+        let mut out = Vec::new();
+        for k in 0..max_cycles {
+            let o = c.update(&meas(theta), k);
+            theta = o.theta_ref;
+            out.push(o);
+            if is_final(o.mode) {
+                break;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn modes_go_idle_approach_running_holding_done() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        let start = [2.0, 2.1, 2.2];
+        let out = run_ideal(&mut c, start, 100_000);
+        let mut modes: Vec<Mode> = out.iter().map(|o| o.mode).collect();
+        modes.dedup();
+        assert_eq!(
+            modes,
+            vec![Mode::Approach, Mode::Running, Mode::Holding, Mode::Done]
+        );
+        let running = out.iter().filter(|o| o.mode == Mode::Running).count() as f64 * DT;
+        assert!((running - 12.0).abs() < 0.01, "{running}");
+        // The approach moves no joint faster than the approach speed.
+        let max_step = out
+            .windows(2)
+            .filter(|w| w[1].mode == Mode::Approach)
+            .flat_map(|w| (0..3).map(move |j| (w[1].theta_ref[j] - w[0].theta_ref[j]).abs()))
+            .fold(0.0, f64::max);
+        assert!(
+            max_step <= cfg.control.approach_speed_dps.to_radians() * DT * 1.0001,
+            "{max_step}"
+        );
+        assert_eq!(out.last().unwrap().duty, [0.0; 3]);
+    }
+
+    #[test]
+    fn p_control_is_kp_times_error_saturated() {
+        let traj = rolling(10.0);
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        let nominal = robot().nominal_joints();
+        c.update(&meas(nominal), 0);
+        // 2° below the reference on joint 1, 30° on joint 2 (saturates).
+        let r = c.update(&meas(nominal), 1).theta_ref;
+        let o = c.update(
+            &meas([r[0] - 2f64.to_radians(), r[1] - 30f64.to_radians(), r[2]]),
+            2,
+        );
+        let r2 = o.theta_ref;
+        assert!((o.duty[0] - 0.1 * (r2[0] - (r[0] - 2f64.to_radians())).to_degrees()).abs() < 1e-9);
+        assert_eq!(o.duty[1], 1.0);
+    }
+
+    #[test]
+    fn stale_samples_zero_the_pwm_within_three_cycles_and_freeze_playback() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+        assert_eq!(out.last().unwrap().mode, Mode::Running);
+        let playback = out.last().unwrap().playback_s;
+        let off = [20f64.to_radians(); 3];
+        let mut k = out.len() as u64;
+        // One fresh sample with a large error: full duty.
+        let o = c.update(&meas(off), k);
+        assert!(o.duty.iter().all(|d| d.abs() > 0.5));
+        let mut zero_at = None;
+        for i in 1..=10 {
+            k += 1;
+            let o = c.update(
+                &Measurement {
+                    fresh: false,
+                    ..meas(off)
+                },
+                k,
+            );
+            if zero_at.is_none() && o.duty == [0.0; 3] {
+                zero_at = Some(i);
+            }
+        }
+        assert!(zero_at.unwrap() <= 3, "{zero_at:?}");
+        assert!(
+            c.playback_time() - playback < 0.005,
+            "playback froze while stale"
+        );
+        assert_eq!(c.mode(), Mode::Running);
+        // Long enough without samples: the run faults.
+        for _ in 0..cfg.safety.link_fault_ms {
+            k += 1;
+            c.update(
+                &Measurement {
+                    fresh: false,
+                    ..meas(off)
+                },
+                k,
+            );
+        }
+        assert_eq!((c.mode(), c.fault()), (Mode::Fault, Fault::LinkLost));
+    }
+
+    #[test]
+    fn joint_limit_and_overcurrent_fault() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        c.update(&meas(robot().nominal_joints()), 0);
+        c.update(&meas([2.0, 5.0, 2.0]), 1);
+        assert_eq!(c.fault(), Fault::JointLimit(2));
+        assert_eq!(c.update(&meas([2.0, 5.0, 2.0]), 2).duty, [0.0; 3]);
+
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        let nominal = robot().nominal_joints();
+        let hot = Measurement {
+            motor_current: 10.0,
+            ..meas(nominal)
+        };
+        for k in 0..u64::from(cfg.safety.motor_current_time_ms) - 1 {
+            c.update(&hot, k);
+        }
+        assert_ne!(c.mode(), Mode::Fault, "a short spike is tolerated");
+        c.update(&hot, 1000);
+        assert_eq!(c.fault(), Fault::OverCurrent);
+    }
+
+    #[test]
+    fn requests_are_validated() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        assert_eq!(
+            c.request(
+                Request::SetKp {
+                    joint: None,
+                    kp_per_deg: 5.0
+                },
+                0
+            ),
+            Err(Rejected::KpOutOfRange)
+        );
+        assert_eq!(
+            c.request(
+                Request::SetKp {
+                    joint: Some(3),
+                    kp_per_deg: 0.2
+                },
+                0
+            ),
+            Err(Rejected::NoSuchJoint)
+        );
+        c.request(
+            Request::SetKp {
+                joint: Some(1),
+                kp_per_deg: 0.2,
+            },
+            0,
+        )
+        .unwrap();
+        assert_eq!(c.kp(), [0.1, 0.2, 0.1]);
+        let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+        let t = out.last().unwrap().playback_s;
+        c.request(Request::Pause, 3000).unwrap();
+        let theta = out.last().unwrap().theta_ref;
+        for k in 3001..3500 {
+            c.update(&meas(theta), k);
+        }
+        assert!((c.playback_time() - t).abs() < 0.002);
+        c.request(Request::Resume, 3500).unwrap();
+        c.request(Request::Stop, 3501).unwrap();
+        let o = c.update(&meas(theta), 3502);
+        assert_eq!((o.mode, o.duty), (Mode::Done, [0.0; 3]));
+        assert!(c.stopped());
+        assert_eq!(c.request(Request::Resume, 3503), Err(Rejected::Finished));
+    }
+
+    #[test]
+    fn estop_faults_and_keeps_magnets_by_default() {
+        let robot = robot();
+        let traj = Trajectory::Gait(Gait::new(&robot, GaitKind::Flip, 2));
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot);
+        let o = c.update(&meas(robot.nominal_joints()), 0);
+        assert!(o.phi_ref.is_nan());
+        let o = c.update(&meas(robot.nominal_joints()), 1);
+        assert_eq!(o.magnets, [true, true]);
+        c.request(Request::EStop, 2).unwrap();
+        let o = c.update(&meas(robot.nominal_joints()), 3);
+        assert_eq!(
+            (o.mode, o.fault, o.duty, o.magnets),
+            (Mode::Fault, Fault::EStop, [0.0; 3], [true, true])
+        );
+    }
+
+    #[test]
+    fn gait_playback_switches_magnets_per_keyframe() {
+        let robot = robot();
+        let gait = Gait::new(&robot, GaitKind::Inchworm, 2);
+        let traj = Trajectory::Gait(gait.clone());
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot);
+        let out = run_ideal(&mut c, robot.nominal_joints(), 200_000);
+        let mut seen: Vec<[bool; 2]> = out
+            .iter()
+            .filter(|o| o.mode == Mode::Running)
+            .map(|o| o.magnets)
+            .collect();
+        seen.dedup();
+        let mut expected: Vec<[bool; 2]> = gait.keyframes.iter().map(|k| k.magnets).collect();
+        expected.dedup();
+        assert_eq!(seen, expected);
+    }
+}

@@ -1,0 +1,286 @@
+//! The run report: printed at the end of every run and written as JSON. The
+//! quantities are the paper's (Tables 2-5): energy per metre with one
+//! revolution counted as 2πR of travel, rolling angle error RMS and success
+//! (max φ > 330°) where φ is known (simulation).
+
+use crate::rt::RtStatus;
+use crate::stats::RunStats;
+use drivers::LinkHealth;
+use serde::Serialize;
+use std::fmt;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Percentiles {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+impl Percentiles {
+    fn of(h: &crate::timing::Histogram) -> Percentiles {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        Percentiles {
+            p50_us: us(h.percentile_ns(0.5)),
+            p99_us: us(h.percentile_ns(0.99)),
+            max_us: us(h.max_ns()),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Energy {
+    pub motor_j: f64,
+    pub magnet_j: f64,
+    pub total_j: f64,
+    pub motor_j_per_m: Option<f64>,
+    pub magnet_j_per_m: Option<f64>,
+    pub total_j_per_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Cycles {
+    pub executed: u64,
+    pub missed: u64,
+    /// executed + missed: the run's length in 1 ms periods.
+    pub elapsed_periods: u64,
+    pub board_errors: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    pub wake_latency: Percentiles,
+    /// read + update + write + publish.
+    pub work: Percentiles,
+    pub read: Percentiles,
+    pub update: Percentiles,
+    pub write: Percentiles,
+    pub publish: Percentiles,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Link {
+    pub samples_received: u64,
+    pub samples_lost: u64,
+    pub crc_errors: u64,
+    pub frame_errors: u64,
+    pub reconnects: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    pub rdbd_version: &'static str,
+    pub trajectory: String,
+    pub board: String,
+    pub run_id: u64,
+    /// Completed, Stopped, or Fault: what.
+    pub end: String,
+    pub final_mode: String,
+    /// Wall time of the loop, s.
+    pub duration_s: f64,
+    /// Time spent playing the trajectory, s.
+    pub playback_s: f64,
+    /// Distance by the paper's convention: one revolution = 2πR (rolling), or
+    /// the gait's steps (walking), scaled by the share of the trajectory played.
+    pub distance_m: f64,
+    /// Distance the simulated robot really travelled.
+    pub distance_true_m: Option<f64>,
+    pub energy: Energy,
+    pub average_speed_m_s: Option<f64>,
+    pub joint_error_rms_deg: [f64; 3],
+    pub rolling_angle_error_rms_deg: Option<f64>,
+    pub max_rolling_angle_deg: Option<f64>,
+    pub final_rolling_angle_deg: Option<f64>,
+    /// max φ > 330° (Table 3's criterion), where φ is known.
+    pub success: Option<bool>,
+    pub cycles: Cycles,
+    pub timing: Timing,
+    pub link: Link,
+    pub realtime: RtStatus,
+}
+
+/// What the report needs besides the statistics.
+pub struct ReportContext<'a> {
+    pub trajectory: &'a str,
+    pub board: String,
+    pub run_id: u64,
+    pub end: String,
+    /// Distance of the whole trajectory by the paper's convention, m.
+    pub full_distance_m: f64,
+    /// The trajectory's playback duration, s.
+    pub full_duration_s: f64,
+    pub health: LinkHealth,
+    pub realtime: RtStatus,
+}
+
+impl RunReport {
+    pub fn new(stats: &RunStats, ctx: ReportContext<'_>) -> RunReport {
+        let period_s = stats.period_ns as f64 * 1e-9;
+        let playback_s = stats
+            .final_output
+            .map_or(0.0, |o| o.playback_s)
+            .min(ctx.full_duration_s);
+        let share = if ctx.full_duration_s > 0.0 {
+            playback_s / ctx.full_duration_s
+        } else {
+            0.0
+        };
+        let distance_m = ctx.full_distance_m * share;
+        let per_m = |j: f64| (distance_m > 0.0).then(|| j / distance_m);
+        let total = stats.motor_energy_j + stats.magnet_energy_j;
+        let deg = f64::to_degrees;
+        RunReport {
+            rdbd_version: env!("CARGO_PKG_VERSION"),
+            trajectory: ctx.trajectory.to_string(),
+            board: ctx.board,
+            run_id: ctx.run_id,
+            end: ctx.end,
+            final_mode: stats.final_mode.map_or("Idle", |m| m.name()).to_string(),
+            duration_s: (stats.executed + stats.missed) as f64 * period_s,
+            playback_s,
+            distance_m,
+            distance_true_m: stats.truth_distance_mm.map(|d| d / 1000.0),
+            energy: Energy {
+                motor_j: stats.motor_energy_j,
+                magnet_j: stats.magnet_energy_j,
+                total_j: total,
+                motor_j_per_m: per_m(stats.motor_energy_j),
+                magnet_j_per_m: per_m(stats.magnet_energy_j),
+                total_j_per_m: per_m(total),
+            },
+            average_speed_m_s: (playback_s > 0.0).then(|| distance_m / playback_s),
+            joint_error_rms_deg: stats.joint_error_rms().map(deg),
+            rolling_angle_error_rms_deg: stats.phi_error_rms().map(deg),
+            max_rolling_angle_deg: stats.phi_start.map(|_| deg(stats.phi_max)),
+            final_rolling_angle_deg: stats.phi_start.map(|_| deg(stats.phi_final)),
+            success: stats.phi_start.map(|_| deg(stats.phi_max) > 330.0),
+            cycles: Cycles {
+                executed: stats.executed,
+                missed: stats.missed,
+                elapsed_periods: stats.executed + stats.missed,
+                board_errors: stats.board_errors,
+            },
+            timing: Timing {
+                wake_latency: Percentiles::of(&stats.wake_latency),
+                work: Percentiles::of(&stats.work),
+                read: Percentiles::of(&stats.read),
+                update: Percentiles::of(&stats.update),
+                write: Percentiles::of(&stats.write),
+                publish: Percentiles::of(&stats.publish),
+            },
+            link: Link {
+                samples_received: ctx.health.samples_received,
+                samples_lost: ctx.health.samples_lost,
+                crc_errors: ctx.health.crc_errors,
+                frame_errors: ctx.health.frame_errors,
+                reconnects: ctx.health.reconnects,
+            },
+            realtime: ctx.realtime,
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a report always serialises")
+    }
+}
+
+fn opt(v: Option<f64>, unit: &str, digits: usize) -> String {
+    v.map_or("n/a".into(), |x| format!("{x:.digits$} {unit}"))
+}
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "rdbd run report — {} on {}", self.trajectory, self.board)?;
+        writeln!(
+            f,
+            "  end                 {} (mode {})",
+            self.end, self.final_mode
+        )?;
+        writeln!(
+            f,
+            "  duration            {:.3} s (playback {:.3} s)",
+            self.duration_s, self.playback_s
+        )?;
+        writeln!(
+            f,
+            "  distance            {:.3} m (one revolution = 2πR){}",
+            self.distance_m,
+            self.distance_true_m.map_or(String::new(), |d| format!(
+                ", simulated robot travelled {d:.3} m"
+            ))
+        )?;
+        writeln!(
+            f,
+            "  energy motors       {:.2} J  ({})",
+            self.energy.motor_j,
+            opt(self.energy.motor_j_per_m, "J/m", 1)
+        )?;
+        writeln!(
+            f,
+            "  energy magnets      {:.2} J  ({})",
+            self.energy.magnet_j,
+            opt(self.energy.magnet_j_per_m, "J/m", 1)
+        )?;
+        writeln!(
+            f,
+            "  energy total        {:.2} J  ({})",
+            self.energy.total_j,
+            opt(self.energy.total_j_per_m, "J/m", 1)
+        )?;
+        writeln!(
+            f,
+            "  average speed       {}",
+            opt(self.average_speed_m_s, "m/s", 4)
+        )?;
+        let e = self.joint_error_rms_deg;
+        writeln!(
+            f,
+            "  joint error RMS     {:.2}°, {:.2}°, {:.2}°",
+            e[0], e[1], e[2]
+        )?;
+        writeln!(
+            f,
+            "  rolling angle error {} RMS",
+            opt(self.rolling_angle_error_rms_deg, "°", 1)
+        )?;
+        writeln!(
+            f,
+            "  rolling angle       max {}, final {}, success (max > 330°): {}",
+            opt(self.max_rolling_angle_deg, "°", 1),
+            opt(self.final_rolling_angle_deg, "°", 1),
+            self.success
+                .map_or("n/a (no true φ on hardware)", |s| if s {
+                    "yes"
+                } else {
+                    "NO"
+                })
+        )?;
+        writeln!(
+            f,
+            "  cycles              {} executed + {} missed = {} periods, {} board errors",
+            self.cycles.executed,
+            self.cycles.missed,
+            self.cycles.elapsed_periods,
+            self.cycles.board_errors
+        )?;
+        let t = &self.timing;
+        writeln!(
+            f,
+            "  wake latency        p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+            t.wake_latency.p50_us, t.wake_latency.p99_us, t.wake_latency.max_us
+        )?;
+        writeln!(
+            f,
+            "  cycle work          p50 {:.1} µs, p99 {:.1} µs, max {:.0} µs (read p99 {:.1}, update {:.1}, write {:.1}, publish {:.1})",
+            t.work.p50_us, t.work.p99_us, t.work.max_us, t.read.p99_us, t.update.p99_us, t.write.p99_us, t.publish.p99_us
+        )?;
+        writeln!(
+            f,
+            "  link                {} samples, {} lost, {} CRC errors, {} reconnects",
+            self.link.samples_received,
+            self.link.samples_lost,
+            self.link.crc_errors,
+            self.link.reconnects
+        )?;
+        write!(f, "  real time           {}", self.realtime.summary())
+    }
+}

@@ -1,0 +1,155 @@
+//! Real-time set-up of the loop thread: SCHED_FIFO, memory locked, pinned to a
+//! CPU, /dev/cpu_dma_latency held at 0, stack pre-faulted. Each step says what
+//! it got; without the privilege the loop runs as SCHED_OTHER and says so (or
+//! refuses, with `--require-rt`).
+
+use std::fs::File;
+use std::io::Write;
+
+/// What the real-time set-up achieved, step by step (printed and in the report).
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RtStatus {
+    /// SCHED_FIFO priority, or `None` when the loop runs as SCHED_OTHER.
+    pub fifo_priority: Option<u8>,
+    pub memory_locked: bool,
+    pub pinned_cpu: Option<usize>,
+    pub dma_latency_held: bool,
+    /// Why each step that failed did.
+    pub problems: Vec<String>,
+}
+
+impl RtStatus {
+    pub fn is_realtime(&self) -> bool {
+        self.fifo_priority.is_some()
+    }
+
+    pub fn summary(&self) -> String {
+        let mut s = match self.fifo_priority {
+            Some(p) => format!("SCHED_FIFO {p}"),
+            None => "SCHED_OTHER (not real-time)".to_string(),
+        };
+        s += if self.memory_locked {
+            ", memory locked"
+        } else {
+            ", memory NOT locked"
+        };
+        match self.pinned_cpu {
+            Some(c) => s += &format!(", pinned to CPU {c}"),
+            None => s += ", not pinned",
+        }
+        s += if self.dma_latency_held {
+            ", cpu_dma_latency 0"
+        } else {
+            ", cpu_dma_latency not held"
+        };
+        s
+    }
+}
+
+/// Keeps /dev/cpu_dma_latency at 0 µs for as long as it lives: the kernel
+/// restores the old value when the file is closed.
+pub struct DmaLatencyGuard(#[allow(dead_code)] File);
+
+/// Process-wide: lock all current and future pages (before the loop starts, so
+/// no page fault stalls a cycle), and hold cpu_dma_latency at 0.
+pub fn lock_memory_and_latency(status: &mut RtStatus) -> Option<DmaLatencyGuard> {
+    use nix::sys::mman::{mlockall, MlockAllFlags};
+    match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+        Ok(()) => status.memory_locked = true,
+        Err(e) => status.problems.push(format!(
+            "mlockall: {e} (needs CAP_IPC_LOCK or a large RLIMIT_MEMLOCK)"
+        )),
+    }
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+    {
+        Ok(mut f) => match f.write_all(&0i32.to_ne_bytes()) {
+            Ok(()) => {
+                status.dma_latency_held = true;
+                return Some(DmaLatencyGuard(f));
+            }
+            Err(e) => status
+                .problems
+                .push(format!("/dev/cpu_dma_latency: write: {e}")),
+        },
+        Err(e) => status.problems.push(format!("/dev/cpu_dma_latency: {e}")),
+    }
+    None
+}
+
+/// On the calling thread: SCHED_FIFO at `priority` and pinning to `cpu`.
+pub fn make_current_thread_realtime(priority: u8, cpu: Option<usize>, status: &mut RtStatus) {
+    use thread_priority::{
+        set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
+        ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    };
+    match ThreadPriorityValue::try_from(priority) {
+        Ok(value) => match set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Crossplatform(value),
+            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+        ) {
+            Ok(()) => status.fifo_priority = Some(priority),
+            Err(e) => status.problems.push(format!(
+                "SCHED_FIFO {priority}: {e:?} (needs CAP_SYS_NICE or an rtprio limit)"
+            )),
+        },
+        Err(e) => status
+            .problems
+            .push(format!("SCHED_FIFO priority {priority}: {e}")),
+    }
+    if let Some(cpu) = cpu {
+        let mut set = nix::sched::CpuSet::new();
+        match set
+            .set(cpu)
+            .and_then(|()| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set))
+        {
+            Ok(()) => status.pinned_cpu = Some(cpu),
+            Err(e) => status.problems.push(format!("pin to CPU {cpu}: {e}")),
+        }
+    }
+}
+
+/// Touches `bytes` of stack so that the loop never takes a page fault growing
+/// it (memory is locked, so the pages stay).
+#[inline(never)]
+pub fn prefault_stack(bytes: usize) {
+    const CHUNK: usize = 64 * 1024;
+    fn touch(left: usize) {
+        let mut buf = [0u8; CHUNK];
+        std::hint::black_box(&mut buf);
+        if left > CHUNK {
+            touch(left - CHUNK);
+        }
+    }
+    touch(bytes);
+}
+
+/// Number of CPUs online, for checking `--cpu`.
+pub fn cpu_count() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn realtime_setup_reports_each_step() {
+        // Runs on a plain test thread: whatever the privileges, every step
+        // either succeeds or says why not, and nothing panics.
+        let handle = std::thread::spawn(|| {
+            let mut st = RtStatus::default();
+            make_current_thread_realtime(10, Some(0), &mut st);
+            prefault_stack(256 * 1024);
+            st
+        });
+        let st = handle.join().unwrap();
+        assert!(st.fifo_priority.is_some() || st.problems.iter().any(|p| p.contains("SCHED_FIFO")));
+        assert!(st.pinned_cpu.is_some() || st.problems.iter().any(|p| p.contains("CPU")));
+        let mut bad = RtStatus::default();
+        make_current_thread_realtime(200, None, &mut bad);
+        assert!(bad.fifo_priority.is_none() && bad.problems[0].contains("200"));
+    }
+}

@@ -1,0 +1,101 @@
+//! What a run accumulates for its report, in fixed memory: filled by the loop
+//! each cycle without allocating.
+
+use crate::controller::Output;
+use crate::timing::{Histogram, Wake};
+use drivers::SimTruth;
+use ipc::{Mode, State};
+
+#[derive(Debug, Default, Clone)]
+pub struct RunStats {
+    pub executed: u64,
+    pub missed: u64,
+    pub board_errors: u64,
+    pub wake_latency: Histogram,
+    /// read + update + write + publish of one cycle.
+    pub work: Histogram,
+    pub read: Histogram,
+    pub update: Histogram,
+    pub write: Histogram,
+    pub publish: Histogram,
+    pub running_cycles: u64,
+    /// First and last deadline tick seen in Running.
+    pub running_ticks: Option<(u64, u64)>,
+    pub joint_error_sq: [f64; 3],
+    pub phi_error_sq: f64,
+    pub phi_samples: u64,
+    pub phi_start: Option<f64>,
+    pub phi_max: f64,
+    pub phi_final: f64,
+    pub truth_distance_mm: Option<f64>,
+    pub motor_energy_j: f64,
+    pub magnet_energy_j: f64,
+    pub final_mode: Option<Mode>,
+    pub final_output: Option<Output>,
+    pub period_ns: u64,
+}
+
+impl RunStats {
+    pub fn new(period_ns: u64) -> RunStats {
+        RunStats {
+            period_ns,
+            ..RunStats::default()
+        }
+    }
+
+    pub fn record_cycle(
+        &mut self,
+        wake: &Wake,
+        state: &State,
+        out: &Output,
+        truth: Option<&SimTruth>,
+        work_ns: u64,
+    ) {
+        self.wake_latency.record(wake.latency_ns);
+        self.work.record(work_ns);
+        self.read.record(state.timing.read_ns);
+        self.update.record(state.timing.update_ns);
+        self.write.record(state.timing.write_ns);
+        self.publish.record(state.timing.publish_ns);
+        self.final_mode = Some(out.mode);
+        self.final_output = Some(*out);
+        if let Some(t) = truth {
+            let start = *self.phi_start.get_or_insert(t.phi);
+            self.phi_max = self.phi_max.max(t.phi - start);
+            self.phi_final = t.phi - start;
+            self.truth_distance_mm = Some(t.distance_mm);
+        }
+        if out.mode == Mode::Running {
+            let tick = state.t_run_ns / self.period_ns.max(1);
+            self.running_ticks = Some(match self.running_ticks {
+                None => (tick, tick),
+                Some((first, _)) => (first, tick),
+            });
+            self.running_cycles += 1;
+            for j in 0..3 {
+                self.joint_error_sq[j] += state.error[j] * state.error[j];
+            }
+            if let (Some(t), false) = (truth, out.phi_ref.is_nan()) {
+                let e = (t.phi - self.phi_start.unwrap_or(0.0)) - out.phi_ref;
+                self.phi_error_sq += e * e;
+                self.phi_samples += 1;
+            }
+        }
+    }
+
+    pub fn finish(&mut self, executed: u64, missed: u64, motor_j: f64, magnet_j: f64) {
+        self.executed = executed;
+        self.missed = missed;
+        self.motor_energy_j = motor_j;
+        self.magnet_energy_j = magnet_j;
+    }
+
+    pub fn joint_error_rms(&self) -> [f64; 3] {
+        let n = self.running_cycles.max(1) as f64;
+        self.joint_error_sq.map(|s| (s / n).sqrt())
+    }
+
+    pub fn phi_error_rms(&self) -> Option<f64> {
+        (self.phi_samples > 0).then(|| (self.phi_error_sq / self.phi_samples as f64).sqrt())
+    }
+}

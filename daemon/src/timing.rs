@@ -1,0 +1,304 @@
+//! Pacing the loop on absolute deadlines, the overrun policy, and fixed-size
+//! latency histograms (no allocation after construction).
+
+use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
+
+/// A monotonic clock the loop can sleep on. Injected, so tests can stall time.
+pub trait Clock {
+    /// Monotonic time, ns.
+    fn now_ns(&mut self) -> u64;
+    /// Sleeps until `deadline_ns` (absolute); returns at once if it has passed.
+    fn sleep_until_ns(&mut self, deadline_ns: u64);
+}
+
+/// CLOCK_MONOTONIC with `clock_nanosleep(TIMER_ABSTIME)`: relative sleeps drift
+/// (a 1 ms `thread::sleep` loop runs at ~830 Hz here), absolute deadlines hold
+/// 1000.00 Hz.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct MonotonicClock;
+
+impl Clock for MonotonicClock {
+    fn now_ns(&mut self) -> u64 {
+        let t =
+            clock_gettime(ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC is always available");
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    }
+
+    fn sleep_until_ns(&mut self, deadline_ns: u64) {
+        let ts = nix::sys::time::TimeSpec::new(
+            (deadline_ns / 1_000_000_000) as i64,
+            (deadline_ns % 1_000_000_000) as i64,
+        );
+        // EINTR (a signal) just wakes us early; the pacer then sees a negative
+        // latency and sleeps again.
+        while clock_nanosleep(
+            ClockId::CLOCK_MONOTONIC,
+            ClockNanosleepFlags::TIMER_ABSTIME,
+            &ts,
+        )
+        .is_err()
+        {
+            if self.now_ns() >= deadline_ns {
+                break;
+            }
+        }
+    }
+}
+
+/// What one wake-up found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// When the cycle was due (ns).
+    pub deadline_ns: u64,
+    /// When it woke (ns).
+    pub now_ns: u64,
+    /// now − deadline (ns).
+    pub latency_ns: u64,
+    /// Periods that passed unserved before this wake-up and are skipped.
+    pub missed: u64,
+}
+
+/// Absolute-deadline pacing with the overrun policy: a late wake-up counts the
+/// periods it missed and moves the next deadline to the next future grid point,
+/// so a 187 ms hypervisor pause costs 187 missed cycles and no burst of
+/// catch-up cycles.
+#[derive(Debug, Clone)]
+pub struct Pacer {
+    period_ns: u64,
+    next_ns: u64,
+    missed_total: u64,
+    executed: u64,
+    consecutive_overruns: u32,
+}
+
+impl Pacer {
+    /// The first deadline is one period after `start_ns`.
+    pub fn new(period_ns: u64, start_ns: u64) -> Pacer {
+        Pacer {
+            period_ns,
+            next_ns: start_ns + period_ns,
+            missed_total: 0,
+            executed: 0,
+            consecutive_overruns: 0,
+        }
+    }
+
+    /// Sleeps until the next deadline and accounts for it.
+    pub fn wait(&mut self, clock: &mut impl Clock) -> Wake {
+        let deadline = self.next_ns;
+        let mut now = clock.now_ns();
+        while now < deadline {
+            clock.sleep_until_ns(deadline);
+            now = clock.now_ns();
+        }
+        let latency = now - deadline;
+        let missed = latency / self.period_ns;
+        self.next_ns = deadline + (missed + 1) * self.period_ns;
+        self.missed_total += missed;
+        self.executed += 1;
+        if missed > 0 {
+            self.consecutive_overruns += 1;
+        } else {
+            self.consecutive_overruns = 0;
+        }
+        Wake {
+            deadline_ns: deadline,
+            now_ns: now,
+            latency_ns: latency,
+            missed,
+        }
+    }
+
+    pub fn missed_total(&self) -> u64 {
+        self.missed_total
+    }
+
+    pub fn executed(&self) -> u64 {
+        self.executed
+    }
+
+    /// Wake-ups in a row that each found at least one period missed.
+    pub fn consecutive_overruns(&self) -> u32 {
+        self.consecutive_overruns
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+}
+
+/// Buckets of 1 µs up to 10 ms, then one overflow bucket; the exact maximum
+/// is kept beside them.
+const BUCKETS: usize = 10_000;
+
+/// A latency distribution in fixed memory.
+#[derive(Clone)]
+pub struct Histogram {
+    counts: Box<[u32; BUCKETS + 1]>,
+    total: u64,
+    max_ns: u64,
+    sum_ns: u128,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram {
+            counts: Box::new([0; BUCKETS + 1]),
+            total: 0,
+            max_ns: 0,
+            sum_ns: 0,
+        }
+    }
+}
+
+impl std::fmt::Debug for Histogram {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Histogram(n={}, p50={}ns, p99={}ns, max={}ns)",
+            self.total,
+            self.percentile_ns(0.5),
+            self.percentile_ns(0.99),
+            self.max_ns
+        )
+    }
+}
+
+impl Histogram {
+    pub fn record(&mut self, ns: u64) {
+        let bucket = ((ns / 1000) as usize).min(BUCKETS);
+        self.counts[bucket] += 1;
+        self.total += 1;
+        self.max_ns = self.max_ns.max(ns);
+        self.sum_ns += u128::from(ns);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.total
+    }
+
+    pub fn max_ns(&self) -> u64 {
+        self.max_ns
+    }
+
+    pub fn mean_ns(&self) -> f64 {
+        if self.total == 0 {
+            0.0
+        } else {
+            self.sum_ns as f64 / self.total as f64
+        }
+    }
+
+    /// Upper edge of the bucket holding quantile `q` (ns), at 1 µs resolution;
+    /// the maximum itself for the overflow bucket.
+    pub fn percentile_ns(&self, q: f64) -> u64 {
+        if self.total == 0 {
+            return 0;
+        }
+        let rank = ((q * self.total as f64).ceil() as u64).clamp(1, self.total);
+        let mut seen = 0u64;
+        for (i, &c) in self.counts.iter().enumerate() {
+            seen += u64::from(c);
+            if seen >= rank {
+                return if i == BUCKETS {
+                    self.max_ns
+                } else {
+                    ((i as u64 + 1) * 1000).min(self.max_ns.max(1000))
+                };
+            }
+        }
+        self.max_ns
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A clock that only moves when slept on, plus injected stalls.
+    pub struct FakeClock {
+        pub now: u64,
+        /// (at_ns, stall_ns): when a sleep would pass `at_ns`, time jumps by `stall_ns` more.
+        pub stalls: Vec<(u64, u64)>,
+    }
+
+    impl Clock for FakeClock {
+        fn now_ns(&mut self) -> u64 {
+            self.now
+        }
+        fn sleep_until_ns(&mut self, deadline: u64) {
+            self.now = self.now.max(deadline);
+            if let Some(i) = self.stalls.iter().position(|&(at, _)| self.now >= at) {
+                self.now += self.stalls.remove(i).1;
+            }
+        }
+    }
+
+    #[test]
+    fn a_187_ms_stall_counts_missed_cycles_and_fires_no_burst() {
+        let mut clock = FakeClock {
+            now: 0,
+            stalls: vec![(500_000_000, 187_000_000)],
+        };
+        let mut pacer = Pacer::new(1_000_000, 0);
+        let mut wakes = Vec::new();
+        while clock.now < 2_000_000_000 {
+            wakes.push(pacer.wait(&mut clock));
+        }
+        let late: Vec<&Wake> = wakes.iter().filter(|w| w.missed > 0).collect();
+        assert_eq!(late.len(), 1, "one late wake-up, not a burst");
+        assert_eq!(late[0].missed, 187);
+        // After the stall the cycles are one period apart again: no catch-up.
+        let i = wakes.iter().position(|w| w.missed > 0).unwrap();
+        for w in wakes[i..].windows(2) {
+            assert_eq!(w[1].now_ns - w[0].now_ns, 1_000_000);
+        }
+        // Executed + missed = elapsed periods.
+        let elapsed = wakes.last().unwrap().deadline_ns / 1_000_000;
+        assert_eq!(pacer.executed() + pacer.missed_total(), elapsed);
+        assert_eq!(pacer.consecutive_overruns(), 0);
+    }
+
+    #[test]
+    fn work_longer_than_the_period_overruns_every_cycle_and_is_counted() {
+        let mut clock = FakeClock {
+            now: 0,
+            stalls: vec![],
+        };
+        let mut pacer = Pacer::new(1_000_000, 0);
+        for _ in 0..10 {
+            pacer.wait(&mut clock);
+            clock.now += 2_500_000; // the cycle's work takes 2.5 periods
+        }
+        assert!(
+            pacer.consecutive_overruns() >= 9,
+            "{}",
+            pacer.consecutive_overruns()
+        );
+        assert!(pacer.missed_total() >= 9);
+    }
+
+    #[test]
+    fn histogram_percentiles() {
+        let mut h = Histogram::default();
+        for us in 1..=100u64 {
+            h.record(us * 1000 - 500);
+        }
+        assert_eq!(h.count(), 100);
+        assert_eq!(h.percentile_ns(0.5), 50_000);
+        assert_eq!(h.percentile_ns(0.99), 99_000);
+        h.record(50_000_000);
+        assert_eq!(h.percentile_ns(1.0), 50_000_000);
+        assert_eq!(h.max_ns(), 50_000_000);
+    }
+
+    #[test]
+    fn monotonic_clock_sleeps_to_an_absolute_deadline() {
+        let mut c = MonotonicClock;
+        let t0 = c.now_ns();
+        c.sleep_until_ns(t0 + 2_000_000);
+        assert!(c.now_ns() >= t0 + 2_000_000);
+        // A deadline in the past returns at once (no hang).
+        c.sleep_until_ns(t0);
+    }
+}
