@@ -21,8 +21,10 @@ const EVENT_FLAGS: StatusFlags = StatusFlags::from_bits(
 /// What `on_bytes` saw besides SAMPLEs.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct RxEvents {
-    /// A HELLO arrived (the newest is in `HostLink::last_hello`).
-    pub hello: bool,
+    /// A HELLO arrived after a SAMPLE of the current session: the board
+    /// reset. (HELLOs before the session's first SAMPLE answer our own
+    /// HELLO_REQUESTs, e.g. a retry that crossed the first answer.)
+    pub unsolicited_hello: bool,
     /// The board's seq went backwards: it reset.
     pub backwards: bool,
 }
@@ -39,6 +41,8 @@ pub(crate) struct HostLink {
     lost_since: u32,
     last_hello: Option<Hello>,
     newest_seq: u32,
+    /// SAMPLEs decoded since the session (re)started.
+    session_samples: u64,
     cmd_seq: u32,
     pub health: LinkHealth,
 }
@@ -54,6 +58,7 @@ impl HostLink {
             lost_since: 0,
             last_hello: None,
             newest_seq: 0,
+            session_samples: 0,
             cmd_seq: 0,
             health: LinkHealth::default(),
         }
@@ -69,6 +74,7 @@ impl HostLink {
         self.received_since = 0;
         self.lost_since = 0;
         self.last_hello = None;
+        self.session_samples = 0;
     }
 
     pub fn last_hello(&self) -> Option<Hello> {
@@ -87,6 +93,7 @@ impl HostLink {
             match result {
                 Ok(Frame::Sample(s)) => {
                     got_sample = true;
+                    self.session_samples += 1;
                     self.health.samples_received += 1;
                     match self.seq.observe(s.seq) {
                         SeqEvent::First | SeqEvent::InOrder => {}
@@ -119,7 +126,9 @@ impl HostLink {
                 }
                 Ok(Frame::Hello(h)) => {
                     self.last_hello = Some(h);
-                    ev.hello = true;
+                    if self.session_samples > 0 {
+                        ev.unsolicited_hello = true;
+                    }
                 }
                 Ok(_) => self.health.frame_errors += 1, // a host→board frame: echo?
                 Err(DecodeError::Crc { .. }) => self.health.crc_errors += 1,
@@ -141,8 +150,10 @@ impl HostLink {
         Some(s)
     }
 
-    /// Drops any SAMPLE waiting (e.g. from an earlier session).
+    /// Drops any SAMPLE waiting (e.g. from an earlier session) and starts a
+    /// new session (after START).
     pub fn discard_samples(&mut self) {
+        self.session_samples = 0;
         self.pending = None;
         self.pending_events = StatusFlags::empty();
         self.received_since = 0;
@@ -244,5 +255,55 @@ impl Default for ExpectedBoard {
             pwm_full_scale: rdb_protocol::PWM_FULL_SCALE as u16,
             sample_period_us: rdb_protocol::SAMPLE_PERIOD_US,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rdb_protocol::{BoardConfig, Sample};
+
+    fn wire(f: Frame) -> Vec<u8> {
+        let mut out = [0u8; MAX_WIRE_LEN];
+        let n = f.encode(&mut out).unwrap();
+        out[..n].to_vec()
+    }
+
+    fn sample(seq: u32) -> Vec<u8> {
+        wire(Frame::Sample(Sample {
+            seq,
+            ..Sample::default()
+        }))
+    }
+
+    /// Regression: a HELLO_REQUEST retry that crossed the first HELLO gets a
+    /// second HELLO after START; that is not a board reset.
+    #[test]
+    fn hello_before_first_sample_is_not_a_reset() {
+        let hello = wire(Frame::Hello(BoardConfig::DEFAULT.hello()));
+        let mut h = HostLink::new();
+        assert!(!h.on_bytes(&hello).1.unsolicited_hello);
+        h.discard_samples(); // START sent
+        assert!(!h.on_bytes(&hello).1.unsolicited_hello);
+        assert!(h.on_bytes(&sample(5)).0);
+        assert!(h.on_bytes(&hello).1.unsolicited_hello);
+    }
+
+    #[test]
+    fn newest_sample_carries_counts_and_events() {
+        let mut h = HostLink::new();
+        let mut bytes = sample(1);
+        bytes.extend(wire(Frame::Sample(Sample {
+            seq: 2,
+            status: StatusFlags::RX_CRC_ERROR,
+            ..Sample::default()
+        })));
+        bytes.extend(sample(5));
+        h.on_bytes(&bytes);
+        let s = h.take_sample().unwrap();
+        assert_eq!((s.seq, s.received, s.lost), (5, 3, 2));
+        assert!(s.status.contains(StatusFlags::RX_CRC_ERROR));
+        assert_eq!(h.take_sample(), None);
+        assert_eq!(h.health.samples_lost, 2);
     }
 }

@@ -255,7 +255,7 @@ impl SerialBoard {
                 Ok(n) => {
                     let (g, ev) = self.host.on_bytes(&self.buf[..n]);
                     got |= g;
-                    events.hello |= ev.hello;
+                    events.unsolicited_hello |= ev.unsolicited_hello;
                     events.backwards |= ev.backwards;
                     if n < self.buf.len() {
                         // Likely drained; one more poll would cost a syscall.
@@ -356,8 +356,8 @@ impl Board for SerialBoard {
             self.last_sample = Some(now);
             self.host.health.connected = true;
         }
-        if events.hello || events.backwards {
-            if events.hello {
+        if events.unsolicited_hello || events.backwards {
+            if events.unsolicited_hello {
                 self.host.health.board_resets += 1;
             }
             self.host.discard_samples();
@@ -370,7 +370,7 @@ impl Board for SerialBoard {
             }
             return Err(self.err(
                 ErrorKind::Protocol,
-                if events.hello {
+                if events.unsolicited_hello {
                     "unsolicited HELLO: the board reset (outputs off, magnets released)"
                 } else {
                     "SAMPLE seq went backwards: the board reset (outputs off, magnets released)"

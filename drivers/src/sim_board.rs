@@ -204,7 +204,7 @@ impl SimBoard {
         self.endpoint.on_tick(now_us);
         self.endpoint.hardware_mut().tx_take(&mut self.rx);
         let (got, ev) = self.host.on_bytes(&self.rx);
-        if ev.hello && self.hello.is_some() {
+        if ev.unsolicited_hello {
             // Unsolicited HELLO: the board reset (never happens in the
             // simulator unless a test provokes it).
             self.host.health.board_resets += 1;

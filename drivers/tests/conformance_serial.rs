@@ -323,3 +323,44 @@ fn rdb_sim_rejects_bad_flags_with_a_message() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/sim.toml"), "{err}");
 }
+
+/// The board resets mid-run (--reset-after-s): SerialBoard reports a
+/// Protocol error naming the reset; by default it does not re-handshake (the
+/// board stays idle: lost-link Timeouts follow); with
+/// `rehandshake_on_reset` it resumes streaming by itself.
+#[test]
+fn serial_board_reset_is_reported() {
+    for rehandshake in [false, true] {
+        let sim = Sim::start(&["--reset-after-s", "0.4"]);
+        let mut cfg = SerialConfig::new(&sim.path);
+        cfg.rehandshake_on_reset = rehandshake;
+        let mut b = SerialBoard::open(cfg).expect("open");
+        let t0 = Instant::now();
+        let e = loop {
+            match b.read() {
+                Err(e) if e.kind() == ErrorKind::Protocol => break e,
+                Err(e) if e.kind() == ErrorKind::Timeout => {}
+                Err(e) => panic!("{e}"),
+                Ok(_) => {}
+            }
+            let _ = b.write(&Default::default());
+            assert!(t0.elapsed() < Duration::from_secs(20), "no reset seen");
+            pace();
+        };
+        assert!(e.to_string().contains("reset"), "{e}");
+        assert!(b.health().board_resets >= 1);
+        let mut samples = 0;
+        for _ in 0..300 {
+            if let Ok(Some(_)) = b.read() {
+                samples += 1;
+            }
+            let _ = b.write(&Default::default());
+            pace();
+        }
+        if rehandshake {
+            assert!(samples > 50, "not streaming again: {samples}");
+        } else {
+            assert_eq!(samples, 0, "an idle board streamed");
+        }
+    }
+}

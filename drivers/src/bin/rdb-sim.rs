@@ -64,6 +64,10 @@ struct Args {
     /// again: fresh reset), print its `PTY` line and update --link.
     #[arg(long, value_name = "N")]
     reopen_after_ms: Option<u64>,
+    /// Reset the board after S seconds (as a brown-out would): PWM 0,
+    /// magnets off, idle, an unsolicited HELLO; the robot keeps its state.
+    #[arg(long, value_name = "S")]
+    reset_after_s: Option<f64>,
     /// Stop after S seconds.
     #[arg(long, value_name = "S")]
     duration_s: Option<f64>,
@@ -196,6 +200,7 @@ fn try_main() -> Result<(), String> {
     let mut deadline = start + PERIOD_NS;
     let mut disconnected_at: Option<i64> = None;
     let mut reopened = false;
+    let mut reset_done = false;
     while !stop.load(Ordering::SeqCst) {
         sleep_until(deadline);
         let now = now_ns();
@@ -226,6 +231,16 @@ fn try_main() -> Result<(), String> {
                 pty = Some(open_pty(args.link.as_ref())?);
                 reopened = true;
                 eprintln!("rdb-sim: reopened");
+            }
+        }
+        if let (Some(after), false) = (args.reset_after_s, reset_done) {
+            if elapsed_s >= after {
+                // A fresh endpoint over the same robot: the MCU rebooted.
+                let cfg = *board.config();
+                let hw = board.into_hardware();
+                board = BoardEndpoint::new(hw, cfg);
+                reset_done = true;
+                eprintln!("rdb-sim: board reset after {elapsed_s:.3} s");
             }
         }
         let Some(port) = pty.as_ref() else {
