@@ -17,7 +17,10 @@ build:
 run:
 	$(CARGO) run --release --locked -p rdb-traj --bin rdb-traj -- gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
 
+# The end-to-end tests (tests/) run the workspace's binaries as separate
+# processes, so build those first.
 test:
+	$(CARGO) build --workspace --bins --locked
 	$(CARGO) test --workspace --locked
 
 bench:

@@ -45,6 +45,29 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// A clock that only moves when slept on: batch runs as fast as the CPU goes,
+/// with simulated time exact to the nanosecond. Stalls can be injected to test
+/// the overrun policy (a hypervisor pause, say).
+#[derive(Debug, Clone, Default)]
+pub struct SimulatedClock {
+    pub now: u64,
+    /// (at_ns, stall_ns): the first sleep that reaches `at_ns` oversleeps by `stall_ns`.
+    pub stalls: Vec<(u64, u64)>,
+}
+
+impl Clock for SimulatedClock {
+    fn now_ns(&mut self) -> u64 {
+        self.now
+    }
+
+    fn sleep_until_ns(&mut self, deadline: u64) {
+        self.now = self.now.max(deadline);
+        if let Some(i) = self.stalls.iter().position(|&(at, _)| self.now >= at) {
+            self.now += self.stalls.remove(i).1;
+        }
+    }
+}
+
 /// What one wake-up found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Wake {
@@ -215,28 +238,9 @@ impl Histogram {
 pub(crate) mod tests {
     use super::*;
 
-    /// A clock that only moves when slept on, plus injected stalls.
-    pub struct FakeClock {
-        pub now: u64,
-        /// (at_ns, stall_ns): when a sleep would pass `at_ns`, time jumps by `stall_ns` more.
-        pub stalls: Vec<(u64, u64)>,
-    }
-
-    impl Clock for FakeClock {
-        fn now_ns(&mut self) -> u64 {
-            self.now
-        }
-        fn sleep_until_ns(&mut self, deadline: u64) {
-            self.now = self.now.max(deadline);
-            if let Some(i) = self.stalls.iter().position(|&(at, _)| self.now >= at) {
-                self.now += self.stalls.remove(i).1;
-            }
-        }
-    }
-
     #[test]
     fn a_187_ms_stall_counts_missed_cycles_and_fires_no_burst() {
-        let mut clock = FakeClock {
+        let mut clock = SimulatedClock {
             now: 0,
             stalls: vec![(500_000_000, 187_000_000)],
         };
@@ -261,7 +265,7 @@ pub(crate) mod tests {
 
     #[test]
     fn work_longer_than_the_period_overruns_every_cycle_and_is_counted() {
-        let mut clock = FakeClock {
+        let mut clock = SimulatedClock {
             now: 0,
             stalls: vec![],
         };

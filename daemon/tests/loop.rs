@@ -1,0 +1,248 @@
+//! The real loop (`run_loop`) over the real simulated board, in batch mode on a
+//! simulated clock: what issue 4 says the loop must show.
+
+use daemon::config::Config;
+use daemon::controller::{Controller, Fault};
+use daemon::run::{run_loop, Bus, LoopParams, NullBus};
+use daemon::stats::RunStats;
+use daemon::timing::SimulatedClock;
+use drivers::{
+    Board, BoardError, Calibration, LinkHealth, RawCommand, RawSample, SimBoard, SimTruth,
+};
+use ipc::{ControlRequest, ControlResponse, Event, Mode, State};
+use model::{Kinematics, Robot, Trajectory};
+
+fn params(robot: &Robot) -> LoopParams {
+    LoopParams {
+        calibration: Calibration::default(),
+        kinematics: Kinematics::new(robot),
+        period_ns: 1_000_000,
+        run_id: 7,
+        supply_v: 24.0,
+        pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
+        max_consecutive_overruns: 20,
+        drain_cycles: 5,
+        max_cycles: None,
+    }
+}
+
+fn trajectory(robot: &Robot, name: &str) -> Trajectory {
+    traj::load(
+        name,
+        robot,
+        &traj::PathCache::disabled(),
+        model::Objective::MinArticulation,
+    )
+    .unwrap()
+    .trajectory
+}
+
+/// Keeps every published state (allocates: only for tests that do not count).
+#[derive(Default)]
+struct Recorder {
+    states: Vec<State>,
+    events: Vec<Event>,
+}
+
+impl Bus for Recorder {
+    fn publish_state(&mut self, s: &State) {
+        self.states.push(*s);
+    }
+    fn publish_event(&mut self, e: &Event) {
+        self.events.push(*e);
+    }
+    fn poll_requests(&mut self, _: &mut dyn FnMut(&ControlRequest) -> ControlResponse) {}
+}
+
+#[test]
+fn loopback_8mm_30dps_rolls_a_full_revolution() {
+    let robot = Robot::default_rdb();
+    let traj = trajectory(&robot, "8mm_30dps");
+    let config = Config::default_config();
+    let mut controller = Controller::new(&traj, &config, &robot);
+    let mut board = SimBoard::default_rdb(1);
+    let mut stats = RunStats::new(1_000_000);
+    let mut bus = Recorder::default();
+    run_loop(
+        &mut board,
+        &mut SimulatedClock::default(),
+        &mut bus,
+        &mut controller,
+        &params(&robot),
+        &mut stats,
+    );
+    assert_eq!(controller.fault(), Fault::None);
+    assert_eq!(stats.final_mode, Some(Mode::Done));
+    assert!(
+        stats.phi_max.to_degrees() > 330.0,
+        "max φ {:.1}°",
+        stats.phi_max.to_degrees()
+    );
+    // Every cycle published, indices consecutive.
+    assert!(bus.states.windows(2).all(|w| w[1].cycle == w[0].cycle + 1));
+    assert_eq!(bus.states.len() as u64, stats.executed);
+    assert!(stats.motor_energy_j > 1.0);
+    let modes: Vec<u8> = bus
+        .events
+        .iter()
+        .filter(|e| e.kind == ipc::EventKind::ModeChange as u8)
+        .map(|e| e.key)
+        .collect();
+    assert_eq!(
+        modes,
+        [Mode::Approach, Mode::Running, Mode::Holding, Mode::Done].map(|m| m as u8)
+    );
+}
+
+/// The real simulated board, cut off after `cut_after` reads: it then
+/// returns no samples (a pulled cable) and remembers what it was told.
+struct Unplugged {
+    inner: SimBoard,
+    reads: u64,
+    cut_after: u64,
+    written: Vec<(u64, RawCommand)>,
+}
+
+impl Board for Unplugged {
+    fn read(&mut self) -> Result<Option<RawSample>, BoardError> {
+        self.reads += 1;
+        let s = self.inner.read()?;
+        Ok(if self.reads > self.cut_after { None } else { s })
+    }
+    fn write(&mut self, c: &RawCommand) -> Result<(), BoardError> {
+        self.written.push((self.reads, *c));
+        self.inner.write(c)
+    }
+    fn health(&self) -> LinkHealth {
+        self.inner.health()
+    }
+    fn hello(&self) -> Option<drivers::protocol::Hello> {
+        self.inner.hello()
+    }
+    fn sim_truth(&self) -> Option<SimTruth> {
+        self.inner.sim_truth()
+    }
+}
+
+#[test]
+fn loss_of_the_link_zeroes_pwm_within_three_cycles_then_faults() {
+    let robot = Robot::default_rdb();
+    let traj = trajectory(&robot, "8mm_30dps");
+    let config = Config::default_config();
+    let mut controller = Controller::new(&traj, &config, &robot);
+    let cut = 3000;
+    let mut board = Unplugged {
+        inner: SimBoard::default_rdb(2),
+        reads: 0,
+        cut_after: cut,
+        written: Vec::new(),
+    };
+    let mut stats = RunStats::new(1_000_000);
+    run_loop(
+        &mut board,
+        &mut SimulatedClock::default(),
+        &mut NullBus,
+        &mut controller,
+        &params(&robot),
+        &mut stats,
+    );
+    // Before the cut the servo was working (non-zero duty on some joint).
+    assert!(board
+        .written
+        .iter()
+        .any(|(r, c)| *r <= cut && c.duty != [0; 3]));
+    let first_zero = board
+        .written
+        .iter()
+        .find(|(r, c)| *r > cut && c.duty == [0; 3])
+        .map(|(r, _)| r - cut)
+        .unwrap();
+    assert!(
+        first_zero <= 3,
+        "PWM zero {first_zero} cycles after the last sample"
+    );
+    assert!(board
+        .written
+        .iter()
+        .filter(|(r, _)| *r > cut + 3)
+        .all(|(_, c)| c.duty == [0; 3]));
+    assert_eq!(controller.fault(), Fault::LinkLost);
+}
+
+#[test]
+fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
+    let robot = Robot::default_rdb();
+    let traj = trajectory(&robot, "8mm_30dps");
+    let config = Config::default_config();
+    let mut controller = Controller::new(&traj, &config, &robot);
+    let mut board = SimBoard::default_rdb(3);
+    let mut stats = RunStats::new(1_000_000);
+    let mut bus = Recorder::default();
+    let mut clock = SimulatedClock {
+        now: 0,
+        stalls: vec![(4_000_000_000, 187_000_000)],
+    };
+    let p = LoopParams {
+        max_cycles: Some(6000),
+        ..params(&robot)
+    };
+    run_loop(
+        &mut board,
+        &mut clock,
+        &mut bus,
+        &mut controller,
+        &p,
+        &mut stats,
+    );
+    assert_eq!(stats.missed, 187);
+    // No burst: consecutive published cycles are one period apart in time,
+    // except across the stall itself.
+    let gaps: Vec<u64> = bus
+        .states
+        .windows(2)
+        .map(|w| w[1].t_ns - w[0].t_ns)
+        .collect();
+    assert_eq!(gaps.iter().filter(|&&g| g != 1_000_000).count(), 1);
+    assert!(gaps.contains(&188_000_000));
+    // Ticks count from 1 (the first deadline is one period after the start).
+    assert_eq!(
+        stats.executed + stats.missed,
+        bus.states.last().unwrap().t_run_ns / 1_000_000
+    );
+}
+
+#[test]
+fn the_loop_allocates_nothing_after_start_up() {
+    let robot = Robot::default_rdb();
+    let traj = trajectory(&robot, "8mm_30dps");
+    let config = Config::default_config();
+    let p = LoopParams {
+        max_cycles: Some(3000),
+        ..params(&robot)
+    };
+    // Warm up once so lazily initialised statics (none expected) are set.
+    for round in 0..2 {
+        let mut controller = Controller::new(&traj, &config, &robot);
+        let mut board = SimBoard::default_rdb(4);
+        let mut stats = RunStats::new(1_000_000);
+        let mut clock = SimulatedClock::default();
+        let info = allocation_counter::measure(|| {
+            run_loop(
+                &mut board,
+                &mut clock,
+                &mut NullBus,
+                &mut controller,
+                &p,
+                &mut stats,
+            );
+        });
+        assert!(stats.executed >= 3000);
+        if round == 1 {
+            assert_eq!(
+                info.count_total, 0,
+                "{} allocations ({} bytes) in {} cycles",
+                info.count_total, info.bytes_total, stats.executed
+            );
+        }
+    }
+}

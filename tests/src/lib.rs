@@ -1,0 +1,116 @@
+//! Helpers for the end-to-end tests: find the workspace's binaries (built by
+//! `cargo build --workspace --bins`, which `make test` runs first), give each
+//! test its own directory and shared-memory prefix, and run processes with
+//! time limits so that a hang fails the test instead of wedging CI.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// `target/<profile>/<name>`, next to the test executable's `deps/`.
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>");
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: run `cargo build --workspace --bins` first (make test does)",
+        path.display()
+    );
+    path
+}
+
+/// A fresh directory for one test.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rdb-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create temp dir");
+    d
+}
+
+/// A shared-memory service prefix no other test (or real rdbd) uses.
+pub fn ipc_prefix(tag: &str) -> String {
+    format!("rdbtest{tag}{}", std::process::id())
+}
+
+/// Waits for `child` up to `limit`, killing it after; returns its status.
+pub fn wait_with_limit(child: &mut Child, limit: Duration) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return status;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("process {} did not finish within {limit:?}", child.id());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Sends SIGINT (as Ctrl-C does).
+pub fn interrupt(child: &Child) {
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .expect("SIGINT");
+}
+
+/// Sends SIGKILL (kill -9).
+pub fn kill9(child: &mut Child) {
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// A running `rdb-sim --pty` and the pty path it printed.
+pub struct Sim {
+    pub child: Child,
+    pub pty: String,
+}
+
+impl Sim {
+    pub fn start(extra: &[&str]) -> Sim {
+        let mut child = Command::new(bin("rdb-sim"))
+            .arg("--pty")
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn rdb-sim");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().expect("stdout"))
+            .read_line(&mut line)
+            .expect("rdb-sim prints its pty");
+        let pty = line
+            .trim()
+            .strip_prefix("PTY ")
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+            .to_string();
+        Sim { child, pty }
+    }
+}
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The JSON report rdbd wrote into `dir`.
+pub fn read_report(dir: &Path) -> serde_json::Value {
+    let file = std::fs::read_dir(dir)
+        .expect("report dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "json"))
+        .unwrap_or_else(|| panic!("no report in {}", dir.display()));
+    serde_json::from_str(&std::fs::read_to_string(&file).expect("read report"))
+        .expect("report is JSON")
+}
