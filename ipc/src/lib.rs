@@ -16,6 +16,7 @@
 
 #![warn(missing_docs)]
 
+pub mod fake;
 mod gap;
 mod payload;
 mod service;

@@ -1,0 +1,192 @@
+//! The receive loop: drains state and events every millisecond on this thread
+//! (iceoryx2 ports are `!Send`) and hands them, merged in time order, to a
+//! writer thread that owns the [`Recorder`]. The receive side never touches
+//! the disk, so a slow disk delays files, not the subscription (whose queue
+//! holds 1024 cycles ≈ 1 s).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::Duration;
+
+use ipc::{Event, ServicePrefix, State, SubscribeOptions};
+
+use crate::recorder::{Recorder, RecorderConfig, RunSummary};
+
+/// What the logger does.
+#[derive(Debug, Clone)]
+pub struct LogOptions {
+    /// Service namespace.
+    pub prefix: ServicePrefix,
+    /// Run thresholds and output directory.
+    pub recorder: RecorderConfig,
+    /// Sleep between drains.
+    pub poll: Duration,
+    /// Exit after the first finished run.
+    pub once: bool,
+}
+
+/// Totals of a logger session.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LogStats {
+    /// State samples received.
+    pub states: u64,
+    /// Events received.
+    pub events: u64,
+    /// Run files written.
+    pub runs: u64,
+    /// Cycles lost (gaps in the cycle index), all runs.
+    pub lost: u64,
+    /// Most samples drained in one poll.
+    pub max_batch: usize,
+}
+
+/// Errors of the logger; they name the service or file.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// Attaching to the services failed.
+    #[error(transparent)]
+    Ipc(#[from] ipc::IpcError),
+    /// Writing a run failed.
+    #[error(transparent)]
+    Write(#[from] crate::writer::WriteError),
+    /// The writer thread died.
+    #[error("rdb-log writer thread panicked")]
+    WriterPanicked,
+}
+
+// States are the common message: boxing them would allocate per cycle.
+#[allow(clippy::large_enum_variant)]
+enum Input {
+    State(State),
+    Event(Box<Event>),
+    Tick(u64),
+    Shutdown(&'static str),
+}
+
+/// Runs until `stop` is set (or, with `once`, a run finished). Calls
+/// `finished` on the writer thread for every run file completed.
+pub fn run_logger(
+    opts: LogOptions,
+    stop: Arc<AtomicBool>,
+    finished: impl FnMut(&RunSummary) + Send + 'static,
+) -> Result<LogStats, LogError> {
+    let (node, _) = ipc::create_node("rdb-log")?;
+    let states = ipc::state_subscriber(&node, &opts.prefix, SubscribeOptions::STATE_LOGGER)?;
+    let events = ipc::event_subscriber(&node, &opts.prefix, SubscribeOptions::EVENTS)?;
+
+    let (tx, rx) = mpsc::channel::<Input>();
+    let done = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let done = done.clone();
+        let once = opts.once;
+        let cfg = opts.recorder.clone();
+        std::thread::Builder::new()
+            .name("rdb-log-writer".into())
+            .spawn(move || writer_thread(cfg, rx, done, once, finished))
+            .expect("spawning the writer thread")
+    };
+
+    let mut stats = LogStats::default();
+    let mut batch_s: Vec<State> = Vec::with_capacity(2048);
+    let mut batch_e: Vec<Event> = Vec::with_capacity(256);
+    let mut last_tick = 0u64;
+    let mut err = None;
+    while !stop.load(Ordering::SeqCst) && !done.load(Ordering::SeqCst) {
+        batch_s.clear();
+        batch_e.clear();
+        if let Err(e) = states.drain(|s| batch_s.push(*s)) {
+            err = Some(e);
+            break;
+        }
+        if let Err(e) = events.drain(|e| batch_e.push(*e)) {
+            err = Some(e);
+            break;
+        }
+        stats.states += batch_s.len() as u64;
+        stats.events += batch_e.len() as u64;
+        stats.max_batch = stats.max_batch.max(batch_s.len() + batch_e.len());
+        // Merge by time: a RunEnd sent after the run's last state is handled after it.
+        let (mut i, mut j) = (0, 0);
+        while i < batch_s.len() || j < batch_e.len() {
+            let take_state =
+                j >= batch_e.len() || (i < batch_s.len() && batch_s[i].t_ns <= batch_e[j].t_ns);
+            let msg = if take_state {
+                i += 1;
+                Input::State(batch_s[i - 1])
+            } else {
+                j += 1;
+                Input::Event(Box::new(batch_e[j - 1]))
+            };
+            if tx.send(msg).is_err() {
+                break;
+            }
+        }
+        let now = ipc::monotonic_ns();
+        if now.saturating_sub(last_tick) >= 50_000_000 {
+            last_tick = now;
+            let _ = tx.send(Input::Tick(now));
+        }
+        std::thread::sleep(opts.poll);
+    }
+    let _ = tx.send(Input::Shutdown(if stop.load(Ordering::SeqCst) {
+        "logger stopped (signal)"
+    } else {
+        "logger stopped"
+    }));
+    drop(tx);
+    let (runs, lost, werr) = writer.join().map_err(|_| LogError::WriterPanicked)?;
+    stats.runs = runs;
+    stats.lost = lost;
+    if let Some(e) = err {
+        return Err(e.into());
+    }
+    if let Some(e) = werr {
+        return Err(e.into());
+    }
+    Ok(stats)
+}
+
+fn writer_thread(
+    cfg: RecorderConfig,
+    rx: mpsc::Receiver<Input>,
+    done: Arc<AtomicBool>,
+    once: bool,
+    mut finished: impl FnMut(&RunSummary),
+) -> (u64, u64, Option<crate::writer::WriteError>) {
+    let mut rec = Recorder::new(cfg);
+    let mut runs = 0;
+    let mut error = None;
+    for input in rx {
+        let now = ipc::monotonic_ns();
+        let r = match input {
+            Input::State(s) => rec.on_state(&s, now),
+            Input::Event(e) => rec.on_event(&e, now),
+            Input::Tick(t) => rec.on_tick(t),
+            Input::Shutdown(reason) => {
+                let r = rec.shutdown(reason);
+                for s in rec.take_finished() {
+                    runs += 1;
+                    finished(&s);
+                }
+                if let Err(e) = r {
+                    error = Some(e);
+                }
+                break;
+            }
+        };
+        for s in rec.take_finished() {
+            runs += 1;
+            finished(&s);
+            if once {
+                done.store(true, Ordering::SeqCst);
+            }
+        }
+        if let Err(e) = r {
+            // A failed file is reported; the logger goes on with the next run.
+            eprintln!("rdb-log: {e}");
+            error.get_or_insert(e);
+        }
+    }
+    (runs, rec.total_lost, error)
+}
