@@ -34,7 +34,7 @@ fn random_state(seed: &mut u64) -> State {
         magnet_current_a: b[1] / 7.0,
         motor_power_w: 1e-300,
         magnet_power_w: -0.0,
-        motor_energy_j: 123456789.123456789,
+        motor_energy_j: 123456789.123_456_7,
         magnet_energy_j: f64::MIN_POSITIVE,
         phi_ref: c[2],
         psi: 0.1 + 0.2,
