@@ -4,7 +4,7 @@
 CARGO ?= cargo
 OUT   ?= out
 
-.PHONY: all build run test bench lint fmt paths clean
+.PHONY: all build run test bench bench-deps lint fmt clean
 
 all: build
 
@@ -23,8 +23,17 @@ test:
 	$(CARGO) build --workspace --bins --locked
 	$(CARGO) test --workspace --locked
 
-bench:
+# Benchmarks report distributions and ratios against a reference measured in
+# the same run (cyclictest for the loop): these VMs pause for 100+ ms.
+# BENCH_SECONDS (default 60) sets each loop-latency measurement.
+bench: bench-deps
 	$(CARGO) bench --locked -p rdb-model --bench pathgen
+	$(CARGO) bench --locked -p rdbd --bench controller
+	$(CARGO) bench --locked -p rdbd --bench loop_latency
+
+bench-deps:
+	@command -v cyclictest >/dev/null && command -v stress-ng >/dev/null || \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq rt-tests stress-ng; }
 
 lint:
 	$(CARGO) fmt --all -- --check

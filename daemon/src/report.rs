@@ -43,6 +43,9 @@ pub struct Cycles {
     pub missed: u64,
     /// executed + missed: the run's length in 1 ms periods.
     pub elapsed_periods: u64,
+    /// The loop's length measured on the clock, in periods (rounded down):
+    /// equals `elapsed_periods` when no period is lost or counted twice.
+    pub wall_periods: u64,
     pub board_errors: u64,
 }
 
@@ -96,6 +99,16 @@ pub struct RunReport {
     pub timing: Timing,
     pub link: Link,
     pub realtime: RtStatus,
+    /// Peak resident memory of the rdbd process (VmHWM), MiB.
+    pub peak_rss_mib: Option<f64>,
+}
+
+/// VmHWM of this process from /proc/self/status, MiB.
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 /// What the report needs besides the statistics.
@@ -157,6 +170,7 @@ impl RunReport {
                 executed: stats.executed,
                 missed: stats.missed,
                 elapsed_periods: stats.executed + stats.missed,
+                wall_periods: stats.wall_ns / stats.period_ns.max(1),
                 board_errors: stats.board_errors,
             },
             timing: Timing {
@@ -175,6 +189,7 @@ impl RunReport {
                 reconnects: ctx.health.reconnects,
             },
             realtime: ctx.realtime,
+            peak_rss_mib: peak_rss_mib(),
         }
     }
 
@@ -281,6 +296,11 @@ impl fmt::Display for RunReport {
             self.link.crc_errors,
             self.link.reconnects
         )?;
-        write!(f, "  real time           {}", self.realtime.summary())
+        writeln!(f, "  real time           {}", self.realtime.summary())?;
+        write!(
+            f,
+            "  peak memory         {}",
+            opt(self.peak_rss_mib, "MiB", 1)
+        )
     }
 }

@@ -270,6 +270,7 @@ pub fn run_loop<B: Board + ?Sized, C: Clock, X: Bus + ?Sized>(
             drain_left -= 1;
         }
     }
+    stats.wall_ns = clock.now_ns() - start;
     stats.finish(
         pacer.executed(),
         pacer.missed_total(),

@@ -33,6 +33,9 @@ pub struct RunStats {
     pub final_mode: Option<Mode>,
     pub final_output: Option<Output>,
     pub period_ns: u64,
+    /// Time from the loop's start to its end on the loop's clock, ns: the
+    /// independent check of executed + missed.
+    pub wall_ns: u64,
 }
 
 impl RunStats {

@@ -209,6 +209,8 @@ fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
         stats.executed + stats.missed,
         bus.states.last().unwrap().t_run_ns / 1_000_000
     );
+    // And by the clock: the loop ran exactly that many periods.
+    assert_eq!(stats.wall_ns / 1_000_000, stats.executed + stats.missed);
 }
 
 #[test]
