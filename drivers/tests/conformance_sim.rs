@@ -37,7 +37,7 @@ fn sim_positive_duty_increases_theta() {
 #[test]
 fn sim_watchdog_zeroes_pwm() {
     let mut b = SimBoard::default_rdb(3);
-    common::watchdog_zeroes_pwm(&mut b, &mut nothing, &Calibration::default(), 300, 45);
+    common::watchdog_zeroes_pwm(&mut b, &mut nothing, &Calibration::default(), 1000);
     assert_eq!(b.endpoint().counters().watchdog_trips, 1);
 }
 

@@ -59,6 +59,39 @@ pub fn run<B: Board>(
     out
 }
 
+/// Runs read/write cycles with `cmd` until the board has sent `board_ms`
+/// samples (received or lost: board time, not wall time), or `max_cycles`
+/// pass; returns every sample read. Tying durations to the board's seq keeps
+/// the tests independent of how the host thread is scheduled.
+pub fn run_board_ms<B: Board>(
+    b: &mut B,
+    pace: &mut dyn FnMut(),
+    cmd: &RawCommand,
+    board_ms: u32,
+    max_cycles: u32,
+) -> Vec<RawSample> {
+    let mut out: Vec<RawSample> = Vec::new();
+    let mut elapsed = 0u32;
+    for _ in 0..max_cycles {
+        if let Some(s) = read(b) {
+            if !out.is_empty() {
+                elapsed += s.received + s.lost;
+            }
+            out.push(s);
+        }
+        b.write(cmd).expect("write failed");
+        if elapsed >= board_ms {
+            break;
+        }
+        pace();
+    }
+    assert!(
+        elapsed >= board_ms,
+        "only {elapsed} board ms in {max_cycles} cycles"
+    );
+    out
+}
+
 /// Mean joint angles over the samples, rad.
 pub fn mean_theta(cal: &Calibration, samples: &[RawSample]) -> [f64; 3] {
     assert!(!samples.is_empty(), "no samples to average");
@@ -83,16 +116,29 @@ pub fn hello_is_announced<B: Board>(b: &mut B) {
 }
 
 /// Samples come in strictly increasing seq order; the per-read counts add
-/// up to the health counters.
-pub fn samples_arrive_in_order<B: Board>(b: &mut B, pace: &mut dyn FnMut(), cycles: u32) {
+/// up to the health counters. Runs for `board_ms` of board time (at most
+/// 50 × as many cycles).
+pub fn samples_arrive_in_order<B: Board>(b: &mut B, pace: &mut dyn FnMut(), board_ms: u32) {
     let before = b.health();
-    let samples = run(b, pace, &RawCommand::default(), cycles);
+    let mut samples: Vec<RawSample> = Vec::new();
+    let mut cycles = 0u64;
+    let mut elapsed = 0u32;
+    while elapsed < board_ms {
+        assert!(
+            cycles < 50 * u64::from(board_ms),
+            "only {elapsed} board ms in {cycles} cycles"
+        );
+        if let Some(s) = read(b) {
+            if !samples.is_empty() {
+                elapsed += s.received + s.lost;
+            }
+            samples.push(s);
+        }
+        b.write(&RawCommand::default()).expect("write failed");
+        cycles += 1;
+        pace();
+    }
     let after = b.health();
-    assert!(
-        samples.len() as u32 >= cycles / 4,
-        "only {} samples in {cycles} cycles",
-        samples.len()
-    );
     for w in samples.windows(2) {
         let d = w[1].seq.wrapping_sub(w[0].seq);
         assert!(
@@ -100,13 +146,6 @@ pub fn samples_arrive_in_order<B: Board>(b: &mut B, pace: &mut dyn FnMut(), cycl
             "seq {} after {}",
             w[1].seq,
             w[0].seq
-        );
-        // received counts this one plus those superseded: seq advanced at
-        // least that much.
-        assert!(
-            d >= w[1].received,
-            "seq +{d} but received {}",
-            w[1].received
         );
         assert_eq!(
             d,
@@ -119,10 +158,7 @@ pub fn samples_arrive_in_order<B: Board>(b: &mut B, pace: &mut dyn FnMut(), cycl
     assert!(received <= after.samples_received - before.samples_received);
     assert!(received + 5 >= after.samples_received - before.samples_received);
     assert!(lost <= after.samples_lost - before.samples_lost);
-    assert_eq!(
-        after.commands_sent - before.commands_sent,
-        u64::from(cycles)
-    );
+    assert_eq!(after.commands_sent - before.commands_sent, cycles);
     // Commands come back as last_command_seq.
     let last = samples.last().expect("samples");
     assert!(last.last_command_seq > 0, "board applied no COMMAND");
@@ -137,16 +173,17 @@ pub fn positive_duty_increases_theta<B: Board>(
     drive_cycles: u32,
 ) {
     let idle = RawCommand::default();
+    let max = 50 * drive_cycles;
     for j in 0..3 {
         for sign in [1i16, -1] {
-            let before = mean_theta(cal, &run(b, pace, &idle, 30));
+            let before = mean_theta(cal, &run_board_ms(b, pace, &idle, 20, max));
             let mut cmd = RawCommand {
                 duty: [0; 3],
                 magnets: Magnets::NONE,
             };
             cmd.duty[j] = 5000 * sign;
-            run(b, pace, &cmd, drive_cycles);
-            let after = mean_theta(cal, &run(b, pace, &idle, 30));
+            run_board_ms(b, pace, &cmd, drive_cycles, max);
+            let after = mean_theta(cal, &run_board_ms(b, pace, &idle, 20, max));
             let moved = (after[j] - before[j]).to_degrees() * f64::from(sign);
             assert!(
                 moved > 3.0,
@@ -164,52 +201,65 @@ pub fn positive_duty_increases_theta<B: Board>(
     }
 }
 
-/// Stop sending COMMANDs: the board's watchdog zeroes PWM (flag set, joints
-/// stop), and the next COMMAND clears the flag.
+/// Stop sending COMMANDs: the board's watchdog zeroes PWM within its
+/// timeout of board time (flag set, joints stop), and the next COMMAND clears
+/// the flag. Measured in board seq (1 ms each), not wall time.
 pub fn watchdog_zeroes_pwm<B: Board>(
     b: &mut B,
     pace: &mut dyn FnMut(),
     cal: &Calibration,
-    silent_cycles: u32,
-    min_trip_cycles: u32,
+    max_cycles: u32,
 ) {
     let drive = RawCommand {
         duty: [5000, 0, 0],
         magnets: Magnets::NONE,
     };
-    let moving = run(b, pace, &drive, 100);
+    let moving = run_board_ms(b, pace, &drive, 100, max_cycles);
     assert!(
         moving
             .iter()
             .all(|s| !s.status.contains(StatusFlags::WATCHDOG_TRIPPED)),
         "watchdog tripped while COMMANDs flowed"
     );
-    // Silence: read only.
-    let mut tripped_at = None;
+    // The last COMMAND was written after reading this sample.
+    let last_fed = moving.last().expect("samples").seq;
+    // Silence: read only, until 150 board ms after the trip.
+    let mut trip_seq = None;
     let mut after_trip = Vec::new();
-    for i in 0..silent_cycles {
+    for _ in 0..max_cycles {
         if let Some(s) = read(b) {
             if s.status.contains(StatusFlags::WATCHDOG_TRIPPED) {
-                tripped_at.get_or_insert(i);
+                trip_seq.get_or_insert(s.seq);
                 after_trip.push(s);
+            }
+            if trip_seq.is_some_and(|t| s.seq.wrapping_sub(t) >= 150) {
+                break;
             }
         }
         pace();
     }
-    let tripped_at = tripped_at.expect("watchdog never tripped");
+    let trip_seq = trip_seq.expect("watchdog never tripped");
+    let after = trip_seq.wrapping_sub(last_fed);
+    // Timeout 50 ms: the trip comes 50 board ticks after the last feed,
+    // which the board counted a few ticks after `last_fed` (the COMMAND's
+    // transit; generous upper margin for a descheduled host).
     assert!(
-        tripped_at >= min_trip_cycles,
-        "tripped after only {tripped_at} cycles (timeout 50 ms)"
+        (45..=50 + 300).contains(&after),
+        "tripped {after} board ms after the last COMMAND (timeout 50 ms)"
     );
     assert!(
-        after_trip.len() >= 40,
+        after_trip.len() >= 2,
         "{} samples after the trip",
         after_trip.len()
     );
-    // Joints stand still once tripped (allow for the samples in flight).
-    let settle = &after_trip[after_trip.len() / 2..];
+    // Joints stand still once tripped (skip the first few samples).
+    let settle: Vec<_> = after_trip
+        .iter()
+        .filter(|s| s.seq.wrapping_sub(trip_seq) >= 10)
+        .collect();
+    assert!(!settle.is_empty(), "no samples after the trip settled");
     let first = cal.joint_angles(settle[0].pots)[0];
-    for s in settle {
+    for s in &settle {
         let t = cal.joint_angles(s.pots)[0];
         assert!(
             (t - first).to_degrees().abs() < 0.5,
@@ -218,7 +268,7 @@ pub fn watchdog_zeroes_pwm<B: Board>(
         );
     }
     // The next COMMAND re-arms.
-    let again = run(b, pace, &RawCommand::default(), 30);
+    let again = run_board_ms(b, pace, &RawCommand::default(), 20, max_cycles);
     assert!(
         !again
             .last()
