@@ -598,7 +598,7 @@ mod tests {
     #[test]
     fn kinetic_above_static_is_rejected() {
         let text =
-            DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.004", "kinetic_torque_nm = 0.01");
+            DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.002", "kinetic_torque_nm = 0.01");
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("rolling.kinetic_torque_nm"), "{err}");
     }
