@@ -16,6 +16,7 @@
 pub mod board;
 pub mod calibration;
 mod host;
+mod low_latency;
 pub mod pty;
 pub mod rng;
 pub mod serial;

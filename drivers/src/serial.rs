@@ -29,10 +29,11 @@
 //!   handshake only if [`SerialConfig::rehandshake_on_reset`].
 //!
 //! Low latency: the host writes each COMMAND with one `write()` and never
-//! waits for the output to drain. On FTDI-style USB-serial bridges the
-//! driver's latency timer (sysfs `latency_timer`, default 16 ms) matters far
-//! more than the tty's ASYNC_LOW_LATENCY flag; set it to 1 ms with a udev rule.
-//! CDC-ACM boards and ptys have no such timer.
+//! waits for the output to drain. At open the driver sets ASYNC_LOW_LATENCY
+//! (TIOCSSERIAL) where the tty driver has it: on FTDI bridges (ftdi_sio) that
+//! also sets the USB latency timer to 1 ms instead of 16 ms. CDC-ACM boards
+//! and ptys have no such setting and need none ([`SerialBoard::low_latency`]
+//! says which case it was).
 
 use crate::board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
 use crate::host::{check_hello, ExpectedBoard, HostLink};
@@ -113,6 +114,7 @@ pub struct SerialBoard {
     /// A previous write was cut short: start the next with a 0x00.
     need_delimiter: bool,
     sessions: u64,
+    low_latency: bool,
     buf: Box<[u8; 4096]>,
 }
 
@@ -143,6 +145,7 @@ impl SerialBoard {
             streaming_since: None,
             need_delimiter: false,
             sessions: 0,
+            low_latency: false,
             buf: Box::new([0; 4096]),
         };
         board.try_open()?;
@@ -153,6 +156,12 @@ impl SerialBoard {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
+    }
+
+    /// Whether ASYNC_LOW_LATENCY is set on the port (false on ptys and
+    /// CDC-ACM, which have no such setting).
+    pub fn low_latency(&self) -> bool {
+        self.low_latency
     }
 
     /// The configuration in use.
@@ -180,6 +189,10 @@ impl SerialBoard {
             .map_err(|e| self.err(ErrorKind::Disconnected, format!("cannot open: {e}")))?;
         // Stale bytes of an earlier session would only be dropped later.
         let _ = port.clear(serialport::ClearBuffer::Input);
+        // Best effort: a failure only costs latency, never correctness.
+        self.low_latency =
+            crate::low_latency::set_low_latency(std::os::fd::AsRawFd::as_raw_fd(&port))
+                .unwrap_or(false);
         self.port = Some(port);
         self.host.reset_session();
         self.hello = None;
