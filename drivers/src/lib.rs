@@ -13,6 +13,8 @@
 //! The wire protocol itself is the `rdb-protocol` crate (`drivers/protocol`),
 //! re-exported here as [`protocol`].
 
+#![warn(missing_docs)]
+
 pub mod board;
 pub mod calibration;
 mod host;
