@@ -1,0 +1,163 @@
+//! Key handling and control requests, independent of the terminal.
+
+use ipc::{ControlKind, ControlRequest, ControlResponse, Mode, RejectReason, JOINT_ALL};
+
+/// What a key asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Nothing.
+    None,
+    /// Send these requests (label shown in the status line).
+    Send(&'static str, Vec<ControlRequest>),
+    /// Leave the monitor.
+    Quit,
+}
+
+/// Key state: E-stop confirmation, joint selection, Kp step.
+#[derive(Debug, Clone)]
+pub struct Keys {
+    /// Waiting for y/n after `e`.
+    pub confirm_estop: bool,
+    /// Joint that +/- change; `None`: all three.
+    pub joint: Option<usize>,
+    /// Multiplicative Kp step (+: ×(1+step), −: ÷(1+step)).
+    pub kp_step: f32,
+    next_id: u64,
+}
+
+impl Keys {
+    /// Kp step 10 %, all joints.
+    pub fn new(kp_step: f32) -> Keys {
+        Keys {
+            confirm_estop: false,
+            joint: None,
+            kp_step,
+            next_id: 0,
+        }
+    }
+
+    fn id(&mut self) -> u64 {
+        self.next_id += 1;
+        self.next_id
+    }
+
+    fn one(&mut self, label: &'static str, kind: ControlKind) -> Action {
+        let id = self.id();
+        Action::Send(label, vec![ControlRequest::new(id, kind)])
+    }
+
+    /// A key press; `kp` is the gain in the newest state (for +/-).
+    pub fn on_key(&mut self, c: char, kp: Option<[f32; 3]>) -> Action {
+        if self.confirm_estop {
+            self.confirm_estop = false;
+            return match c {
+                'y' | 'Y' => self.one("E-STOP", ControlKind::EStop),
+                _ => Action::None,
+            };
+        }
+        match c {
+            'q' => Action::Quit,
+            'p' => self.one("pause", ControlKind::Pause),
+            'r' => self.one("resume", ControlKind::Resume),
+            's' => self.one("stop", ControlKind::Stop),
+            'e' | 'E' => {
+                self.confirm_estop = true;
+                Action::None
+            }
+            '1' | '2' | '3' => {
+                self.joint = Some(c as usize - '1' as usize);
+                Action::None
+            }
+            'a' => {
+                self.joint = None;
+                Action::None
+            }
+            '+' | '=' | '-' | '_' => {
+                let Some(kp) = kp else {
+                    return Action::None;
+                };
+                let f = if c == '+' || c == '=' {
+                    1.0 + self.kp_step
+                } else {
+                    1.0 / (1.0 + self.kp_step)
+                };
+                let label = if f > 1.0 { "Kp up" } else { "Kp down" };
+                let joints: Vec<usize> = match self.joint {
+                    Some(j) => vec![j],
+                    None => vec![0, 1, 2],
+                };
+                let reqs = joints
+                    .into_iter()
+                    .map(|j| {
+                        let id = self.id();
+                        ControlRequest::set_kp(id, j as u8, kp[j] * f)
+                    })
+                    .collect();
+                Action::Send(label, reqs)
+            }
+            _ => Action::None,
+        }
+    }
+}
+
+/// Status text of a response.
+pub fn describe(label: &str, r: &ControlResponse) -> String {
+    let mode = Mode::from_u8(r.mode).map(Mode::name).unwrap_or("?");
+    if r.is_accepted() {
+        format!(
+            "{label}: accepted (mode {mode}, Kp {:.3}/{:.3}/{:.3})",
+            r.kp[0], r.kp[1], r.kp[2]
+        )
+    } else {
+        let why = RejectReason::from_u8(r.reason)
+            .map(|x| format!("{x:?}"))
+            .unwrap_or_else(|| format!("reason {}", r.reason));
+        format!("{label}: REJECTED ({why}, mode {mode})")
+    }
+}
+
+/// `JOINT_ALL` re-exported for callers building requests by hand.
+pub const ALL_JOINTS: u8 = JOINT_ALL;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estop_needs_confirmation() {
+        let mut k = Keys::new(0.1);
+        assert_eq!(k.on_key('e', None), Action::None);
+        assert!(k.confirm_estop);
+        assert_eq!(k.on_key('n', None), Action::None);
+        assert!(!k.confirm_estop);
+        k.on_key('e', None);
+        match k.on_key('y', None) {
+            Action::Send(_, r) => assert_eq!(r[0].kind(), Some(ControlKind::EStop)),
+            a => panic!("{a:?}"),
+        }
+    }
+
+    #[test]
+    fn kp_steps_per_joint_or_all() {
+        let mut k = Keys::new(0.1);
+        assert_eq!(k.on_key('+', None), Action::None, "no state yet");
+        match k.on_key('+', Some([1.0, 2.0, 4.0])) {
+            Action::Send(_, r) => {
+                assert_eq!(r.len(), 3);
+                assert!((r[2].value - 4.4).abs() < 1e-6);
+                assert_eq!(r[2].joint, 2);
+            }
+            a => panic!("{a:?}"),
+        }
+        k.on_key('2', None);
+        match k.on_key('-', Some([1.0, 2.2, 4.0])) {
+            Action::Send(_, r) => {
+                assert_eq!(r.len(), 1);
+                assert_eq!(r[0].joint, 1);
+                assert!((r[0].value - 2.0).abs() < 1e-6);
+            }
+            a => panic!("{a:?}"),
+        }
+        assert_eq!(k.on_key('q', None), Action::Quit);
+    }
+}

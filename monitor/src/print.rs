@@ -1,0 +1,121 @@
+//! The `rdb-mon --print` line: one per 100 ms, for scripts. The format is
+//! stable (docs/ipc.md): `key=value` pairs separated by one space, always in
+//! this order, arrays as `[a,b,c]` without spaces, `-` for "not available".
+//!
+//! ```text
+//! t=12.345 cycle=12345 mode=Running phi_ref=0.123456 psi=0.123400 phi_true=- \
+//!   err=[0.000100,-0.000020,0.000003] theta_ref=[..] theta_meas=[..] duty=[..] \
+//!   kp=[4.000,4.000,4.000] p_motor=7.200 p_magnet=4.800 e_motor=1.234 \
+//!   e_magnet=0.567 L=12.300 missed=0 lost=0 rx_lost=0 faults=- age_ms=1 stale=0
+//! ```
+//! (one line; wrapped here). `t` run time s; angles rad (6 decimals); power W,
+//! energy J, L mm (3 decimals); `missed` the daemon's missed cycles; `lost`
+//! board samples lost on the link; `rx_lost` cycles this monitor missed;
+//! `faults` names joined by `|`; `age_ms` age of the newest sample; `stale`
+//! 1 when it is older than 100 ms (or none was ever received).
+
+use std::fmt::Write;
+
+use ipc::{fault, Mode};
+
+use crate::model::Model;
+
+/// Every key of the line, in order.
+pub const KEYS: [&str; 23] = [
+    "t",
+    "cycle",
+    "mode",
+    "phi_ref",
+    "psi",
+    "phi_true",
+    "err",
+    "theta_ref",
+    "theta_meas",
+    "duty",
+    "kp",
+    "p_motor",
+    "p_magnet",
+    "e_motor",
+    "e_magnet",
+    "L",
+    "missed",
+    "lost",
+    "rx_lost",
+    "faults",
+    "age_ms",
+    "stale",
+    "run",
+];
+
+fn arr<T: Copy + Into<f64>>(out: &mut String, v: &[T], decimals: usize) {
+    out.push('[');
+    for (i, x) in v.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "{:.*}", decimals, (*x).into());
+    }
+    out.push(']');
+}
+
+/// The line for `model` at `now_ns`.
+pub fn line(model: &Model, now_ns: u64) -> String {
+    let stale = model.stale(now_ns) as u8;
+    let Some(s) = model.latest else {
+        return "t=- cycle=- mode=- phi_ref=- psi=- phi_true=- err=- theta_ref=- theta_meas=- duty=- kp=- \
+                p_motor=- p_magnet=- e_motor=- e_magnet=- L=- missed=- lost=- rx_lost=0 faults=- age_ms=- stale=1 run=-"
+            .to_owned();
+    };
+    let mut o = String::with_capacity(400);
+    let mode = Mode::from_u8(s.mode).map(Mode::name).unwrap_or("Unknown");
+    let _ = write!(
+        o,
+        "t={:.3} cycle={} mode={} phi_ref={:.6} psi={:.6} phi_true=",
+        s.t_run_ns as f64 * 1e-9,
+        s.cycle,
+        mode,
+        s.phi_ref,
+        s.psi
+    );
+    match s.truth() {
+        Some(p) => {
+            let _ = write!(o, "{p:.6}");
+        }
+        None => o.push('-'),
+    }
+    o.push_str(" err=");
+    arr(&mut o, &s.error, 6);
+    o.push_str(" theta_ref=");
+    arr(&mut o, &s.theta_ref, 6);
+    o.push_str(" theta_meas=");
+    arr(&mut o, &s.theta_meas, 6);
+    o.push_str(" duty=");
+    arr(&mut o, &s.duty, 3);
+    o.push_str(" kp=");
+    arr(&mut o, &s.kp, 3);
+    let faults: Vec<_> = fault::names(s.fault_flags).collect();
+    let _ = write!(
+        o,
+        " p_motor={:.3} p_magnet={:.3} e_motor={:.3} e_magnet={:.3} L={:.3} missed={} lost={} rx_lost={} faults={} age_ms={} stale={} run={}",
+        s.motor_power_w,
+        s.magnet_power_w,
+        s.motor_energy_j,
+        s.magnet_energy_j,
+        s.travel_mm,
+        s.missed_cycles,
+        s.samples_lost,
+        model.tracker.lost,
+        if faults.is_empty() { "-".to_owned() } else { faults.join("|") },
+        model.age_ns(now_ns).unwrap_or(0) / 1_000_000,
+        stale,
+        s.run_id
+    );
+    o
+}
+
+/// Parses a line back into (key, value) pairs (tests, scripts in Rust).
+pub fn parse(line: &str) -> Vec<(&str, &str)> {
+    line.split(' ')
+        .filter_map(|kv| kv.split_once('='))
+        .collect()
+}

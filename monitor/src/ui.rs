@@ -1,0 +1,284 @@
+//! Drawing: ratatui charts over the model's history.
+
+use ratatui::layout::{Constraint, Direction, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Axis, Block, Borders, Chart, Clear, Dataset, GraphType, Paragraph};
+use ratatui::Frame;
+
+use ipc::{fault, Mode};
+
+use crate::model::{Model, Point};
+
+/// What the screen shows besides the model.
+pub struct View<'a> {
+    /// The data.
+    pub model: &'a Model,
+    /// Host monotonic now, ns.
+    pub now_ns: u64,
+    /// Service prefix shown in the title.
+    pub prefix: &'a str,
+    /// Last control result.
+    pub status: &'a str,
+    /// Waiting for E-stop y/n.
+    pub confirm_estop: bool,
+    /// Joint selected for +/- (None: all).
+    pub joint: Option<usize>,
+}
+
+const COLORS: [Color; 3] = [Color::Cyan, Color::Yellow, Color::Magenta];
+
+fn bounds(vals: impl Iterator<Item = f64>) -> [f64; 2] {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return [-1.0, 1.0];
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    [lo - pad, hi + pad]
+}
+
+fn series(h: &[Point], f: impl Fn(&Point) -> f64) -> Vec<(f64, f64)> {
+    h.iter()
+        .map(|p| (p.t, f(p)))
+        .filter(|p| p.1.is_finite())
+        .collect()
+}
+
+/// One plotted line: legend, colour, points.
+type PlotLine = (String, Color, Vec<(f64, f64)>);
+
+struct Plot<'a> {
+    title: String,
+    lines: Vec<PlotLine>,
+    x: [f64; 2],
+    unit: &'a str,
+}
+
+fn draw_plot(f: &mut Frame, area: Rect, p: Plot) {
+    let y = bounds(p.lines.iter().flat_map(|l| l.2.iter().map(|q| q.1)));
+    let datasets: Vec<Dataset> = p
+        .lines
+        .iter()
+        .map(|(name, color, data)| {
+            Dataset::default()
+                .name(name.clone())
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::default().fg(*color))
+                .data(data)
+        })
+        .collect();
+    let chart = Chart::new(datasets)
+        .block(Block::default().borders(Borders::ALL).title(p.title))
+        .x_axis(
+            Axis::default()
+                .bounds(p.x)
+                .labels([format!("{:.1}", p.x[0]), format!("{:.1} s", p.x[1])]),
+        )
+        .y_axis(
+            Axis::default()
+                .bounds(y)
+                .labels([format!("{:.3}", y[0]), format!("{:.3} {}", y[1], p.unit)]),
+        );
+    f.render_widget(chart, area);
+}
+
+/// Draws one frame.
+pub fn draw(f: &mut Frame, v: &View) {
+    let area = f.area();
+    let rows = Layout::default()
+        .direction(Direction::Vertical)
+        .constraints([
+            Constraint::Length(3),
+            Constraint::Percentage(36),
+            Constraint::Percentage(34),
+            Constraint::Min(6),
+            Constraint::Length(1),
+        ])
+        .split(area);
+    let m = v.model;
+    let stale = m.stale(v.now_ns);
+    let h: Vec<Point> = m.history.iter().copied().collect();
+    let t1 = h.last().map(|p| p.t).unwrap_or(m.window_s);
+    let x = [(t1 - m.window_s).max(0.0), t1.max(1e-3)];
+
+    // Header.
+    let mut spans = vec![Span::styled(
+        format!(" rdb-mon [{}] ", v.prefix),
+        Style::default().add_modifier(Modifier::BOLD),
+    )];
+    if stale {
+        spans.push(Span::styled(
+            " STALE ",
+            Style::default()
+                .fg(Color::White)
+                .bg(Color::Red)
+                .add_modifier(Modifier::BOLD),
+        ));
+    }
+    if let Some(s) = &m.latest {
+        let mode = Mode::from_u8(s.mode);
+        let mode_style = match mode {
+            Some(Mode::Running) => Style::default().fg(Color::Green),
+            Some(Mode::Fault) => Style::default().fg(Color::Red).add_modifier(Modifier::BOLD),
+            Some(Mode::Holding) => Style::default().fg(Color::Yellow),
+            _ => Style::default(),
+        };
+        spans.push(Span::styled(
+            format!(" {} ", mode.map(Mode::name).unwrap_or("Unknown")),
+            mode_style.add_modifier(Modifier::REVERSED),
+        ));
+        let faults: Vec<_> = fault::names(s.fault_flags).collect();
+        spans.push(Span::raw(format!(
+            " run {} cycle {} t {:.3} s  Kp {:.2}/{:.2}/{:.2}  missed {}  link lost {}  rx lost {}  age {} ms ",
+            s.run_id,
+            s.cycle,
+            s.t_run_ns as f64 * 1e-9,
+            s.kp[0],
+            s.kp[1],
+            s.kp[2],
+            s.missed_cycles,
+            s.samples_lost,
+            m.tracker.lost,
+            m.age_ns(v.now_ns).unwrap_or(0) / 1_000_000
+        )));
+        if !faults.is_empty() {
+            spans.push(Span::styled(
+                format!(" FAULT {} ", faults.join("|")),
+                Style::default().fg(Color::White).bg(Color::Red),
+            ));
+        }
+    } else {
+        spans.push(Span::raw(" waiting for rdbd (no state received) "));
+    }
+    f.render_widget(
+        Paragraph::new(Line::from(spans)).block(Block::default().borders(Borders::ALL)),
+        rows[0],
+    );
+
+    // Joints: θ_ref vs θ_meas.
+    let joints = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Ratio(1, 3); 3])
+        .split(rows[1]);
+    for j in 0..3 {
+        draw_plot(
+            f,
+            joints[j],
+            Plot {
+                title: format!(" θ{} ref vs meas ", j + 1),
+                lines: vec![
+                    ("ref".into(), Color::Gray, series(&h, |p| p.theta_ref[j])),
+                    ("meas".into(), COLORS[j], series(&h, |p| p.theta_meas[j])),
+                ],
+                x,
+                unit: "rad",
+            },
+        );
+    }
+
+    let mid = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Ratio(1, 3); 3])
+        .split(rows[2]);
+    draw_plot(
+        f,
+        mid[0],
+        Plot {
+            title: " joint errors ".into(),
+            lines: (0..3)
+                .map(|j| (format!("e{}", j + 1), COLORS[j], series(&h, |p| p.error[j])))
+                .collect(),
+            x,
+            unit: "rad",
+        },
+    );
+    let mut phi = vec![
+        ("φ_ref".to_owned(), Color::Gray, series(&h, |p| p.phi_ref)),
+        ("ψ".to_owned(), Color::Green, series(&h, |p| p.psi)),
+    ];
+    let truth = series(&h, |p| p.phi_true);
+    if !truth.is_empty() {
+        phi.push(("φ true".to_owned(), Color::Red, truth));
+    }
+    draw_plot(
+        f,
+        mid[1],
+        Plot {
+            title: " φ_ref vs ψ ".into(),
+            lines: phi,
+            x,
+            unit: "rad",
+        },
+    );
+    let (em, eg) = m
+        .latest
+        .map(|s| (s.motor_energy_j, s.magnet_energy_j))
+        .unwrap_or((0.0, 0.0));
+    draw_plot(
+        f,
+        mid[2],
+        Plot {
+            title: format!(" power  E motor {em:.2} J  magnet {eg:.2} J "),
+            lines: vec![
+                ("motor".into(), Color::Cyan, series(&h, |p| p.motor_power_w)),
+                (
+                    "magnet".into(),
+                    Color::Magenta,
+                    series(&h, |p| p.magnet_power_w),
+                ),
+            ],
+            x,
+            unit: "W",
+        },
+    );
+
+    draw_plot(
+        f,
+        rows[3],
+        Plot {
+            title: format!(" loop timing (worst wake {:.0} µs) ", m.worst_wake_us),
+            lines: vec![
+                (
+                    "wake latency".into(),
+                    Color::Yellow,
+                    series(&h, |p| p.wake_us),
+                ),
+                (
+                    "read+update+write".into(),
+                    Color::Cyan,
+                    series(&h, |p| p.work_us),
+                ),
+            ],
+            x,
+            unit: "µs",
+        },
+    );
+
+    let joint = match v.joint {
+        Some(j) => format!("θ{}", j + 1),
+        None => "all".into(),
+    };
+    let help = format!(
+        " p pause  r resume  s stop  e E-STOP  +/- Kp ({joint}; 1/2/3/a select)  q quit   {}",
+        v.status
+    );
+    f.render_widget(Paragraph::new(help), rows[4]);
+
+    if v.confirm_estop {
+        let w = 40.min(area.width);
+        let r = Rect::new(area.width.saturating_sub(w) / 2, area.height / 2, w, 3);
+        f.render_widget(Clear, r);
+        f.render_widget(
+            Paragraph::new(" E-STOP: outputs to zero. Send? y/n ")
+                .style(Style::default().fg(Color::White).bg(Color::Red))
+                .block(Block::default().borders(Borders::ALL)),
+            r,
+        );
+    }
+}

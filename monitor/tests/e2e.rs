@@ -1,0 +1,156 @@
+//! End-to-end against a real fake-rdbd process (this binary re-executed,
+//! `ipc::fake::spawn_child`) and the real `rdb-mon` binary. No timing
+//! asserts beyond generous timeouts.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use ipc::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
+use ipc::ServicePrefix;
+
+fn mon(prefix: &ServicePrefix, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_rdb-mon"))
+        .arg("--prefix")
+        .arg(prefix.as_str())
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn rdb-mon")
+}
+
+fn wait(child: &mut Child, timeout: Duration, what: &str) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if t0.elapsed() > timeout {
+            let _ = child.kill();
+            panic!("{what} did not exit within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn finish_fake(mut child: Child) -> FakeReport {
+    assert!(wait(&mut child, Duration::from_secs(60), "fake-rdbd").success());
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    parse_report(&line).unwrap_or_else(|| panic!("bad report {line:?}"))
+}
+
+fn print_lines_then_stale_after_the_publisher_stops() {
+    let prefix = ServicePrefix::unique("mon_print");
+    let mut o = FakeOptions::new(prefix.clone(), 2.0);
+    o.sim = true;
+    let fake = spawn_child(&o).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut m = mon(&prefix, &["--print", "--duration", "4.5"]);
+    let report = finish_fake(fake);
+    assert!(wait(&mut m, Duration::from_secs(30), "rdb-mon").success());
+    let lines: Vec<String> = BufReader::new(m.stdout.take().unwrap())
+        .lines()
+        .map(|l| l.unwrap())
+        .collect();
+    assert!(lines.len() >= 20, "{} lines", lines.len());
+    let parsed: Vec<Vec<(&str, &str)>> = lines.iter().map(|l| rdb_mon::print::parse(l)).collect();
+    for p in &parsed {
+        let keys: Vec<&str> = p.iter().map(|kv| kv.0).collect();
+        assert_eq!(keys, rdb_mon::print::KEYS, "stable key order");
+    }
+    let get = |p: &Vec<(&str, &str)>, k: &str| p.iter().find(|kv| kv.0 == k).unwrap().1.to_owned();
+    let live: Vec<_> = parsed.iter().filter(|p| get(p, "stale") == "0").collect();
+    assert!(!live.is_empty(), "some live lines");
+    assert!(live.iter().all(|p| get(p, "mode") == "Running"));
+    assert!(
+        live.iter().all(|p| get(p, "phi_true") != "-"),
+        "sim truth shown"
+    );
+    assert!(live.iter().all(|p| get(p, "rx_lost") == "0"));
+    let last = parsed.last().unwrap();
+    assert_eq!(get(last, "stale"), "1", "STALE after the publisher stopped");
+    assert_eq!(get(last, "cycle"), report.last_cycle.to_string());
+    assert_eq!(get(last, "run"), report.run_id.to_string());
+}
+
+fn control_requests_are_answered_and_monitors_never_disturb() {
+    let prefix = ServicePrefix::unique("mon_ctl");
+    let fake = spawn_child(&FakeOptions::new(prefix.clone(), 3.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    // A monitor killed with -9 while attached.
+    let mut victim = mon(&prefix, &["--print"]);
+    std::thread::sleep(Duration::from_millis(500));
+    victim.kill().unwrap();
+    victim.wait().unwrap();
+    let send = |what: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_rdb-mon"))
+            .args(["--prefix", prefix.as_str(), "--send", what])
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    };
+    let (code, text) = send("pause");
+    assert_eq!(code, Some(0), "{text}");
+    assert!(
+        text.contains("accepted") && text.contains("Holding"),
+        "{text}"
+    );
+    let (code, text) = send("kp=2.5@2");
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("4.000/2.500/4.000"), "{text}");
+    let (code, text) = send("kp=-1");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("OutOfRange"), "{text}");
+    let report = finish_fake(fake);
+    assert_eq!(report.stats.sent, 3000);
+    assert_eq!(
+        report.stats.loan_failed + report.stats.send_failed,
+        0,
+        "{report}"
+    );
+    assert_eq!(report.control_handled, 3);
+    // No rdbd: the request times out with exit code 2.
+    let (code, _) = send("resume");
+    assert_eq!(code, Some(2));
+}
+
+fn main() {
+    ipc::fake::run_child_if_requested();
+    let cases: [(&str, fn()); 2] = [
+        (
+            "print_lines_then_stale_after_the_publisher_stops",
+            print_lines_then_stale_after_the_publisher_stops,
+        ),
+        (
+            "control_requests_are_answered_and_monitors_never_disturb",
+            control_requests_are_answered_and_monitors_never_disturb,
+        ),
+    ];
+    let filter: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let results: Vec<(&str, bool)> = std::thread::scope(|s| {
+        let hs: Vec<_> = cases
+            .iter()
+            .filter(|(n, _)| filter.is_empty() || filter.iter().any(|f| n.contains(f.as_str())))
+            .map(|(n, f)| (*n, s.spawn(f)))
+            .collect();
+        hs.into_iter().map(|(n, h)| (n, h.join().is_ok())).collect()
+    });
+    let passed = results.iter().filter(|r| r.1).count();
+    for (n, ok) in &results {
+        println!("test {n} ... {}", if *ok { "ok" } else { "FAILED" });
+    }
+    println!("{passed} passed, {} failed", results.len() - passed);
+    if passed != results.len() {
+        std::process::exit(1);
+    }
+}
