@@ -248,16 +248,14 @@ fn try_main() -> Result<ExitCode> {
                     return Err(format!("--require-rt: {}", rt_status.problems.join("; ")));
                 }
                 rt::prefault_stack(1 << 20);
-                let mut bus: Box<dyn Bus> = if no_ipc {
-                    Box::new(NullBus)
-                } else {
-                    let prefix = ipc::ServicePrefix::from_env().map_err(|e| e.to_string())?;
-                    Box::new(
-                        daemon::bus::IpcBus::open(&prefix)
-                            .map_err(|e| format!("shared memory: {e}"))?,
-                    )
-                };
-                let mut start = Event::new(EventKind::RunStart, run_id, 0, ipc::monotonic_ns())
+                let (mut bus, bus_thread): (Box<dyn Bus>, _) = if no_ipc {
+                (Box::new(NullBus), None)
+            } else {
+                let prefix = ipc::ServicePrefix::from_env().map_err(|e| e.to_string())?;
+                let (ring, thread) = daemon::bus::spawn_bus_thread(prefix).map_err(|e| format!("shared memory: {e}"))?;
+                (Box::new(ring), Some(thread))
+            };
+            let mut start = Event::new(EventKind::RunStart, run_id, 0, ipc::monotonic_ns())
                     .with_text(&traj_name);
                 start.aux = u64::from(ipc::IPC_VERSION);
                 start.values[0] = DT;
@@ -310,6 +308,13 @@ fn try_main() -> Result<ExitCode> {
                     (stats.executed + stats.missed) as f64 * DT,
                 ];
                 bus.publish_event(&end);
+                if let Some(t) = bus_thread {
+                    let dropped = t.counters.states_dropped.load(Ordering::Relaxed);
+                    if dropped > 0 {
+                        eprintln!("rdbd: warning: {dropped} states not published (the bus thread fell behind)");
+                    }
+                    t.finish().map_err(|e| format!("shared memory: {e}"))?;
+                }
                 Ok((
                     stats,
                     board.health(),

@@ -248,3 +248,69 @@ fn the_loop_allocates_nothing_after_start_up() {
         }
     }
 }
+
+#[test]
+fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
+    let robot = Robot::default_rdb();
+    let traj = trajectory(&robot, "8mm_30dps");
+    let config = Config::default_config();
+    let p = LoopParams {
+        max_cycles: Some(2000),
+        ..params(&robot)
+    };
+    let prefix = ipc::ServicePrefix::new(&format!("rdbtestalloc{}", std::process::id())).unwrap();
+    let (mut bus, thread) = daemon::bus::spawn_bus_thread(prefix.clone()).unwrap();
+    // A reader attached, as rdb-log would be.
+    let (node, _) = ipc::create_node("alloc-reader").unwrap();
+    let reader =
+        ipc::state_subscriber(&node, &prefix, ipc::SubscribeOptions::STATE_LOGGER).unwrap();
+    let mut received = 0u64;
+    let mut pushed = 0u64;
+    for round in 0..2 {
+        let mut controller = Controller::new(&traj, &config, &robot);
+        let mut board = SimBoard::default_rdb(5);
+        let mut stats = RunStats::new(1_000_000);
+        // Real time, so the bus thread keeps up as it would in a run.
+        let mut clock = daemon::timing::MonotonicClock;
+        // allocation-counter counts this thread only: the bus thread's iceoryx2
+        // allocations are not the loop's.
+        let info = allocation_counter::measure(|| {
+            run_loop(
+                &mut board,
+                &mut clock,
+                &mut bus,
+                &mut controller,
+                &p,
+                &mut stats,
+            );
+        });
+        if round == 1 {
+            assert_eq!(
+                info.count_total, 0,
+                "{} allocations ({} bytes) in {} cycles",
+                info.count_total, info.bytes_total, stats.executed
+            );
+        }
+        pushed += stats.executed;
+        reader.drain(|_| received += 1).unwrap();
+    }
+    let counters = thread.counters.clone();
+    thread.finish().unwrap();
+    reader.drain(|_| received += 1).unwrap();
+    assert_eq!(
+        counters
+            .states_dropped
+            .load(std::sync::atomic::Ordering::Relaxed),
+        0
+    );
+    let published = counters
+        .states_published
+        .load(std::sync::atomic::Ordering::Relaxed);
+    let failed = counters
+        .states_publish_failed
+        .load(std::sync::atomic::Ordering::Relaxed);
+    // Every state the loop pushed reached shared memory (a loaded machine may
+    // end a run early on overruns; the count is what the loop executed).
+    assert_eq!(published, pushed, "published {published}, refused {failed}");
+    assert!(received >= 1000, "the reader got {received} states");
+}
