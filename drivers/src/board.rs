@@ -7,6 +7,7 @@
 
 use rdb_protocol::{Hello, Magnets, StatusFlags};
 use std::fmt;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// One SAMPLE as the board sent it, raw, plus what the driver counted since the
@@ -140,18 +141,45 @@ impl fmt::Display for ErrorKind {
 
 /// A board operation failed: a kind, and a message that says what was wrong
 /// (which port, which versions, which parameter).
+///
+/// Cloning never allocates, and the errors a board returns repeatedly from
+/// `read()`/`write()` while a link is down are built once, so a 1 kHz loop
+/// that keeps calling through a fault does not allocate.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BoardError {
     kind: ErrorKind,
-    message: String,
+    message: Message,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Message {
+    Static(&'static str),
+    Shared(Arc<str>),
 }
 
 impl BoardError {
-    /// An error of `kind` with a message naming what was wrong.
+    /// An error of `kind` with a message naming what was wrong (allocates
+    /// once, for the message).
     pub fn new(kind: ErrorKind, message: impl Into<String>) -> Self {
         BoardError {
             kind,
-            message: message.into(),
+            message: Message::Shared(Arc::from(message.into())),
+        }
+    }
+
+    /// An error with a fixed message; never allocates.
+    pub const fn from_static(kind: ErrorKind, message: &'static str) -> Self {
+        BoardError {
+            kind,
+            message: Message::Static(message),
+        }
+    }
+
+    /// An error sharing a prebuilt message; never allocates.
+    pub fn shared(kind: ErrorKind, message: &Arc<str>) -> Self {
+        BoardError {
+            kind,
+            message: Message::Shared(Arc::clone(message)),
         }
     }
 
@@ -162,13 +190,16 @@ impl BoardError {
 
     /// What was wrong.
     pub fn message(&self) -> &str {
-        &self.message
+        match &self.message {
+            Message::Static(s) => s,
+            Message::Shared(s) => s,
+        }
     }
 }
 
 impl fmt::Display for BoardError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.kind, self.message)
+        write!(f, "{}: {}", self.kind, self.message())
     }
 }
 

@@ -7,7 +7,7 @@
 //!   HELLO_REQUEST every [`SerialConfig::hello_retry`] (100 ms).
 //! - [`Board::read`] and [`Board::write`] never block: the port is opened
 //!   `O_NONBLOCK` and polled with a zero timeout. A `read()` drains every
-//!   pending byte (a few `ppoll`+`read` system calls, 4 KiB at a time) and
+//!   pending byte (`poll` with a zero timeout and `read`, 4 KiB at a time) and
 //!   keeps the newest SAMPLE.
 //! - While disconnected, a `read()` tries to reopen the port at most once per
 //!   [`SerialConfig::reopen_interval`] (100 ms); one attempt is an `open()`
@@ -36,10 +36,14 @@
 //! says which case it was).
 
 use crate::board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
+use crate::host::RxEvents;
 use crate::host::{check_hello, ExpectedBoard, HostLink};
+use nix::errno::Errno;
+use nix::poll::{poll, PollFd, PollFlags, PollTimeout};
 use rdb_protocol::{Frame, Hello, MAX_WIRE_LEN};
 use serialport::{DataBits, FlowControl, Parity, SerialPort, StopBits, TTYPort};
-use std::io::{self, Read, Write};
+use std::os::fd::{AsRawFd, BorrowedFd};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How SerialBoard opens and watches the port.
@@ -116,17 +120,41 @@ pub struct SerialBoard {
     sessions: u64,
     low_latency: bool,
     buf: Box<[u8; 4096]>,
+    msg: Messages,
 }
 
-/// Any read or write error other than "nothing to do now" ends the port's
-/// usefulness: serialport maps EIO (a pty whose master closed), ENODEV and
-/// ENXIO (a USB device unplugged) to `Other`/`NotFound`, and poll's POLLHUP to
-/// `BrokenPipe`. All of them close the port and let the reconnect logic run.
-fn is_transient(e: &io::Error) -> bool {
-    matches!(
-        e.kind(),
-        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
-    )
+/// The errors `read()`/`write()` return on every call while a link is down,
+/// built once at open so that those calls do not allocate.
+#[derive(Debug)]
+struct Messages {
+    closed: Arc<str>,
+    handshaking: Arc<str>,
+    not_streaming: Arc<str>,
+    lost_link: Arc<str>,
+}
+
+impl Messages {
+    fn new(config: &SerialConfig) -> Messages {
+        let p = &config.path;
+        Messages {
+            closed: Arc::from(format!("{p}: port closed, reconnect pending")),
+            handshaking: Arc::from(format!("{p}: port reopened, handshake in progress")),
+            not_streaming: Arc::from(format!("{p}: not streaming, COMMAND dropped")),
+            lost_link: Arc::from(format!(
+                "{p}: no SAMPLE for {} ms or more: link lost",
+                config.lost_link_timeout.as_millis()
+            )),
+        }
+    }
+}
+
+/// The open port's descriptor, borrowed from the port.
+fn port_fd(port: &Option<TTYPort>) -> Option<BorrowedFd<'_>> {
+    // SAFETY: the descriptor belongs to the open TTYPort, which owns it; the
+    // BorrowedFd borrows the port, so it cannot be closed (dropped or
+    // replaced) while the borrow lives.
+    port.as_ref()
+        .map(|p| unsafe { BorrowedFd::borrow_raw(p.as_raw_fd()) })
 }
 
 impl SerialBoard {
@@ -136,7 +164,6 @@ impl SerialBoard {
     /// parameter mismatch (Protocol).
     pub fn open(config: SerialConfig) -> Result<SerialBoard, BoardError> {
         let mut board = SerialBoard {
-            config,
             port: None,
             state: State::Closed { last_attempt: None },
             host: HostLink::new(),
@@ -147,6 +174,8 @@ impl SerialBoard {
             sessions: 0,
             low_latency: false,
             buf: Box::new([0; 4096]),
+            msg: Messages::new(&config),
+            config,
         };
         board.try_open()?;
         loop {
@@ -190,9 +219,7 @@ impl SerialBoard {
         // Stale bytes of an earlier session would only be dropped later.
         let _ = port.clear(serialport::ClearBuffer::Input);
         // Best effort: a failure only costs latency, never correctness.
-        self.low_latency =
-            crate::low_latency::set_low_latency(std::os::fd::AsRawFd::as_raw_fd(&port))
-                .unwrap_or(false);
+        self.low_latency = crate::low_latency::set_low_latency(port.as_raw_fd()).unwrap_or(false);
         self.port = Some(port);
         self.host.reset_session();
         self.hello = None;
@@ -210,22 +237,31 @@ impl SerialBoard {
     }
 
     /// Writes all of `bytes` or fails; a partial write sets `need_delimiter`.
+    /// One non-blocking `write()` (plus retries on EINTR and short writes);
+    /// never waits for the port to become writable.
     fn send(&mut self, bytes: &[u8]) -> Result<(), BoardError> {
-        let Some(port) = self.port.as_mut() else {
-            return Err(self.err(ErrorKind::Disconnected, "port not open"));
+        let Some(fd) = port_fd(&self.port) else {
+            return Err(BoardError::shared(
+                ErrorKind::Disconnected,
+                &self.msg.closed,
+            ));
         };
         let mut off = 0;
+        let mut failure = None;
         while off < bytes.len() {
-            match port.write(&bytes[off..]) {
-                Ok(0) => break,
+            match nix::unistd::write(fd, &bytes[off..]) {
+                Ok(0) | Err(Errno::EAGAIN) => break,
                 Ok(n) => off += n,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) if is_transient(&e) => break,
+                Err(Errno::EINTR) => {}
                 Err(e) => {
-                    self.drop_port();
-                    return Err(self.err(ErrorKind::Disconnected, format!("write failed: {e}")));
+                    failure = Some(e);
+                    break;
                 }
             }
+        }
+        if let Some(e) = failure {
+            self.drop_port();
+            return Err(self.err(ErrorKind::Disconnected, format!("write failed: {e}")));
         }
         if off < bytes.len() {
             self.need_delimiter = off > 0;
@@ -250,39 +286,51 @@ impl SerialBoard {
     }
 
     /// Reads every pending byte into the host decoder. Returns the events.
-    fn drain(&mut self) -> Result<(bool, crate::host::RxEvents), BoardError> {
+    ///
+    /// `poll(0)` then `read()` on the non-blocking descriptor, repeated while
+    /// a read fills the whole buffer. Allocation-free on every path but the
+    /// error ones (serialport's own `Read` boxes an `io::Error` for every
+    /// empty read, so it is not used here).
+    fn drain(&mut self) -> Result<(bool, RxEvents), BoardError> {
         let mut got = false;
-        let mut events = crate::host::RxEvents::default();
-        loop {
-            let Some(port) = self.port.as_mut() else {
-                return Err(self.err(ErrorKind::Disconnected, "port not open"));
+        let mut events = RxEvents::default();
+        let failure: String = loop {
+            let Some(fd) = port_fd(&self.port) else {
+                return Err(BoardError::shared(
+                    ErrorKind::Disconnected,
+                    &self.msg.closed,
+                ));
             };
-            match port.read(&mut self.buf[..]) {
-                Ok(0) => {
-                    self.drop_port();
-                    return Err(self.err(
-                        ErrorKind::Disconnected,
-                        "read returned 0 bytes: the other end closed",
-                    ));
-                }
+            let mut pfd = [PollFd::new(fd, PollFlags::POLLIN)];
+            match poll(&mut pfd, PollTimeout::ZERO) {
+                Ok(0) => return Ok((got, events)),
+                Ok(_) => {}
+                Err(Errno::EINTR) => continue,
+                Err(e) => break format!("poll failed: {e}"),
+            }
+            let revents = pfd[0].revents().unwrap_or(PollFlags::empty());
+            if !revents.contains(PollFlags::POLLIN) {
+                break format!("port hung up (poll revents {revents:?})");
+            }
+            match nix::unistd::read(fd, &mut self.buf[..]) {
+                Ok(0) => break "read returned 0 bytes: the other end closed".to_string(),
                 Ok(n) => {
                     let (g, ev) = self.host.on_bytes(&self.buf[..n]);
                     got |= g;
                     events.unsolicited_hello |= ev.unsolicited_hello;
                     events.backwards |= ev.backwards;
                     if n < self.buf.len() {
-                        // Likely drained; one more poll would cost a syscall.
                         return Ok((got, events));
                     }
                 }
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) if is_transient(&e) => return Ok((got, events)),
-                Err(e) => {
-                    self.drop_port();
-                    return Err(self.err(ErrorKind::Disconnected, format!("read failed: {e}")));
-                }
+                Err(Errno::EAGAIN) => return Ok((got, events)),
+                Err(Errno::EINTR) => {}
+                // EIO (a pty whose master closed), ENODEV/ENXIO (USB unplugged).
+                Err(e) => break format!("read failed: {e}"),
             }
-        }
+        };
+        self.drop_port();
+        Err(self.err(ErrorKind::Disconnected, failure))
     }
 
     /// One step of the handshake: drain, check for HELLO, resend the
@@ -349,17 +397,23 @@ impl Board for SerialBoard {
             State::Closed { last_attempt } => {
                 let due = last_attempt.is_none_or(|t| t.elapsed() >= self.config.reopen_interval);
                 if !self.config.reconnect || !due {
-                    return Err(self.err(ErrorKind::Disconnected, "port closed, reconnect pending"));
+                    return Err(BoardError::shared(
+                        ErrorKind::Disconnected,
+                        &self.msg.closed,
+                    ));
                 }
                 self.try_open()?;
-                return Err(self.err(
+                return Err(BoardError::shared(
                     ErrorKind::Disconnected,
-                    "port reopened, handshake in progress",
+                    &self.msg.handshaking,
                 ));
             }
             State::Handshaking { .. } => {
                 self.poll_handshake()?;
-                return Err(self.err(ErrorKind::Disconnected, "handshake in progress"));
+                return Err(BoardError::shared(
+                    ErrorKind::Disconnected,
+                    &self.msg.handshaking,
+                ));
             }
             State::Streaming => {}
         }
@@ -397,10 +451,7 @@ impl Board for SerialBoard {
         let age = now.duration_since(since);
         if age >= self.config.lost_link_timeout {
             self.host.health.connected = false;
-            return Err(self.err(
-                ErrorKind::Timeout,
-                format!("no SAMPLE for {} ms: link lost", age.as_millis()),
-            ));
+            return Err(BoardError::shared(ErrorKind::Timeout, &self.msg.lost_link));
         }
         Ok(None)
     }
@@ -412,7 +463,12 @@ impl Board for SerialBoard {
         match &self.state {
             State::Streaming => {}
             State::Failed(e) => return Err(e.clone()),
-            _ => return Err(self.err(ErrorKind::Disconnected, "not streaming, COMMAND dropped")),
+            _ => {
+                return Err(BoardError::shared(
+                    ErrorKind::Disconnected,
+                    &self.msg.not_streaming,
+                ))
+            }
         }
         // buf[0] is a 0x00 sent only after a cut-short write, to end the
         // board's partial frame.

@@ -259,9 +259,9 @@ impl Board for SimBoard {
         if since >= LOST_LINK_PERIODS {
             self.host.health.connected = false;
             self.lost = true;
-            return Err(BoardError::new(
+            return Err(BoardError::from_static(
                 ErrorKind::Timeout,
-                format!("simulated board: no SAMPLE for {since} ms"),
+                "simulated board: no SAMPLE for 20 ms or more: link lost",
             ));
         }
         Ok(None)
