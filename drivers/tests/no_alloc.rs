@@ -80,7 +80,7 @@ fn serialboard_cycles_do_not_allocate() {
             "--pty",
             "--exit-on-stdin-eof",
             "--disconnect-after-s",
-            "1.5",
+            "4",
         ])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
