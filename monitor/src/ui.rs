@@ -57,10 +57,15 @@ struct Plot<'a> {
     lines: Vec<PlotLine>,
     x: [f64; 2],
     unit: &'a str,
+    /// Clamp the y axis at zero (durations, power).
+    nonneg: bool,
 }
 
 fn draw_plot(f: &mut Frame, area: Rect, p: Plot) {
-    let y = bounds(p.lines.iter().flat_map(|l| l.2.iter().map(|q| q.1)));
+    let mut y = bounds(p.lines.iter().flat_map(|l| l.2.iter().map(|q| q.1)));
+    if p.nonneg {
+        y[0] = y[0].max(0.0);
+    }
     let datasets: Vec<Dataset> = p
         .lines
         .iter()
@@ -178,6 +183,7 @@ pub fn draw(f: &mut Frame, v: &View) {
                 ],
                 x,
                 unit: "rad",
+                nonneg: false,
             },
         );
     }
@@ -196,6 +202,7 @@ pub fn draw(f: &mut Frame, v: &View) {
                 .collect(),
             x,
             unit: "rad",
+            nonneg: false,
         },
     );
     let mut phi = vec![
@@ -214,6 +221,7 @@ pub fn draw(f: &mut Frame, v: &View) {
             lines: phi,
             x,
             unit: "rad",
+            nonneg: false,
         },
     );
     let (em, eg) = m
@@ -235,6 +243,7 @@ pub fn draw(f: &mut Frame, v: &View) {
             ],
             x,
             unit: "W",
+            nonneg: true,
         },
     );
 
@@ -257,6 +266,7 @@ pub fn draw(f: &mut Frame, v: &View) {
             ],
             x,
             unit: "µs",
+            nonneg: true,
         },
     );
 
