@@ -4,17 +4,21 @@
 CARGO ?= cargo
 OUT   ?= out
 
-.PHONY: all build run test bench bench-deps lint fmt clean
+.PHONY: all build run paths test bench bench-deps lint fmt clean
 
 all: build
 
 build:
 	$(CARGO) build --release --workspace --locked
 
-# The main job on the embedded defaults. Until rdbd exists (issue 4) this
-# generates the paper's four joint paths (2, 4, 6, 8 mm at 0.1°), prints their
-# summaries, writes them as CSV under $(OUT)/paths and plots them like Fig. 4.
-run:
+# The main job on the embedded defaults: rdbd plays 8mm_10dps (Max. CG Offset
+# Length 8 mm at 10 °/s) on the simulated robot, rdb-log records the run into
+# $(OUT)/runs/*.mcap, and rdbd prints the run report (also written as JSON).
+run: build
+	OUT=$(OUT) scripts/run-with-logger.sh --loopback --traj 8mm_10dps
+
+# The paper's four joint paths as CSV and a Fig. 4-style plot.
+paths:
 	$(CARGO) run --release --locked -p rdb-traj --bin rdb-traj -- gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
 
 # The end-to-end tests (tests/) run the workspace's binaries as separate
