@@ -187,6 +187,27 @@ impl SerialBoard {
         }
     }
 
+    /// Sends STOP (PWM to zero, magnets unchanged, board idle) if streaming,
+    /// without waiting, and closes the port; later calls return
+    /// `Disconnected`. Also done on drop, so a host that exits stops the
+    /// board at once instead of after the watchdog timeout.
+    pub fn stop(&mut self) -> Result<(), BoardError> {
+        if !matches!(self.state, State::Streaming) {
+            return Ok(());
+        }
+        let mut buf = [0u8; MAX_WIRE_LEN + 1];
+        let n = HostLink::encode_simple(Frame::Stop, (&mut buf[1..]).try_into().expect("len"));
+        // Leading 0x00: ends any partial COMMAND first.
+        let sent = self.send(&buf[..=n]);
+        self.port = None;
+        self.host.health.connected = false;
+        self.state = State::Failed(BoardError::from_static(
+            ErrorKind::Disconnected,
+            "stopped: SerialBoard::stop() was called",
+        ));
+        sent
+    }
+
     /// Whether ASYNC_LOW_LATENCY is set on the port (false on ptys and
     /// CDC-ACM, which have no such setting).
     pub fn low_latency(&self) -> bool {
@@ -385,6 +406,12 @@ impl SerialBoard {
             self.send_hello_request()?;
         }
         Ok(())
+    }
+}
+
+impl Drop for SerialBoard {
+    fn drop(&mut self) {
+        let _ = self.stop();
     }
 }
 

@@ -373,3 +373,39 @@ fn serial_board_reset_is_reported() {
         }
     }
 }
+
+/// Dropping a SerialBoard sends STOP: the board goes idle (no more SAMPLEs),
+/// and a new host can start it again.
+#[test]
+fn serial_drop_sends_stop() {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let sim = Sim::start(&[]);
+    let mut b = sim.board();
+    common::run_board_ms(&mut b, &mut pace, &Default::default(), 50, 20_000);
+    drop(b);
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(nix::libc::O_NONBLOCK | nix::libc::O_NOCTTY)
+        .open(&sim.path)
+        .unwrap();
+    let drain = |f: &mut std::fs::File| {
+        let mut total = 0;
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = f.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            total += n;
+        }
+        total
+    };
+    std::thread::sleep(Duration::from_millis(100));
+    drain(&mut f); // what was in flight before STOP
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(drain(&mut f), 0, "the board kept streaming after STOP");
+    drop(f);
+    let mut again = sim.board();
+    common::samples_arrive_in_order(&mut again, &mut pace, 50);
+}

@@ -76,12 +76,7 @@ fn simboard_cycles_do_not_allocate() {
 #[test]
 fn serialboard_cycles_do_not_allocate() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rdb-sim"))
-        .args([
-            "--pty",
-            "--exit-on-stdin-eof",
-            "--disconnect-after-s",
-            "4",
-        ])
+        .args(["--pty", "--exit-on-stdin-eof", "--disconnect-after-s", "4"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
