@@ -155,3 +155,24 @@ fn sim_step_ms_then_read_counts_the_samples() {
     assert_eq!(s.seq, first.seq + 10);
     assert_eq!(b.health().last_sample_age, Some(std::time::Duration::ZERO));
 }
+
+/// A board announcing parameters the host is not configured for is refused
+/// at the handshake, and the error names the parameter and both values.
+#[test]
+fn sim_handshake_refuses_other_parameters() {
+    use drivers::protocol::BoardConfig;
+    use drivers::sim_board::TxFaults;
+    use drivers::{ErrorKind, SimRobot};
+    let config = BoardConfig {
+        sample_period_us: 500,
+        ..BoardConfig::DEFAULT
+    };
+    let e = SimBoard::with_config(SimRobot::default_rdb(1), config, TxFaults::default(), 1)
+        .expect_err("a 500 µs board must be refused");
+    assert_eq!(e.kind(), ErrorKind::Protocol);
+    let msg = e.to_string();
+    assert!(
+        msg.contains("sample_period_us") && msg.contains("500") && msg.contains("1000"),
+        "{msg}"
+    );
+}
