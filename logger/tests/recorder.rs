@@ -1,0 +1,116 @@
+//! Run splitting with stepped time (no IPC, no processes).
+
+use ipc::{Event, EventKind, RunInfoKey, State};
+use rdb_log::read::read_run;
+use rdb_log::recorder::{Recorder, RecorderConfig};
+
+const MS: u64 = 1_000_000;
+
+fn st(run_id: u64, cycle: u64, t_ns: u64) -> State {
+    State {
+        run_id,
+        cycle,
+        t_ns,
+        ..State::default()
+    }
+}
+
+fn dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rdb-log-rec-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn gaps_are_counted_and_recorded_as_events() {
+    let d = dir("gaps");
+    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let t0 = 10_000 * MS;
+    for c in (0..100).chain(150..200) {
+        r.on_state(&st(5, c, t0 + c * MS), t0 + c * MS).unwrap();
+    }
+    r.shutdown("test").unwrap();
+    let f = r.take_finished();
+    assert_eq!(f.len(), 1);
+    assert_eq!((f[0].states, f[0].lost, f[0].gaps), (150, 50, 1));
+    let run = read_run(&f[0].path).unwrap();
+    assert_eq!(run.metadata["lost_cycles"], "50");
+    let gap = run
+        .events
+        .iter()
+        .find(|e| e["kind"] == "Gap")
+        .expect("gap event");
+    assert_eq!(gap["source"], "rdb-log");
+    assert_eq!(gap["aux"], 100);
+    assert_eq!(gap["code"], 50);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn reset_pause_and_new_run_id_split_files() {
+    let d = dir("split");
+    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let mut t = 10_000 * MS;
+    let mut feed = |r: &mut Recorder, run: u64, cycles: std::ops::Range<u64>, t: &mut u64| {
+        for c in cycles {
+            *t += MS;
+            r.on_state(&st(run, c, *t), *t).unwrap();
+        }
+    };
+    feed(&mut r, 1, 0..100, &mut t);
+    feed(&mut r, 1, 0..100, &mut t); // cycle index reset
+    t += 1500 * MS; // pause > 1 s
+    feed(&mut r, 1, 100..200, &mut t);
+    feed(&mut r, 2, 0..10, &mut t); // new run id
+    feed(&mut r, 0, 0..10, &mut t); // no run: ignored
+    r.on_tick(t + 3000 * MS).unwrap(); // stale
+    let f = r.take_finished();
+    let reasons: Vec<_> = f
+        .iter()
+        .map(|s| (s.start_reason, s.end_reason, s.states))
+        .collect();
+    assert_eq!(
+        reasons,
+        vec![
+            ("state", "cycle index reset", 100),
+            ("cycle index reset", "state after a gap > 1 s", 100),
+            ("state after a gap > 1 s", "new run id", 100),
+            ("new run id", "stale: no state for 2 s", 10),
+        ]
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn run_end_waits_for_the_last_cycle_and_ignores_the_rest() {
+    let d = dir("end");
+    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let t0 = 10_000 * MS;
+    let mut start = Event::new(EventKind::RunStart, 9, 0, t0).with_text("traj_a");
+    start.seq = 0;
+    r.on_event(&start, t0).unwrap();
+    for e in Event::run_info(9, 0, t0, RunInfoKey::Robot, "radius = 1") {
+        r.on_event(&e, t0).unwrap();
+    }
+    for c in 0..50 {
+        r.on_state(&st(9, c, t0 + c * MS), t0 + c * MS).unwrap();
+    }
+    // RunEnd arrives before the last 10 states.
+    let end = Event::new(EventKind::RunEnd, 9, 59, t0 + 60 * MS);
+    r.on_event(&end, t0 + 60 * MS).unwrap();
+    assert!(r.recording());
+    for c in 50..60 {
+        r.on_state(&st(9, c, t0 + c * MS), t0 + 61 * MS).unwrap();
+    }
+    assert!(!r.recording(), "closed at the RunEnd's cycle");
+    r.on_state(&st(9, 60, t0 + 62 * MS), t0 + 62 * MS).unwrap();
+    assert!(!r.recording(), "states after RunEnd are ignored");
+    let f = r.take_finished();
+    assert_eq!(f.len(), 1);
+    assert_eq!(f[0].states, 60);
+    assert!(f[0].path.to_str().unwrap().contains("traj_a_9"));
+    let run = read_run(&f[0].path).unwrap();
+    assert_eq!(run.metadata["robot"], "radius = 1");
+    assert_eq!(run.metadata["end_reason"], "RunEnd");
+    let _ = std::fs::remove_dir_all(&d);
+}
