@@ -51,7 +51,7 @@ fn reset_pause_and_new_run_id_split_files() {
     let d = dir("split");
     let mut r = Recorder::new(RecorderConfig::new(d.clone()));
     let mut t = 10_000 * MS;
-    let mut feed = |r: &mut Recorder, run: u64, cycles: std::ops::Range<u64>, t: &mut u64| {
+    let feed = |r: &mut Recorder, run: u64, cycles: std::ops::Range<u64>, t: &mut u64| {
         for c in cycles {
             *t += MS;
             r.on_state(&st(run, c, *t), *t).unwrap();
