@@ -131,6 +131,9 @@ pub fn run_loop<B: Board + ?Sized, C: Clock, X: Bus + ?Sized>(
         let wake = pacer.wait(clock);
         let tick = (wake.deadline_ns - start) / params.period_ns;
 
+        if wake.missed > 0 {
+            board.skip_periods(wake.missed);
+        }
         let t_read = clock.now_ns();
         measurement.fresh = false;
         match board.read() {

@@ -122,6 +122,9 @@ impl Board for Unplugged {
     fn sim_truth(&self) -> Option<SimTruth> {
         self.inner.sim_truth()
     }
+    fn skip_periods(&mut self, n: u64) {
+        self.inner.skip_periods(n)
+    }
 }
 
 #[test]
@@ -195,6 +198,13 @@ fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
         &mut stats,
     );
     assert_eq!(stats.missed, 187);
+    // The lockstep simulator was advanced over the stall: its time is the loop's.
+    let sim_ms = (board.sim_truth().unwrap().time_s * 1000.0).round() as u64;
+    assert!(
+        sim_ms.abs_diff(stats.executed + stats.missed) <= 2,
+        "sim {sim_ms} ms vs loop {} periods",
+        stats.executed + stats.missed
+    );
     // No burst: consecutive published cycles are one period apart in time,
     // except across the stall itself.
     let gaps: Vec<u64> = bus

@@ -244,6 +244,14 @@ pub trait Board {
     fn sim_truth(&self) -> Option<SimTruth> {
         None
     }
+
+    /// The host loop skipped `periods` board periods (it woke late: a
+    /// hypervisor pause, an overrun). A real board's clock ran on by itself, so
+    /// this does nothing; a lockstep simulator advances its time to match, so
+    /// that simulated and host time stay on the same grid.
+    fn skip_periods(&mut self, periods: u64) {
+        let _ = periods;
+    }
 }
 
 impl<B: Board + ?Sized> Board for Box<B> {
@@ -261,5 +269,8 @@ impl<B: Board + ?Sized> Board for Box<B> {
     }
     fn sim_truth(&self) -> Option<SimTruth> {
         (**self).sim_truth()
+    }
+    fn skip_periods(&mut self, periods: u64) {
+        (**self).skip_periods(periods)
     }
 }

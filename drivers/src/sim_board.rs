@@ -292,4 +292,10 @@ impl Board for SimBoard {
     fn sim_truth(&self) -> Option<SimTruth> {
         Some(self.robot().truth())
     }
+
+    /// Advances the simulation by the skipped periods (their samples are
+    /// counted and the newest is returned by the next `read()`).
+    fn skip_periods(&mut self, periods: u64) {
+        self.step_ms(periods.min(u64::from(u32::MAX)) as u32);
+    }
 }
