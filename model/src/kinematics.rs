@@ -277,6 +277,140 @@ impl Kinematics {
     pub fn total_mass(&self) -> f64 {
         self.total_mass
     }
+
+    /// Where each link's rim arc sits, in frame c of link `base`, for the
+    /// actual joint angles: link g's rim is the arc of radius R about the
+    /// origin of *its own* frame c (`ᶜT_g`, fixed to link g), spanning the
+    /// rolling angles [`rim_span`]`(g)`. With the joints nominal every centre is
+    /// the origin and every rotation 0 (one circle); otherwise adjacent arcs
+    /// still meet at their common joint, at an angle (a corner).
+    pub fn rim_arcs(&self, theta: &[f64; 3], base: usize) -> [RimArc; 4] {
+        let frames = self.frames(theta);
+        let base_from_0 =
+            self.c_from_link[base] * frames[base].try_inverse().expect("rigid transforms invert");
+        [0, 1, 2, 3].map(|g| {
+            let link_from_c = self.c_from_link[g].try_inverse().expect("rigid");
+            let m = base_from_0 * frames[g] * link_from_c;
+            RimArc {
+                centre: Vector2::new(m[(0, 2)], m[(1, 2)]),
+                rotation: m[(1, 0)].atan2(m[(0, 0)]),
+            }
+        })
+    }
+
+    /// The rim's contact with level ground when frame c of link `base` is at
+    /// rolling angle `phi` (turned by −φ in the world): the lowest point over
+    /// the four arcs of [`Self::rim_arcs`], the lowest point of each arc being
+    /// its bottom (direction φ − 90°) when that lies on the arc, else its
+    /// nearer end. The end of an arc is a joint (or the feet at 0°/360°): when
+    /// it is lowest the robot stands on that corner. Ties within `tol` mm
+    /// prefer `base`'s arc, then any arc's interior, then the corner.
+    pub fn rim_contact(&self, theta: &[f64; 3], base: usize, phi: f64, tol: f64) -> RimContact {
+        let arcs = self.rim_arcs(theta, base);
+        let r = self.rolling_radius();
+        let (s, c) = phi.sin_cos();
+        let height = |q: Vector2<f64>| -q.x * s + q.y * c;
+        let mut best: [(f64, Vector2<f64>, bool); 4] = [(0.0, Vector2::zeros(), false); 4];
+        for (g, arc) in arcs.iter().enumerate() {
+            let (a, b) = rim_span(g);
+            let phi_g = phi - arc.rotation;
+            let mid = 0.5 * (a + b);
+            let d = wrap_pi(phi_g - mid);
+            let half = 0.5 * (b - a);
+            let (dir, interior) = if d.abs() <= half {
+                (phi - FRAC_PI_2, true)
+            } else if d > 0.0 {
+                (b - FRAC_PI_2 + arc.rotation, false)
+            } else {
+                (a - FRAC_PI_2 + arc.rotation, false)
+            };
+            let q = arc.centre + Vector2::new(dir.cos(), dir.sin()) * r;
+            best[g] = (height(q), q, interior);
+        }
+        let lowest = best.iter().map(|b| b.0).fold(f64::INFINITY, f64::min);
+        let near = |g: usize| best[g].0 <= lowest + tol;
+        if near(base) && best[base].2 {
+            return RimContact::Arc {
+                link: base,
+                point: best[base].1,
+            };
+        }
+        if let Some(g) = (0..4).find(|&g| near(g) && best[g].2) {
+            return RimContact::Arc {
+                link: g,
+                point: best[g].1,
+            };
+        }
+        let g = if near(base) {
+            base
+        } else {
+            (0..4).find(|&g| near(g)).unwrap_or(base)
+        };
+        RimContact::Corner {
+            link: g,
+            point: best[g].1,
+        }
+    }
+
+    /// R: the circumradius of the nominal joint triangle, mm (the same as
+    /// [`Robot::rolling_radius`]).
+    pub fn rolling_radius(&self) -> f64 {
+        let c = self.c_from_link[0];
+        Vector2::new(c[(0, 2)], c[(1, 2)]).norm()
+    }
+}
+
+/// The rolling angles over which link g's rim arc is the one on the ground
+/// when the joints are nominal (eq. 1's case split): [0°, 60°], [60°, 180°],
+/// [180°, 300°], [300°, 360°].
+pub fn rim_span(g: usize) -> (f64, f64) {
+    let (a, b) = match g {
+        0 => (0.0, 60.0),
+        1 => (60.0, 180.0),
+        2 => (180.0, 300.0),
+        _ => (300.0, 360.0),
+    };
+    (f64::to_radians(a), f64::to_radians(b))
+}
+
+/// Link g's rim arc in frame c of a base link (see [`Kinematics::rim_arcs`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RimArc {
+    /// Centre of the arc (origin of link g's frame c), mm.
+    pub centre: Vector2<f64>,
+    /// Rotation of link g's frame c relative to the base's, rad: a direction
+    /// β in link g's frame c is β + rotation in the base's. Link g's own
+    /// rolling angle is φ_base − rotation.
+    pub rotation: f64,
+}
+
+/// Where the rim touches the ground ([`Kinematics::rim_contact`]); points in
+/// the base link's frame c, mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RimContact {
+    /// Rolling on link `link`'s arc, touching at `point`.
+    Arc {
+        /// The link whose arc is down.
+        link: usize,
+        /// Contact point.
+        point: Vector2<f64>,
+    },
+    /// Standing on the end of link `link`'s arc: a joint (or a foot) corner.
+    Corner {
+        /// A link the corner belongs to.
+        link: usize,
+        /// The corner.
+        point: Vector2<f64>,
+    },
+}
+
+impl RimContact {
+    /// The contact point in the base link's frame c, mm.
+    pub fn point(&self) -> Vector2<f64> {
+        match *self {
+            RimContact::Arc { point, .. } | RimContact::Corner { point, .. } => point,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -417,7 +551,103 @@ mod tests {
         c0 + gend + Vector2::new(c * in_g.x - s * in_g.y, s * in_g.x + c * in_g.y)
     }
 
+    #[test]
+    fn rim_is_one_circle_at_nominal() {
+        let k = kin();
+        let r = Robot::default_rdb().rolling_radius();
+        assert!((k.rolling_radius() - r).abs() < 1e-9);
+        for base in 0..4 {
+            for arc in k.rim_arcs(&nominal(), base) {
+                assert!(arc.centre.norm() < 1e-9 && arc.rotation.abs() < 1e-12);
+            }
+        }
+        for deg in [10.0f64, 59.0, 61.0, 120.0, 179.0, 181.0, 250.0, 330.0] {
+            let phi = deg.to_radians();
+            let base = grounded_link(phi);
+            match k.rim_contact(&nominal(), base, phi, 1e-9) {
+                RimContact::Arc { link, point } => {
+                    assert_eq!(link, base, "{deg}");
+                    let d = phi - FRAC_PI_2;
+                    assert!((point - Vector2::new(d.cos(), d.sin()) * r).norm() < 1e-9);
+                }
+                c => panic!("{deg}: {c:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn bent_joint_makes_a_corner_then_the_next_arc_takes_over() {
+        let k = kin();
+        let r = k.rolling_radius();
+        // Joint 2 (between links 1 and 2, at φ = 180°) off nominal by ±6°:
+        // link 2's frame c turns by ρ = ±6° relative to link 1's. One sign
+        // makes a convex corner at the joint, the other a notch.
+        for dtheta in [6f64.to_radians(), -6f64.to_radians()] {
+            let theta = [nominal()[0], nominal()[1] + dtheta, nominal()[2]];
+            let arcs = k.rim_arcs(&theta, 1);
+            let joint = Vector2::new(0.0, r); // φ = 180°: direction +90°
+                                              // Both arcs end at the joint.
+            let end1 = arcs[1].centre + Vector2::new(0.0, r);
+            let a2 = FRAC_PI_2 + arcs[2].rotation;
+            let end2 = arcs[2].centre + Vector2::new(a2.cos(), a2.sin()) * r;
+            assert!((end1 - joint).norm() < 1e-9 && (end2 - joint).norm() < 1e-9);
+            let rho = arcs[2].rotation;
+            assert!((rho.abs() - dtheta.abs()).abs() < 1e-9, "{rho}");
+            // Just past 180° on link 1's frame.
+            let phi = 180.5f64.to_radians();
+            let c = k.rim_contact(&theta, 1, phi, 1e-9);
+            if rho > 0.0 {
+                // Link 2's own rolling angle is φ − ρ < 180°: not yet down.
+                assert!(matches!(c, RimContact::Corner { .. }), "{c:?}");
+                assert!((c.point() - joint).norm() < 1e-9);
+                // Until φ − ρ passes 180°.
+                let later = 180f64.to_radians() + rho + 1e-3;
+                let c2 = k.rim_contact(&theta, 1, later, 1e-9);
+                assert!(matches!(c2, RimContact::Arc { link: 2, .. }), "{c2:?}");
+            } else {
+                // Concave: link 2's arc is already lower than the joint.
+                assert!(matches!(c, RimContact::Arc { link: 2, .. }), "{c:?}");
+            }
+        }
+    }
+
     proptest! {
+        #[test]
+        fn adjacent_rim_arcs_meet_at_their_joint(
+            t1 in 1.5f64..2.7, t2 in 1.5f64..2.7, t3 in 1.5f64..2.7, base in 0usize..4
+        ) {
+            let k = kin();
+            let theta = [t1, t2, t3];
+            let r = k.rolling_radius();
+            let arcs = k.rim_arcs(&theta, base);
+            let end = |g: usize, upper: bool| {
+                let (a, b) = rim_span(g);
+                let d = if upper { b } else { a } - FRAC_PI_2 + arcs[g].rotation;
+                arcs[g].centre + Vector2::new(d.cos(), d.sin()) * r
+            };
+            let f = k.frames(&theta);
+            let base_from_0 = k.c_from_link[base] * f[base].try_inverse().unwrap();
+            for g in 0..3 {
+                prop_assert!((end(g, true) - end(g + 1, false)).norm() < 1e-9);
+                // And that point is joint g+1 (frame g's origin).
+                let o = apply(&base_from_0, Vector2::new(f[g][(0, 2)], f[g][(1, 2)]));
+                prop_assert!((end(g, true) - o).norm() < 1e-9);
+            }
+            // The contact is never above any arc's lowest point.
+            let phi = (t1 * 97.0).rem_euclid(TAU);
+            let c = k.rim_contact(&theta, base, phi, 1e-9);
+            let (s, co) = phi.sin_cos();
+            let h = -c.point().x * s + c.point().y * co;
+            for (g, arc) in arcs.iter().enumerate() {
+                let (a, b) = rim_span(g);
+                for i in 0..=60 {
+                    let beta = a + (b - a) * f64::from(i) / 60.0 - FRAC_PI_2 + arc.rotation;
+                    let q = arc.centre + Vector2::new(beta.cos(), beta.sin()) * r;
+                    prop_assert!(h <= -q.x * s + q.y * co + 1e-9, "arc {} sample {}", g, i);
+                }
+            }
+        }
+
         #[test]
         fn eq_1_agrees_with_independent_forward_kinematics(
             t1 in -3.0f64..3.0, t2 in -3.0f64..3.0, t3 in -3.0f64..3.0, g in 0usize..4

@@ -16,7 +16,7 @@ pub mod summary;
 pub mod trajectory;
 
 pub use gait::{Gait, GaitKind};
-pub use kinematics::{grounded_link, CgOffset, Kinematics};
+pub use kinematics::{grounded_link, rim_span, CgOffset, Kinematics, RimArc, RimContact};
 pub use pathgen::{generate, Active, JointPath, Objective, PathSample, PathSpec};
 pub use robot::{Robot, RobotError};
 pub use summary::PathSummary;
