@@ -80,6 +80,9 @@ fn draw_plot(f: &mut Frame, area: Rect, p: Plot) {
         .collect();
     let chart = Chart::new(datasets)
         .block(Block::default().borders(Borders::ALL).title(p.title))
+        // Always show the legend (ref vs meas must be told apart) unless it
+        // would cover more than half the plot.
+        .hidden_legend_constraints((Constraint::Percentage(50), Constraint::Percentage(50)))
         .x_axis(
             Axis::default()
                 .bounds(p.x)
