@@ -331,6 +331,60 @@ pub fn open_control(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<ControlS
         .map_err(|e| service_err(&name, e))
 }
 
+/// Ports attached to the three services right now (dead processes' ports
+/// count until a `create_node` cleans them up).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Attached {
+    /// Publishers of `<prefix>/state`.
+    pub state_publishers: usize,
+    /// Subscribers of `<prefix>/state`.
+    pub state_subscribers: usize,
+    /// Subscribers of `<prefix>/events`.
+    pub event_subscribers: usize,
+    /// Servers of `<prefix>/control`.
+    pub control_servers: usize,
+    /// Clients of `<prefix>/control`.
+    pub control_clients: usize,
+}
+
+/// Counts the ports attached to the services (opening them with the shared
+/// QoS, creating them if absent). For status displays and for tests that
+/// must wait until a reader has attached.
+pub fn attached(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<Attached, IpcError> {
+    use iceoryx2::prelude::PortFactory;
+    let st = open_state(node, prefix)?;
+    let ev = open_events(node, prefix)?;
+    let ct = open_control(node, prefix)?;
+    Ok(Attached {
+        state_publishers: st.dynamic_config().number_of_publishers(),
+        state_subscribers: st.dynamic_config().number_of_subscribers(),
+        event_subscribers: ev.dynamic_config().number_of_subscribers(),
+        control_servers: ct.dynamic_config().number_of_servers(),
+        control_clients: ct.dynamic_config().number_of_clients(),
+    })
+}
+
+/// Polls [`attached`] every 10 ms until `ok` holds or `timeout` passes;
+/// returns the last count and whether `ok` held.
+pub fn wait_attached(
+    node: &Node<Ipc>,
+    prefix: &ServicePrefix,
+    timeout: Duration,
+    ok: impl Fn(&Attached) -> bool,
+) -> Result<(Attached, bool), IpcError> {
+    let t0 = std::time::Instant::now();
+    loop {
+        let a = attached(node, prefix)?;
+        if ok(&a) {
+            return Ok((a, true));
+        }
+        if t0.elapsed() >= timeout {
+            return Ok((a, false));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// Counters of a [`SamplePublisher`]. Plain integers: reading them costs nothing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct PublishStats {

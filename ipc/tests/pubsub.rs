@@ -20,6 +20,11 @@ fn state_reaches_a_subscriber_and_overflow_drops_oldest() {
     let (node, _) = create_node("rdbd-test").unwrap();
     let mut publisher = state_publisher(&node, &prefix).unwrap();
     let sub = state_subscriber(&node, &prefix, SubscribeOptions::STATE_LOGGER).unwrap();
+    let a = attached(&node, &prefix).unwrap();
+    assert_eq!(
+        (a.state_publishers, a.state_subscribers, a.control_servers),
+        (1, 1, 0)
+    );
     // A monitor attaching with history gets what was sent before it joined.
     for c in 0..10 {
         assert!(publisher.publish(&state(7, c)));

@@ -70,17 +70,22 @@ fn logger_paths(mut child: Child, timeout: Duration) -> (Vec<PathBuf>, String) {
     (paths, err)
 }
 
-/// Waits until the logger has attached (its subscriber exists) by giving it
-/// time; attachment itself is not observable from outside without iox2.
-fn settle() {
-    std::thread::sleep(Duration::from_millis(700));
+/// Waits until `n` state subscribers (the loggers) are attached, so the
+/// publisher starts only when they listen.
+fn settle(prefix: &ServicePrefix, n: usize) {
+    let (node, _) = ipc::create_node("rdb-log-e2e").unwrap();
+    let (a, ok) = ipc::wait_attached(&node, prefix, Duration::from_secs(30), |a| {
+        a.state_subscribers >= n && a.event_subscribers >= n
+    })
+    .unwrap();
+    assert!(ok, "rdb-log did not attach within 30 s: {a:?}");
 }
 
 fn every_cycle_is_recorded_with_metadata() {
     let prefix = ServicePrefix::unique("log_all");
     let dir = out_dir("all");
     let log = logger(&prefix, &dir, true);
-    settle();
+    settle(&prefix, 1);
     let fake = spawn_child(&FakeOptions::new(prefix.clone(), 3.0)).unwrap();
     let report = finish_fake(fake);
     let (paths, err) = logger_paths(log, Duration::from_secs(30));
@@ -147,7 +152,7 @@ fn stale_daemon_ends_the_run() {
     let prefix = ServicePrefix::unique("log_stale");
     let dir = out_dir("stale");
     let log = logger(&prefix, &dir, true);
-    settle();
+    settle(&prefix, 1);
     let mut o = FakeOptions::new(prefix.clone(), 1.0);
     o.no_run_end = true;
     let report = finish_fake(spawn_child(&o).unwrap());
@@ -167,7 +172,7 @@ fn kill9_of_a_logger_does_not_disturb_the_publisher() {
     let prefix = ServicePrefix::unique("log_kill");
     let dir = out_dir("kill");
     let mut first = logger(&prefix, &dir, false);
-    settle();
+    settle(&prefix, 1);
     let fake = spawn_child(&FakeOptions::new(prefix.clone(), 4.0)).unwrap();
     std::thread::sleep(Duration::from_millis(1000));
     first.kill().unwrap(); // SIGKILL
@@ -205,7 +210,7 @@ fn one_file_per_run_and_sigint_finalises() {
     let prefix = ServicePrefix::unique("log_runs");
     let dir = out_dir("runs");
     let log = logger(&prefix, &dir, false);
-    settle();
+    settle(&prefix, 1);
     let mut o = FakeOptions::new(prefix.clone(), 1.0);
     o.runs = 2;
     o.pause = 0.3;

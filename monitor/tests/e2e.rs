@@ -47,9 +47,14 @@ fn print_lines_then_stale_after_the_publisher_stops() {
     let prefix = ServicePrefix::unique("mon_print");
     let mut o = FakeOptions::new(prefix.clone(), 2.0);
     o.sim = true;
-    let fake = spawn_child(&o).unwrap();
-    std::thread::sleep(Duration::from_millis(300));
     let mut m = mon(&prefix, &["--print", "--duration", "4.5"]);
+    let (node, _) = ipc::create_node("rdb-mon-e2e").unwrap();
+    let (a, ok) = ipc::wait_attached(&node, &prefix, Duration::from_secs(30), |a| {
+        a.state_subscribers >= 1
+    })
+    .unwrap();
+    assert!(ok, "rdb-mon did not attach: {a:?}");
+    let fake = spawn_child(&o).unwrap();
     let report = finish_fake(fake);
     assert!(wait(&mut m, Duration::from_secs(30), "rdb-mon").success());
     let lines: Vec<String> = BufReader::new(m.stdout.take().unwrap())
