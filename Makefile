@@ -4,7 +4,7 @@
 CARGO ?= cargo
 OUT   ?= out
 
-.PHONY: all build run paths test bench bench-deps lint fmt clean
+.PHONY: all build run paths test bench bench-deps log mon lint fmt clean
 
 all: build
 
@@ -34,6 +34,15 @@ bench: bench-deps
 	$(CARGO) bench --locked -p rdb-model --bench pathgen
 	$(CARGO) bench --locked -p rdbd --bench controller
 	$(CARGO) bench --locked -p rdbd --bench loop_latency
+	$(CARGO) bench --locked -p rdb-ipc --bench publish
+	$(CARGO) bench --locked -p rdb-log --bench logging_rate
+	$(CARGO) bench --locked -p rdb-drivers --bench sim_speed
+
+# Live tools for a run started elsewhere (e.g. `make run` in another terminal).
+log:
+	$(CARGO) run --release --locked -p rdb-log -- --out-dir $(OUT)/runs
+mon:
+	$(CARGO) run --release --locked -p rdb-mon
 
 bench-deps:
 	@command -v cyclictest >/dev/null && command -v stress-ng >/dev/null || \

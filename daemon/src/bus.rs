@@ -136,7 +136,17 @@ pub fn spawn_bus_thread(prefix: ServicePrefix) -> Result<(RingBus, BusThread), I
                 }
             };
             let mut last_mode = Mode::Idle;
+            let mut last_connect = Instant::now();
             loop {
+                // History reaches a new reader only when the publisher looks for
+                // new connections: do that every 100 ms, so a logger or monitor
+                // joining mid-run learns the run's events without waiting for
+                // the next one.
+                if last_connect.elapsed() >= Duration::from_millis(100) {
+                    ports.events.update_connections();
+                    ports.state.update_connections();
+                    last_connect = Instant::now();
+                }
                 let stopping = s.load(Ordering::SeqCst);
                 while let Ok(e) = event_rx.pop() {
                     ports.events.publish(&e);

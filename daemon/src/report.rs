@@ -46,6 +46,10 @@ pub struct Cycles {
     /// The loop's length measured on the clock, in periods (rounded down):
     /// equals `elapsed_periods` when no period is lost or counted twice.
     pub wall_periods: u64,
+    /// Wake-ups 10 ms or more late (whole-machine pauses: the hypervisor),
+    /// and how many of the missed periods they account for.
+    pub pauses: u64,
+    pub missed_in_pauses: u64,
     pub board_errors: u64,
 }
 
@@ -171,6 +175,8 @@ impl RunReport {
                 missed: stats.missed,
                 elapsed_periods: stats.executed + stats.missed,
                 wall_periods: stats.wall_ns / stats.period_ns.max(1),
+                pauses: stats.pauses,
+                missed_in_pauses: stats.missed_in_pauses,
                 board_errors: stats.board_errors,
             },
             timing: Timing {
@@ -271,11 +277,17 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "  cycles              {} executed + {} missed = {} periods, {} board errors",
+            "  cycles              {} executed + {} missed = {} periods ({} by the clock), {} board errors",
             self.cycles.executed,
             self.cycles.missed,
             self.cycles.elapsed_periods,
+            self.cycles.wall_periods,
             self.cycles.board_errors
+        )?;
+        writeln!(
+            f,
+            "                      {} of the missed periods in {} machine pauses of 10 ms or more",
+            self.cycles.missed_in_pauses, self.cycles.pauses
         )?;
         let t = &self.timing;
         writeln!(

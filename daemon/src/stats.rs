@@ -36,7 +36,15 @@ pub struct RunStats {
     /// Time from the loop's start to its end on the loop's clock, ns: the
     /// independent check of executed + missed.
     pub wall_ns: u64,
+    /// Late wake-ups of 10 ms or more (a VM's hypervisor pause, not the loop's
+    /// own overrun) and the periods they skipped.
+    pub pauses: u64,
+    pub missed_in_pauses: u64,
 }
+
+/// A wake-up this late is a pause of the whole machine (measured-facts.md:
+/// 100-280 ms hypervisor pauses), not an overrun of the loop.
+pub const PAUSE_NS: u64 = 10_000_000;
 
 impl RunStats {
     pub fn new(period_ns: u64) -> RunStats {
@@ -55,6 +63,10 @@ impl RunStats {
         work_ns: u64,
     ) {
         self.wake_latency.record(wake.latency_ns);
+        if wake.missed > 0 && wake.latency_ns >= PAUSE_NS {
+            self.pauses += 1;
+            self.missed_in_pauses += wake.missed;
+        }
         self.work.record(work_ns);
         self.read.record(state.timing.read_ns);
         self.update.record(state.timing.update_ns);

@@ -1,0 +1,157 @@
+//! Issue 5's end-to-end test: rdbd publishing over real shared memory to a real
+//! rdb-log and rdb-mon; readers killed with -9 and restarted mid-run; the MCAP
+//! file of an undisturbed run read back cycle by cycle.
+
+use e2e::{bin, ipc_prefix, kill9, read_report, temp_dir, wait_with_limit, KillOnDrop};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+fn rdbd(out: &Path, prefix: &str) -> KillOnDrop {
+    let child = Command::new(bin("rdbd"))
+        .args(["--loopback", "--traj", "8mm_30dps", "--out-dir"])
+        .arg(out)
+        .env("RDB_IPC_PREFIX", prefix)
+        .env("RDBD_CACHE_DIR", out.join("cache"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    KillOnDrop(child)
+}
+
+fn logger(dir: &Path, prefix: &str) -> KillOnDrop {
+    let child = Command::new(bin("rdb-log"))
+        .arg("--out-dir")
+        .arg(dir)
+        .arg("--prefix")
+        .arg(prefix)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    KillOnDrop(child)
+}
+
+/// `rdb-mon --print`, with its lines collected on a thread.
+fn monitor(prefix: &str) -> (KillOnDrop, std::thread::JoinHandle<Vec<String>>) {
+    let mut child = Command::new(bin("rdb-mon"))
+        .args(["--print", "--prefix", prefix])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let lines =
+        std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
+    (KillOnDrop(child), lines)
+}
+
+fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut v: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// MCAP `sequence` of every `/rdb/state` message, read with the mcap crate.
+fn state_sequences(file: &Path) -> Vec<u32> {
+    let bytes = std::fs::read(file).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/rdb/state")
+        .map(|m| m.sequence)
+        .collect()
+}
+
+#[test]
+fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
+    // Run A: the logger attached throughout, nothing disturbed.
+    let prefix_a = ipc_prefix("ipca");
+    let out_a = temp_dir("ipc-a");
+    let logs_a = out_a.join("logs");
+    let mut log_a = logger(&logs_a, &prefix_a);
+    std::thread::sleep(Duration::from_millis(800));
+    let mut daemon_a = rdbd(&out_a, &prefix_a);
+    assert!(wait_with_limit(&mut daemon_a, Duration::from_secs(90)).success());
+    std::thread::sleep(Duration::from_millis(500));
+    e2e::interrupt(&log_a);
+    wait_with_limit(&mut log_a, Duration::from_secs(20));
+    let report_a = read_report(&out_a);
+    let executed = report_a["cycles"]["executed"].as_u64().unwrap();
+    let files = mcap_files(&logs_a);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let seq = state_sequences(&files[0]);
+    assert_eq!(
+        seq.len() as u64,
+        executed,
+        "the file holds every cycle rdbd ran"
+    );
+    assert!(
+        seq.iter().enumerate().all(|(i, &s)| s as usize == i),
+        "cycles in order, no gap"
+    );
+
+    // Run B: logger and monitor attached, both killed with -9 and restarted mid-run.
+    let prefix_b = ipc_prefix("ipcb");
+    let out_b = temp_dir("ipc-b");
+    let logs_b = out_b.join("logs");
+    let mut log_b = logger(&logs_b, &prefix_b);
+    let (mut mon_b, _) = monitor(&prefix_b);
+    std::thread::sleep(Duration::from_millis(800));
+    let mut daemon_b = rdbd(&out_b, &prefix_b);
+    // Mid-run: rdbd needs ~1 s to approach the path's start, then plays 12 s.
+    std::thread::sleep(Duration::from_secs(5));
+    kill9(&mut mon_b);
+    kill9(&mut log_b);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut log_b2 = logger(&logs_b, &prefix_b);
+    let (mut mon_b2, lines) = monitor(&prefix_b);
+    assert!(wait_with_limit(&mut daemon_b, Duration::from_secs(90)).success());
+    std::thread::sleep(Duration::from_millis(500));
+    e2e::interrupt(&log_b2);
+    wait_with_limit(&mut log_b2, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(300));
+    e2e::interrupt(&mon_b2);
+    wait_with_limit(&mut mon_b2, Duration::from_secs(20));
+    let lines = lines.join().unwrap();
+
+    let report_b = read_report(&out_b);
+    assert_eq!(report_b["end"], "Completed");
+    // "No worse than a run without them". This VM pauses whole for 100-280 ms
+    // a few times a minute (measured-facts.md), a different number of times in
+    // each run, so compare the periods missed outside such pauses: those are
+    // the loop's own overruns, which a reader could cause.
+    let own = |r: &serde_json::Value| {
+        let c = &r["cycles"];
+        c["missed"].as_u64().unwrap() - c["missed_in_pauses"].as_u64().unwrap()
+    };
+    let (own_a, own_b) = (own(&report_a), own(&report_b));
+    assert!(
+        own_b <= own_a + 20,
+        "overrun periods: {own_b} with readers killed vs {own_a} undisturbed\n{report_b:#}"
+    );
+    // The restarted logger picked the run up mid-way and recorded the rest of
+    // it without a gap, in a finished file of its own (the killed logger's file
+    // stays a `.part`).
+    let files = mcap_files(&logs_b);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let seq = state_sequences(&files[0]);
+    let executed_b = report_b["cycles"]["executed"].as_u64().unwrap();
+    assert!(seq[0] > 0, "the second logger joined mid-run");
+    assert_eq!(u64::from(*seq.last().unwrap()), executed_b - 1);
+    assert!(
+        seq.windows(2).all(|w| w[1] == w[0] + 1),
+        "no gap after joining"
+    );
+    // The restarted monitor saw the run.
+    assert!(
+        lines.iter().any(|l| l.contains("mode=Running")),
+        "{lines:?}"
+    );
+}
