@@ -21,6 +21,8 @@
 use crate::board::SimTruth;
 use crate::calibration::Calibration;
 use crate::rng::Rng;
+use model::kinematics::RimContact;
+use model::Vector2;
 use model::{Kinematics, Robot};
 use rdb_protocol::{AdcReadings, Magnets, PWM_FULL_SCALE};
 use serde::Deserialize;
@@ -273,7 +275,23 @@ pub struct SimRobot {
     magnet_energy_j: f64,
     cg_length_mm: f64,
     cg_angle: f64,
+    /// The link whose frame c φ is measured in: the link whose rim arc is (or
+    /// was last) on the ground. It holds its orientation while the joints move.
+    base: usize,
+    /// The rim feature touching the ground at the last step (arc or corner of
+    /// a link) and the contact point in the base's frame c, mm.
+    contact: Option<(Feature, Vector2<f64>)>,
 }
+
+/// Which part of the rim touches the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Feature {
+    Arc(usize),
+    Corner(usize),
+}
+
+/// Contact ties closer than this (mm) count as the same height.
+const CONTACT_TOL_MM: f64 = 1e-9;
 
 fn signum0(x: f64) -> f64 {
     if x > 0.0 {
@@ -316,6 +334,8 @@ impl SimRobot {
             magnet_energy_j: 0.0,
             cg_length_mm: 0.0,
             cg_angle: 0.0,
+            base: model::grounded_link(params.initial.phi_deg.to_radians()),
+            contact: None,
         };
         sim.x_mm = robot.rolling_radius() * sim.phi;
         sim.x0_mm = sim.x_mm;
@@ -366,6 +386,8 @@ impl SimRobot {
     pub fn set_phi(&mut self, phi: f64) {
         self.phi = phi;
         self.phi_dot = 0.0;
+        self.base = model::grounded_link(phi);
+        self.contact = None;
         self.update_cg();
     }
 
@@ -453,8 +475,41 @@ impl SimRobot {
         }
     }
 
+    /// The link whose frame c φ is measured in (its rim arc is on the ground,
+    /// or it was until the robot tipped onto a corner).
+    pub fn base_link(&self) -> usize {
+        self.base
+    }
+
+    /// What touches the ground at the last rolling step: `(link, corner)`,
+    /// the link's rim arc (`corner` false) or the end of its arc, a joint or
+    /// a foot (`corner` true). `None` before the first rolling step.
+    pub fn contact(&self) -> Option<(usize, bool)> {
+        self.contact.map(|(f, _)| match f {
+            Feature::Arc(g) => (g, false),
+            Feature::Corner(g) => (g, true),
+        })
+    }
+
+    /// Mechanical energy of the rolling body, J: ½·I_P·φ̇² about the contact
+    /// point P plus m·g·(height of the CG above the ground). With no rolling
+    /// resistance and the joints still it is conserved, except for the small
+    /// loss when the contact jumps across a notch (see docs/simulator.md).
+    pub fn rolling_energy_j(&self) -> f64 {
+        let c = self
+            .kin
+            .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM);
+        let g = self.kin.cg_offset(&self.theta, self.base).r;
+        let d = (g - c.point()) / 1000.0;
+        let (s, co) = self.phi.sin_cos();
+        let height = -d.x * s + d.y * co;
+        let i_p = self.inertia_cg + self.mass * d.norm_squared();
+        0.5 * i_p * self.phi_dot * self.phi_dot
+            + self.mass * self.params.rolling.gravity_m_s2 * height
+    }
+
     fn update_cg(&mut self) {
-        let cg = self.kin.cg_offset_at(&self.theta, self.phi);
+        let cg = self.kin.cg_offset(&self.theta, self.base);
         self.cg_length_mm = cg.length;
         self.cg_angle = cg.angle;
     }
@@ -468,10 +523,9 @@ impl SimRobot {
         self.update_cg();
         if self.magnets.bits() == 0 {
             self.anchor = None;
-            let phi_before = self.phi;
             self.step_rolling(dt);
-            self.x_mm += self.radius * 1000.0 * (self.phi - phi_before);
         } else {
+            self.contact = None;
             self.phi_dot = 0.0;
             self.step_walking();
         }
@@ -523,15 +577,77 @@ impl SimRobot {
         }
     }
 
+    /// Finds the rim feature on the ground (`Kinematics::rim_contact`) and
+    /// moves the contact to it: a new arc becomes the base (φ re-expressed in
+    /// its frame c), and a jump of the contact point (across a notch) is a
+    /// plastic impact that keeps the angular momentum about the new point.
+    fn update_contact(&mut self) -> (Feature, Vector2<f64>) {
+        // The ring is open at the feet (φ = 0°/360°): there the grounded link
+        // switches between 0 and 3 as eq. (1) does, by φ alone (the feet, on
+        // which the robot stands there, are not modelled as rim).
+        let back = model::kinematics::wrap_pi(self.phi) < 0.0;
+        let feet = match self.base {
+            0 if back => Some(3),
+            3 if !back => Some(0),
+            _ => None,
+        };
+        if let Some(b) = feet {
+            self.base = b;
+            self.contact = None;
+            self.update_cg();
+        }
+        let c = self
+            .kin
+            .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM);
+        let (feature, q) = match c {
+            RimContact::Arc { link, point } => (Feature::Arc(link), point),
+            RimContact::Corner { link, point } => (Feature::Corner(link), point),
+        };
+        if let Some((old_feature, q_old)) = self.contact {
+            if old_feature != feature {
+                let dq = q - q_old;
+                let (s, co) = self.phi.sin_cos();
+                // Both points are on the ground: the contact moves along it.
+                self.x_mm += dq.x * co + dq.y * s;
+                if dq.norm() > 1e-6 {
+                    let g = self.kin.cg_offset(&self.theta, self.base).r;
+                    let (a, b) = ((g - q_old) / 1000.0, (g - q) / 1000.0);
+                    let i_new = self.inertia_cg + self.mass * b.norm_squared();
+                    self.phi_dot *= (self.inertia_cg + self.mass * a.dot(&b)) / i_new;
+                }
+            }
+        }
+        let q = if let Feature::Arc(link) = feature {
+            if link != self.base {
+                let arcs = self.kin.rim_arcs(&self.theta, self.base);
+                self.phi -= arcs[link].rotation;
+                self.base = link;
+                self.update_cg();
+                let (s, co) = arcs[link].rotation.sin_cos();
+                let p = q - arcs[link].centre;
+                // Into the new base's frame c (rotate by −ρ).
+                Vector2::new(co * p.x + s * p.y, -s * p.x + co * p.y)
+            } else {
+                q
+            }
+        } else {
+            q
+        };
+        self.contact = Some((feature, q));
+        (feature, q)
+    }
+
     fn step_rolling(&mut self, dt: f64) {
         let p = self.params.rolling;
-        let l = self.cg_length_mm / 1000.0;
-        let u = self.phi - self.cg_angle;
-        let (su, cu) = u.sin_cos();
-        let r = self.radius;
+        let (feature, q) = self.update_contact();
         let m = self.mass;
-        let tau_g = -m * p.gravity_m_s2 * l * su;
-        let i_c = self.inertia_cg + m * (r * r + l * l - 2.0 * r * l * cu);
+        // CG relative to the contact point, base frame c, then world.
+        let cg = self.kin.cg_offset(&self.theta, self.base).r;
+        let d = (cg - q) / 1000.0;
+        let (s, c) = self.phi.sin_cos();
+        let dx = d.x * c + d.y * s; // CG ahead of the contact, m
+        let i_p = self.inertia_cg + m * d.norm_squared();
+        let tau_g = m * p.gravity_m_s2 * dx;
         if self.phi_dot == 0.0 && tau_g.abs() <= p.static_torque_nm {
             return; // static rolling resistance holds
         }
@@ -540,13 +656,27 @@ impl SimRobot {
         } else {
             signum0(tau_g)
         };
-        let tau = tau_g
-            - m * r * l * su * self.phi_dot * self.phi_dot
-            - p.kinetic_torque_nm * dir
-            - p.viscous_nm_s * self.phi_dot;
-        let next = self.phi_dot + dt * tau / i_c;
+        // Rolling on an arc, I_P changes with φ: −½·dI_P/dφ·φ̇² = m·R·Δx·φ̇².
+        // Pivoting on a corner, I_P is constant.
+        let centripetal = match feature {
+            Feature::Arc(_) => m * self.radius * dx * self.phi_dot * self.phi_dot,
+            Feature::Corner(_) => 0.0,
+        };
+        let tau = tau_g + centripetal - p.kinetic_torque_nm * dir - p.viscous_nm_s * self.phi_dot;
+        let next = self.phi_dot + dt * tau / i_p;
         self.phi_dot = if signum0(next) == -dir { 0.0 } else { next };
-        self.phi += dt * self.phi_dot;
+        let dphi = dt * self.phi_dot;
+        self.phi += dphi;
+        if let Feature::Arc(link) = feature {
+            self.x_mm += self.radius * 1000.0 * dphi;
+            // The contact has rolled along the arc with φ.
+            let a = self.phi - std::f64::consts::FRAC_PI_2;
+            self.contact = Some((
+                feature,
+                Vector2::new(a.cos(), a.sin()) * self.radius * 1000.0,
+            ));
+            debug_assert_eq!(link, self.base);
+        }
     }
 
     fn step_walking(&mut self) {
@@ -666,9 +796,127 @@ mod tests {
         let err = model::kinematics::wrap_pi(t.phi - t.cg_angle).to_degrees();
         assert!(err.abs() < 5.0, "{err} deg, {t:?}");
         assert!(t.phi.to_degrees() > 50.0, "{t:?}");
-        // Distance is R·Δφ.
+        // Distance is about R·Δφ. Not exactly: this shape opens the ring at
+        // the feet by ~30 mm, and the robot starts on the corner of link 3's
+        // foot, pivots on it to φ ≈ 44° and then rolls on link 0's rim (the
+        // contact hops across the gap); rolling on an arc alone it is exact
+        // (`pivots_on_a_convex_corner_then_rolls_on_the_next_link`).
         let r = Robot::default_rdb().rolling_radius();
-        assert!((t.distance_mm - r * (t.phi - 10f64.to_radians())).abs() < 1e-6);
+        assert!(
+            (t.distance_mm - r * (t.phi - 10f64.to_radians())).abs() < 1.0,
+            "{} vs {}",
+            t.distance_mm,
+            r * (t.phi - 10f64.to_radians()),
+        );
+    }
+
+    fn frictionless() -> SimRobot {
+        let mut p = SimParams::default();
+        p.rolling.static_torque_nm = 0.0;
+        p.rolling.kinetic_torque_nm = 0.0;
+        p.rolling.viscous_nm_s = 0.0;
+        SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
+    }
+
+    /// Swings across the joint-2 corner (φ = 180°) with joint 2 off nominal by
+    /// `dtheta_deg`; returns (energy at start, min and max energy on the way,
+    /// number of base-link changes, min φ reached).
+    /// A shape with joint 2 off nominal by `dtheta_deg` whose CG, with link 2
+    /// grounded, sits near φ = 180° at L > 3 mm: it swings across joint 2.
+    fn shape_near_joint_2(dtheta_deg: f64) -> [f64; 3] {
+        let k = Kinematics::new(&Robot::default_rdb());
+        let mut best = None;
+        for a in 0..=60 {
+            for b in 0..=60 {
+                let th =
+                    [90.0 + a as f64, 120.0 + dtheta_deg, 90.0 + b as f64].map(f64::to_radians);
+                let cg = k.cg_offset(&th, 2);
+                let err = (cg.angle.to_degrees() - 180.0).abs();
+                if cg.length > 3.0 && best.is_none_or(|(e, _)| err < e) {
+                    best = Some((err, th));
+                }
+            }
+        }
+        best.unwrap().1
+    }
+
+    fn swing_across_joint_2(dtheta_deg: f64) -> (f64, f64, f64, usize, f64) {
+        let mut s = frictionless();
+        let th = shape_near_joint_2(dtheta_deg);
+        s.set_joint_angles(th);
+        let psi = Kinematics::new(&Robot::default_rdb())
+            .cg_offset(&th, 2)
+            .angle;
+        s.set_phi(psi + 35f64.to_radians());
+        let e0 = s.rolling_energy_j();
+        let (mut lo, mut hi, mut switches, mut phi_min) = (e0, e0, 0, s.phi());
+        let mut base = s.base_link();
+        for _ in 0..3000 {
+            s.step_tick();
+            let e = s.rolling_energy_j();
+            lo = lo.min(e);
+            hi = hi.max(e);
+            phi_min = phi_min.min(s.phi());
+            if s.base_link() != base {
+                switches += 1;
+                base = s.base_link();
+            }
+        }
+        (e0, lo, hi, switches, phi_min)
+    }
+
+    #[test]
+    fn energy_is_conserved_rolling_over_a_convex_corner_and_lost_in_a_notch() {
+        let mut seen_convex = false;
+        for dtheta in [-4.0, 4.0] {
+            let (e0, lo, hi, switches, phi_min) = swing_across_joint_2(dtheta);
+            assert!(switches >= 1, "{dtheta}: never left link 2");
+            assert!(phi_min < 178f64.to_radians(), "{dtheta}: {phi_min}");
+            // The swing's kinetic energy is ~10 mJ; the integrator's drift is
+            // far smaller, and energy never grows.
+            assert!(hi - e0 < 1e-5, "{dtheta}: +{} J", hi - e0);
+            let arcs =
+                Kinematics::new(&Robot::default_rdb()).rim_arcs(&shape_near_joint_2(dtheta), 1);
+            if arcs[2].rotation > 0.0 {
+                seen_convex = true;
+                assert!(e0 - lo < 1e-5, "{dtheta}: convex corner lost {} J", e0 - lo);
+            } else {
+                assert!(e0 - lo > 1e-5, "{dtheta}: a notch impact dissipates");
+            }
+        }
+        assert!(seen_convex);
+    }
+
+    #[test]
+    fn pivots_on_a_convex_corner_then_rolls_on_the_next_link() {
+        let mut s = frictionless();
+        let k = Kinematics::new(&Robot::default_rdb());
+        // Find the sign of joint 2's error that makes a convex corner.
+        let th = [4.0, -4.0]
+            .map(shape_near_joint_2)
+            .into_iter()
+            .find(|th| k.rim_arcs(th, 1)[2].rotation > 0.0)
+            .unwrap();
+        s.set_joint_angles(th);
+        let psi = Kinematics::new(&Robot::default_rdb())
+            .cg_offset(&th, 2)
+            .angle;
+        s.set_phi(psi + 35f64.to_radians());
+        assert_eq!(s.base_link(), 2);
+        let mut corner_ticks = 0;
+        let x_start = s.truth().distance_mm;
+        let mut x_corner = None;
+        for _ in 0..3000 {
+            s.step_tick();
+            if let Some((Feature::Corner(_), _)) = s.contact {
+                corner_ticks += 1;
+                // The contact point does not move on the ground while pivoting.
+                let x = s.truth().distance_mm;
+                assert!((x - *x_corner.get_or_insert(x)).abs() < 1e-9);
+            }
+        }
+        assert!(corner_ticks > 0);
+        assert!(x_corner.unwrap() < x_start);
     }
 
     #[test]

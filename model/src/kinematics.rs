@@ -300,7 +300,8 @@ impl Kinematics {
 
     /// The rim's contact with level ground when frame c of link `base` is at
     /// rolling angle `phi` (turned by −φ in the world): the lowest point over
-    /// the four arcs of [`Self::rim_arcs`], the lowest point of each arc being
+    /// the arcs of [`Self::rim_arcs`] of `base` and its neighbours across a
+    /// joint ([`rim_candidates`]), the lowest point of each arc being
     /// its bottom (direction φ − 90°) when that lies on the arc, else its
     /// nearer end. The end of an arc is a joint (or the feet at 0°/360°): when
     /// it is lowest the robot stands on that corner. Ties within `tol` mm
@@ -310,8 +311,10 @@ impl Kinematics {
         let r = self.rolling_radius();
         let (s, c) = phi.sin_cos();
         let height = |q: Vector2<f64>| -q.x * s + q.y * c;
-        let mut best: [(f64, Vector2<f64>, bool); 4] = [(0.0, Vector2::zeros(), false); 4];
-        for (g, arc) in arcs.iter().enumerate() {
+        let mut best: [(f64, Vector2<f64>, bool); 4] =
+            [(f64::INFINITY, Vector2::zeros(), false); 4];
+        for g in rim_candidates(base) {
+            let arc = &arcs[g];
             let (a, b) = rim_span(g);
             let phi_g = phi - arc.rotation;
             let mid = 0.5 * (a + b);
@@ -327,6 +330,7 @@ impl Kinematics {
             let q = arc.centre + Vector2::new(dir.cos(), dir.sin()) * r;
             best[g] = (height(q), q, interior);
         }
+        let best = best;
         let lowest = best.iter().map(|b| b.0).fold(f64::INFINITY, f64::min);
         let near = |g: usize| best[g].0 <= lowest + tol;
         if near(base) && best[base].2 {
@@ -358,6 +362,15 @@ impl Kinematics {
         let c = self.c_from_link[0];
         Vector2::new(c[(0, 2)], c[(1, 2)]).norm()
     }
+}
+
+/// The links whose rim arcs can touch the ground while link `base`'s frame c
+/// measures φ: `base` and its neighbours across a joint. The ring is open at
+/// the feet (between links 0 and 3): the robot stands on its feet there,
+/// which the rim model does not cover, so link 0's and link 3's arcs end in
+/// corners of their own and never hand over to each other.
+pub fn rim_candidates(base: usize) -> impl Iterator<Item = usize> {
+    (base.saturating_sub(1)..=(base + 1).min(3)).filter(|&g| g < 4)
 }
 
 /// The rolling angles over which link g's rim arc is the one on the ground
@@ -638,7 +651,8 @@ mod tests {
             let c = k.rim_contact(&theta, base, phi, 1e-9);
             let (s, co) = phi.sin_cos();
             let h = -c.point().x * s + c.point().y * co;
-            for (g, arc) in arcs.iter().enumerate() {
+            for g in rim_candidates(base) {
+                let arc = arcs[g];
                 let (a, b) = rim_span(g);
                 for i in 0..=60 {
                     let beta = a + (b - a) * f64::from(i) / 60.0 - FRAC_PI_2 + arc.rotation;

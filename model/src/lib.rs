@@ -16,7 +16,11 @@ pub mod summary;
 pub mod trajectory;
 
 pub use gait::{Gait, GaitKind};
-pub use kinematics::{grounded_link, rim_span, CgOffset, Kinematics, RimArc, RimContact};
+pub use kinematics::{
+    grounded_link, rim_candidates, rim_span, CgOffset, Kinematics, RimArc, RimContact,
+};
+/// The 2-vector type of the kinematics (ᶜr, rim points), for callers without nalgebra.
+pub use nalgebra::Vector2;
 pub use pathgen::{generate, Active, JointPath, Objective, PathSample, PathSpec};
 pub use robot::{Robot, RobotError};
 pub use summary::PathSummary;
