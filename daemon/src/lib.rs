@@ -5,6 +5,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod bus;
+pub mod calibrate;
 pub mod config;
 pub mod controller;
 pub mod report;

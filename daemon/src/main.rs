@@ -1,7 +1,7 @@
 //! rdbd: runs one experiment of the paper on the Rolling Disk Biped — the
 //! simulated one by default (`--loopback`), real hardware with `--port`.
 
-use clap::Parser;
+use clap::{Parser, Subcommand};
 use daemon::config::{Config, DEFAULT_CONFIG_TOML};
 use daemon::controller::{is_final, Controller, Fault, DT};
 use daemon::report::{ReportContext, RunReport};
@@ -24,8 +24,15 @@ use std::sync::atomic::Ordering;
 /// prints a run report at the end. Ctrl-C stops in order (PWM zero, magnets
 /// by policy, report written); a second Ctrl-C stops at once.
 #[derive(Parser, Debug)]
-#[command(name = "rdbd", version, verbatim_doc_comment)]
+#[command(
+    name = "rdbd",
+    version,
+    verbatim_doc_comment,
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
     /// Trajectory: <L>mm_<rate>dps (e.g. 8mm_10dps, the paper's grid is 2/4/6/8 mm x 10/20/30 °/s), flip[_<N>], inchworm[_<N>].
     #[arg(long, default_value = "8mm_10dps", value_name = "NAME")]
     traj: String,
@@ -85,6 +92,11 @@ struct Cli {
     seed: u64,
 }
 
+#[derive(Subcommand, Debug)]
+enum Command {
+    Calibrate(daemon::calibrate::CalibrateArgs),
+}
+
 fn main() -> ExitCode {
     match try_main() {
         Ok(code) => code,
@@ -103,6 +115,10 @@ fn read(path: &PathBuf, what: &str) -> Result<String> {
 
 fn try_main() -> Result<ExitCode> {
     let cli = Cli::parse();
+    if let Some(Command::Calibrate(args)) = &cli.command {
+        daemon::calibrate::run_cli(args)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     if cli.print_config {
         print!(
             "{DEFAULT_CONFIG_TOML}\n{}",
