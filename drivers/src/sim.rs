@@ -728,7 +728,7 @@ mod tests {
     #[test]
     fn kinetic_above_static_is_rejected() {
         let text =
-            DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.002", "kinetic_torque_nm = 0.01");
+            DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.0006", "kinetic_torque_nm = 0.01");
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("rolling.kinetic_torque_nm"), "{err}");
     }
@@ -790,7 +790,9 @@ mod tests {
         s.set_phi(10f64.to_radians());
         let t0 = s.truth();
         assert!(t0.cg_length_mm > 3.0, "{t0:?}");
-        s.step_ms(20_000);
+        // Lightly damped (ζ ≈ 0.02 at L = 10 mm with the calibrated carpet):
+        // the swings die out within a minute and a half.
+        s.step_ms(90_000);
         let t = s.truth();
         assert!(t.phi_dot == 0.0, "{t:?}");
         let err = model::kinematics::wrap_pi(t.phi - t.cg_angle).to_degrees();

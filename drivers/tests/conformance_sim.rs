@@ -68,7 +68,9 @@ fn sim_constant_cg_offset_rolls_to_psi() {
     let target = [120f64, 130.0, 110.0].map(f64::to_radians);
     let kp = 600.0 / 1f64.to_radians(); // duty per rad: 6 % per degree
     let mut theta = [0.0; 3];
-    for _ in 0..20_000 {
+    // The calibrated carpet damps lightly (ζ ≈ 0.02 at L = 10 mm): the robot
+    // swings about ψ for about a minute before it comes to rest.
+    for _ in 0..90_000 {
         if let Some(s) = b.read().unwrap() {
             theta = cal.joint_angles(s.pots);
         }
