@@ -18,6 +18,9 @@
 //! - Energy: motor-supply energy of the whole run over one revolution 2πR
 //!   ("we assume exactly one revolution is completed for all experiments").
 
+// Index loops over the grid read like the tables they print.
+#![allow(clippy::needless_range_loop)]
+
 use daemon::config::Config;
 use daemon::controller::Controller;
 use daemon::run::{run_loop, LoopParams, NullBus};

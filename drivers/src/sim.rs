@@ -9,12 +9,18 @@
 //!   `θ̇ = ω_m/N`. The worm gear is self-locking: link loads never back-drive
 //!   the motor, so with d = 0 the joint brakes and holds. Mechanical stops at
 //!   the robot's joint limits.
-//! - Rolling: `I_c(φ)·φ̈ = τ_g − m·R·L·sin(φ−ψ)·φ̇² − τ_rr − b·φ̇` with
-//!   `τ_g = −m·g·L·sin(φ−ψ)`, `I_c = I_cg + m·(R² + L² − 2·R·L·cos(φ−ψ))`
-//!   (the exact Lagrangian of a rolling disc with a fixed offset CG), ψ and L
-//!   from `Kinematics::cg_offset_at(θ_true, φ_true)`. Rolling resistance:
-//!   static threshold while at rest, kinetic while rolling; semi-implicit
-//!   Euler with an explicit stick test at every zero crossing of φ̇.
+//! - Rolling on the rim: each link's rim is an arc of radius R about its own
+//!   frame c (`Kinematics::rim_arcs`); the contact is the lowest point of the
+//!   base link's and its neighbours' arcs (`Kinematics::rim_contact`): an arc
+//!   bottom (rolling) or a joint corner (pivoting). With d = G − P the CG
+//!   relative to the contact and Δx its horizontal part in the world:
+//!   `I_P·φ̈ = m·g·Δx + [arc] m·R·Δx·φ̇² − τ_rr − b·φ̇`, `I_P = I_cg + m·|d|²`
+//!   (on the base's own arc exactly the disc-with-offset-CG Lagrangian, with
+//!   ψ and L from `Kinematics::cg_offset(θ_true, base)`). A new arc becomes
+//!   the base (φ re-expressed in its frame c); a contact hop across a notch
+//!   is a plastic impact about the new point. Rolling resistance: static
+//!   threshold while at rest, kinetic while rolling; semi-implicit Euler with
+//!   an explicit stick test at every zero crossing of φ̇.
 //! - Walking: exactly one magnet on fixes that foot: φ is frozen and the
 //!   robot's position follows the free foot via `gait::foot_two_offset`.
 
