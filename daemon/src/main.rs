@@ -313,7 +313,8 @@ fn try_main() -> Result<ExitCode> {
                 let mut end = Event::new(
                     EventKind::RunEnd,
                     run_id,
-                    stats.executed,
+                    // The last cycle's index, so readers can close the run at once.
+                    stats.executed.saturating_sub(1),
                     ipc::monotonic_ns(),
                 );
                 end.code = reason as u32;
