@@ -385,6 +385,7 @@ impl SimRobot {
     pub fn set_joint_angles(&mut self, theta: [f64; 3]) {
         self.theta = theta;
         self.motor_speed = [0.0; 3];
+        self.contact = None; // a new shape: no contact hop, no impact
         self.update_cg();
     }
 
