@@ -1,3 +1,11 @@
+//! The sweep behind the defaults in docs/robot.md: generates paths for the
+//! L_max values in LS (default 2,8,10 mm) with the foot gap GAP (mm) and
+//! Δθ_allow ALLOW (deg) overriding the robot description, and prints the share
+//! at L_max, the spans short of it, residuals and joint steps.
+//!
+//!   GAP=20 LS=2,8 cargo run --release -p rdb-model --example path_sweep [-- -v]
+//!   (STEPS=1 lists every joint step above 1° per sample)
+
 use model::*;
 fn main() {
     let mut robot = Robot::default_rdb();
@@ -86,5 +94,3 @@ fn main() {
         }
     }
 }
-#[allow(dead_code)]
-fn unused() {}
