@@ -132,7 +132,7 @@ fn calibrate_against_rdb_sim_recovers_the_simulators_calibration() {
     op.send("");
     op.expect("joint 3: ");
     // Joints 1 and 2 jogged up, joint 3 down: 20 % duty moves a joint about
-    // 10° per 1 s pulse in the simulator; ~30° keeps the zero, extrapolated
+    // 10-13° per 1 s pulse in the simulator; 30° or more keeps the zero, extrapolated
     // 1200 counts from the ring, well within a count.
     let jogs: [&[&str]; 3] = [
         &["++", "++", "++", "+"],
