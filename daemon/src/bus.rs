@@ -102,8 +102,13 @@ struct Ports {
 }
 
 /// Opens the services on a new thread and returns the loop's half once they
-/// are up (so a shared-memory error is reported before the run starts).
-pub fn spawn_bus_thread(prefix: ServicePrefix) -> Result<(RingBus, BusThread), IpcError> {
+/// are up (so a shared-memory error is reported before the run starts). The
+/// thread keeps off `avoid_cpu` (the loop's) where there is another CPU.
+/// Spawn it from an ordinary thread: it inherits its creator's scheduling.
+pub fn spawn_bus_thread(
+    prefix: ServicePrefix,
+    avoid_cpu: Option<usize>,
+) -> Result<(RingBus, BusThread), IpcError> {
     let (state_tx, mut state_rx) = RingBuffer::<State>::new(STATE_RING);
     let (event_tx, mut event_rx) = RingBuffer::<Event>::new(EVENT_RING);
     let (mut request_tx, request_rx) = RingBuffer::<ControlRequest>::new(CONTROL_RING);
@@ -115,6 +120,9 @@ pub fn spawn_bus_thread(prefix: ServicePrefix) -> Result<(RingBus, BusThread), I
     let handle = std::thread::Builder::new()
         .name("rdbd-bus".into())
         .spawn(move || -> Result<(), IpcError> {
+            if let Some(cpu) = avoid_cpu {
+                crate::rt::keep_off_cpu(cpu);
+            }
             let open = || -> Result<Ports, IpcError> {
                 let (node, _cleaned) = ipc::create_node("rdbd")?;
                 Ok(Ports {

@@ -259,18 +259,22 @@ fn try_main() -> Result<ExitCode> {
         .spawn(
             move || -> Result<(RunStats, drivers::LinkHealth, RtStatus, Fault, bool)> {
                 let mut board = board;
+                // The bus thread first, while this thread is still an ordinary
+                // one: threads inherit their creator's policy and CPU, and the
+                // bus thread must be neither SCHED_FIFO nor on the loop's CPU.
+                let (mut bus, bus_thread): (Box<dyn Bus>, _) = if no_ipc {
+                    (Box::new(NullBus), None)
+                } else {
+                    let prefix = ipc::ServicePrefix::from_env().map_err(|e| e.to_string())?;
+                    let (ring, thread) = daemon::bus::spawn_bus_thread(prefix, Some(cpu))
+                        .map_err(|e| format!("shared memory: {e}"))?;
+                    (Box::new(ring), Some(thread))
+                };
                 rt::make_current_thread_realtime(priority, Some(cpu), &mut rt_status);
                 if require_rt && !(rt_status.is_realtime() && rt_status.memory_locked) {
                     return Err(format!("--require-rt: {}", rt_status.problems.join("; ")));
                 }
                 rt::prefault_stack(1 << 20);
-                let (mut bus, bus_thread): (Box<dyn Bus>, _) = if no_ipc {
-                (Box::new(NullBus), None)
-            } else {
-                let prefix = ipc::ServicePrefix::from_env().map_err(|e| e.to_string())?;
-                let (ring, thread) = daemon::bus::spawn_bus_thread(prefix).map_err(|e| format!("shared memory: {e}"))?;
-                (Box::new(ring), Some(thread))
-            };
             let mut start = Event::new(EventKind::RunStart, run_id, 0, ipc::monotonic_ns())
                     .with_text(&traj_name);
                 start.aux = u64::from(ipc::IPC_VERSION);

@@ -111,6 +111,21 @@ pub fn make_current_thread_realtime(priority: u8, cpu: Option<usize>, status: &m
     }
 }
 
+/// Lets the calling thread run on every CPU but `cpu` (when there is another),
+/// so that it never delays the loop pinned there. Best effort: on failure the
+/// thread simply stays where it may run.
+pub fn keep_off_cpu(cpu: usize) {
+    let n = cpu_count();
+    if n < 2 {
+        return;
+    }
+    let mut set = nix::sched::CpuSet::new();
+    for c in (0..n).filter(|&c| c != cpu) {
+        let _ = set.set(c);
+    }
+    let _ = nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set);
+}
+
 /// Touches `bytes` of stack so that the loop never takes a page fault growing
 /// it (memory is locked, so the pages stay).
 #[inline(never)]

@@ -269,7 +269,7 @@ fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
         ..params(&robot)
     };
     let prefix = ipc::ServicePrefix::new(&format!("rdbtestalloc{}", std::process::id())).unwrap();
-    let (mut bus, thread) = daemon::bus::spawn_bus_thread(prefix.clone()).unwrap();
+    let (mut bus, thread) = daemon::bus::spawn_bus_thread(prefix.clone(), None).unwrap();
     // A reader attached, as rdb-log would be.
     let (node, _) = ipc::create_node("alloc-reader").unwrap();
     let reader =
