@@ -22,12 +22,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use daemon::config::Config;
-use daemon::controller::Controller;
-use daemon::run::{run_loop, LoopParams, NullBus};
-use daemon::stats::RunStats;
-use daemon::timing::SimulatedClock;
-use drivers::{Calibration, SimBoard, SimParams, SimRobot};
-use model::{Kinematics, Robot, Trajectory};
+use drivers::SimParams;
+use model::{Robot, Trajectory};
 
 const LENGTHS_MM: [u32; 4] = [2, 4, 6, 8];
 const RATES_DPS: [u32; 3] = [30, 20, 10];
@@ -61,29 +57,7 @@ fn run_one(
     trajectory: &Trajectory,
     seed: u64,
 ) -> Outcome {
-    let mut controller = Controller::new(trajectory, config, robot);
-    let mut board = SimBoard::new(SimRobot::new(sim, robot, Calibration::default(), seed))
-        .expect("the simulated board handshakes");
-    let params = LoopParams {
-        calibration: Calibration::default(),
-        kinematics: Kinematics::new(robot),
-        period_ns: 1_000_000,
-        run_id: seed,
-        supply_v: config.supply.voltage_v,
-        pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
-        max_consecutive_overruns: 20,
-        drain_cycles: 5,
-        max_cycles: None,
-    };
-    let mut stats = RunStats::new(params.period_ns);
-    run_loop(
-        &mut board,
-        &mut SimulatedClock::default(),
-        &mut NullBus,
-        &mut controller,
-        &params,
-        &mut stats,
-    );
+    let stats = daemon::run::run_simulated(trajectory, robot, config, sim, seed);
     let revolution_m = std::f64::consts::TAU * robot.rolling_radius() / 1000.0;
     Outcome {
         rms_deg: stats.phi_error_rms().unwrap_or(f64::NAN).to_degrees(),

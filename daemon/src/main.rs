@@ -11,7 +11,7 @@ use daemon::stats::RunStats;
 use daemon::timing::MonotonicClock;
 use drivers::{Board, Calibration, SerialBoard, SerialConfig, SimBoard, SimParams, SimRobot};
 use ipc::{Event, EventKind, RunEndReason, RunInfoKey};
-use model::{Kinematics, Objective, Robot, Trajectory, TrajectoryName};
+use model::{Objective, Robot, Trajectory, TrajectoryName};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
@@ -244,7 +244,6 @@ fn try_main() -> Result<ExitCode> {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(1, |d| d.as_millis() as u64);
     let max_cycles = cli.duration.map(|d| (d / DT).ceil() as u64);
-    let kinematics = Kinematics::new(&robot);
     let documents = [
         (RunInfoKey::Trajectory, cli.traj.clone()),
         (RunInfoKey::Config, config_text.clone()),
@@ -287,15 +286,8 @@ fn try_main() -> Result<ExitCode> {
                 }
                 let mut controller = Controller::new(&trajectory, &config, &robot);
                 let params = LoopParams {
-                    calibration: calibration.clone(),
-                    kinematics: kinematics.clone(),
-                    period_ns: 1_000_000,
-                    run_id,
-                    supply_v: config.supply.voltage_v,
-                    pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
-                    max_consecutive_overruns: config.safety.max_consecutive_overruns,
-                    drain_cycles: 20,
                     max_cycles,
+                    ..LoopParams::new(calibration.clone(), &robot, &config, run_id)
                 };
                 let mut stats = RunStats::new(params.period_ns);
                 let mut clock = MonotonicClock;

@@ -100,6 +100,61 @@ pub struct LoopParams {
     pub max_cycles: Option<u64>,
 }
 
+impl LoopParams {
+    /// A run at 1 kHz with the configuration's supply and overrun limit, 20
+    /// cycles of zero output after the end, and no cycle budget.
+    pub fn new(
+        calibration: Calibration,
+        robot: &model::Robot,
+        config: &crate::config::Config,
+        run_id: u64,
+    ) -> LoopParams {
+        LoopParams {
+            calibration,
+            kinematics: Kinematics::new(robot),
+            period_ns: 1_000_000,
+            run_id,
+            supply_v: config.supply.voltage_v,
+            pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
+            max_consecutive_overruns: config.safety.max_consecutive_overruns,
+            drain_cycles: 20,
+            max_cycles: None,
+        }
+    }
+}
+
+/// One experiment in batch mode: the real loop and controller over the
+/// simulated robot and board, on a simulated clock, as fast as the CPU goes
+/// (a 36 s run takes well under a second in release).
+pub fn run_simulated(
+    trajectory: &model::Trajectory,
+    robot: &model::Robot,
+    config: &crate::config::Config,
+    sim: drivers::SimParams,
+    seed: u64,
+) -> RunStats {
+    let calibration = Calibration::default();
+    let mut board = drivers::SimBoard::new(drivers::SimRobot::new(
+        sim,
+        robot,
+        calibration.clone(),
+        seed,
+    ))
+    .expect("the simulated board handshakes");
+    let mut controller = Controller::new(trajectory, config, robot);
+    let params = LoopParams::new(calibration, robot, config, seed);
+    let mut stats = RunStats::new(params.period_ns);
+    run_loop(
+        &mut board,
+        &mut crate::timing::SimulatedClock::default(),
+        &mut NullBus,
+        &mut controller,
+        &params,
+        &mut stats,
+    );
+    stats
+}
+
 /// The loop. Returns when the controller reaches Done or Fault (plus the drain),
 /// or on an e-stop.
 pub fn run_loop<B: Board + ?Sized, C: Clock, X: Bus + ?Sized>(

@@ -10,19 +10,13 @@ use drivers::{
     Board, BoardError, Calibration, LinkHealth, RawCommand, RawSample, SimBoard, SimTruth,
 };
 use ipc::{ControlRequest, ControlResponse, Event, Mode, State};
-use model::{Kinematics, Robot, Trajectory};
+use model::{Robot, Trajectory};
 
 fn params(robot: &Robot) -> LoopParams {
     LoopParams {
-        calibration: Calibration::default(),
-        kinematics: Kinematics::new(robot),
-        period_ns: 1_000_000,
         run_id: 7,
-        supply_v: 24.0,
-        pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
-        max_consecutive_overruns: 20,
         drain_cycles: 5,
-        max_cycles: None,
+        ..LoopParams::new(Calibration::default(), robot, &Config::default_config(), 7)
     }
 }
 

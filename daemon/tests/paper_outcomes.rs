@@ -7,12 +7,8 @@
 //! - 2 mm at 10 °/s does not (paper: 0 of 5).
 
 use daemon::config::Config;
-use daemon::controller::Controller;
-use daemon::run::{run_loop, LoopParams, NullBus};
-use daemon::stats::RunStats;
-use daemon::timing::SimulatedClock;
-use drivers::{Calibration, SimBoard};
-use model::{Kinematics, Robot};
+use daemon::run::run_simulated;
+use model::Robot;
 
 /// Max φ − φ₀ (degrees) of one run of `name` with noise seed `seed`.
 fn max_phi_deg(name: &str, seed: u64) -> f64 {
@@ -25,28 +21,12 @@ fn max_phi_deg(name: &str, seed: u64) -> f64 {
     )
     .unwrap()
     .trajectory;
-    let config = Config::default_config();
-    let mut controller = Controller::new(&trajectory, &config, &robot);
-    let mut board = SimBoard::default_rdb(seed);
-    let params = LoopParams {
-        calibration: Calibration::default(),
-        kinematics: Kinematics::new(&robot),
-        period_ns: 1_000_000,
-        run_id: seed,
-        supply_v: 24.0,
-        pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
-        max_consecutive_overruns: 20,
-        drain_cycles: 5,
-        max_cycles: None,
-    };
-    let mut stats = RunStats::new(params.period_ns);
-    run_loop(
-        &mut board,
-        &mut SimulatedClock::default(),
-        &mut NullBus,
-        &mut controller,
-        &params,
-        &mut stats,
+    let stats = run_simulated(
+        &trajectory,
+        &robot,
+        &Config::default_config(),
+        drivers::SimParams::default(),
+        seed,
     );
     stats.phi_max.to_degrees()
 }
