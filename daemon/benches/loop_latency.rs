@@ -4,8 +4,9 @@
 //! figure means anything alone. Also reports the cycle's work, missed periods
 //! and peak memory from rdbd's own run report.
 //!
-//! Needs cyclictest (rt-tests) and stress-ng; BENCH_SECONDS sets the length of
-//! each measurement (default 60).
+//! Needs cyclictest (rt-tests) and stress-ng; BENCH_SECONDS sets the total
+//! length of each measurement (default 60), BENCH_ROUNDS how many alternating
+//! segments it is split into (default 3).
 
 use std::process::{Command, Stdio};
 
@@ -84,6 +85,11 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap()
 }
 
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 fn main() {
     // `cargo bench` passes --bench; criterion-style filters are not used here.
     let seconds: u64 = std::env::var("BENCH_SECONDS")
@@ -92,7 +98,7 @@ fn main() {
         .unwrap_or(60);
     let cpu = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
     let dir = std::env::temp_dir().join(format!("rdbd-bench-{}", std::process::id()));
-    println!("loop latency: cyclictest vs rdbd --loopback, {seconds} s each, FIFO 80, CPU {cpu}, 1 ms period");
+    println!("loop latency: cyclictest vs rdbd --loopback, {seconds} s each in alternating rounds, FIFO 80, CPU {cpu}, 1 ms period");
     println!(
         "{:<8} {:>22} {:>22} {:>13} {:>10} {:>10} {:>16} {:>8}",
         "load",
@@ -104,47 +110,67 @@ fn main() {
         "exec+missed/clock",
         "RSS MiB"
     );
+    // The two are measured alternately in `rounds` segments under the same
+    // load, so a slow stretch of the VM hits both; the table gives each round
+    // and the median of the rounds.
+    let rounds: u64 = std::env::var("BENCH_ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3)
+        .max(1);
+    let segment = (seconds / rounds).max(5);
     for load in ["idle", "stress"] {
         let mut stress = (load == "stress").then(|| {
             Command::new("stress-ng")
                 .args(["--cpu", "2", "--timeout"])
-                .arg(format!("{}s", 2 * seconds + 30))
+                .arg(format!("{}s", 2 * segment * rounds + 30))
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
                 .spawn()
                 .expect("stress-ng (apt-get install stress-ng)")
         });
-        let c = cyclictest(seconds, cpu);
-        let r = rdbd(seconds, cpu, &dir);
+        let mut ratios50 = Vec::new();
+        let mut ratios99 = Vec::new();
+        for round in 1..=rounds {
+            let c = cyclictest(segment, cpu);
+            let r = rdbd(segment, cpu, &dir);
+            let t = &r["timing"];
+            let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+            let (p50, p99, max) = (
+                f(&t["wake_latency"]["p50_us"]),
+                f(&t["wake_latency"]["p99_us"]),
+                f(&t["wake_latency"]["max_us"]),
+            );
+            ratios50.push(p50 / c.p50);
+            ratios99.push(p99 / c.p99);
+            let cyc = &r["cycles"];
+            println!(
+                "{:<8} {:>8.0}/{:>5.0}/{:>7.0} {:>8.0}/{:>5.0}/{:>7.0} {:>6.2}/{:>5.2} {:>8.1}µs {:>8.1}µs {:>7}+{:<4}/{:<5.0} {:>8.1}",
+                format!("{load} {round}"),
+                c.p50,
+                c.p99,
+                c.max,
+                p50,
+                p99,
+                max,
+                p50 / c.p50,
+                p99 / c.p99,
+                f(&t["work"]["p99_us"]),
+                f(&t["update"]["p50_us"]),
+                cyc["executed"],
+                cyc["missed"],
+                f(&cyc["wall_periods"]),
+                f(&r["peak_rss_mib"]),
+            );
+        }
         if let Some(s) = stress.as_mut() {
             let _ = s.kill();
             let _ = s.wait();
         }
-        let t = &r["timing"];
-        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-        let (p50, p99, max) = (
-            f(&t["wake_latency"]["p50_us"]),
-            f(&t["wake_latency"]["p99_us"]),
-            f(&t["wake_latency"]["max_us"]),
-        );
-        let cyc = &r["cycles"];
         println!(
-            "{:<8} {:>8.0}/{:>5.0}/{:>7.0} {:>8.0}/{:>5.0}/{:>7.0} {:>6.2}/{:>5.2} {:>8.1}µs {:>8.1}µs {:>7}+{:<4}/{:<5.0} {:>8.1}",
-            load,
-            c.p50,
-            c.p99,
-            c.max,
-            p50,
-            p99,
-            max,
-            p50 / c.p50,
-            p99 / c.p99,
-            f(&t["work"]["p99_us"]),
-            f(&t["update"]["p50_us"]),
-            cyc["executed"],
-            cyc["missed"],
-            f(&cyc["wall_periods"]),
-            f(&r["peak_rss_mib"]),
+            "{load}: median ratio rdbd/cyclictest over {rounds} rounds: p50 {:.2}, p99 {:.2}",
+            median(&mut ratios50),
+            median(&mut ratios99)
         );
     }
     println!("(latencies in µs at 1 µs resolution; ratio = rdbd / cyclictest; elapsed = executed + missed periods)");
