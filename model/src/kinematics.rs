@@ -19,6 +19,12 @@ fn trans(x: f64, y: f64) -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, x, 0.0, 1.0, y, 0.0, 0.0, 1.0)
 }
 
+/// Inverse of a rigid planar transform: Rᵀ and −Rᵀt, no general 3x3 solve.
+fn rigid_inverse(t: &Matrix3<f64>) -> Matrix3<f64> {
+    let (c, s, x, y) = (t[(0, 0)], t[(1, 0)], t[(0, 2)], t[(1, 2)]);
+    Matrix3::new(c, s, -(c * x + s * y), -s, c, s * x - c * y, 0.0, 0.0, 1.0)
+}
+
 fn apply(t: &Matrix3<f64>, p: Vector2<f64>) -> Vector2<f64> {
     let h = t * Vector3::new(p.x, p.y, 1.0);
     Vector2::new(h.x, h.y)
@@ -154,17 +160,22 @@ impl Kinematics {
 
     /// The robot's CG in frame 0 (the bracket of eq. 1's first case, over m_t).
     pub fn cg_frame0(&self, theta: &[f64; 3]) -> Vector2<f64> {
-        let frames = self.frames(theta);
-        let cgs = self.link_cgs_frame0(&frames);
+        self.cg_of_frames(&self.frames(theta))
+    }
+
+    fn cg_of_frames(&self, frames: &[Matrix3<f64>; 4]) -> Vector2<f64> {
+        let cgs = self.link_cgs_frame0(frames);
         (0..4).map(|i| cgs[i] * self.mass[i]).sum::<Vector2<f64>>() / self.total_mass
     }
 
     /// Eq. (1) for grounded link g, then eqs (2)-(3).
     pub fn cg_offset(&self, theta: &[f64; 3], g: usize) -> CgOffset {
         let frames = self.frames(theta);
-        let r0 = self.cg_frame0(theta);
-        let g_from_0 = frames[g].try_inverse().expect("rigid transforms invert");
-        CgOffset::from_r(apply(&(self.c_from_link[g] * g_from_0), r0))
+        let r0 = self.cg_of_frames(&frames);
+        CgOffset::from_r(apply(
+            &(self.c_from_link[g] * rigid_inverse(&frames[g])),
+            r0,
+        ))
     }
 
     /// [`Self::cg_offset`] with the grounded link chosen by the rolling angle φ.
@@ -188,7 +199,7 @@ impl Kinematics {
             let moment: Vector2<f64> = links.map(|i| (cgs[i] - pivot) * self.mass[i]).sum();
             jac0.set_column(j - 1, &(perp(moment) * (sign / self.total_mass)));
         }
-        let c_from_0 = self.c_from_link[g] * frames[g].try_inverse().expect("rigid");
+        let c_from_0 = self.c_from_link[g] * rigid_inverse(&frames[g]);
         let r = apply(&c_from_0, r0);
         let jac = c_from_0.fixed_view::<2, 2>(0, 0) * jac0;
         (r, jac)
@@ -286,10 +297,9 @@ impl Kinematics {
     /// still meet at their common joint, at an angle (a corner).
     pub fn rim_arcs(&self, theta: &[f64; 3], base: usize) -> [RimArc; 4] {
         let frames = self.frames(theta);
-        let base_from_0 =
-            self.c_from_link[base] * frames[base].try_inverse().expect("rigid transforms invert");
+        let base_from_0 = self.c_from_link[base] * rigid_inverse(&frames[base]);
         [0, 1, 2, 3].map(|g| {
-            let link_from_c = self.c_from_link[g].try_inverse().expect("rigid");
+            let link_from_c = rigid_inverse(&self.c_from_link[g]);
             let m = base_from_0 * frames[g] * link_from_c;
             RimArc {
                 centre: Vector2::new(m[(0, 2)], m[(1, 2)]),
@@ -437,6 +447,13 @@ mod tests {
 
     fn nominal() -> [f64; 3] {
         [120f64.to_radians(); 3]
+    }
+
+    #[test]
+    fn rigid_inverse_inverts() {
+        let t = dh(0.7, 84.0) * dh(-2.1, 167.0) * trans(3.0, -5.0);
+        let i = rigid_inverse(&t) * t;
+        assert!((i - Matrix3::identity()).norm() < 1e-12);
     }
 
     #[test]
