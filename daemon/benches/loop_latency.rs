@@ -5,28 +5,48 @@
 //! and peak memory from rdbd's own run report.
 //!
 //! Needs cyclictest (rt-tests) and stress-ng; BENCH_SECONDS sets the total
-//! length of each measurement (default 60), BENCH_ROUNDS how many alternating
-//! segments it is split into (default 3).
+//! length of each tool's measurement per load (default 60), BENCH_ROUNDS how
+//! many alternating segments it is split into (default 3). The verdict is the
+//! pooled ratio; `BENCH_SECONDS=480 BENCH_ROUNDS=16` gives a settled one.
 
+use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 
-fn percentile(hist: &[(u64, u64)], q: f64) -> u64 {
-    let total: u64 = hist.iter().map(|h| h.1).sum();
+/// A latency histogram: count per 1 µs bucket (lower edge, µs); bucket
+/// 10 000 holds everything from 10 ms up, in both tools.
+type Hist = BTreeMap<u64, u64>;
+
+const OVERFLOW_US: u64 = 10_000;
+
+/// Upper edge (µs) of the bucket holding quantile `q`.
+fn percentile(hist: &Hist, q: f64) -> f64 {
+    let total: u64 = hist.values().sum();
     let rank = ((q * total as f64).ceil() as u64).max(1);
     let mut seen = 0;
-    for &(us, n) in hist {
+    for (&us, &n) in hist {
         seen += n;
         if seen >= rank {
-            return us;
+            return (us + 1) as f64;
         }
     }
-    hist.last().map_or(0, |h| h.0)
+    hist.keys().last().map_or(0.0, |&us| (us + 1) as f64)
+}
+
+fn pool(into: &mut Hist, from: &Hist) {
+    for (&us, &n) in from {
+        *into.entry(us).or_default() += n;
+    }
 }
 
 struct Dist {
-    p50: f64,
-    p99: f64,
+    hist: Hist,
     max: f64,
+}
+
+impl Dist {
+    fn p(&self, q: f64) -> f64 {
+        percentile(&self.hist, q)
+    }
 }
 
 fn cyclictest(seconds: u64, cpu: usize) -> Dist {
@@ -37,24 +57,44 @@ fn cyclictest(seconds: u64, cpu: usize) -> Dist {
         .output()
         .expect("cyclictest (apt-get install rt-tests)");
     let text = String::from_utf8_lossy(&out.stdout);
-    let mut hist = Vec::new();
+    let mut hist = Hist::new();
     let mut max = 0.0;
     for line in text.lines() {
         if let Some(m) = line.strip_prefix("# Max Latencies: ") {
             max = m.trim().parse().unwrap_or(0.0);
         }
+        // Samples beyond the histogram's 10 ms: rdbd's report puts them in
+        // its last bucket, so do the same here.
+        if let Some(n) = line.strip_prefix("# Histogram Overflows: ") {
+            let n: u64 = n.trim().parse().unwrap_or(0);
+            if n > 0 {
+                *hist.entry(OVERFLOW_US).or_default() += n;
+            }
+        }
         let mut it = line.split_whitespace();
         if let (Some(a), Some(b), None) = (it.next(), it.next(), it.next()) {
             if let (Ok(us), Ok(n)) = (a.parse::<u64>(), b.parse::<u64>()) {
-                hist.push((us, n));
+                if n > 0 {
+                    *hist.entry(us).or_default() += n;
+                }
             }
         }
     }
-    // cyclictest's buckets are [us, us+1); report the upper edge like rdbd does.
+    Dist { hist, max }
+}
+
+/// rdbd's wake-latency distribution from its run report.
+fn rdbd_dist(report: &serde_json::Value) -> Dist {
+    let t = &report["timing"];
+    let hist = t["wake_latency_histogram_us"]
+        .as_array()
+        .expect("report has timing.wake_latency_histogram_us")
+        .iter()
+        .map(|b| (b[0].as_u64().unwrap(), b[1].as_u64().unwrap()))
+        .collect();
     Dist {
-        p50: (percentile(&hist, 0.5) + 1) as f64,
-        p99: (percentile(&hist, 0.99) + 1) as f64,
-        max,
+        hist,
+        max: t["wake_latency"]["max_us"].as_f64().unwrap_or(f64::NAN),
     }
 }
 
@@ -90,17 +130,23 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn main() {
-    // `cargo bench` passes --bench; criterion-style filters are not used here.
-    let seconds: u64 = std::env::var("BENCH_SECONDS")
+fn env_u64(name: &str, default: u64) -> u64 {
+    std::env::var(name)
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(60);
+        .unwrap_or(default)
+}
+
+fn main() {
+    // `cargo bench` passes --bench; criterion-style filters are not used here.
+    let seconds = env_u64("BENCH_SECONDS", 60);
+    let rounds = env_u64("BENCH_ROUNDS", 3).max(1);
+    let segment = (seconds / rounds).max(5);
     let cpu = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
     let dir = std::env::temp_dir().join(format!("rdbd-bench-{}", std::process::id()));
-    println!("loop latency: cyclictest vs rdbd --loopback, {seconds} s each in alternating rounds, FIFO 80, CPU {cpu}, 1 ms period");
+    println!("loop latency: cyclictest vs rdbd --loopback, {seconds} s each in {rounds} alternating rounds, FIFO 80, CPU {cpu}, 1 ms period");
     println!(
-        "{:<8} {:>22} {:>22} {:>13} {:>10} {:>10} {:>16} {:>8}",
+        "{:<9} {:>22} {:>22} {:>13} {:>10} {:>10} {:>16} {:>8}",
         "load",
         "cyclictest p50/p99/max",
         "rdbd p50/p99/max",
@@ -111,50 +157,53 @@ fn main() {
         "RSS MiB"
     );
     // The two are measured alternately in `rounds` segments under the same
-    // load, so a slow stretch of the VM hits both; the table gives each round
-    // and the median of the rounds.
-    let rounds: u64 = std::env::var("BENCH_ROUNDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(3)
-        .max(1);
-    let segment = (seconds / rounds).max(5);
+    // load, the order swapped every round (ABBA), so a slow stretch of the VM
+    // hits both alike. Each round's row, then the rounds pooled: the
+    // histograms summed, which weighs every wake-up once (a median of
+    // per-round ratios lets one noisy round of either tool decide).
+    let mut summary = Vec::new();
     for load in ["idle", "stress"] {
         let mut stress = (load == "stress").then(|| {
             Command::new("stress-ng")
                 .args(["--cpu", "2", "--timeout"])
-                .arg(format!("{}s", 2 * segment * rounds + 30))
+                .arg(format!("{}s", 2 * (segment + 5) * rounds + 30))
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
                 .spawn()
                 .expect("stress-ng (apt-get install stress-ng)")
         });
-        let mut ratios50 = Vec::new();
-        let mut ratios99 = Vec::new();
+        let (mut ratios50, mut ratios99) = (Vec::new(), Vec::new());
+        let (mut pooled_c, mut pooled_r) = (Hist::new(), Hist::new());
+        let (mut max_c, mut max_r) = (0.0f64, 0.0f64);
         for round in 1..=rounds {
-            let c = cyclictest(segment, cpu);
-            let r = rdbd(segment, cpu, &dir);
+            let (c, r) = if round % 2 == 1 {
+                let c = cyclictest(segment, cpu);
+                (c, rdbd(segment, cpu, &dir))
+            } else {
+                let r = rdbd(segment, cpu, &dir);
+                (cyclictest(segment, cpu), r)
+            };
+            let d = rdbd_dist(&r);
+            pool(&mut pooled_c, &c.hist);
+            pool(&mut pooled_r, &d.hist);
+            max_c = max_c.max(c.max);
+            max_r = max_r.max(d.max);
+            ratios50.push(d.p(0.5) / c.p(0.5));
+            ratios99.push(d.p(0.99) / c.p(0.99));
             let t = &r["timing"];
             let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-            let (p50, p99, max) = (
-                f(&t["wake_latency"]["p50_us"]),
-                f(&t["wake_latency"]["p99_us"]),
-                f(&t["wake_latency"]["max_us"]),
-            );
-            ratios50.push(p50 / c.p50);
-            ratios99.push(p99 / c.p99);
             let cyc = &r["cycles"];
             println!(
-                "{:<8} {:>8.0}/{:>5.0}/{:>7.0} {:>8.0}/{:>5.0}/{:>7.0} {:>6.2}/{:>5.2} {:>8.1}µs {:>8.1}µs {:>7}+{:<4}/{:<5.0} {:>8.1}",
+                "{:<9} {:>8.0}/{:>5.0}/{:>7.0} {:>8.0}/{:>5.0}/{:>7.0} {:>6.2}/{:>5.2} {:>8.1}µs {:>8.1}µs {:>7}+{:<4}/{:<5.0} {:>8.1}",
                 format!("{load} {round}"),
-                c.p50,
-                c.p99,
+                c.p(0.5),
+                c.p(0.99),
                 c.max,
-                p50,
-                p99,
-                max,
-                p50 / c.p50,
-                p99 / c.p99,
+                d.p(0.5),
+                d.p(0.99),
+                d.max,
+                d.p(0.5) / c.p(0.5),
+                d.p(0.99) / c.p(0.99),
                 f(&t["work"]["p99_us"]),
                 f(&t["update"]["p50_us"]),
                 cyc["executed"],
@@ -167,12 +216,28 @@ fn main() {
             let _ = s.kill();
             let _ = s.wait();
         }
-        println!(
-            "{load}: median ratio rdbd/cyclictest over {rounds} rounds: p50 {:.2}, p99 {:.2}",
+        let q = |h: &Hist, q: f64| percentile(h, q);
+        summary.push(format!(
+            "{load:<7} pooled over {rounds} rounds: cyclictest p50/p99/p99.9/max {:.0}/{:.0}/{:.0}/{:.0}, rdbd {:.0}/{:.0}/{:.0}/{:.0}; ratio p50 {:.2}, p99 {:.2}, p99.9 {:.2} (median of the rounds' ratios: p50 {:.2}, p99 {:.2})",
+            q(&pooled_c, 0.5),
+            q(&pooled_c, 0.99),
+            q(&pooled_c, 0.999),
+            max_c,
+            q(&pooled_r, 0.5),
+            q(&pooled_r, 0.99),
+            q(&pooled_r, 0.999),
+            max_r,
+            q(&pooled_r, 0.5) / q(&pooled_c, 0.5),
+            q(&pooled_r, 0.99) / q(&pooled_c, 0.99),
+            q(&pooled_r, 0.999) / q(&pooled_c, 0.999),
             median(&mut ratios50),
             median(&mut ratios99)
-        );
+        ));
+        println!("{}", summary.last().unwrap());
     }
-    println!("(latencies in µs at 1 µs resolution; ratio = rdbd / cyclictest; elapsed = executed + missed periods)");
+    println!("(latencies in µs at 1 µs resolution; ratio = rdbd / cyclictest; elapsed = executed + missed periods; targets: ratio p50 and p99 <= 1.2)");
+    for line in summary {
+        println!("{line}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -56,6 +56,9 @@ pub struct Cycles {
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
     pub wake_latency: Percentiles,
+    /// The wake-latency distribution: [lower edge µs, count] of every
+    /// non-empty 1 µs bucket; [10000, n] counts the wake-ups 10 ms or more late.
+    pub wake_latency_histogram_us: Vec<[u64; 2]>,
     /// read + update + write + publish.
     pub work: Percentiles,
     pub read: Percentiles,
@@ -181,6 +184,11 @@ impl RunReport {
             },
             timing: Timing {
                 wake_latency: Percentiles::of(&stats.wake_latency),
+                wake_latency_histogram_us: stats
+                    .wake_latency
+                    .buckets_us()
+                    .map(|(us, n)| [us, n])
+                    .collect(),
                 work: Percentiles::of(&stats.work),
                 read: Percentiles::of(&stats.read),
                 update: Percentiles::of(&stats.update),

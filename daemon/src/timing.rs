@@ -212,6 +212,17 @@ impl Histogram {
         }
     }
 
+    /// The non-empty buckets as (lower edge µs, count), ascending; the last
+    /// bucket, 10 000 µs, holds every sample of 10 ms or more. The run report
+    /// carries it so runs can be pooled and plotted (`make bench` pools rounds).
+    pub fn buckets_us(&self) -> impl Iterator<Item = (u64, u64)> + '_ {
+        self.counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &c)| c > 0)
+            .map(|(i, &c)| (i as u64, u64::from(c)))
+    }
+
     /// Upper edge of the bucket holding quantile `q` (ns), at 1 µs resolution;
     /// the maximum itself for the overflow bucket.
     pub fn percentile_ns(&self, q: f64) -> u64 {
@@ -294,6 +305,17 @@ pub(crate) mod tests {
         h.record(50_000_000);
         assert_eq!(h.percentile_ns(1.0), 50_000_000);
         assert_eq!(h.max_ns(), 50_000_000);
+    }
+
+    #[test]
+    fn histogram_buckets_list_the_non_empty_ones_with_their_counts() {
+        let mut h = Histogram::default();
+        for ns in [20_100, 20_900, 35_000, 12_000_000, 99_000_000] {
+            h.record(ns);
+        }
+        let buckets: Vec<_> = h.buckets_us().collect();
+        assert_eq!(buckets, [(20, 2), (35, 1), (10_000, 2)]);
+        assert_eq!(buckets.iter().map(|b| b.1).sum::<u64>(), h.count());
     }
 
     #[test]
