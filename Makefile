@@ -29,14 +29,17 @@ test:
 
 # Benchmarks report distributions and ratios against a reference measured in
 # the same run (cyclictest for the loop): these VMs pause for 100+ ms.
-# BENCH_SECONDS (default 60) sets each loop-latency measurement.
+# BENCH_SECONDS (default 60) sets each loop-latency measurement (in 5 s
+# alternating rounds); BENCH_CHURN_ROUNDS (default 5) the reader-churn rounds.
 bench: bench-deps
+	$(CARGO) build --release --workspace --bins --locked
 	$(CARGO) bench --locked -p rdb-model --bench pathgen
 	$(CARGO) bench --locked -p rdbd --bench controller
 	$(CARGO) bench --locked -p rdbd --bench loop_latency
 	$(CARGO) bench --locked -p rdb-ipc --bench publish
 	$(CARGO) bench --locked -p rdb-log --bench logging_rate
 	$(CARGO) bench --locked -p rdb-drivers --bench sim_speed
+	$(CARGO) bench --locked -p rdb-e2e --bench reader_churn
 
 # Live tools for a run started elsewhere (e.g. `make run` in another terminal).
 log:

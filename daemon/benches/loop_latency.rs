@@ -6,8 +6,8 @@
 //!
 //! Needs cyclictest (rt-tests) and stress-ng; BENCH_SECONDS sets the total
 //! length of each tool's measurement per load (default 60), BENCH_ROUNDS how
-//! many alternating segments it is split into (default 3). The verdict is the
-//! pooled ratio; `BENCH_SECONDS=480 BENCH_ROUNDS=16` gives a settled one.
+//! many alternating segments it is split into (default: 5 s segments). The
+//! verdict is the pooled ratio; `BENCH_SECONDS=300` gives a settled one.
 
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
@@ -140,7 +140,11 @@ fn env_u64(name: &str, default: u64) -> u64 {
 fn main() {
     // `cargo bench` passes --bench; criterion-style filters are not used here.
     let seconds = env_u64("BENCH_SECONDS", 60);
-    let rounds = env_u64("BENCH_ROUNDS", 3).max(1);
+    // Short segments: this VM's noise comes in episodes of seconds to
+    // minutes, and with 30 s segments whichever tool caught one decided the
+    // round (seen: pooled p99 ratios of 1.35 and 0.92 from the same binaries
+    // with 30 s and 5 s segments).
+    let rounds = env_u64("BENCH_ROUNDS", (seconds / 5).max(1)).max(1);
     let segment = (seconds / rounds).max(5);
     let cpu = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
     let dir = std::env::temp_dir().join(format!("rdbd-bench-{}", std::process::id()));

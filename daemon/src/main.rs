@@ -291,6 +291,7 @@ fn try_main() -> Result<ExitCode> {
                 };
                 let mut stats = RunStats::new(params.period_ns);
                 let mut clock = MonotonicClock;
+                let stolen_before = rt::stolen_ns(cpu);
                 run::run_loop(
                     board.as_mut(),
                     &mut clock,
@@ -299,6 +300,9 @@ fn try_main() -> Result<ExitCode> {
                     &params,
                     &mut stats,
                 );
+                stats.stolen_ns = stolen_before
+                    .zip(rt::stolen_ns(cpu))
+                    .map(|(before, after)| after.saturating_sub(before));
                 let fault = controller.fault();
                 let reason = match (fault, controller.stopped()) {
                     (Fault::None, false) => RunEndReason::Completed,

@@ -50,6 +50,13 @@ pub struct Cycles {
     /// and how many of the missed periods they account for.
     pub pauses: u64,
     pub missed_in_pauses: u64,
+    /// Time the hypervisor took from the loop's CPU during the run ("steal"
+    /// in /proc/stat, 10 ms resolution), ms: 0 on bare metal; in a VM it
+    /// accounts for most missed periods. `None` where the kernel does not say.
+    pub stolen_ms: Option<f64>,
+    /// Missed periods that the stolen time does not account for: the ones
+    /// to look into (a slow board, other work on the loop's CPU).
+    pub missed_beyond_stolen: Option<u64>,
     pub board_errors: u64,
 }
 
@@ -180,6 +187,10 @@ impl RunReport {
                 wall_periods: stats.wall_ns / stats.period_ns.max(1),
                 pauses: stats.pauses,
                 missed_in_pauses: stats.missed_in_pauses,
+                stolen_ms: stats.stolen_ns.map(|ns| ns as f64 / 1e6),
+                missed_beyond_stolen: stats
+                    .stolen_ns
+                    .map(|ns| stats.missed.saturating_sub(ns / stats.period_ns.max(1))),
                 board_errors: stats.board_errors,
             },
             timing: Timing {
@@ -294,8 +305,15 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "                      {} of the missed periods in {} machine pauses of 10 ms or more",
-            self.cycles.missed_in_pauses, self.cycles.pauses
+            "                      {} of the missed periods in {} machine pauses of 10 ms or more{}",
+            self.cycles.missed_in_pauses,
+            self.cycles.pauses,
+            match (self.cycles.stolen_ms, self.cycles.missed_beyond_stolen) {
+                (Some(ms), Some(beyond)) => format!(
+                    "; the hypervisor took {ms:.0} ms of the loop's CPU, {beyond} missed beyond that"
+                ),
+                _ => String::new(),
+            }
         )?;
         let t = &self.timing;
         writeln!(
@@ -322,5 +340,59 @@ impl fmt::Display for RunReport {
             "  peak memory         {}",
             opt(self.peak_rss_mib, "MiB", 1)
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report_of(stats: &RunStats) -> serde_json::Value {
+        let report = RunReport::new(
+            stats,
+            ReportContext {
+                trajectory: "8mm_30dps",
+                board: "test".into(),
+                run_id: 1,
+                end: "Completed".into(),
+                full_distance_m: 0.6,
+                full_duration_s: 12.0,
+                health: LinkHealth::default(),
+                realtime: RtStatus::default(),
+            },
+        );
+        serde_json::from_str(&report.to_json()).unwrap()
+    }
+
+    #[test]
+    fn missed_periods_are_set_against_the_time_the_hypervisor_took() {
+        let mut stats = RunStats::new(1_000_000);
+        stats.finish(13_700, 327, 0.0, 0.0);
+        stats.pauses = 2;
+        stats.missed_in_pauses = 290;
+        stats.stolen_ns = Some(310_000_000);
+        let c = &report_of(&stats)["cycles"];
+        assert_eq!(c["stolen_ms"], 310.0);
+        assert_eq!(c["missed_beyond_stolen"], 17);
+        // More stolen than missed (it is read at 10 ms resolution): none beyond.
+        stats.stolen_ns = Some(400_000_000);
+        assert_eq!(report_of(&stats)["cycles"]["missed_beyond_stolen"], 0);
+        // A kernel that does not report steal: both unknown, not zero.
+        stats.stolen_ns = None;
+        let c = &report_of(&stats)["cycles"];
+        assert!(c["stolen_ms"].is_null() && c["missed_beyond_stolen"].is_null());
+    }
+
+    #[test]
+    fn the_json_report_carries_the_whole_wake_latency_distribution() {
+        let mut stats = RunStats::new(1_000_000);
+        for ns in [19_500, 19_700, 21_000, 35_200, 99_000_000] {
+            stats.wake_latency.record(ns);
+        }
+        let h = &report_of(&stats)["timing"]["wake_latency_histogram_us"];
+        assert_eq!(
+            h,
+            &serde_json::json!([[19, 2], [21, 1], [35, 1], [10000, 1]])
+        );
     }
 }

@@ -141,6 +141,32 @@ pub fn prefault_stack(bytes: usize) {
     touch(bytes);
 }
 
+/// Time the hypervisor has taken from `cpu` since boot (the "steal" column of
+/// /proc/stat: the vCPU was ready but the host ran something else), ns. Read
+/// before and after a run, it tells how many missed periods were the
+/// machine's rather than the loop's. 10 ms resolution; `None` where the kernel
+/// does not say. Allocates: call it outside the loop.
+pub fn stolen_ns(cpu: usize) -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    let ticks = steal_ticks(&text, cpu)?;
+    let per_s = nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK)
+        .ok()
+        .flatten()
+        .filter(|&hz| hz > 0)? as u64;
+    Some(ticks * (1_000_000_000 / per_s))
+}
+
+/// The steal ticks of `cpu` in the text of /proc/stat.
+pub fn steal_ticks(proc_stat: &str, cpu: usize) -> Option<u64> {
+    let label = format!("cpu{cpu}");
+    let fields = proc_stat
+        .lines()
+        .map(|l| l.split_whitespace())
+        .find_map(|mut f| (f.next() == Some(label.as_str())).then_some(f))?;
+    // user nice system idle iowait irq softirq steal ...
+    fields.into_iter().nth(7)?.parse().ok()
+}
+
 /// Number of CPUs online, for checking `--cpu`.
 pub fn cpu_count() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -149,6 +175,26 @@ pub fn cpu_count() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn steal_is_the_eighth_value_of_the_cpus_own_line() {
+        let stat = "cpu  1059863 0 128894 937427 3729 0 1101 23101 0 0\n\
+                    cpu0 528291 0 63727 471213 1213 0 221 12175 0 0\n\
+                    cpu1 531571 0 65167 466213 2516 0 879 10925 0 0\n\
+                    cpu10 1 0 1 1 1 0 1 77 0 0\n\
+                    intr 123 4 5\n";
+        assert_eq!(steal_ticks(stat, 0), Some(12175));
+        assert_eq!(steal_ticks(stat, 1), Some(10925));
+        assert_eq!(steal_ticks(stat, 10), Some(77));
+        assert_eq!(steal_ticks(stat, 2), None);
+        assert_eq!(
+            steal_ticks("cpu1 1 2 3\n", 1),
+            None,
+            "an old kernel without the column"
+        );
+        // This machine's own /proc/stat has the loop's CPU.
+        assert!(stolen_ns(0).is_some());
+    }
 
     #[test]
     fn realtime_setup_reports_each_step() {

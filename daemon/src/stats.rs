@@ -40,6 +40,9 @@ pub struct RunStats {
     /// own overrun) and the periods they skipped.
     pub pauses: u64,
     pub missed_in_pauses: u64,
+    /// Time the hypervisor took from the loop's CPU during the run (steal),
+    /// ns; `None` where the kernel does not report it.
+    pub stolen_ns: Option<u64>,
 }
 
 /// A wake-up this late is a pause of the whole machine (measured-facts.md:

@@ -104,6 +104,72 @@ impl Drop for Sim {
     }
 }
 
+/// The `rdbd --loopback --traj <traj>` command publishing under `prefix`, its
+/// report and path cache in `out`.
+pub fn rdbd_loopback_command(traj: &str, out: &Path, prefix: &str) -> Command {
+    let mut cmd = Command::new(bin("rdbd"));
+    cmd.args(["--loopback", "--traj", traj, "--out-dir"])
+        .arg(out)
+        .env("RDB_IPC_PREFIX", prefix)
+        .env("RDBD_CACHE_DIR", out.join("cache"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
+    cmd
+}
+
+/// `rdbd --loopback --traj <traj>` publishing under `prefix`, its report and
+/// path cache in `out`.
+pub fn rdbd_loopback(traj: &str, out: &Path, prefix: &str) -> KillOnDrop {
+    KillOnDrop(
+        rdbd_loopback_command(traj, out, prefix)
+            .spawn()
+            .expect("spawn rdbd"),
+    )
+}
+
+/// The `rdb-log` command recording the runs published under `prefix` into `dir`.
+pub fn logger_command(dir: &Path, prefix: &str) -> Command {
+    let mut cmd = Command::new(bin("rdb-log"));
+    cmd.arg("--out-dir")
+        .arg(dir)
+        .arg("--prefix")
+        .arg(prefix)
+        .stdout(Stdio::null());
+    cmd
+}
+
+/// `rdb-log` recording the runs published under `prefix` into `dir`.
+pub fn logger(dir: &Path, prefix: &str) -> KillOnDrop {
+    KillOnDrop(logger_command(dir, prefix).spawn().expect("spawn rdb-log"))
+}
+
+/// `rdb-mon --print` on `prefix`, its lines collected on a thread.
+pub fn monitor(prefix: &str) -> (KillOnDrop, std::thread::JoinHandle<Vec<String>>) {
+    let mut child = Command::new(bin("rdb-mon"))
+        .args(["--print", "--prefix", prefix])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn rdb-mon");
+    let out = child.stdout.take().expect("stdout");
+    let lines =
+        std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
+    (KillOnDrop(child), lines)
+}
+
+/// Periods the loop missed that the machine does not account for: all
+/// missed periods less the hypervisor's stolen time on the loop's CPU (or,
+/// where the kernel does not report that, less the periods lost in pauses of
+/// 10 ms or more).
+pub fn missed_beyond_machine(report: &serde_json::Value) -> u64 {
+    let c = &report["cycles"];
+    c["missed_beyond_stolen"].as_u64().unwrap_or_else(|| {
+        c["missed"].as_u64().expect("cycles.missed")
+            - c["missed_in_pauses"]
+                .as_u64()
+                .expect("cycles.missed_in_pauses")
+    })
+}
+
 /// The JSON report rdbd wrote into `dir`.
 pub fn read_report(dir: &Path) -> serde_json::Value {
     let file = std::fs::read_dir(dir)

@@ -2,48 +2,15 @@
 //! rdb-log and rdb-mon; readers killed with -9 and restarted mid-run; the MCAP
 //! file of an undisturbed run read back cycle by cycle.
 
-use e2e::{bin, ipc_prefix, kill9, read_report, temp_dir, wait_with_limit, KillOnDrop};
-use std::io::{BufRead, BufReader};
+use e2e::{
+    ipc_prefix, kill9, logger, missed_beyond_machine, monitor, read_report, temp_dir,
+    wait_with_limit, KillOnDrop,
+};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 fn rdbd(out: &Path, prefix: &str) -> KillOnDrop {
-    let child = Command::new(bin("rdbd"))
-        .args(["--loopback", "--traj", "8mm_30dps", "--out-dir"])
-        .arg(out)
-        .env("RDB_IPC_PREFIX", prefix)
-        .env("RDBD_CACHE_DIR", out.join("cache"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    KillOnDrop(child)
-}
-
-fn logger(dir: &Path, prefix: &str) -> KillOnDrop {
-    let child = Command::new(bin("rdb-log"))
-        .arg("--out-dir")
-        .arg(dir)
-        .arg("--prefix")
-        .arg(prefix)
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    KillOnDrop(child)
-}
-
-/// `rdb-mon --print`, with its lines collected on a thread.
-fn monitor(prefix: &str) -> (KillOnDrop, std::thread::JoinHandle<Vec<String>>) {
-    let mut child = Command::new(bin("rdb-mon"))
-        .args(["--print", "--prefix", prefix])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let out = child.stdout.take().unwrap();
-    let lines =
-        std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect());
-    (KillOnDrop(child), lines)
+    e2e::rdbd_loopback("8mm_30dps", out, prefix)
 }
 
 fn mcap_files(dir: &Path) -> Vec<PathBuf> {
@@ -123,23 +90,23 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
 
     let report_b = read_report(&out_b);
     assert_eq!(report_b["end"], "Completed");
-    // "No worse than a run without them". This VM pauses whole for 100-280 ms
-    // a few times a minute (measured-facts.md), a different number of times in
-    // each run, so compare the periods missed outside such pauses: those are
-    // the loop's own overruns, which a reader could cause.
-    let own = |r: &serde_json::Value| {
-        let c = &r["cycles"];
-        c["missed"].as_u64().unwrap() - c["missed_in_pauses"].as_u64().unwrap()
-    };
-    let (own_a, own_b) = (own(&report_a), own(&report_b));
-    // Seen here: up to ~80 more periods (a few ms-late wake-ups in a row) while
-    // the killed readers exit and new ones start, with the loop at FIFO 80 on
-    // its own CPU and never touching iceoryx2. The likely cause is kernel work
-    // of those processes (exit, exec, mapping) on this non-RT kernel; bound it
-    // at a quarter of a second so a reader that really stalls the loop fails.
+    // "No worse than a run without them", judged on what the machine does not
+    // account for: this VM's hypervisor takes 100-400 ms from the loop's CPU
+    // in a typical 14 s run, a different amount each time, and the report says
+    // how much (stolen_ms). What is left is the loop's own. The reader_churn
+    // bench (make bench) compares the distributions over many paired runs
+    // (readers churned vs none: no difference); this test catches a reader
+    // that stalls the loop. Without readers at all, up to 112 periods beyond
+    // the stolen time were seen in one 14 s run (a stretch of ms-late
+    // wake-ups that the kernel does not report as stolen), so the bound is
+    // above that.
+    let (own_a, own_b) = (
+        missed_beyond_machine(&report_a),
+        missed_beyond_machine(&report_b),
+    );
     assert!(
-        own_b <= own_a + 250,
-        "overrun periods: {own_b} with readers killed vs {own_a} undisturbed\n{report_b:#}"
+        own_b <= own_a + 150,
+        "missed periods beyond the machine's: {own_b} with readers killed vs {own_a} undisturbed\n{report_b:#}"
     );
     // The restarted logger picked the run up mid-way and recorded the rest of
     // it without a gap, in a finished file of its own (the killed logger's file
