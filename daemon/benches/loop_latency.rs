@@ -56,6 +56,12 @@ fn cyclictest(seconds: u64, cpu: usize) -> Dist {
         .arg(format!("-D{seconds}s"))
         .output()
         .expect("cyclictest (apt-get install rt-tests)");
+    assert!(
+        out.status.success(),
+        "cyclictest failed ({}): {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     let mut hist = Hist::new();
     let mut max = 0.0;
@@ -80,6 +86,7 @@ fn cyclictest(seconds: u64, cpu: usize) -> Dist {
             }
         }
     }
+    assert!(!hist.is_empty(), "cyclictest printed no histogram");
     Dist { hist, max }
 }
 
@@ -100,7 +107,7 @@ fn rdbd_dist(report: &serde_json::Value) -> Dist {
 
 fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
     let _ = std::fs::remove_dir_all(dir);
-    let status = Command::new(env!("CARGO_BIN_EXE_rdbd"))
+    let child = Command::new(env!("CARGO_BIN_EXE_rdbd"))
         .args(["--loopback", "--traj", "8mm_10dps", "--revolutions", "10"])
         .arg("--duration")
         .arg(seconds.to_string())
@@ -110,8 +117,12 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
         .arg(dir)
         .env("RDB_IPC_PREFIX", format!("rdbbench{}", std::process::id()))
         .stdout(Stdio::null())
-        .status()
+        .spawn()
         .expect("run rdbd");
+    let status = wait_at_most(
+        KillOnDrop(child),
+        std::time::Duration::from_secs(seconds + 60),
+    );
     assert!(
         status.success() || status.code() == Some(1),
         "rdbd failed: {status}"
@@ -123,6 +134,31 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
         .unwrap()
         .path();
     serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap()
+}
+
+/// A child killed when dropped, so a failed assertion leaves no stress-ng
+/// spinning and no rdbd running.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn wait_at_most(mut child: KillOnDrop, limit: std::time::Duration) -> std::process::ExitStatus {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.0.try_wait().expect("try_wait") {
+            return status;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "rdbd did not finish within {limit:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -167,14 +203,16 @@ fn main() {
     // per-round ratios lets one noisy round of either tool decide).
     let mut summary = Vec::new();
     for load in ["idle", "stress"] {
-        let mut stress = (load == "stress").then(|| {
-            Command::new("stress-ng")
-                .args(["--cpu", "2", "--timeout"])
-                .arg(format!("{}s", 2 * (segment + 5) * rounds + 30))
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("stress-ng (apt-get install stress-ng)")
+        let stress = (load == "stress").then(|| {
+            KillOnDrop(
+                Command::new("stress-ng")
+                    .args(["--cpu", "2", "--timeout"])
+                    .arg(format!("{}s", 2 * (segment + 5) * rounds + 30))
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .expect("stress-ng (apt-get install stress-ng)"),
+            )
         });
         let (mut ratios50, mut ratios99) = (Vec::new(), Vec::new());
         let (mut pooled_c, mut pooled_r) = (Hist::new(), Hist::new());
@@ -216,10 +254,7 @@ fn main() {
                 f(&r["peak_rss_mib"]),
             );
         }
-        if let Some(s) = stress.as_mut() {
-            let _ = s.kill();
-            let _ = s.wait();
-        }
+        drop(stress);
         let q = |h: &Hist, q: f64| percentile(h, q);
         summary.push(format!(
             "{load:<7} pooled over {rounds} rounds: cyclictest p50/p99/p99.9/max {:.0}/{:.0}/{:.0}/{:.0}, rdbd {:.0}/{:.0}/{:.0}/{:.0}; ratio p50 {:.2}, p99 {:.2}, p99.9 {:.2} (median of the rounds' ratios: p50 {:.2}, p99 {:.2})",

@@ -54,8 +54,10 @@ pub struct Cycles {
     /// in /proc/stat, 10 ms resolution), ms: 0 on bare metal; in a VM it
     /// accounts for most missed periods. `None` where the kernel does not say.
     pub stolen_ms: Option<f64>,
-    /// Missed periods that the stolen time does not account for: the ones
-    /// to look into (a slow board, other work on the loop's CPU).
+    /// Missed periods that the stolen time does not account for (floored at
+    /// 0; an estimate, low rather than high, since not every stolen ms costs
+    /// a period): the ones to look into (a slow board, other work on the
+    /// loop's CPU).
     pub missed_beyond_stolen: Option<u64>,
     pub board_errors: u64,
 }

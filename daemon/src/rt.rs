@@ -192,7 +192,7 @@ mod tests {
             None,
             "an old kernel without the column"
         );
-        // This machine's own /proc/stat has the loop's CPU.
+        // Linux has reported steal since 2.6.11, for every CPU; CPU 0 always exists.
         assert!(stolen_ns(0).is_some());
     }
 

@@ -11,7 +11,7 @@
 //! - `churned`: both killed with -9 and started again every 1.5 s.
 //!
 //! For each run: missed periods, the hypervisor's stolen time on the loop's
-//! CPU, and the missed periods beyond it (the loop's own). Then per condition
+//! CPU, and their difference (an estimate of the loop's own misses). Then per condition
 //! the median and the sum, and the ratio of each condition's sum to `none`'s.
 //! BENCH_CHURN_ROUNDS sets the rounds (default 5). Needs the release binaries
 //! (`cargo build --release --bins`, which `make bench` runs).
@@ -67,7 +67,7 @@ fn start_readers(logs: &Path, prefix: &str) -> Readers {
 struct Outcome {
     missed: u64,
     stolen_ms: f64,
-    beyond: u64,
+    beyond: i64,
     churns: u32,
 }
 
@@ -87,7 +87,8 @@ fn run(condition: Condition, tag: &str) -> Outcome {
     if condition == Condition::Churned {
         // From the approach into playback, until rdbd is done.
         std::thread::sleep(Duration::from_millis(1500));
-        while daemon.try_wait().expect("try_wait").is_none() {
+        let give_up = Instant::now() + Duration::from_secs(120);
+        while daemon.try_wait().expect("try_wait").is_none() && Instant::now() < give_up {
             if let Some(mut r) = readers.take() {
                 kill9(&mut r.mon);
                 kill9(&mut r.log);
@@ -125,7 +126,7 @@ fn run(condition: Condition, tag: &str) -> Outcome {
     }
 }
 
-fn median(mut v: Vec<u64>) -> u64 {
+fn median<T: Ord + Copy>(mut v: Vec<T>) -> T {
     v.sort_unstable();
     v[v.len() / 2]
 }
@@ -140,7 +141,7 @@ fn main() {
     println!("reader churn: rdbd --loopback --traj 8mm_30dps, {rounds} rounds of 3 conditions");
     println!(
         "{:<6} {:<9} {:>7} {:>10} {:>13} {:>7}",
-        "round", "readers", "missed", "stolen ms", "beyond stolen", "churns"
+        "round", "readers", "missed", "stolen ms", "missed-stolen", "churns"
     );
     let mut results: Vec<(Condition, Outcome)> = Vec::new();
     for round in 0..rounds {
@@ -160,20 +161,20 @@ fn main() {
         }
     }
     let of = |c: Condition| results.iter().filter(move |r| r.0 == c).map(|r| &r.1);
-    let base: u64 = of(Condition::None).map(|o| o.beyond).sum();
+    let base: i64 = of(Condition::None).map(|o| o.beyond).sum();
     for c in conditions {
-        let beyond: Vec<u64> = of(c).map(|o| o.beyond).collect();
+        let beyond: Vec<i64> = of(c).map(|o| o.beyond).collect();
         let missed: Vec<u64> = of(c).map(|o| o.missed).collect();
-        let sum: u64 = beyond.iter().sum();
+        let sum: i64 = beyond.iter().sum();
         let versus = if c == Condition::None {
             String::new()
-        } else if base == 0 {
-            format!(" (none's: 0; {sum} here)")
+        } else if base <= 0 {
+            format!(" (none's: {base})")
         } else {
             format!(" ({:.2}× none's)", sum as f64 / base as f64)
         };
         println!(
-            "{:<9} missed median {:>4}; beyond stolen: median {:>3}, max {:>4}, sum {:>5}{versus}",
+            "{:<9} missed median {:>4}; missed - stolen: median {:>4}, max {:>4}, sum {:>5}{versus}",
             c.name(),
             median(missed),
             median(beyond.clone()),
@@ -181,5 +182,5 @@ fn main() {
             sum,
         );
     }
-    println!("(missed = 1 ms periods the loop did not run; beyond stolen = missed less the hypervisor's stolen time on the loop's CPU)");
+    println!("(missed = 1 ms periods the loop did not run; missed - stolen = less the hypervisor's stolen time on the loop's CPU, in ms, read at 10 ms resolution: an estimate of the loop's own misses)");
 }

@@ -156,18 +156,25 @@ pub fn monitor(prefix: &str) -> (KillOnDrop, std::thread::JoinHandle<Vec<String>
     (KillOnDrop(child), lines)
 }
 
-/// Periods the loop missed that the machine does not account for: all
-/// missed periods less the hypervisor's stolen time on the loop's CPU (or,
-/// where the kernel does not report that, less the periods lost in pauses of
-/// 10 ms or more).
-pub fn missed_beyond_machine(report: &serde_json::Value) -> u64 {
+/// Missed periods less the hypervisor's stolen time on the loop's CPU (in
+/// periods of 1 ms), or, where the kernel does not report steal, less the
+/// periods lost in pauses of 10 ms or more: an estimate of the loop's own
+/// misses. Signed, not floored like the report's `missed_beyond_stolen`: a
+/// few periods below zero are the 10 ms resolution of the steal counter and
+/// stolen time that cost no period, and a run with more stolen time than
+/// misses must not get credit that would hide misses of its own.
+pub fn missed_beyond_machine(report: &serde_json::Value) -> i64 {
     let c = &report["cycles"];
-    c["missed_beyond_stolen"].as_u64().unwrap_or_else(|| {
-        c["missed"].as_u64().expect("cycles.missed")
-            - c["missed_in_pauses"]
-                .as_u64()
-                .expect("cycles.missed_in_pauses")
-    })
+    let missed = c["missed"].as_i64().expect("cycles.missed");
+    match c["stolen_ms"].as_f64() {
+        Some(ms) => missed - ms.round() as i64,
+        None => {
+            missed
+                - c["missed_in_pauses"]
+                    .as_i64()
+                    .expect("cycles.missed_in_pauses")
+        }
+    }
 }
 
 /// The JSON report rdbd wrote into `dir`.

@@ -93,11 +93,11 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
     // "No worse than a run without them", judged on what the machine does not
     // account for: this VM's hypervisor takes 100-400 ms from the loop's CPU
     // in a typical 14 s run, a different amount each time, and the report says
-    // how much (stolen_ms). What is left is the loop's own. The reader_churn
-    // bench (make bench) compares the distributions over many paired runs
-    // (readers churned vs none: no difference); this test catches a reader
-    // that stalls the loop. Without readers at all, up to 112 periods beyond
-    // the stolen time were seen in one 14 s run (a stretch of ms-late
+    // how much (stolen_ms). Missed less stolen estimates the loop's own. The
+    // reader_churn bench (make bench) compares the distributions over many
+    // rotated runs (readers churned: no worse than none); this test catches a
+    // reader that stalls the loop. Without readers at all, up to ~110 periods
+    // beyond the stolen time were seen in one 14 s run (a stretch of ms-late
     // wake-ups that the kernel does not report as stolen), so the bound is
     // above that.
     let (own_a, own_b) = (
