@@ -14,6 +14,9 @@ pub struct RtStatus {
     pub memory_locked: bool,
     pub pinned_cpu: Option<usize>,
     pub dma_latency_held: bool,
+    /// The kernel's preemption model (`kernel_preemption`): it bounds how long
+    /// another process's system call can hold the loop's CPU.
+    pub kernel_preemption: String,
     /// Why each step that failed did.
     pub problems: Vec<String>,
 }
@@ -42,6 +45,9 @@ impl RtStatus {
         } else {
             ", cpu_dma_latency not held"
         };
+        if !self.kernel_preemption.is_empty() {
+            s += &format!(", kernel {}", self.kernel_preemption);
+        }
         s
     }
 }
@@ -51,8 +57,10 @@ impl RtStatus {
 pub struct DmaLatencyGuard(#[allow(dead_code)] File);
 
 /// Process-wide: lock all current and future pages (before the loop starts, so
-/// no page fault stalls a cycle), and hold cpu_dma_latency at 0.
+/// no page fault stalls a cycle), hold cpu_dma_latency at 0, and note the
+/// kernel's preemption model.
 pub fn lock_memory_and_latency(status: &mut RtStatus) -> Option<DmaLatencyGuard> {
+    status.kernel_preemption = kernel_preemption();
     use nix::sys::mman::{mlockall, MlockAllFlags};
     match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
         Ok(()) => status.memory_locked = true,
@@ -141,6 +149,50 @@ pub fn prefault_stack(bytes: usize) {
     touch(bytes);
 }
 
+/// The running kernel's preemption model, as far as this user can tell. A
+/// PREEMPT_RT kernel bounds how long any kernel section keeps the loop
+/// waiting; without forced preemption (PREEMPT_DYNAMIC's default "none" or
+/// "voluntary"), another process's long system call on the loop's CPU can
+/// delay a wake-up by milliseconds: keep other work off that CPU.
+pub fn kernel_preemption() -> String {
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    describe_preemption(
+        read("/proc/sys/kernel/version").as_deref().unwrap_or(""),
+        read("/sys/kernel/realtime").as_deref(),
+        read("/sys/kernel/debug/sched/preempt").as_deref(),
+    )
+}
+
+/// `version`: /proc/sys/kernel/version (`#1 SMP PREEMPT_DYNAMIC …`);
+/// `realtime`: /sys/kernel/realtime (PREEMPT_RT kernels have it, "1");
+/// `dynamic_modes`: debugfs sched/preempt, the current mode in parentheses
+/// (`none voluntary (full) lazy`), readable by root with debugfs mounted.
+pub fn describe_preemption(
+    version: &str,
+    realtime: Option<&str>,
+    dynamic_modes: Option<&str>,
+) -> String {
+    if realtime.is_some_and(|r| r.trim() == "1") || version.contains("PREEMPT_RT") {
+        return "PREEMPT_RT".into();
+    }
+    if version.contains("PREEMPT_DYNAMIC") {
+        let current = dynamic_modes.and_then(|m| {
+            m.split_whitespace()
+                .find(|w| w.starts_with('('))
+                .map(|w| w.trim_matches(['(', ')']).to_string())
+        });
+        return match current {
+            Some(mode) => format!("PREEMPT_DYNAMIC preempt={mode}"),
+            None => "PREEMPT_DYNAMIC (mode unknown: sched/preempt in debugfs not readable)".into(),
+        };
+    }
+    if version.contains("PREEMPT") {
+        "PREEMPT (full)".into()
+    } else {
+        "without forced preemption (PREEMPT_NONE or VOLUNTARY)".into()
+    }
+}
+
 /// Time the hypervisor has taken from `cpu` since boot (the "steal" column of
 /// /proc/stat: the vCPU was ready but the host ran something else), ns. Read
 /// before and after a run, it tells how many missed periods were the
@@ -175,6 +227,29 @@ pub fn cpu_count() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_preemption_model_is_read_from_the_kernel_version_and_debugfs() {
+        let rt = "#1 SMP PREEMPT_RT Thu Jan 1 00:00:00 UTC 2026";
+        assert_eq!(describe_preemption(rt, None, None), "PREEMPT_RT");
+        assert_eq!(
+            describe_preemption("#1 SMP PREEMPT_DYNAMIC", Some("1\n"), None),
+            "PREEMPT_RT"
+        );
+        let dynamic = "#1 SMP PREEMPT_DYNAMIC @0";
+        assert_eq!(
+            describe_preemption(dynamic, None, Some("none voluntary (full) lazy\n")),
+            "PREEMPT_DYNAMIC preempt=full"
+        );
+        assert!(describe_preemption(dynamic, None, None).contains("mode unknown"));
+        assert_eq!(
+            describe_preemption("#1 SMP PREEMPT", None, None),
+            "PREEMPT (full)"
+        );
+        assert!(describe_preemption("#1 SMP", None, None).contains("without forced"));
+        // This machine's kernel says something.
+        assert!(!kernel_preemption().is_empty());
+    }
 
     #[test]
     fn steal_is_the_eighth_value_of_the_cpus_own_line() {
