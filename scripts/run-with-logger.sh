@@ -3,7 +3,7 @@
 # run into one MCAP file, rdbd prints its run report. Arguments go to rdbd.
 #   scripts/run-with-logger.sh --loopback --traj 8mm_10dps
 set -euo pipefail
-bin=${BIN:-target/release}
+bin=${BIN:-${CARGO_TARGET_DIR:-target}/release}
 out=${OUT:-out}/runs
 mkdir -p "$out"
 
