@@ -9,6 +9,7 @@
 //! many alternating segments it is split into (default: 5 s segments). The
 //! verdict is the pooled ratio; `BENCH_SECONDS=300` gives a settled one.
 
+use e2e::{wait_with_limit, KillOnDrop};
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 
@@ -119,10 +120,8 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
         .stdout(Stdio::null())
         .spawn()
         .expect("run rdbd");
-    let status = wait_at_most(
-        KillOnDrop(child),
-        std::time::Duration::from_secs(seconds + 60),
-    );
+    let mut child = KillOnDrop(child);
+    let status = wait_with_limit(&mut child, std::time::Duration::from_secs(seconds + 60));
     assert!(
         status.success() || status.code() == Some(1),
         "rdbd failed: {status}"
@@ -134,31 +133,6 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
         .unwrap()
         .path();
     serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap()
-}
-
-/// A child killed when dropped, so a failed assertion leaves no stress-ng
-/// spinning and no rdbd running.
-struct KillOnDrop(std::process::Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn wait_at_most(mut child: KillOnDrop, limit: std::time::Duration) -> std::process::ExitStatus {
-    let start = std::time::Instant::now();
-    loop {
-        if let Some(status) = child.0.try_wait().expect("try_wait") {
-            return status;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "rdbd did not finish within {limit:?}"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
 }
 
 fn median(v: &mut [f64]) -> f64 {
