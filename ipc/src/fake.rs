@@ -328,6 +328,38 @@ pub fn run_child_if_requested() {
     }
 }
 
+/// `main` of a `harness = false` test binary whose tests start the fake with
+/// [`spawn_child`] (the binary re-executes itself, so it must check
+/// [`run_child_if_requested`] before anything else, which libtest cannot).
+/// Runs the named cases in parallel, or those whose names contain a
+/// command-line argument, prints libtest-style lines and exits 1 on failure.
+pub fn run_test_cases(cases: &[(&str, fn())]) {
+    run_child_if_requested();
+    let filter: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let results: Vec<(&str, bool)> = std::thread::scope(|s| {
+        let handles: Vec<_> = cases
+            .iter()
+            .filter(|(n, _)| filter.is_empty() || filter.iter().any(|f| n.contains(f.as_str())))
+            .map(|&(n, f)| (n, s.spawn(f)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|(n, h)| (n, h.join().is_ok()))
+            .collect()
+    });
+    let passed = results.iter().filter(|r| r.1).count();
+    for (n, ok) in &results {
+        println!("test {n} ... {}", if *ok { "ok" } else { "FAILED" });
+    }
+    println!("{passed} passed, {} failed", results.len() - passed);
+    if passed != results.len() {
+        std::process::exit(1);
+    }
+}
+
 /// Parses a [`FakeReport`] line (`fake-rdbd sent=… control=…`).
 pub fn parse_report(line: &str) -> Option<FakeReport> {
     let rest = line.trim().strip_prefix("fake-rdbd ")?;

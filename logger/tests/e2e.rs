@@ -238,8 +238,7 @@ fn one_file_per_run_and_sigint_finalises() {
 }
 
 fn main() {
-    ipc::fake::run_child_if_requested();
-    let cases: [(&str, fn()); 4] = [
+    ipc::fake::run_test_cases(&[
         (
             "every_cycle_is_recorded_with_metadata",
             every_cycle_is_recorded_with_metadata,
@@ -253,28 +252,5 @@ fn main() {
             "one_file_per_run_and_sigint_finalises",
             one_file_per_run_and_sigint_finalises,
         ),
-    ];
-    let filter: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with('-'))
-        .collect();
-    let results: Vec<(&str, bool)> = std::thread::scope(|s| {
-        let handles: Vec<_> = cases
-            .iter()
-            .filter(|(n, _)| filter.is_empty() || filter.iter().any(|f| n.contains(f.as_str())))
-            .map(|(n, f)| (*n, s.spawn(f)))
-            .collect();
-        handles
-            .into_iter()
-            .map(|(n, h)| (n, h.join().is_ok()))
-            .collect()
-    });
-    let passed = results.iter().filter(|r| r.1).count();
-    for (n, ok) in &results {
-        println!("test {n} ... {}", if *ok { "ok" } else { "FAILED" });
-    }
-    println!("{passed} passed, {} failed", results.len() - passed);
-    if passed != results.len() {
-        std::process::exit(1);
-    }
+    ]);
 }

@@ -127,8 +127,7 @@ fn control_requests_are_answered_and_monitors_never_disturb() {
 }
 
 fn main() {
-    ipc::fake::run_child_if_requested();
-    let cases: [(&str, fn()); 2] = [
+    ipc::fake::run_test_cases(&[
         (
             "print_lines_then_stale_after_the_publisher_stops",
             print_lines_then_stale_after_the_publisher_stops,
@@ -137,25 +136,5 @@ fn main() {
             "control_requests_are_answered_and_monitors_never_disturb",
             control_requests_are_answered_and_monitors_never_disturb,
         ),
-    ];
-    let filter: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with('-'))
-        .collect();
-    let results: Vec<(&str, bool)> = std::thread::scope(|s| {
-        let hs: Vec<_> = cases
-            .iter()
-            .filter(|(n, _)| filter.is_empty() || filter.iter().any(|f| n.contains(f.as_str())))
-            .map(|(n, f)| (*n, s.spawn(f)))
-            .collect();
-        hs.into_iter().map(|(n, h)| (n, h.join().is_ok())).collect()
-    });
-    let passed = results.iter().filter(|r| r.1).count();
-    for (n, ok) in &results {
-        println!("test {n} ... {}", if *ok { "ok" } else { "FAILED" });
-    }
-    println!("{passed} passed, {} failed", results.len() - passed);
-    if passed != results.len() {
-        std::process::exit(1);
-    }
+    ]);
 }
