@@ -17,11 +17,11 @@
 //! (`cargo build --release --bins`, which `make bench` runs).
 
 use e2e::{
-    bin, ipc_prefix, kill9, logger_command, missed_beyond_machine, read_report, temp_dir,
-    wait_with_limit, KillOnDrop,
+    ipc_prefix, kill9, logger_command, missed_beyond_machine, monitor_command, read_report,
+    temp_dir, wait_with_limit, KillOnDrop,
 };
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 #[derive(Clone, Copy, PartialEq)]
@@ -52,8 +52,7 @@ fn start_readers(logs: &Path, prefix: &str) -> Readers {
         .stderr(Stdio::null())
         .spawn()
         .expect("spawn rdb-log");
-    let mon = Command::new(bin("rdb-mon"))
-        .args(["--print", "--prefix", prefix])
+    let mon = monitor_command(prefix)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

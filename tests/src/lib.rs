@@ -143,10 +143,16 @@ pub fn logger(dir: &Path, prefix: &str) -> KillOnDrop {
     KillOnDrop(logger_command(dir, prefix).spawn().expect("spawn rdb-log"))
 }
 
+/// The `rdb-mon --print` command on `prefix`.
+pub fn monitor_command(prefix: &str) -> Command {
+    let mut cmd = Command::new(bin("rdb-mon"));
+    cmd.args(["--print", "--prefix", prefix]);
+    cmd
+}
+
 /// `rdb-mon --print` on `prefix`, its lines collected on a thread.
 pub fn monitor(prefix: &str) -> (KillOnDrop, std::thread::JoinHandle<Vec<String>>) {
-    let mut child = Command::new(bin("rdb-mon"))
-        .args(["--print", "--prefix", prefix])
+    let mut child = monitor_command(prefix)
         .stdout(Stdio::piped())
         .spawn()
         .expect("spawn rdb-mon");
