@@ -31,6 +31,23 @@ fn trajectory(robot: &Robot, name: &str) -> Trajectory {
     .trajectory
 }
 
+/// What every test here runs: the shipped robot and configuration playing
+/// 8mm_30dps.
+struct Rig {
+    robot: Robot,
+    traj: Trajectory,
+    config: Config,
+}
+
+fn rig() -> Rig {
+    let robot = Robot::default_rdb();
+    Rig {
+        traj: trajectory(&robot, "8mm_30dps"),
+        config: Config::default_config(),
+        robot,
+    }
+}
+
 /// Keeps every published state (allocates: only for tests that do not count).
 #[derive(Default)]
 struct Recorder {
@@ -50,9 +67,11 @@ impl Bus for Recorder {
 
 #[test]
 fn loopback_8mm_30dps_rolls_a_full_revolution() {
-    let robot = Robot::default_rdb();
-    let traj = trajectory(&robot, "8mm_30dps");
-    let config = Config::default_config();
+    let Rig {
+        robot,
+        traj,
+        config,
+    } = rig();
     let mut controller = Controller::new(&traj, &config, &robot);
     let mut board = SimBoard::default_rdb(1);
     let mut stats = RunStats::new(1_000_000);
@@ -123,9 +142,11 @@ impl Board for Unplugged {
 
 #[test]
 fn loss_of_the_link_zeroes_pwm_within_three_cycles_then_faults() {
-    let robot = Robot::default_rdb();
-    let traj = trajectory(&robot, "8mm_30dps");
-    let config = Config::default_config();
+    let Rig {
+        robot,
+        traj,
+        config,
+    } = rig();
     let mut controller = Controller::new(&traj, &config, &robot);
     let cut = 3000;
     let mut board = Unplugged {
@@ -168,9 +189,11 @@ fn loss_of_the_link_zeroes_pwm_within_three_cycles_then_faults() {
 
 #[test]
 fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
-    let robot = Robot::default_rdb();
-    let traj = trajectory(&robot, "8mm_30dps");
-    let config = Config::default_config();
+    let Rig {
+        robot,
+        traj,
+        config,
+    } = rig();
     let mut controller = Controller::new(&traj, &config, &robot);
     let mut board = SimBoard::default_rdb(3);
     let mut stats = RunStats::new(1_000_000);
@@ -219,9 +242,11 @@ fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
 
 #[test]
 fn the_loop_allocates_nothing_after_start_up() {
-    let robot = Robot::default_rdb();
-    let traj = trajectory(&robot, "8mm_30dps");
-    let config = Config::default_config();
+    let Rig {
+        robot,
+        traj,
+        config,
+    } = rig();
     let p = LoopParams {
         max_cycles: Some(3000),
         ..params(&robot)
@@ -255,9 +280,11 @@ fn the_loop_allocates_nothing_after_start_up() {
 
 #[test]
 fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
-    let robot = Robot::default_rdb();
-    let traj = trajectory(&robot, "8mm_30dps");
-    let config = Config::default_config();
+    let Rig {
+        robot,
+        traj,
+        config,
+    } = rig();
     let p = LoopParams {
         max_cycles: Some(2000),
         ..params(&robot)
