@@ -107,29 +107,10 @@ fn main() {
             }
         }
     }
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut results: Vec<(usize, usize, Outcome)> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                s.spawn(|| {
-                    let mut mine = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some((li, ri, t, seed)) = jobs.get(i) else {
-                            break mine;
-                        };
-                        mine.push((*li, *ri, run_one(&robot, sim, &config, t, *seed)));
-                    }
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("worker"))
-            .collect()
-    });
-    results.sort_by_key(|r| (r.0, r.1));
+    let results: Vec<(usize, usize, Outcome)> =
+        traj::parallel_map(&jobs, |_, (li, ri, t, seed)| {
+            (*li, *ri, run_one(&robot, sim, &config, t, *seed))
+        });
 
     let cell = |li: usize, ri: usize| results.iter().filter(move |r| r.0 == li && r.1 == ri);
     let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len().max(1) as f64;

@@ -184,11 +184,20 @@ pub fn generate_many(
     cache: &PathCache,
     progress: impl Fn(usize, usize, usize) + Sync,
 ) -> Vec<JointPath> {
+    parallel_map(specs, |i, spec| {
+        cache.get(robot, spec, |done, total| progress(i, done, total))
+    })
+}
+
+/// `f(index, item)` for every item, on one thread per core taking the next
+/// item as it finishes one (jobs of uneven length keep every core busy), the
+/// results in the items' order.
+pub fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(usize, &T) -> R + Sync) -> Vec<R> {
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
-        .min(specs.len().max(1));
+        .min(items.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut out: Vec<Option<JointPath>> = vec![None; specs.len()];
+    let mut out: Vec<Option<R>> = std::iter::repeat_with(|| None).take(items.len()).collect();
     std::thread::scope(|s| {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
@@ -196,29 +205,44 @@ pub fn generate_many(
                     let mut mine = Vec::new();
                     loop {
                         let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(spec) = specs.get(i) else { break mine };
-                        mine.push((
-                            i,
-                            cache.get(robot, spec, |done, total| progress(i, done, total)),
-                        ));
+                        let Some(item) = items.get(i) else { break mine };
+                        mine.push((i, f(i, item)));
                     }
                 })
             })
             .collect();
         for h in handles {
-            for (i, path) in h.join().expect("path generation does not panic") {
-                out[i] = Some(path);
+            for (i, r) in h.join().expect("a parallel_map job panicked") {
+                out[i] = Some(r);
             }
         }
     });
     out.into_iter()
-        .map(|p| p.expect("every spec was taken by a worker"))
+        .map(|r| r.expect("every item was taken by a worker"))
         .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parallel_map_keeps_the_items_order_whatever_finishes_first() {
+        let items: Vec<u64> = (0..40).collect();
+        // The first items take longest, so later ones finish first.
+        let out = parallel_map(&items, |i, &x| {
+            std::thread::sleep(std::time::Duration::from_millis(40u64.saturating_sub(x)));
+            (i, x * x)
+        });
+        assert_eq!(
+            out,
+            items
+                .iter()
+                .map(|&x| (x as usize, x * x))
+                .collect::<Vec<_>>()
+        );
+        assert!(parallel_map(&[] as &[u8], |_, &x| x).is_empty());
+    }
 
     fn temp_dir(tag: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("rdb-traj-test-{tag}-{}", std::process::id()));
