@@ -159,6 +159,19 @@ impl<'a> JsonWriter<'a> {
         }
     }
 
+    /// `"name":[a,b,…]`, each element written by `element`.
+    fn array<T>(&mut self, name: &'static str, v: &[T], mut element: impl FnMut(&mut Self, &T)) {
+        self.key(name);
+        self.out.push(b'[');
+        for (i, x) in v.iter().enumerate() {
+            if i > 0 {
+                self.out.push(b',');
+            }
+            element(self, x);
+        }
+        self.out.push(b']');
+    }
+
     /// Writes a raw string field, escaping `"` and `\` and control characters.
     pub fn text(&mut self, name: &'static str, v: &str) {
         self.key(name);
@@ -210,37 +223,17 @@ impl Visitor for JsonWriter<'_> {
         self.text(name, v);
     }
     fn uints(&mut self, name: &'static str, v: &[u64]) {
-        self.key(name);
-        self.out.push(b'[');
-        for (i, x) in v.iter().enumerate() {
-            if i > 0 {
-                self.out.push(b',');
-            }
-            let _ = write!(self.out, "{x}");
-        }
-        self.out.push(b']');
+        self.array(name, v, |w, x| {
+            let _ = write!(w.out, "{x}");
+        });
     }
     fn ints(&mut self, name: &'static str, v: &[i64]) {
-        self.key(name);
-        self.out.push(b'[');
-        for (i, x) in v.iter().enumerate() {
-            if i > 0 {
-                self.out.push(b',');
-            }
-            let _ = write!(self.out, "{x}");
-        }
-        self.out.push(b']');
+        self.array(name, v, |w, x| {
+            let _ = write!(w.out, "{x}");
+        });
     }
     fn nums(&mut self, name: &'static str, v: &[f64]) {
-        self.key(name);
-        self.out.push(b'[');
-        for (i, x) in v.iter().enumerate() {
-            if i > 0 {
-                self.out.push(b',');
-            }
-            self.number(*x);
-        }
-        self.out.push(b']');
+        self.array(name, v, |w, x| w.number(*x));
     }
 }
 
