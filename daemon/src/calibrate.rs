@@ -1218,6 +1218,21 @@ mod tests {
         }
     }
 
+    /// The calibration found each joint's (zero counts, gain °/count) to
+    /// within 1 count and 0.5 %.
+    fn assert_recovered(found: &Pots, truth: [(f64, f64); 3], transcript: &str) {
+        for (j, (z, g)) in truth.into_iter().enumerate() {
+            assert!(
+                (found.zero_counts[j] - z).abs() < 1.0,
+                "{j}: {found:?}\n{transcript}"
+            );
+            assert!(
+                (found.gain_deg_per_count[j] / g - 1.0).abs() < 0.005,
+                "{j}: {found:?}"
+            );
+        }
+    }
+
     fn script(theta: &Arc<Mutex<[f64; 3]>>, lines: &[&str]) -> BufReader<Script> {
         let lines = lines
             .iter()
@@ -1264,21 +1279,11 @@ mod tests {
         assert!(out.contains("error: \"abc\" is not a number"), "{out}");
         assert!(out.contains("error: \"121\": 121° is only 1.0°"), "{out}");
         assert!(out.contains("jogged joint 2 - for 100 ms"), "{out}");
-        for (j, (z, g)) in [(1700.0, 0.1), (1650.0, 0.11), (1800.0, 0.09)]
-            .into_iter()
-            .enumerate()
-        {
-            assert!(
-                (o.new.zero_counts[j] - z).abs() < 1.0,
-                "{j}: {:?}\n{out}",
-                o.new
-            );
-            assert!(
-                (o.new.gain_deg_per_count[j] / g - 1.0).abs() < 0.005,
-                "{j}: {:?}",
-                o.new
-            );
-        }
+        assert_recovered(
+            &o.new,
+            [(1700.0, 0.1), (1650.0, 0.11), (1800.0, 0.09)],
+            &out,
+        );
         assert!(o.warnings.is_empty(), "{:?}", o.warnings);
         assert_eq!(o.old, *Calibration::default().pots());
         assert!(o.second[1].1 < 120.0 && o.second[0].1 > 120.0);
@@ -1295,21 +1300,11 @@ mod tests {
         );
         let (r, out) = run(board, input);
         let o = r.unwrap_or_else(|e| panic!("{e}\n{out}"));
-        for (j, (z, g)) in [(3000.0, -0.1), (3000.0, -0.1), (2500.0, 0.1)]
-            .into_iter()
-            .enumerate()
-        {
-            assert!(
-                (o.new.zero_counts[j] - z).abs() < 1.0,
-                "{j}: {:?}\n{out}",
-                o.new
-            );
-            assert!(
-                (o.new.gain_deg_per_count[j] / g - 1.0).abs() < 0.005,
-                "{j}: {:?}",
-                o.new
-            );
-        }
+        assert_recovered(
+            &o.new,
+            [(3000.0, -0.1), (3000.0, -0.1), (2500.0, 0.1)],
+            &out,
+        );
         assert_eq!(o.warnings.len(), 1, "{:?}", o.warnings);
         assert!(
             o.warnings[0].starts_with("joint 2: positive duty DECREASED"),
