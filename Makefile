@@ -19,7 +19,7 @@ run: build
 
 # The paper's four joint paths as CSV and a Fig. 4-style plot.
 paths:
-	$(CARGO) run --release --locked -p rdb-traj --bin rdb-traj -- gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
+	$(CARGO) run --release --locked -p rdb-traj-cli --bin rdb-traj -- gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
 
 # The end-to-end tests (tests/) run the workspace's binaries as separate
 # processes, so build those first.

@@ -9,7 +9,7 @@
 //! many alternating segments it is split into (default: 5 s segments). The
 //! verdict is the pooled ratio; `BENCH_SECONDS=300` gives a settled one.
 
-use e2e::{wait_with_limit, KillOnDrop};
+use kit::process::{wait_with_limit, KillOnDrop};
 use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 

@@ -9,7 +9,7 @@
 //!                                                     [--config FILE] [--kp K]]
 //! ```
 //!
-//! `--sim` replaces drivers/config/sim.toml, `--config` daemon/config/rdbd.toml,
+//! `--sim` replaces drivers/sim/config/sim.toml, `--config` daemon/config/rdbd.toml,
 //! `--kp` the P gain (duty per degree, all joints). Paths come from the rdbd
 //! path cache (generated on first use).
 //!
@@ -22,7 +22,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use daemon::config::Config;
-use drivers::SimParams;
+use sim::SimParams;
 use model::{Robot, Trajectory};
 
 const LENGTHS_MM: [u32; 4] = [2, 4, 6, 8];

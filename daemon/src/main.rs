@@ -1,20 +1,20 @@
 //! rdbd: runs one experiment of the paper on the Rolling Disk Biped — the
 //! simulated one by default (`--loopback`), real hardware with `--port`.
+//! A thin command line over the `daemon` library: parse, load and check the
+//! inputs, open the board, run, report.
 
 use clap::{Parser, Subcommand};
-use daemon::config::{Config, DEFAULT_CONFIG_TOML};
-use daemon::controller::{is_final, Controller, Fault, DT};
+use daemon::controller::{is_final, Fault, DT};
+use daemon::live::{LiveOptions, LiveOutcome, LivePlan};
 use daemon::report::{ReportContext, RunReport};
-use daemon::rt::{self, RtStatus};
-use daemon::run::{self, Bus, LoopParams, NullBus, STOP_NOW, STOP_ORDERLY, STOP_REQUEST};
-use daemon::stats::RunStats;
-use daemon::timing::MonotonicClock;
-use drivers::{Board, Calibration, SerialBoard, SerialConfig, SimBoard, SimParams, SimRobot};
-use ipc::{Event, EventKind, RunEndReason, RunInfoKey};
+use daemon::run::requests::{StopLevel, StopSignal};
+use daemon::setup::{self, BoardSource, LoadedConfig};
+use ipc::logging::LogFormat;
 use model::{Objective, Robot, Trajectory, TrajectoryName};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::Arc;
 
 /// rdbd: 1 kHz real-time controller for the Rolling Disk Biped.
 ///
@@ -23,6 +23,9 @@ use std::sync::atomic::Ordering;
 /// memory (rdb/state, rdb/events, rdb/control) for rdb-log and rdb-mon, and
 /// prints a run report at the end. Ctrl-C stops in order (PWM zero, magnets
 /// by policy, report written); a second Ctrl-C stops at once.
+///
+/// Logs go to stderr (RUST_LOG=debug for more, --log-format json for
+/// journald); the report goes to stdout and, as JSON, into --out-dir.
 #[derive(Parser, Debug)]
 #[command(
     name = "rdbd",
@@ -90,6 +93,9 @@ struct Cli {
     /// Seed of the simulator's sensor noise (--loopback).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Log format on stderr: text, or json (one object per line).
+    #[arg(long, default_value_t = LogFormat::Text, value_name = "FORMAT")]
+    log_format: LogFormat,
 }
 
 #[derive(Subcommand, Debug)]
@@ -97,289 +103,255 @@ enum Command {
     Calibrate(daemon::calibrate::CalibrateArgs),
 }
 
+/// Why rdbd could not run; each says which flag or file.
+#[derive(Debug, thiserror::Error)]
+enum CliError {
+    #[error(transparent)]
+    Setup(#[from] setup::SetupError),
+    #[error(transparent)]
+    Live(#[from] daemon::live::LiveError),
+    #[error("{0}")]
+    Calibrate(String),
+    #[error("{flag} {value}: {why}")]
+    Flag {
+        flag: &'static str,
+        value: String,
+        why: String,
+    },
+    #[error("{}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("installing the Ctrl-C handler: {0}")]
+    Signal(#[from] ctrlc::Error),
+}
+
 fn main() -> ExitCode {
-    match try_main() {
+    let cli = Cli::parse();
+    ipc::logging::init(cli.log_format);
+    match try_main(cli) {
         Ok(code) => code,
         Err(e) => {
+            tracing::error!("{e}");
             eprintln!("rdbd: error: {e}");
             ExitCode::from(2)
         }
     }
 }
 
-type Result<T> = std::result::Result<T, String>;
-
-fn read(path: &PathBuf, what: &str) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| format!("{what} {}: {e}", path.display()))
-}
-
-fn try_main() -> Result<ExitCode> {
-    let cli = Cli::parse();
+fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
     if let Some(Command::Calibrate(args)) = &cli.command {
-        daemon::calibrate::run_cli(args)?;
+        daemon::calibrate::run_cli(args).map_err(CliError::Calibrate)?;
         return Ok(ExitCode::SUCCESS);
     }
     if cli.print_config {
-        print!(
-            "{DEFAULT_CONFIG_TOML}\n{}",
-            drivers::DEFAULT_CALIBRATION_TOML
-        );
+        print!("{}", setup::shipped_config_text());
         return Ok(ExitCode::SUCCESS);
     }
-    let robot = match &cli.robot {
-        Some(f) => Robot::from_toml_str(&read(f, "--robot")?)
-            .map_err(|e| format!("--robot {}: {e}", f.display()))?,
-        None => Robot::default_rdb(),
-    };
     if cli.list_traj {
-        for name in TrajectoryName::catalogue() {
-            println!("{name}");
-        }
-        println!("(any <L>mm_<rate>dps with L in (0, 20] mm and rate in (0, 90] °/s; flip_<N>, inchworm_<N>)");
+        list_trajectories();
         return Ok(ExitCode::SUCCESS);
     }
-    let (config_text, config_name) = match &cli.config {
-        Some(f) => (read(f, "--config")?, f.display().to_string()),
-        None => (
-            format!(
-                "{DEFAULT_CONFIG_TOML}\n{}",
-                drivers::DEFAULT_CALIBRATION_TOML
-            ),
-            "shipped defaults".into(),
-        ),
+    let started = std::time::Instant::now();
+    let options = live_options(&cli)?;
+    let inputs = load_inputs(&cli)?;
+    let source = match &cli.port {
+        Some(port) => BoardSource::Serial { port: port.clone() },
+        None => BoardSource::Loopback {
+            sim_config: cli.sim_config.clone(),
+            seed: cli.seed,
+        },
     };
-    let mut config =
-        Config::from_toml_str(&config_text).map_err(|e| format!("--config {config_name}: {e}"))?;
-    let calibration = if config_text.contains("[calibration]") {
-        Calibration::from_toml_str(&config_text)
-            .map_err(|e| format!("--config {config_name}: {e}"))?
+    let board = setup::open_board(&source, &inputs.robot, &inputs.config.calibration)?;
+    tracing::info!(
+        trajectory = %cli.traj,
+        duration_s = inputs.trajectory.duration(),
+        board = %source.describe(),
+        load_ms = (started.elapsed().as_secs_f64() * 1000.0).round(),
+        "loaded"
+    );
+    if cli.dry_run {
+        println!("dry run: configuration, robot, trajectory and board are fine");
+        return Ok(ExitCode::SUCCESS);
+    }
+    let stop = install_stop_handler()?;
+    let plan = plan(&cli, inputs, &source);
+    let run = RunFacts {
+        board: source.describe(),
+        run_id: plan.run_id,
+        distance_m: plan.distance_m,
+        duration_s: plan.live.trajectory.duration(),
+    };
+    let outcome = daemon::live::run_live(plan.live, board, options, stop)?;
+    report(&cli, &run, &outcome)?;
+    let final_mode = outcome.stats.final_mode.unwrap_or(ipc::Mode::Idle);
+    Ok(if outcome.fault == Fault::None && is_final(final_mode) {
+        ExitCode::SUCCESS
     } else {
-        Calibration::default()
-    };
+        ExitCode::from(1)
+    })
+}
+
+fn list_trajectories() {
+    for name in TrajectoryName::catalogue() {
+        println!("{name}");
+    }
+    println!(
+        "(any <L>mm_<rate>dps with L in (0, 20] mm and rate in (0, 90] °/s; flip_<N>, inchworm_<N>)"
+    );
+}
+
+/// The robot, configuration (with --kp) and trajectory, checked.
+struct Inputs {
+    robot: Robot,
+    config: LoadedConfig,
+    trajectory: Trajectory,
+}
+
+fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
+    let robot = setup::load_robot(cli.robot.as_deref())?;
+    let mut config = setup::load_config(cli.config.as_deref())?;
     if let Some(kp) = cli.kp {
-        let (lo, hi) = (config.control.kp_min, config.control.kp_max);
+        let (lo, hi) = (config.config.control.kp_min, config.config.control.kp_max);
         if !(lo..=hi).contains(&kp) {
-            return Err(format!(
-                "--kp {kp}: must be within [{lo}, {hi}] duty per degree (control.kp_min/kp_max)"
-            ));
+            return Err(CliError::Flag {
+                flag: "--kp",
+                value: kp.to_string(),
+                why: format!(
+                    "must be within [{lo}, {hi}] duty per degree (control.kp_min/kp_max)"
+                ),
+            });
         }
-        config.control.kp_per_deg = [kp; 3];
+        config.config.control.kp_per_deg = [kp; 3];
     }
     if let Some(d) = cli.duration {
         if !(d > 0.0 && d.is_finite()) {
-            return Err(format!(
-                "--duration {d}: must be a positive number of seconds"
-            ));
+            return Err(CliError::Flag {
+                flag: "--duration",
+                value: d.to_string(),
+                why: "must be a positive number of seconds".into(),
+            });
         }
-    }
-    let cpus = rt::cpu_count();
-    let cpu = cli.cpu.unwrap_or(cpus - 1);
-    if cpu >= cpus {
-        return Err(format!(
-            "--cpu {cpu}: this machine has CPUs 0..={}",
-            cpus - 1
-        ));
     }
     let objective = if cli.objective == "paper" {
         Objective::MaxLength
     } else {
         Objective::MinArticulation
     };
-
-    let started = std::time::Instant::now();
-    let cache = traj::PathCache::new(traj::default_cache_dir());
-    let loaded =
-        traj::load(&cli.traj, &robot, &cache, objective).map_err(|e| format!("--traj: {e}"))?;
-    let trajectory = match loaded.trajectory {
-        Trajectory::Rolling(r) => Trajectory::Rolling(r.with_revolutions(cli.revolutions)),
-        g => g,
-    };
-    let full_duration_s = trajectory.duration();
-    let full_distance_m = match &trajectory {
-        Trajectory::Rolling(r) => {
-            f64::from(r.revolutions()) * std::f64::consts::TAU * robot.rolling_radius() / 1000.0
-        }
-        Trajectory::Gait(g) => g.distance() / 1000.0,
-    };
-
-    let (board, board_name): (Box<dyn Board + Send>, String) = match &cli.port {
-        Some(port) => {
-            let b = SerialBoard::open(SerialConfig::new(port.clone()))
-                .map_err(|e| format!("--port {port}: {e}"))?;
-            (Box::new(b), format!("serial {port}"))
-        }
-        None => {
-            let params = match &cli.sim_config {
-                Some(f) => SimParams::from_toml_str(&read(f, "--sim-config")?)
-                    .map_err(|e| format!("--sim-config {}: {e}", f.display()))?,
-                None => SimParams::default(),
-            };
-            let sim = SimRobot::new(params, &robot, calibration.clone(), cli.seed);
-            let b = SimBoard::new(sim).map_err(|e| format!("simulated board: {e}"))?;
-            (Box::new(b), "loopback simulator".to_string())
-        }
-    };
-    eprintln!(
-        "rdbd: {} ({:.1} s) on {board_name}, loaded in {:.0} ms",
-        cli.traj,
-        trajectory.duration(),
-        started.elapsed().as_secs_f64() * 1000.0
-    );
-    if cli.dry_run {
-        println!("dry run: configuration, robot, trajectory and board are fine");
-        return Ok(ExitCode::SUCCESS);
-    }
-
-    let presses = std::sync::atomic::AtomicU8::new(0);
-    ctrlc::set_handler(move || match presses.fetch_add(1, Ordering::SeqCst) {
-        0 => STOP_REQUEST.store(STOP_ORDERLY, Ordering::SeqCst),
-        1 => STOP_REQUEST.store(STOP_NOW, Ordering::SeqCst),
-        _ => std::process::exit(130),
+    let trajectory = setup::load_trajectory(&cli.traj, &robot, objective, cli.revolutions)?;
+    Ok(Inputs {
+        robot,
+        config,
+        trajectory,
     })
-    .map_err(|e| format!("installing the Ctrl-C handler: {e}"))?;
+}
 
-    let mut rt_status = RtStatus::default();
-    let _dma = rt::lock_memory_and_latency(&mut rt_status);
+/// What the loop thread runs, and the distance the report divides by.
+struct Plan {
+    live: LivePlan,
+    run_id: u64,
+    /// The whole trajectory's distance by the paper's convention, m.
+    distance_m: f64,
+}
+
+fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource) -> Plan {
     let run_id = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(1, |d| d.as_millis() as u64);
-    let max_cycles = cli.duration.map(|d| (d / DT).ceil() as u64);
-    let documents = [
-        (RunInfoKey::Trajectory, cli.traj.clone()),
-        (RunInfoKey::Config, config_text.clone()),
-        (RunInfoKey::Robot, robot.to_toml_string()),
-    ];
-    let traj_name = cli.traj.clone();
-    let (no_ipc, require_rt, priority) = (cli.no_ipc, cli.require_rt, cli.rt_priority);
-
-    let thread = std::thread::Builder::new()
-        .name("rdbd-loop".into())
-        .stack_size(8 << 20)
-        .spawn(
-            move || -> Result<(RunStats, drivers::LinkHealth, RtStatus, Fault, bool)> {
-                let mut board = board;
-                // The bus thread first, while this thread is still an ordinary
-                // one: threads inherit their creator's policy and CPU, and the
-                // bus thread must be neither SCHED_FIFO nor on the loop's CPU.
-                let (mut bus, bus_thread): (Box<dyn Bus>, _) = if no_ipc {
-                    (Box::new(NullBus), None)
-                } else {
-                    let prefix = ipc::ServicePrefix::from_env().map_err(|e| e.to_string())?;
-                    let (ring, thread) = daemon::bus::spawn_bus_thread(prefix, Some(cpu))
-                        .map_err(|e| format!("shared memory: {e}"))?;
-                    (Box::new(ring), Some(thread))
-                };
-                rt::make_current_thread_realtime(priority, Some(cpu), &mut rt_status);
-                if require_rt && !(rt_status.is_realtime() && rt_status.memory_locked) {
-                    return Err(format!("--require-rt: {}", rt_status.problems.join("; ")));
-                }
-                rt::prefault_stack(1 << 20);
-            let mut start = Event::new(EventKind::RunStart, run_id, 0, ipc::monotonic_ns())
-                    .with_text(&traj_name);
-                start.aux = u64::from(ipc::IPC_VERSION);
-                start.values[0] = DT;
-                bus.publish_event(&start);
-                for (key, doc) in &documents {
-                    for e in Event::run_info(run_id, 0, ipc::monotonic_ns(), *key, doc) {
-                        bus.publish_event(&e);
-                    }
-                }
-                let mut controller = Controller::new(&trajectory, &config, &robot);
-                let params = LoopParams {
-                    max_cycles,
-                    ..LoopParams::new(calibration.clone(), &robot, &config, run_id)
-                };
-                let mut stats = RunStats::new(params.period_ns);
-                let mut clock = MonotonicClock;
-                let stolen_before = rt::stolen_ns(cpu);
-                run::run_loop(
-                    board.as_mut(),
-                    &mut clock,
-                    bus.as_mut(),
-                    &mut controller,
-                    &params,
-                    &mut stats,
-                );
-                stats.stolen_ns = stolen_before
-                    .zip(rt::stolen_ns(cpu))
-                    .map(|(before, after)| after.saturating_sub(before));
-                let fault = controller.fault();
-                let reason = match (fault, controller.stopped()) {
-                    (Fault::None, false) => RunEndReason::Completed,
-                    (Fault::None, true) => RunEndReason::Stopped,
-                    (Fault::EStop, _) => RunEndReason::EStop,
-                    _ => RunEndReason::Fault,
-                };
-                let mut end = Event::new(
-                    EventKind::RunEnd,
-                    run_id,
-                    // The last cycle's index, so readers can close the run at once.
-                    stats.executed.saturating_sub(1),
-                    ipc::monotonic_ns(),
-                );
-                end.code = reason as u32;
-                end.values = [
-                    stats.truth_distance_mm.unwrap_or(0.0),
-                    stats.motor_energy_j,
-                    stats.magnet_energy_j,
-                    (stats.executed + stats.missed) as f64 * DT,
-                ];
-                bus.publish_event(&end);
-                if let Some(t) = bus_thread {
-                    let dropped = t.counters.states_dropped.load(Ordering::Relaxed);
-                    if dropped > 0 {
-                        eprintln!("rdbd: warning: {dropped} states not published (the bus thread fell behind)");
-                    }
-                    t.finish().map_err(|e| format!("shared memory: {e}"))?;
-                }
-                Ok((
-                    stats,
-                    board.health(),
-                    rt_status,
-                    fault,
-                    controller.stopped(),
-                ))
-            },
-        )
-        .map_err(|e| format!("starting the loop thread: {e}"))?;
-    let (stats, health, rt_status, fault, stopped) = thread
-        .join()
-        .map_err(|_| "the loop thread panicked".to_string())??;
-
-    let end = match (fault, stopped) {
-        (Fault::None, false) => "Completed".to_string(),
-        (Fault::None, true) => "Stopped".to_string(),
-        (f, _) => format!("Fault: {}", f.describe()),
+    let distance_m = match &inputs.trajectory {
+        Trajectory::Rolling(r) => {
+            f64::from(r.revolutions()) * std::f64::consts::TAU * inputs.robot.rolling_radius()
+                / 1000.0
+        }
+        Trajectory::Gait(g) => g.distance() / 1000.0,
     };
-    let report = RunReport::new(
-        &stats,
-        ReportContext {
-            trajectory: &cli.traj,
-            board: board_name,
+    Plan {
+        live: LivePlan {
+            trajectory: inputs.trajectory,
+            trajectory_name: cli.traj.clone(),
+            robot: inputs.robot,
+            config: inputs.config.config,
+            config_text: inputs.config.text,
+            calibration: inputs.config.calibration,
             run_id,
-            end,
-            full_distance_m,
-            full_duration_s,
-            health,
-            realtime: rt_status.clone(),
+            max_cycles: cli.duration.map(|d| (d / DT).ceil() as u64),
+            board_name: source.describe(),
         },
-    );
-    println!("{report}");
-    std::fs::create_dir_all(&cli.out_dir)
-        .map_err(|e| format!("--out-dir {}: {e}", cli.out_dir.display()))?;
-    let file = cli.out_dir.join(format!("rdbd-{run_id}-report.json"));
-    std::fs::write(&file, report.to_json()).map_err(|e| format!("{}: {e}", file.display()))?;
-    println!("  report              {}", file.display());
-    if !rt_status.is_realtime() {
-        eprintln!(
-            "rdbd: warning: ran without real-time scheduling: {}",
-            rt_status.problems.join("; ")
-        );
+        run_id,
+        distance_m,
     }
-    let final_mode = stats.final_mode.unwrap_or(ipc::Mode::Idle);
-    Ok(if fault == Fault::None && is_final(final_mode) {
-        ExitCode::SUCCESS
+}
+
+fn live_options(cli: &Cli) -> Result<LiveOptions, CliError> {
+    let cpus = daemon::rt::cpu_count();
+    let cpu = cli.cpu.unwrap_or(cpus - 1);
+    if cpu >= cpus {
+        return Err(CliError::Flag {
+            flag: "--cpu",
+            value: cpu.to_string(),
+            why: format!("this machine has CPUs 0..={}", cpus - 1),
+        });
+    }
+    let ipc = if cli.no_ipc {
+        None
     } else {
-        ExitCode::from(1)
+        Some(ipc::ServicePrefix::from_env().map_err(daemon::live::LiveError::from)?)
+    };
+    Ok(LiveOptions {
+        priority: cli.rt_priority,
+        cpu,
+        require_rt: cli.require_rt,
+        ipc,
     })
+}
+
+/// Ctrl-C (and SIGTERM) once: an orderly stop; twice: stop at once; a
+/// third time: exit.
+fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
+    let stop = Arc::new(StopSignal::new());
+    let presses = AtomicU8::new(0);
+    let signal = stop.clone();
+    ctrlc::set_handler(move || match presses.fetch_add(1, Ordering::SeqCst) {
+        0 => signal.raise(StopLevel::Orderly),
+        1 => signal.raise(StopLevel::Now),
+        _ => std::process::exit(130),
+    })?;
+    Ok(stop)
+}
+
+/// What the report needs to know of the run besides its outcome.
+struct RunFacts {
+    board: String,
+    run_id: u64,
+    /// The whole trajectory's distance by the paper's convention, m.
+    distance_m: f64,
+    /// The whole trajectory's playback time, s.
+    duration_s: f64,
+}
+
+/// Prints the run report and writes it as JSON into `--out-dir`.
+fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> Result<(), CliError> {
+    let context = ReportContext {
+        trajectory: &cli.traj,
+        board: run.board.clone(),
+        run_id: run.run_id,
+        end: daemon::report::end_text(outcome.fault, outcome.stopped),
+        full_distance_m: run.distance_m,
+        full_duration_s: run.duration_s,
+        health: outcome.health,
+        realtime: outcome.realtime.clone(),
+    };
+    let report = RunReport::new(&outcome.stats, context);
+    println!("{report}");
+    let out_dir = cli.out_dir.as_path();
+    let write = |path: &Path, source| CliError::Write {
+        path: path.to_owned(),
+        source,
+    };
+    std::fs::create_dir_all(out_dir).map_err(|e| write(out_dir, e))?;
+    let file = out_dir.join(format!("rdbd-{}-report.json", report.run_id));
+    std::fs::write(&file, report.to_json()).map_err(|e| write(&file, e))?;
+    println!("  report              {}", file.display());
+    Ok(())
 }

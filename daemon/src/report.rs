@@ -127,6 +127,16 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// How a run ended, for people: "Completed", "Stopped", "Fault: <what>".
+pub fn end_text(fault: crate::controller::Fault, stopped: bool) -> String {
+    use crate::controller::Fault;
+    match (fault, stopped) {
+        (Fault::None, false) => "Completed".to_string(),
+        (Fault::None, true) => "Stopped".to_string(),
+        (f, _) => format!("Fault: {}", f.describe()),
+    }
+}
+
 /// What the report needs besides the statistics.
 pub struct ReportContext<'a> {
     pub trajectory: &'a str,
@@ -200,6 +210,7 @@ impl RunReport {
                 wake_latency_histogram_us: stats
                     .wake_latency
                     .buckets_us()
+                    .into_iter()
                     .map(|(us, n)| [us, n])
                     .collect(),
                 work: Percentiles::of(&stats.work),
@@ -388,7 +399,7 @@ mod tests {
     #[test]
     fn the_json_report_carries_the_whole_wake_latency_distribution() {
         let mut stats = RunStats::new(1_000_000);
-        for ns in [19_500, 19_700, 21_000, 35_200, 99_000_000] {
+        for ns in [19_500, 19_700, 21_400, 35_200, 99_000_000] {
             stats.wake_latency.record(ns);
         }
         let h = &report_of(&stats)["timing"]["wake_latency_histogram_us"];

@@ -4,7 +4,7 @@
 use crate::controller::Output;
 use crate::timing::{Histogram, Wake};
 use drivers::SimTruth;
-use ipc::{Mode, State};
+use ipc::{CycleTiming, Mode, State};
 
 #[derive(Debug, Default, Clone)]
 pub struct RunStats {
@@ -57,24 +57,28 @@ impl RunStats {
         }
     }
 
+    /// One cycle: its wake-up, the State it published, the controller's
+    /// output, the simulator's truth (if any), and its phases' durations
+    /// (`timing.publish_ns` this cycle's own publish).
     pub fn record_cycle(
         &mut self,
         wake: &Wake,
         state: &State,
         out: &Output,
         truth: Option<&SimTruth>,
-        work_ns: u64,
+        timing: &CycleTiming,
     ) {
         self.wake_latency.record(wake.latency_ns);
         if wake.missed > 0 && wake.latency_ns >= PAUSE_NS {
             self.pauses += 1;
             self.missed_in_pauses += wake.missed;
         }
-        self.work.record(work_ns);
-        self.read.record(state.timing.read_ns);
-        self.update.record(state.timing.update_ns);
-        self.write.record(state.timing.write_ns);
-        self.publish.record(state.timing.publish_ns);
+        self.work
+            .record(timing.read_ns + timing.update_ns + timing.write_ns + timing.publish_ns);
+        self.read.record(timing.read_ns);
+        self.update.record(timing.update_ns);
+        self.write.record(timing.write_ns);
+        self.publish.record(timing.publish_ns);
         self.final_mode = Some(out.mode);
         self.final_output = Some(*out);
         if let Some(t) = truth {

@@ -150,26 +150,28 @@ impl Pacer {
     }
 }
 
-/// Buckets of 1 µs up to 10 ms, then one overflow bucket; the exact maximum
-/// is kept beside them.
-const BUCKETS: usize = 10_000;
+/// Wake-ups and phases this long or longer share the last bucket of
+/// [`Histogram::buckets_us`] (a pause of the whole machine, not a latency).
+const OVERFLOW_NS: u64 = 10_000_000;
 
-/// A latency distribution in fixed memory.
+/// Longest duration kept exactly (to 3 significant digits); longer ones are
+/// recorded as this (the exact maximum is kept beside).
+const HIGHEST_NS: u64 = 10_000_000_000;
+
+/// A latency distribution in fixed memory (an HDR histogram: 3 significant
+/// digits from 1 ns to 10 s), recorded without allocating.
 #[derive(Clone)]
 pub struct Histogram {
-    counts: Box<[u32; BUCKETS + 1]>,
-    total: u64,
+    h: hdrhistogram::Histogram<u32>,
     max_ns: u64,
-    sum_ns: u128,
 }
 
 impl Default for Histogram {
     fn default() -> Self {
         Histogram {
-            counts: Box::new([0; BUCKETS + 1]),
-            total: 0,
+            h: hdrhistogram::Histogram::new_with_bounds(1, HIGHEST_NS, 3)
+                .expect("1 ns .. 10 s at 3 digits is a valid HDR range"),
             max_ns: 0,
-            sum_ns: 0,
         }
     }
 }
@@ -179,7 +181,7 @@ impl std::fmt::Debug for Histogram {
         write!(
             f,
             "Histogram(n={}, p50={}ns, p99={}ns, max={}ns)",
-            self.total,
+            self.count(),
             self.percentile_ns(0.5),
             self.percentile_ns(0.99),
             self.max_ns
@@ -188,60 +190,53 @@ impl std::fmt::Debug for Histogram {
 }
 
 impl Histogram {
+    /// Records one duration. O(1); never allocates (the range is fixed).
     pub fn record(&mut self, ns: u64) {
-        let bucket = ((ns / 1000) as usize).min(BUCKETS);
-        self.counts[bucket] += 1;
-        self.total += 1;
+        self.h.saturating_record(ns.max(1));
         self.max_ns = self.max_ns.max(ns);
-        self.sum_ns += u128::from(ns);
     }
 
     pub fn count(&self) -> u64 {
-        self.total
+        self.h.len()
     }
 
+    /// The longest duration recorded, exact.
     pub fn max_ns(&self) -> u64 {
         self.max_ns
     }
 
     pub fn mean_ns(&self) -> f64 {
-        if self.total == 0 {
-            0.0
-        } else {
-            self.sum_ns as f64 / self.total as f64
-        }
+        self.h.mean()
     }
 
-    /// The non-empty buckets as (lower edge µs, count), ascending; the last
-    /// bucket, 10 000 µs, holds every sample of 10 ms or more. The run report
-    /// carries it so runs can be pooled and plotted (`make bench` pools rounds).
-    pub fn buckets_us(&self) -> impl Iterator<Item = (u64, u64)> + '_ {
-        self.counts
-            .iter()
-            .enumerate()
-            .filter(|(_, &c)| c > 0)
-            .map(|(i, &c)| (i as u64, u64::from(c)))
-    }
-
-    /// Upper edge of the bucket holding quantile `q` (ns), at 1 µs resolution;
-    /// the maximum itself for the overflow bucket.
-    pub fn percentile_ns(&self, q: f64) -> u64 {
-        if self.total == 0 {
-            return 0;
-        }
-        let rank = ((q * self.total as f64).ceil() as u64).clamp(1, self.total);
-        let mut seen = 0u64;
-        for (i, &c) in self.counts.iter().enumerate() {
-            seen += u64::from(c);
-            if seen >= rank {
-                return if i == BUCKETS {
-                    self.max_ns
-                } else {
-                    ((i as u64 + 1) * 1000).min(self.max_ns.max(1000))
-                };
+    /// The distribution in 1 µs buckets as (lower edge µs, count), ascending,
+    /// non-empty ones only; the last bucket, 10 000 µs, holds every sample of
+    /// 10 ms or more. The run report carries it so runs can be pooled and
+    /// plotted (`make bench` pools rounds).
+    pub fn buckets_us(&self) -> Vec<(u64, u64)> {
+        let mut out: Vec<(u64, u64)> = Vec::new();
+        for v in self.h.iter_recorded() {
+            let us = (self.h.lowest_equivalent(v.value_iterated_to()) / 1000)
+                .min(OVERFLOW_NS / 1000);
+            let n = u64::from(v.count_at_value());
+            match out.last_mut() {
+                Some((last, count)) if *last == us => *count += n,
+                _ => out.push((us, n)),
             }
         }
-        self.max_ns
+        out
+    }
+
+    /// The duration at quantile `q` (ns), to 3 significant digits; the exact
+    /// maximum for `q = 1`.
+    pub fn percentile_ns(&self, q: f64) -> u64 {
+        if self.count() == 0 {
+            return 0;
+        }
+        if q >= 1.0 {
+            return self.max_ns;
+        }
+        self.h.value_at_quantile(q).min(self.max_ns)
     }
 }
 
@@ -294,28 +289,44 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn histogram_percentiles() {
+    fn histogram_percentiles_are_exact_to_three_digits_and_the_maximum_exactly() {
         let mut h = Histogram::default();
         for us in 1..=100u64 {
             h.record(us * 1000 - 500);
         }
         assert_eq!(h.count(), 100);
-        assert_eq!(h.percentile_ns(0.5), 50_000);
-        assert_eq!(h.percentile_ns(0.99), 99_000);
+        let near = |got: u64, want: u64| got.abs_diff(want) * 1000 <= want;
+        assert!(near(h.percentile_ns(0.5), 49_500), "{h:?}");
+        assert!(near(h.percentile_ns(0.99), 98_500), "{h:?}");
         h.record(50_000_000);
         assert_eq!(h.percentile_ns(1.0), 50_000_000);
         assert_eq!(h.max_ns(), 50_000_000);
+        // Beyond the range: counted, clamped, the maximum still exact.
+        h.record(99_000_000_000);
+        assert_eq!((h.count(), h.max_ns()), (102, 99_000_000_000));
     }
 
     #[test]
     fn histogram_buckets_list_the_non_empty_ones_with_their_counts() {
         let mut h = Histogram::default();
-        for ns in [20_100, 20_900, 35_000, 12_000_000, 99_000_000] {
+        // Values well inside their microsecond: the HDR buckets are 0.1 % wide.
+        for ns in [20_100, 20_900, 35_500, 12_000_000, 99_000_000] {
             h.record(ns);
         }
-        let buckets: Vec<_> = h.buckets_us().collect();
+        let buckets = h.buckets_us();
         assert_eq!(buckets, [(20, 2), (35, 1), (10_000, 2)]);
         assert_eq!(buckets.iter().map(|b| b.1).sum::<u64>(), h.count());
+    }
+
+    #[test]
+    fn recording_allocates_nothing() {
+        let mut h = Histogram::default();
+        let info = allocation_counter::measure(|| {
+            for ns in (0..100_000u64).map(|i| i * 7919 % 20_000_000) {
+                h.record(ns);
+            }
+        });
+        assert_eq!(info.count_total, 0);
     }
 
     #[test]

@@ -3,13 +3,16 @@
 
 use daemon::config::Config;
 use daemon::controller::{Controller, Fault};
-use daemon::run::{run_loop, Bus, LoopParams, NullBus};
+use daemon::bus::{Bus, NullBus};
+use daemon::run::requests::NoOperator;
+use daemon::run::{run_loop, LoopParams};
 use daemon::stats::RunStats;
 use daemon::timing::SimulatedClock;
 use drivers::{
-    Board, BoardError, Calibration, LinkHealth, RawCommand, RawSample, SimBoard, SimTruth,
+    Board, BoardError, Calibration, LinkHealth, Plant, RawCommand, RawSample, SimHooks, SimTruth,
 };
-use ipc::{ControlRequest, ControlResponse, Event, Mode, State};
+use sim::SimBoard;
+use ipc::{Event, Mode, State};
 use model::{Robot, Trajectory};
 
 fn params(robot: &Robot) -> LoopParams {
@@ -62,7 +65,6 @@ impl Bus for Recorder {
     fn publish_event(&mut self, e: &Event) {
         self.events.push(*e);
     }
-    fn poll_requests(&mut self, _: &mut dyn FnMut(&ControlRequest) -> ControlResponse) {}
 }
 
 #[test]
@@ -77,9 +79,10 @@ fn loopback_8mm_30dps_rolls_a_full_revolution() {
     let mut stats = RunStats::new(1_000_000);
     let mut bus = Recorder::default();
     run_loop(
-        &mut board,
+        &mut Plant::Simulated(&mut board),
         &mut SimulatedClock::default(),
         &mut bus,
+        &mut NoOperator,
         &mut controller,
         &params(&robot),
         &mut stats,
@@ -132,8 +135,11 @@ impl Board for Unplugged {
     fn hello(&self) -> Option<drivers::protocol::Hello> {
         self.inner.hello()
     }
-    fn sim_truth(&self) -> Option<SimTruth> {
-        self.inner.sim_truth()
+}
+
+impl SimHooks for Unplugged {
+    fn truth(&self) -> SimTruth {
+        self.inner.truth()
     }
     fn skip_periods(&mut self, n: u64) {
         self.inner.skip_periods(n)
@@ -157,9 +163,10 @@ fn loss_of_the_link_zeroes_pwm_within_three_cycles_then_faults() {
     };
     let mut stats = RunStats::new(1_000_000);
     run_loop(
-        &mut board,
+        &mut Plant::Simulated(&mut board),
         &mut SimulatedClock::default(),
         &mut NullBus,
+        &mut NoOperator,
         &mut controller,
         &params(&robot),
         &mut stats,
@@ -207,16 +214,17 @@ fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
         ..params(&robot)
     };
     run_loop(
-        &mut board,
+        &mut Plant::Simulated(&mut board),
         &mut clock,
         &mut bus,
+        &mut NoOperator,
         &mut controller,
         &p,
         &mut stats,
     );
     assert_eq!(stats.missed, 187);
     // The lockstep simulator was advanced over the stall: its time is the loop's.
-    let sim_ms = (board.sim_truth().unwrap().time_s * 1000.0).round() as u64;
+    let sim_ms = (board.truth().time_s * 1000.0).round() as u64;
     assert!(
         sim_ms.abs_diff(stats.executed + stats.missed) <= 2,
         "sim {sim_ms} ms vs loop {} periods",
@@ -259,9 +267,10 @@ fn the_loop_allocates_nothing_after_start_up() {
         let mut clock = SimulatedClock::default();
         let info = allocation_counter::measure(|| {
             run_loop(
-                &mut board,
+                &mut Plant::Simulated(&mut board),
                 &mut clock,
                 &mut NullBus,
+                &mut NoOperator,
                 &mut controller,
                 &p,
                 &mut stats,
@@ -290,7 +299,7 @@ fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
         ..params(&robot)
     };
     let prefix = ipc::ServicePrefix::new(&format!("rdbtestalloc{}", std::process::id())).unwrap();
-    let (mut bus, thread) = daemon::bus::spawn_bus_thread(prefix.clone(), None).unwrap();
+    let (mut bus, _control, thread) = daemon::bus::spawn_bus_thread(prefix.clone(), None).unwrap();
     // A reader attached, as rdb-log would be.
     let (node, _) = ipc::create_node("alloc-reader").unwrap();
     let reader =
@@ -307,9 +316,10 @@ fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
         // allocations are not the loop's.
         let info = allocation_counter::measure(|| {
             run_loop(
-                &mut board,
+                &mut Plant::Simulated(&mut board),
                 &mut clock,
                 &mut bus,
+                &mut NoOperator,
                 &mut controller,
                 &p,
                 &mut stats,

@@ -1,6 +1,6 @@
 //! The calibrated simulator against the paper's key outcomes (Table 3 of
 //! Phipps & Minor 2007): the real loop in batch mode, shipped simulator
-//! parameters (drivers/config/sim.toml) and shipped gains
+//! parameters (drivers/sim/config/sim.toml) and shipped gains
 //! (daemon/config/rdbd.toml). `examples/paper_grid.rs` prints the full grid.
 //!
 //! - 8 mm rolls a full revolution at the slowest and the fastest rate;
@@ -25,7 +25,7 @@ fn max_phi_deg(name: &str, seed: u64) -> f64 {
         &trajectory,
         &robot,
         &Config::default_config(),
-        drivers::SimParams::default(),
+        sim::SimParams::default(),
         seed,
     );
     stats.phi_max.to_degrees()

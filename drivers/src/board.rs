@@ -2,8 +2,10 @@
 //!
 //! Modelled on ros2_control's `hardware_interface` `read()`/`write()` pair: the
 //! 1 kHz loop calls [`Board::read`] once, computes, then calls [`Board::write`]
-//! once. Every implementation (SerialBoard, SimBoard, later ReplayBoard) passes
-//! the same conformance suite (`tests/conformance.rs`).
+//! once. Every implementation passes the same conformance suite.
+//!
+//! What only a simulator has (its ground truth, lockstep time) is not part of
+//! the trait: it is [`SimHooks`], which the loop is handed only in simulation.
 
 use rdb_protocol::{Hello, Magnets, StatusFlags};
 use std::fmt;
@@ -239,18 +241,69 @@ pub trait Board {
     /// The HELLO of the current session (the board's parameters), if the
     /// handshake is done.
     fn hello(&self) -> Option<Hello>;
+}
 
-    /// The true state of the robot: only simulator boards have it.
-    fn sim_truth(&self) -> Option<SimTruth> {
-        None
-    }
+/// What a simulated board offers beyond I/O. The loop gets these only in
+/// simulation (`--loopback`, batch runs), so hardware and replay boards
+/// implement just [`Board`].
+pub trait SimHooks {
+    /// The true state of the simulated robot after the newest tick.
+    fn truth(&self) -> SimTruth;
 
     /// The host loop skipped `periods` board periods (it woke late: a
-    /// hypervisor pause, an overrun). A real board's clock ran on by itself, so
-    /// this does nothing; a lockstep simulator advances its time to match, so
-    /// that simulated and host time stay on the same grid.
-    fn skip_periods(&mut self, periods: u64) {
-        let _ = periods;
+    /// hypervisor pause, an overrun). A real board's clock runs on by itself;
+    /// a lockstep simulator advances its time to match, so that simulated and
+    /// host time stay on the same grid.
+    fn skip_periods(&mut self, periods: u64);
+}
+
+/// A board that is a simulator: both views of one object, so the loop can
+/// use either in turn.
+pub trait SimulatedBoard: Board + SimHooks {}
+
+impl<T: Board + SimHooks> SimulatedBoard for T {}
+
+/// What a loop drives: a board, and for a simulator its hooks too. The loop
+/// asks [`Plant::board`] for I/O and [`Plant::sim`] for what only a
+/// simulator has, so the same code runs hardware, replay and simulation.
+pub enum Plant<'a> {
+    /// A board that is only I/O: hardware, or a replay of a recording.
+    Board(&'a mut dyn Board),
+    /// A simulated board: I/O plus its hooks.
+    Simulated(&'a mut dyn SimulatedBoard),
+}
+
+impl Plant<'_> {
+    /// The board's I/O.
+    pub fn board(&mut self) -> &mut dyn Board {
+        match self {
+            Plant::Board(b) => *b,
+            Plant::Simulated(s) => *s,
+        }
+    }
+
+    /// The board's I/O, read-only (health, hello).
+    pub fn board_ref(&self) -> &dyn Board {
+        match self {
+            Plant::Board(b) => *b,
+            Plant::Simulated(s) => *s,
+        }
+    }
+
+    /// The simulator's hooks, `None` on hardware and in replay.
+    pub fn sim(&mut self) -> Option<&mut dyn SimHooks> {
+        match self {
+            Plant::Board(_) => None,
+            Plant::Simulated(s) => Some(*s),
+        }
+    }
+
+    /// The simulator's ground truth, `None` on hardware and in replay.
+    pub fn truth(&self) -> Option<SimTruth> {
+        match self {
+            Plant::Board(_) => None,
+            Plant::Simulated(s) => Some(s.truth()),
+        }
     }
 }
 
@@ -266,11 +319,5 @@ impl<B: Board + ?Sized> Board for Box<B> {
     }
     fn hello(&self) -> Option<Hello> {
         (**self).hello()
-    }
-    fn sim_truth(&self) -> Option<SimTruth> {
-        (**self).sim_truth()
-    }
-    fn skip_periods(&mut self, periods: u64) {
-        (**self).skip_periods(periods)
     }
 }

@@ -20,7 +20,7 @@ const EVENT_FLAGS: StatusFlags = StatusFlags::from_bits(
 
 /// What `on_bytes` saw besides SAMPLEs.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct RxEvents {
+pub struct RxEvents {
     /// A HELLO arrived after a SAMPLE of the current session: the board
     /// reset. (HELLOs before the session's first SAMPLE answer our own
     /// HELLO_REQUESTs, e.g. a retry that crossed the first answer.)
@@ -29,8 +29,9 @@ pub(crate) struct RxEvents {
     pub backwards: bool,
 }
 
+/// The host's half of one link: decoder, sequence tracking, COMMAND numbering.
 #[derive(Debug)]
-pub(crate) struct HostLink {
+pub struct HostLink {
     decoder: Decoder,
     seq: SeqTracker,
     /// Newest SAMPLE not yet returned by `take_sample`.
@@ -44,10 +45,18 @@ pub(crate) struct HostLink {
     /// SAMPLEs decoded since the session (re)started.
     session_samples: u64,
     cmd_seq: u32,
+    /// The link's counters, as [`Board::health`](crate::Board::health) reports them.
     pub health: LinkHealth,
 }
 
+impl Default for HostLink {
+    fn default() -> Self {
+        HostLink::new()
+    }
+}
+
 impl HostLink {
+    /// A link before any byte: no session, counters zero.
     pub fn new() -> Self {
         HostLink {
             decoder: Decoder::new(),
@@ -77,6 +86,7 @@ impl HostLink {
         self.session_samples = 0;
     }
 
+    /// The newest HELLO received, if any (the board's parameters).
     pub fn last_hello(&self) -> Option<Hello> {
         self.last_hello
     }
@@ -189,6 +199,8 @@ impl HostLink {
         n + 1
     }
 
+    /// Encodes a frame without payload state (START, STOP, …) into `out`;
+    /// returns its length.
     pub fn encode_simple(frame: Frame, out: &mut [u8; MAX_WIRE_LEN]) -> usize {
         frame.encode(out).expect("fits")
     }
@@ -196,7 +208,7 @@ impl HostLink {
 
 /// Checks a HELLO against what the host expects: same major version, and the
 /// parameters the host's configuration assumes.
-pub(crate) fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardError> {
+pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardError> {
     if !hello.version.is_compatible_with(ProtocolVersion::CURRENT) {
         return Err(BoardError::new(
             ErrorKind::Protocol,

@@ -1,14 +1,16 @@
-//! rdbd's I/O boards: the [`Board`] trait (the daemon's only I/O seam) and its
-//! implementations, with the calibration that turns raw counts into SI units.
+//! rdbd's I/O boards: the [`Board`] trait (the daemon's only I/O seam), the
+//! USB-serial board, and the calibration that turns raw counts into SI units.
 //!
 //! - [`Board`]: `read()` the newest SAMPLE, `write()` a COMMAND, `health()` of
-//!   the link, and for simulators `sim_truth()`. Values stay raw (ADC counts,
-//!   PWM duty units) as the wire protocol carries them; [`Calibration`] converts.
-//! - [`SimBoard`]: the simulated robot ([`SimRobot`]) behind the real board-side
-//!   state machine ([`rdb_protocol::BoardEndpoint`]), in process, exchanging
-//!   encoded bytes, stepped in lockstep with the caller (no sleeping).
+//!   the link. Values stay raw (ADC counts, PWM duty units) as the wire
+//!   protocol carries them; [`Calibration`] converts.
+//! - [`SimHooks`]: what a simulated board offers beyond I/O (ground truth,
+//!   lockstep time); the simulator is the `rdb-sim` crate (`drivers/sim`).
 //! - [`SerialBoard`]: a USB-serial I/O board (or `rdb-sim --pty`), non-blocking,
 //!   with handshake, gap counting and reconnection.
+//! - [`host`]: the host's side of the byte stream (decoding, sequence
+//!   tracking, COMMAND numbering), shared by SerialBoard and the simulator's
+//!   in-process board.
 //!
 //! The wire protocol itself is the `rdb-protocol` crate (`drivers/protocol`),
 //! re-exported here as [`protocol`].
@@ -17,18 +19,15 @@
 
 pub mod board;
 pub mod calibration;
-mod host;
+pub mod host;
 mod low_latency;
-pub mod pty;
-pub mod rng;
 pub mod serial;
-pub mod sim;
-pub mod sim_board;
 
-pub use board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, SimTruth};
+pub use board::{
+    Board, BoardError, ErrorKind, LinkHealth, Plant, RawCommand, RawSample, SimHooks, SimTruth,
+    SimulatedBoard,
+};
 pub use calibration::{Calibration, CalibrationError, DEFAULT_CALIBRATION_TOML};
 pub use host::ExpectedBoard;
 pub use rdb_protocol as protocol;
 pub use serial::{SerialBoard, SerialConfig};
-pub use sim::{SimError, SimParams, SimRobot, DEFAULT_SIM_TOML};
-pub use sim_board::SimBoard;

@@ -7,7 +7,7 @@
 //! No crate wraps TIOCGSERIAL/TIOCSSERIAL, so the struct is declared here
 //! from `<linux/serial.h>` and the two ioctls go through nix's macros.
 
-use std::os::fd::RawFd;
+use std::os::fd::{AsRawFd, BorrowedFd};
 
 /// `struct serial_struct` of `<linux/serial.h>` (uapi, stable layout).
 #[repr(C)]
@@ -41,13 +41,14 @@ nix::ioctl_write_ptr_bad!(tiocsserial, nix::libc::TIOCSSERIAL, SerialStruct);
 
 /// Sets ASYNC_LOW_LATENCY on the open tty `fd`. `Ok(true)`: set (or already
 /// set); `Ok(false)`: the driver has no such setting (pty, CDC-ACM).
-pub(crate) fn set_low_latency(fd: RawFd) -> nix::Result<bool> {
+pub(crate) fn set_low_latency(fd: BorrowedFd<'_>) -> nix::Result<bool> {
     // SAFETY: all-zero bytes are a valid SerialStruct (integers and a null
     // pointer); the kernel overwrites it.
     let mut ss: SerialStruct = unsafe { std::mem::zeroed() };
-    // SAFETY: `fd` is an open descriptor owned by the caller for the whole
-    // call, and `ss` is a live, writable serial_struct of the uapi layout.
-    match unsafe { tiocgserial(fd, &mut ss) } {
+    // SAFETY: `fd` is borrowed, so it stays open for the whole call; `ss` is
+    // a live, writable SerialStruct of the uapi layout (size pinned by
+    // `layout_matches_the_uapi_header`), the only memory the kernel writes.
+    match unsafe { tiocgserial(fd.as_raw_fd(), &mut ss) } {
         Ok(_) => {}
         Err(nix::errno::Errno::ENOTTY | nix::errno::Errno::EINVAL) => return Ok(false),
         Err(e) => return Err(e),
@@ -56,8 +57,9 @@ pub(crate) fn set_low_latency(fd: RawFd) -> nix::Result<bool> {
         return Ok(true);
     }
     ss.flags |= ASYNC_LOW_LATENCY;
-    // SAFETY: as above; the kernel only reads `ss`.
-    match unsafe { tiocsserial(fd, &ss) } {
+    // SAFETY: `fd` is still borrowed and open; `ss` is the SerialStruct the
+    // kernel filled above, which TIOCSSERIAL only reads.
+    match unsafe { tiocsserial(fd.as_raw_fd(), &ss) } {
         Ok(_) => Ok(true),
         Err(nix::errno::Errno::ENOTTY | nix::errno::Errno::EINVAL) => Ok(false),
         Err(e) => Err(e),
@@ -67,7 +69,7 @@ pub(crate) fn set_low_latency(fd: RawFd) -> nix::Result<bool> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::os::fd::AsRawFd;
+    use std::os::fd::AsFd;
 
     #[test]
     fn layout_matches_the_uapi_header() {
@@ -78,12 +80,7 @@ mod tests {
 
     #[test]
     fn a_pty_has_no_such_setting() {
-        let pty = crate::pty::Pty::open().unwrap();
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .open(pty.path())
-            .unwrap();
-        assert_eq!(set_low_latency(f.as_raw_fd()), Ok(false));
+        let pair = nix::pty::openpty(None, None).unwrap();
+        assert_eq!(set_low_latency(pair.slave.as_fd()), Ok(false));
     }
 }

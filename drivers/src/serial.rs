@@ -148,13 +148,18 @@ impl Messages {
     }
 }
 
-/// The open port's descriptor, borrowed from the port.
+/// The port's descriptor, borrowed from the port (serialport 4 implements
+/// `AsRawFd` for TTYPort but not `AsFd`).
+fn fd_of(port: &TTYPort) -> BorrowedFd<'_> {
+    // SAFETY: the TTYPort owns this descriptor and closes it only on drop; the
+    // BorrowedFd borrows the port, so the port cannot be dropped or replaced,
+    // and the descriptor stays open, while the borrow lives.
+    unsafe { BorrowedFd::borrow_raw(port.as_raw_fd()) }
+}
+
+/// The open port's descriptor, if a port is open.
 fn port_fd(port: &Option<TTYPort>) -> Option<BorrowedFd<'_>> {
-    // SAFETY: the descriptor belongs to the open TTYPort, which owns it; the
-    // BorrowedFd borrows the port, so it cannot be closed (dropped or
-    // replaced) while the borrow lives.
-    port.as_ref()
-        .map(|p| unsafe { BorrowedFd::borrow_raw(p.as_raw_fd()) })
+    port.as_ref().map(fd_of)
 }
 
 impl SerialBoard {
@@ -240,7 +245,7 @@ impl SerialBoard {
         // Stale bytes of an earlier session would only be dropped later.
         let _ = port.clear(serialport::ClearBuffer::Input);
         // Best effort: a failure only costs latency, never correctness.
-        self.low_latency = crate::low_latency::set_low_latency(port.as_raw_fd()).unwrap_or(false);
+        self.low_latency = crate::low_latency::set_low_latency(fd_of(&port)).unwrap_or(false);
         self.port = Some(port);
         self.host.reset_session();
         self.hello = None;

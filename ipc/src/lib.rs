@@ -11,13 +11,16 @@
 //! * [`create_node`]: signals stay the process's own; dead nodes are cleaned.
 //! * Ports are `!Send`: create them on the thread that uses them.
 //!
+//! * [`logging::init`]: how every rdb process logs (tracing; iceoryx2's own
+//!   log routed into it).
+//!
 //! Publishing never blocks: a slow or dead reader loses its oldest samples and
 //! counts the loss itself ([`GapTracker`]).
 
 #![warn(missing_docs)]
 
-pub mod fake;
 mod gap;
+pub mod logging;
 mod payload;
 mod service;
 

@@ -2,9 +2,14 @@
 //! explicit versioned type names, no implicit padding (layout pinned by tests).
 //!
 //! Enumerations travel as `u8` fields with a `from_u8` decoder: a reader never
-//! transmutes a byte it did not write into a Rust enum.
+//! transmutes a byte it did not write into a Rust enum. Every wire enum has
+//! the same face, derived with strum rather than hand-written: `ALL` (wire
+//! order), `from_u8` (`RunEndReason`: `from_u32`, it travels in `Event::code`),
+//! `name()` and `Display` (the same name). Wire values and names are pinned by
+//! `tests/layout.rs`.
 
 use iceoryx2::prelude::ZeroCopySend;
+use strum::{FromRepr, IntoStaticStr, VariantArray};
 
 /// Version of this contract. Bumped (together with every `::vN` type name)
 /// whenever a payload's layout or meaning changes.
@@ -14,7 +19,9 @@ pub const IPC_VERSION: u32 = 1;
 pub const JOINTS: usize = 3;
 
 /// Controller mode, carried as `State::mode`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, FromRepr, IntoStaticStr, strum::Display, VariantArray,
+)]
 #[repr(u8)]
 pub enum Mode {
     /// Loaded, outputs zero.
@@ -33,36 +40,16 @@ pub enum Mode {
 
 impl Mode {
     /// Every mode, in wire order.
-    pub const ALL: [Mode; 6] = [
-        Mode::Idle,
-        Mode::Approach,
-        Mode::Running,
-        Mode::Holding,
-        Mode::Done,
-        Mode::Fault,
-    ];
+    pub const ALL: &'static [Mode] = Mode::VARIANTS;
 
     /// Decodes a wire byte; `None` for an unknown value (a newer writer).
-    pub fn from_u8(v: u8) -> Option<Mode> {
-        Mode::ALL.get(v as usize).copied()
+    pub const fn from_u8(v: u8) -> Option<Mode> {
+        Mode::from_repr(v)
     }
 
     /// The name used in logs, CSV and `rdb-mon --print`.
     pub fn name(self) -> &'static str {
-        match self {
-            Mode::Idle => "Idle",
-            Mode::Approach => "Approach",
-            Mode::Running => "Running",
-            Mode::Holding => "Holding",
-            Mode::Done => "Done",
-            Mode::Fault => "Fault",
-        }
-    }
-}
-
-impl core::fmt::Display for Mode {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(self.name())
+        self.into()
     }
 }
 
@@ -236,7 +223,9 @@ impl State {
 }
 
 /// Kind of an [`Event`], carried as `Event::kind`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, FromRepr, IntoStaticStr, strum::Display, VariantArray,
+)]
 #[repr(u8)]
 pub enum EventKind {
     /// A run starts. `text`: trajectory name. `aux`: IPC_VERSION. `values[0]`: period s.
@@ -262,39 +251,23 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind, in wire order.
-    pub const ALL: [EventKind; 8] = [
-        EventKind::RunStart,
-        EventKind::RunEnd,
-        EventKind::ModeChange,
-        EventKind::Fault,
-        EventKind::Gap,
-        EventKind::ControlAck,
-        EventKind::RunInfo,
-        EventKind::Message,
-    ];
+    pub const ALL: &'static [EventKind] = EventKind::VARIANTS;
 
     /// Decodes a wire byte; `None` for an unknown value.
-    pub fn from_u8(v: u8) -> Option<EventKind> {
-        EventKind::ALL.iter().copied().find(|k| *k as u8 == v)
+    pub const fn from_u8(v: u8) -> Option<EventKind> {
+        EventKind::from_repr(v)
     }
 
     /// Name used in MCAP/CSV.
     pub fn name(self) -> &'static str {
-        match self {
-            EventKind::RunStart => "RunStart",
-            EventKind::RunEnd => "RunEnd",
-            EventKind::ModeChange => "ModeChange",
-            EventKind::Fault => "Fault",
-            EventKind::Gap => "Gap",
-            EventKind::ControlAck => "ControlAck",
-            EventKind::RunInfo => "RunInfo",
-            EventKind::Message => "Message",
-        }
+        self.into()
     }
 }
 
 /// Why a run ended (`Event::code` of `RunEnd`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, FromRepr, IntoStaticStr, strum::Display, VariantArray,
+)]
 #[repr(u8)]
 pub enum RunEndReason {
     /// The trajectory finished.
@@ -310,22 +283,37 @@ pub enum RunEndReason {
 }
 
 impl RunEndReason {
-    /// Decodes `Event::code`.
+    /// Every reason, in wire order.
+    pub const ALL: &'static [RunEndReason] = RunEndReason::VARIANTS;
+
+    /// Decodes `Event::code`; `None` for an unknown value (also above 255).
     pub fn from_u32(v: u32) -> Option<RunEndReason> {
-        [
-            RunEndReason::Completed,
-            RunEndReason::Stopped,
-            RunEndReason::EStop,
-            RunEndReason::Fault,
-            RunEndReason::Shutdown,
-        ]
-        .into_iter()
-        .find(|r| *r as u32 == v)
+        u8::try_from(v).ok().and_then(RunEndReason::from_repr)
+    }
+
+    /// The variant's name (logs, status lines).
+    pub fn name(self) -> &'static str {
+        self.into()
     }
 }
 
 /// Which document a `RunInfo` event carries (`Event::key`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    FromRepr,
+    IntoStaticStr,
+    strum::Display,
+    VariantArray,
+)]
+// The MCAP metadata keys (`rdbd_version`), not the variant names.
+#[strum(serialize_all = "snake_case")]
 #[repr(u8)]
 pub enum RunInfoKey {
     /// Trajectory name or file.
@@ -335,35 +323,24 @@ pub enum RunInfoKey {
     /// The robot description, TOML.
     Robot = 3,
     /// rdbd version string.
+    #[strum(to_string = "rdbd_version")]
     Version = 4,
     /// Board identity and protocol version (free text).
     Board = 5,
 }
 
 impl RunInfoKey {
-    /// Every key.
-    pub const ALL: [RunInfoKey; 5] = [
-        RunInfoKey::Trajectory,
-        RunInfoKey::Config,
-        RunInfoKey::Robot,
-        RunInfoKey::Version,
-        RunInfoKey::Board,
-    ];
+    /// Every key, in wire order.
+    pub const ALL: &'static [RunInfoKey] = RunInfoKey::VARIANTS;
 
-    /// Decodes `Event::key`.
-    pub fn from_u8(v: u8) -> Option<RunInfoKey> {
-        RunInfoKey::ALL.iter().copied().find(|k| *k as u8 == v)
+    /// Decodes `Event::key`; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<RunInfoKey> {
+        RunInfoKey::from_repr(v)
     }
 
-    /// The MCAP metadata key.
+    /// The MCAP metadata key (`rdbd_version` for `Version`).
     pub fn name(self) -> &'static str {
-        match self {
-            RunInfoKey::Trajectory => "trajectory",
-            RunInfoKey::Config => "config",
-            RunInfoKey::Robot => "robot",
-            RunInfoKey::Version => "rdbd_version",
-            RunInfoKey::Board => "board",
-        }
+        self.into()
     }
 }
 
@@ -562,7 +539,9 @@ impl RunInfoAssembler {
 }
 
 /// What a control request asks (`ControlRequest::kind`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, FromRepr, IntoStaticStr, strum::Display, VariantArray,
+)]
 #[repr(u8)]
 pub enum ControlKind {
     /// Running → Holding.
@@ -578,18 +557,17 @@ pub enum ControlKind {
 }
 
 impl ControlKind {
-    /// Every kind.
-    pub const ALL: [ControlKind; 5] = [
-        ControlKind::Pause,
-        ControlKind::Resume,
-        ControlKind::Stop,
-        ControlKind::EStop,
-        ControlKind::SetKp,
-    ];
+    /// Every kind, in wire order.
+    pub const ALL: &'static [ControlKind] = ControlKind::VARIANTS;
 
-    /// Decodes a wire byte.
-    pub fn from_u8(v: u8) -> Option<ControlKind> {
-        ControlKind::ALL.iter().copied().find(|k| *k as u8 == v)
+    /// Decodes a wire byte; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<ControlKind> {
+        ControlKind::from_repr(v)
+    }
+
+    /// The variant's name (logs, status lines).
+    pub fn name(self) -> &'static str {
+        self.into()
     }
 }
 
@@ -642,7 +620,9 @@ impl ControlRequest {
 }
 
 /// `ControlResponse::status`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, FromRepr, IntoStaticStr, strum::Display, VariantArray,
+)]
 #[repr(u8)]
 pub enum ResponseStatus {
     /// Done (or will be at the next cycle).
@@ -651,8 +631,25 @@ pub enum ResponseStatus {
     Rejected = 2,
 }
 
+impl ResponseStatus {
+    /// Every status, in wire order.
+    pub const ALL: &'static [ResponseStatus] = ResponseStatus::VARIANTS;
+
+    /// Decodes a wire byte; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<ResponseStatus> {
+        ResponseStatus::from_repr(v)
+    }
+
+    /// The variant's name (logs, status lines).
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
+}
+
 /// `ControlResponse::reason`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, FromRepr, IntoStaticStr, strum::Display, VariantArray,
+)]
 #[repr(u8)]
 pub enum RejectReason {
     /// Accepted.
@@ -670,18 +667,17 @@ pub enum RejectReason {
 }
 
 impl RejectReason {
-    /// Decodes a wire byte.
-    pub fn from_u8(v: u8) -> Option<RejectReason> {
-        [
-            RejectReason::None,
-            RejectReason::UnknownKind,
-            RejectReason::BadJoint,
-            RejectReason::OutOfRange,
-            RejectReason::WrongMode,
-            RejectReason::Busy,
-        ]
-        .into_iter()
-        .find(|r| *r as u8 == v)
+    /// Every reason, in wire order.
+    pub const ALL: &'static [RejectReason] = RejectReason::VARIANTS;
+
+    /// Decodes a wire byte; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<RejectReason> {
+        RejectReason::from_repr(v)
+    }
+
+    /// The variant's name (logs, status lines).
+    pub fn name(self) -> &'static str {
+        self.into()
     }
 }
 

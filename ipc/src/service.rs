@@ -21,6 +21,8 @@ use crate::payload::{ControlRequest, ControlResponse, Event, State};
 
 /// The iceoryx2 service flavour used everywhere: inter-process, single-threaded ports.
 pub type Ipc = iceoryx2::service::ipc::Service;
+/// A process's iceoryx2 node ([`create_node`]); keep it alive as long as its ports.
+pub type IpcNode = Node<Ipc>;
 
 /// Port factory (opened service) of `<prefix>/state`.
 pub type StateService = publish_subscribe::PortFactory<Ipc, State, ()>;

@@ -104,24 +104,79 @@ fn type_names_carry_the_version() {
     );
 }
 
+/// Pins one wire enum: `table` is its (variant, wire value, name) as
+/// docs/ipc.md spells them. `ALL` lists exactly these, in wire order; each
+/// round-trips through its byte and its name; every other byte decodes to
+/// `None` (a newer writer's value).
+fn pin<T: Copy + PartialEq + core::fmt::Debug + core::fmt::Display>(
+    all: &[T],
+    table: &[(T, u8, &str)],
+    wire: fn(T) -> u8,
+    decode: fn(u8) -> Option<T>,
+    name: fn(T) -> &'static str,
+) {
+    let listed: Vec<T> = table.iter().map(|r| r.0).collect();
+    assert_eq!(all, listed, "ALL");
+    for &(v, byte, text) in table {
+        assert_eq!(wire(v), byte, "{v:?}: wire value");
+        assert_eq!(decode(byte), Some(v), "{v:?}: decoded from {byte}");
+        assert_eq!(name(v), text, "{v:?}: name()");
+        assert_eq!(v.to_string(), text, "{v:?}: Display");
+    }
+    for byte in 0..=u8::MAX {
+        if table.iter().all(|r| r.1 != byte) {
+            assert_eq!(decode(byte), None, "byte {byte} is no variant");
+        }
+    }
+}
+
 #[test]
-fn enums_round_trip_and_reject_unknown_bytes() {
-    for m in Mode::ALL {
-        assert_eq!(Mode::from_u8(m as u8), Some(m));
-    }
-    assert_eq!(Mode::from_u8(6), None);
-    assert_eq!(Mode::Running as u8, 2);
-    for k in EventKind::ALL {
-        assert_eq!(EventKind::from_u8(k as u8), Some(k));
-    }
-    assert_eq!(EventKind::from_u8(0), None);
-    for k in ControlKind::ALL {
-        assert_eq!(ControlKind::from_u8(k as u8), Some(k));
-    }
-    assert_eq!(ControlKind::from_u8(0), None);
-    for k in RunInfoKey::ALL {
-        assert_eq!(RunInfoKey::from_u8(k as u8), Some(k));
-    }
+fn wire_enums_round_trip_through_value_and_name() {
+    use Mode as M;
+    #[rustfmt::skip]
+    pin(Mode::ALL, &[
+        (M::Idle, 0, "Idle"), (M::Approach, 1, "Approach"), (M::Running, 2, "Running"),
+        (M::Holding, 3, "Holding"), (M::Done, 4, "Done"), (M::Fault, 5, "Fault"),
+    ], |v| v as u8, Mode::from_u8, Mode::name);
+    use EventKind as E;
+    #[rustfmt::skip]
+    pin(EventKind::ALL, &[
+        (E::RunStart, 1, "RunStart"), (E::RunEnd, 2, "RunEnd"), (E::ModeChange, 3, "ModeChange"),
+        (E::Fault, 4, "Fault"), (E::Gap, 5, "Gap"), (E::ControlAck, 6, "ControlAck"),
+        (E::RunInfo, 7, "RunInfo"), (E::Message, 8, "Message"),
+    ], |v| v as u8, EventKind::from_u8, EventKind::name);
+    use RunEndReason as R;
+    #[rustfmt::skip]
+    pin(RunEndReason::ALL, &[
+        (R::Completed, 0, "Completed"), (R::Stopped, 1, "Stopped"), (R::EStop, 2, "EStop"),
+        (R::Fault, 3, "Fault"), (R::Shutdown, 4, "Shutdown"),
+    ], |v| v as u8, |b| RunEndReason::from_u32(b.into()), RunEndReason::name);
+    // `Event::code` is a u32: a value above 255 must not wrap onto a reason.
+    assert_eq!(RunEndReason::from_u32(256 + 2), None);
+    use RunInfoKey as I;
+    // The MCAP metadata keys rdb-log writes.
+    #[rustfmt::skip]
+    pin(RunInfoKey::ALL, &[
+        (I::Trajectory, 1, "trajectory"), (I::Config, 2, "config"), (I::Robot, 3, "robot"),
+        (I::Version, 4, "rdbd_version"), (I::Board, 5, "board"),
+    ], |v| v as u8, RunInfoKey::from_u8, RunInfoKey::name);
+    use ControlKind as C;
+    #[rustfmt::skip]
+    pin(ControlKind::ALL, &[
+        (C::Pause, 1, "Pause"), (C::Resume, 2, "Resume"), (C::Stop, 3, "Stop"),
+        (C::EStop, 4, "EStop"), (C::SetKp, 5, "SetKp"),
+    ], |v| v as u8, ControlKind::from_u8, ControlKind::name);
+    use ResponseStatus as S;
+    #[rustfmt::skip]
+    pin(ResponseStatus::ALL, &[
+        (S::Accepted, 1, "Accepted"), (S::Rejected, 2, "Rejected"),
+    ], |v| v as u8, ResponseStatus::from_u8, ResponseStatus::name);
+    use RejectReason as J;
+    #[rustfmt::skip]
+    pin(RejectReason::ALL, &[
+        (J::None, 0, "None"), (J::UnknownKind, 1, "UnknownKind"), (J::BadJoint, 2, "BadJoint"),
+        (J::OutOfRange, 3, "OutOfRange"), (J::WrongMode, 4, "WrongMode"), (J::Busy, 5, "Busy"),
+    ], |v| v as u8, RejectReason::from_u8, RejectReason::name);
 }
 
 #[test]

@@ -1,12 +1,15 @@
 //! rdb-log: records rdbd's shared-memory stream into one MCAP file per run.
 //!
-//! * [`schema`]: the JSON messages and their JSON Schemas (`/rdb/state`,
-//!   `/rdb/timing`, `/rdb/events`).
+//! * [`schema`]: the JSON messages (`/rdb/state`, `/rdb/timing`,
+//!   `/rdb/events`), one serde struct each, and their schemars JSON Schemas.
 //! * [`recorder::Recorder`]: run splitting (RunStart/RunEnd, gaps, cycle
 //!   resets, stale daemon) and loss counting; pure given its inputs and time.
 //! * [`writer::RunFile`]: one MCAP file, zstd chunks, metadata record.
 //! * [`read`]: reading a run back (replay, tests) and CSV export.
 //! * [`receive`]: the receive loop the binary runs.
+//!
+//! Diagnostics go through `tracing` (once per run, per error, per gap; never
+//! per cycle); the binary installs `ipc::logging`.
 
 #![warn(missing_docs)]
 

@@ -1,5 +1,6 @@
 //! rdb-log: `rdb-log [--out-dir runs/]` records every run into one MCAP file
-//! and prints its path when the run ends; `rdb-log export RUN.mcap --csv OUT.csv`.
+//! and prints its path alone on stdout when the run ends (the log, through
+//! tracing, goes to stderr); `rdb-log export RUN.mcap --csv OUT.csv`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -8,6 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
+use ipc::logging::LogFormat;
 use rdb_log::receive::{run_logger, LogOptions};
 use rdb_log::recorder::RecorderConfig;
 
@@ -26,6 +28,9 @@ struct Cli {
     /// Poll period of the subscription, ms (1..=5 keeps 1 kHz without loss).
     #[arg(long, default_value_t = 1)]
     poll_ms: u64,
+    /// Log format on stderr: text, or json (one object per line). RUST_LOG filters.
+    #[arg(long, global = true, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
     #[command(subcommand)]
     cmd: Option<Cmd>,
 }
@@ -43,20 +48,21 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    match try_main() {
+    let cli = Cli::parse();
+    ipc::logging::init(cli.log_format);
+    match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("rdb-log: {e}");
+            tracing::error!(error = %e, "rdb-log failed");
             ExitCode::FAILURE
         }
     }
 }
 
-fn try_main() -> Result<(), Box<dyn std::error::Error>> {
-    let cli = Cli::parse();
+fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(Cmd::Export { run, csv }) = &cli.cmd {
         let rows = rdb_log::read::export_csv(run, csv)?;
-        eprintln!("rdb-log: wrote {rows} rows to {}", csv.display());
+        tracing::info!(rows, run = %run.display(), path = %csv.display(), "CSV written");
         return Ok(());
     }
     let prefix = match &cli.prefix {
@@ -69,11 +75,11 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .map_err(|e| format!("installing the SIGINT/SIGTERM handler: {e}"))?;
     }
-    eprintln!(
-        "rdb-log: recording {} and {} into {}",
-        prefix.state(),
-        prefix.events(),
-        cli.out_dir.display()
+    tracing::info!(
+        state = %prefix.state(),
+        events = %prefix.events(),
+        out_dir = %cli.out_dir.display(),
+        "recording"
     );
     let opts = LogOptions {
         prefix,
@@ -82,16 +88,16 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
         once: cli.once,
     };
     let stats = run_logger(opts, stop, |s| {
-        // stdout: the path alone, for scripts. stderr: the details.
+        // stdout: the path alone, for scripts; the recorder logs the details.
         println!("{}", s.path.display());
-        eprintln!(
-            "rdb-log: run {} finished ({}): {} cycles, {} lost in {} gaps, started by {}",
-            s.run_id, s.end_reason, s.states, s.lost, s.gaps, s.start_reason
-        );
     })?;
-    eprintln!(
-        "rdb-log: {} states, {} events, {} runs, {} cycles lost, largest batch {}",
-        stats.states, stats.events, stats.runs, stats.lost, stats.max_batch
+    tracing::info!(
+        states = stats.states,
+        events = stats.events,
+        runs = stats.runs,
+        lost = stats.lost,
+        max_batch = stats.max_batch,
+        "stopped"
     );
     Ok(())
 }

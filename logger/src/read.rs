@@ -1,13 +1,13 @@
 //! Reading run files back: for replay, tests and the CSV export.
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use ipc::State;
+use serde::de::{MapAccess, Visitor};
 use serde_json::Value;
 
-use crate::schema::{self, Visitor};
+use crate::schema::{self, EventMessage, Message, StateMessage, TimingMessage};
 use crate::writer::RUN_METADATA;
 
 /// Errors reading a run file; each names the file.
@@ -28,6 +28,14 @@ pub enum ReadError {
         path: PathBuf,
         /// mcap's error.
         source: mcap::McapError,
+    },
+    /// Writing the CSV file failed.
+    #[error("{path}: {source}")]
+    Csv {
+        /// File.
+        path: PathBuf,
+        /// csv's error (I/O).
+        source: csv::Error,
     },
     /// A message is not the JSON its schema says.
     #[error("{path}: message {index} on {topic}: {detail}")]
@@ -84,153 +92,122 @@ pub fn read_run(path: &Path) -> Result<RecordedRun, ReadError> {
             index,
             detail,
         };
-        let v: Value = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
         match msg.channel.topic.as_str() {
-            schema::STATE_TOPIC => {
-                let s = schema::state_from_json(&v).map_err(|e| bad(e.to_string()))?;
+            StateMessage::TOPIC => {
+                let m: StateMessage =
+                    schema::from_json(&msg.data).map_err(|e| bad(e.to_string()))?;
+                let s = State::from(&m);
                 by_cycle.insert(s.cycle, run.states.len());
                 run.states.push(s);
                 run.state_sequences.push(msg.sequence);
             }
-            schema::TIMING_TOPIC => {
-                let cycle = v
-                    .get("cycle")
-                    .and_then(Value::as_u64)
-                    .ok_or_else(|| bad("no cycle".into()))?;
-                if let Some(&i) = by_cycle.get(&cycle) {
-                    schema::timing_into(&v, &mut run.states[i]).map_err(|e| bad(e.to_string()))?;
+            TimingMessage::TOPIC => {
+                let m: TimingMessage =
+                    schema::from_json(&msg.data).map_err(|e| bad(e.to_string()))?;
+                if let Some(&i) = by_cycle.get(&m.cycle) {
+                    run.states[i].timing = (&m).into();
                 }
             }
-            schema::EVENTS_TOPIC => run.events.push(v),
+            EventMessage::TOPIC => {
+                let v = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
+                run.events.push(v);
+            }
             _ => {}
         }
     }
     Ok(run)
 }
 
-struct CsvHeader<'a>(&'a mut Vec<String>);
+/// The fields of one JSON object in written order, arrays flattened into
+/// `name_0..name_n`.
+struct FlatFields;
 
-impl Visitor for CsvHeader<'_> {
-    fn uint(&mut self, n: &'static str, _: u64) {
-        self.0.push(n.into());
-    }
-    fn int(&mut self, n: &'static str, _: i64) {
-        self.0.push(n.into());
-    }
-    fn num(&mut self, n: &'static str, _: f64) {
-        self.0.push(n.into());
-    }
-    fn boolean(&mut self, n: &'static str, _: bool) {
-        self.0.push(n.into());
-    }
-    fn str(&mut self, n: &'static str, _: &str) {
-        self.0.push(n.into());
-    }
-    fn uints(&mut self, n: &'static str, v: &[u64]) {
-        (0..v.len()).for_each(|i| self.0.push(format!("{n}_{i}")));
-    }
-    fn ints(&mut self, n: &'static str, v: &[i64]) {
-        (0..v.len()).for_each(|i| self.0.push(format!("{n}_{i}")));
-    }
-    fn nums(&mut self, n: &'static str, v: &[f64]) {
-        (0..v.len()).for_each(|i| self.0.push(format!("{n}_{i}")));
-    }
-}
+impl<'de> Visitor<'de> for FlatFields {
+    type Value = Vec<(String, Value)>;
 
-struct CsvRow<'a> {
-    out: &'a mut Vec<u8>,
-    first: bool,
-}
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON object")
+    }
 
-impl CsvRow<'_> {
-    fn sep(&mut self) {
-        if !self.first {
-            self.out.push(b',');
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+        let mut out = Vec::new();
+        while let Some((name, value)) = map.next_entry::<String, Value>()? {
+            match value {
+                Value::Array(items) => {
+                    for (i, x) in items.into_iter().enumerate() {
+                        out.push((format!("{name}_{i}"), x));
+                    }
+                }
+                v => out.push((name, v)),
+            }
         }
-        self.first = false;
-    }
-    fn f(&mut self, v: f64) {
-        self.sep();
-        if v.is_finite() {
-            let _ = write!(self.out, "{v}");
-        } else {
-            self.out.extend_from_slice(b"NaN");
-        }
+        Ok(out)
     }
 }
 
-impl Visitor for CsvRow<'_> {
-    fn uint(&mut self, _: &'static str, v: u64) {
-        self.sep();
-        let _ = write!(self.out, "{v}");
-    }
-    fn int(&mut self, _: &'static str, v: i64) {
-        self.sep();
-        let _ = write!(self.out, "{v}");
-    }
-    fn num(&mut self, _: &'static str, v: f64) {
-        self.f(v);
-    }
-    fn boolean(&mut self, _: &'static str, v: bool) {
-        self.sep();
-        self.out.push(if v { b'1' } else { b'0' });
-    }
-    fn str(&mut self, _: &'static str, v: &str) {
-        self.sep();
-        self.out.extend_from_slice(v.as_bytes());
-    }
-    fn uints(&mut self, n: &'static str, v: &[u64]) {
-        v.iter().for_each(|x| self.uint(n, *x));
-    }
-    fn ints(&mut self, n: &'static str, v: &[i64]) {
-        v.iter().for_each(|x| self.int(n, *x));
-    }
-    fn nums(&mut self, _: &'static str, v: &[f64]) {
-        v.iter().for_each(|x| self.f(*x));
-    }
+fn flat_fields<M: Message>(msg: &M) -> Vec<(String, Value)> {
+    let mut json = Vec::new();
+    let flat = schema::write_json(msg, &mut json).and_then(|()| {
+        serde::Deserializer::deserialize_map(
+            &mut serde_json::Deserializer::from_slice(&json),
+            FlatFields,
+        )
+    });
+    // Our own messages always encode to objects.
+    flat.expect("a message encodes as a JSON object")
 }
 
-/// The timing columns added after the state columns.
-fn visit_timing_extra(s: &State, v: &mut impl Visitor) {
-    v.uint("wake_latency_ns", s.timing.wake_latency_ns);
-    v.uint("read_ns", s.timing.read_ns);
-    v.uint("update_ns", s.timing.update_ns);
-    v.uint("write_ns", s.timing.write_ns);
-    v.uint("publish_ns", s.timing.publish_ns);
+/// The columns of one cycle: the `/rdb/state` message's fields, then the
+/// `/rdb/timing` fields it does not have. Built from the messages' JSON so
+/// the CSV follows the MCAP layout.
+fn csv_fields(s: &State) -> Vec<(String, Value)> {
+    let mut fields = flat_fields(&StateMessage::from(s));
+    let timing = flat_fields(&TimingMessage::from(s));
+    let extra: Vec<_> = timing
+        .into_iter()
+        .filter(|(name, _)| fields.iter().all(|(n, _)| n != name))
+        .collect();
+    fields.extend(extra);
+    fields
+}
+
+/// A CSV cell: numbers as JSON writes them, `null` (non-finite) as `NaN`,
+/// booleans 0/1, strings as they are.
+fn csv_cell(v: &Value) -> String {
+    match v {
+        Value::Null => "NaN".into(),
+        Value::Bool(b) => if *b { "1" } else { "0" }.into(),
+        Value::String(s) => s.clone(),
+        v => v.to_string(),
+    }
 }
 
 /// The CSV header: state fields (arrays as `name_0..`), then timing.
 pub fn csv_columns() -> Vec<String> {
-    let mut cols = Vec::new();
-    let s = State::default();
-    schema::visit_state(&s, &mut CsvHeader(&mut cols));
-    visit_timing_extra(&s, &mut CsvHeader(&mut cols));
-    cols
+    csv_fields(&State::default())
+        .into_iter()
+        .map(|(name, _)| name)
+        .collect()
 }
 
 /// Writes one row per recorded cycle with named columns ([`csv_columns`]);
 /// non-finite numbers as `NaN`, booleans as 0/1. Returns the number of rows.
 pub fn export_csv(mcap_path: &Path, csv_path: &Path) -> Result<usize, ReadError> {
     let run = read_run(mcap_path)?;
-    let io = |source| ReadError::Io {
+    let err = |source| ReadError::Csv {
         path: csv_path.to_owned(),
         source,
     };
-    let file = std::fs::File::create(csv_path).map_err(io)?;
-    let mut w = std::io::BufWriter::new(file);
-    writeln!(w, "{}", csv_columns().join(",")).map_err(io)?;
-    let mut line = Vec::with_capacity(1024);
+    let mut w = csv::Writer::from_path(csv_path).map_err(err)?;
+    w.write_record(csv_columns()).map_err(err)?;
     for s in &run.states {
-        line.clear();
-        let mut row = CsvRow {
-            out: &mut line,
-            first: true,
-        };
-        schema::visit_state(s, &mut row);
-        visit_timing_extra(s, &mut row);
-        line.push(b'\n');
-        w.write_all(&line).map_err(io)?;
+        let row = csv_fields(s);
+        w.write_record(row.iter().map(|(_, v)| csv_cell(v)))
+            .map_err(err)?;
     }
-    w.flush().map_err(io)?;
+    w.flush().map_err(|source| ReadError::Io {
+        path: csv_path.to_owned(),
+        source,
+    })?;
     Ok(run.states.len())
 }

@@ -92,7 +92,8 @@ pub fn run_logger(
     let mut batch_e: Vec<Event> = Vec::with_capacity(256);
     let mut last_tick = 0u64;
     let mut err = None;
-    while !stop.load(Ordering::SeqCst) && !done.load(Ordering::SeqCst) {
+    // A failed send means the writer thread is gone (it panicked): stop, the join reports it.
+    'poll: while !stop.load(Ordering::SeqCst) && !done.load(Ordering::SeqCst) {
         batch_s.clear();
         batch_e.clear();
         if let Err(e) = states.drain(|s| batch_s.push(*s)) {
@@ -119,13 +120,15 @@ pub fn run_logger(
                 Input::Event(Box::new(batch_e[j - 1]))
             };
             if tx.send(msg).is_err() {
-                break;
+                break 'poll;
             }
         }
         let now = ipc::monotonic_ns();
         if now.saturating_sub(last_tick) >= 50_000_000 {
             last_tick = now;
-            let _ = tx.send(Input::Tick(now));
+            if tx.send(Input::Tick(now)).is_err() {
+                break;
+            }
         }
         std::thread::sleep(opts.poll);
     }
@@ -184,7 +187,7 @@ fn writer_thread(
         }
         if let Err(e) = r {
             // A failed file is reported; the logger goes on with the next run.
-            eprintln!("rdb-log: {e}");
+            tracing::error!(error = %e, "run file failed; recording goes on with the next run");
             error.get_or_insert(e);
         }
     }

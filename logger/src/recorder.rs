@@ -20,6 +20,7 @@ use ipc::{
     Event, EventKind, GapTracker, Observation, RunEndReason, RunInfoAssembler, RunInfoKey, State,
 };
 
+use crate::schema::Source;
 use crate::writer::{sanitize, utc_stamp, wall_ns, RunFile, WriteError};
 
 /// Thresholds of the run rules.
@@ -122,6 +123,7 @@ impl Recorder {
         let stem = format!(".run_{run_id}_{}", std::process::id());
         let file = RunFile::create(&self.cfg.out_dir, &stem)?;
         let (trajectory, info) = self.pending_info.remove(&run_id).unwrap_or_default();
+        tracing::info!(run_id, reason, "recording run");
         self.pending_info.clear();
         self.cur = Some(Current {
             file,
@@ -195,6 +197,17 @@ impl Recorder {
         };
         self.total_lost += c.tracker.lost;
         let path = c.file.finish(md, &stem)?;
+        tracing::info!(
+            run_id = c.run_id,
+            path = %path.display(),
+            end_reason = reason,
+            start_reason = c.start_reason,
+            states = summary.states,
+            lost = summary.lost,
+            gaps = summary.gaps,
+            events_lost = c.events_lost,
+            "run file finished"
+        );
         self.finished.push(RunSummary { path, ..summary });
         Ok(())
     }
@@ -224,13 +237,19 @@ impl Recorder {
         match c.tracker.observe(s.run_id, s.cycle) {
             Observation::Duplicate => return Ok(()),
             Observation::Gap { first, count } => {
+                tracing::warn!(
+                    run_id = s.run_id,
+                    first_missing = first,
+                    count,
+                    "cycles missing from the state subscription"
+                );
                 let mut g = Event::new(EventKind::Gap, s.run_id, s.cycle, s.t_ns)
                     .with_text("rdb-log: cycles missing from its subscription");
                 g.aux = first;
                 g.code = count.min(u32::MAX as u64) as u32;
                 g.values[0] = first as f64;
                 g.values[1] = count as f64;
-                c.file.write_event(&g, "rdb-log")?;
+                c.file.write_event(&g, Source::RdbLog)?;
             }
             Observation::NewRun | Observation::Next => {}
         }
@@ -285,7 +304,14 @@ impl Recorder {
         // The event sequence is per publisher: count what we missed.
         if let Some(prev) = c.events_seen {
             if e.seq > prev.wrapping_add(1) && e.seq > prev {
-                c.events_lost += (e.seq - prev - 1) as u64;
+                let missing = (e.seq - prev - 1) as u64;
+                c.events_lost += missing;
+                tracing::warn!(
+                    run_id = c.run_id,
+                    after_seq = prev,
+                    count = missing,
+                    "events missing from the event subscription"
+                );
             }
         }
         c.events_seen = Some(e.seq);
@@ -299,7 +325,7 @@ impl Recorder {
             }
             _ => {}
         }
-        c.file.write_event(e, "rdbd")?;
+        c.file.write_event(e, Source::Rdbd)?;
         if kind == Some(EventKind::RunEnd) {
             let done = c.last_state.map(|s| s.cycle >= e.cycle).unwrap_or(false);
             c.pending_end = Some((e.cycle, now_ns + self.cfg.end_grace_ns, *e));

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use ipc::{Event, State};
 use mcap::records::{MessageHeader, Metadata};
 
-use crate::schema;
+use crate::schema::{self, EventMessage, Message, Source, StateMessage, TimingMessage};
 
 /// Name of the metadata record that describes a run.
 pub const RUN_METADATA: &str = "rdb_run";
@@ -34,6 +34,16 @@ pub enum WriteError {
         path: PathBuf,
         /// mcap's error.
         source: mcap::McapError,
+    },
+    /// A message could not be encoded as JSON.
+    #[error("{path}: encoding a {message} message: {source}")]
+    Encode {
+        /// File.
+        path: PathBuf,
+        /// Message kind.
+        message: &'static str,
+        /// serde_json's error.
+        source: serde_json::Error,
     },
 }
 
@@ -84,37 +94,11 @@ impl RunFile {
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mc)?;
         let meta = BTreeMap::new();
-        let ss = w
-            .add_schema(
-                schema::STATE_SCHEMA,
-                "jsonschema",
-                schema::state_schema().as_bytes(),
-            )
-            .map_err(mc)?;
-        let ts = w
-            .add_schema(
-                schema::TIMING_SCHEMA,
-                "jsonschema",
-                schema::timing_schema().as_bytes(),
-            )
-            .map_err(mc)?;
-        let es = w
-            .add_schema(
-                schema::EVENT_SCHEMA,
-                "jsonschema",
-                schema::event_schema().as_bytes(),
-            )
-            .map_err(mc)?;
-        let state_ch = w
-            .add_channel(ss, schema::STATE_TOPIC, "json", &meta)
-            .map_err(mc)?;
-        let timing_ch = w
-            .add_channel(ts, schema::TIMING_TOPIC, "json", &meta)
-            .map_err(mc)?;
-        let events_ch = w
-            .add_channel(es, schema::EVENTS_TOPIC, "json", &meta)
-            .map_err(mc)?;
+        let state_ch = add_channel::<StateMessage>(&mut w, &meta).map_err(mc)?;
+        let timing_ch = add_channel::<TimingMessage>(&mut w, &meta).map_err(mc)?;
+        let events_ch = add_channel::<EventMessage>(&mut w, &meta).map_err(mc)?;
         let mono_to_wall = wall_ns() as i128 - ipc::monotonic_ns() as i128;
+        tracing::debug!(path = %part.display(), "run file created");
         Ok(RunFile {
             w,
             part,
@@ -139,38 +123,42 @@ impl RunFile {
         }
     }
 
-    /// Writes one cycle: a state and a timing message, `sequence` = cycle.
-    pub fn write_state(&mut self, s: &State) -> Result<(), WriteError> {
-        let t = self.log_time(s.t_ns);
-        let mut h = MessageHeader {
-            channel_id: self.state_ch,
-            sequence: s.cycle as u32,
+    /// Encodes `msg` into the reused buffer and writes it on `channel_id`.
+    fn write<M: Message>(
+        &mut self,
+        msg: &M,
+        channel_id: u16,
+        sequence: u32,
+        t_ns: u64,
+    ) -> Result<(), WriteError> {
+        schema::write_json(msg, &mut self.buf).map_err(|source| WriteError::Encode {
+            path: self.part.clone(),
+            message: M::KIND,
+            source,
+        })?;
+        let t = self.log_time(t_ns);
+        let h = MessageHeader {
+            channel_id,
+            sequence,
             log_time: t,
             publish_time: t,
         };
-        schema::state_json(s, &mut self.buf);
         let r = self.w.write_to_known_channel(&h, &self.buf);
-        r.map_err(|e| self.mc(e))?;
-        h.channel_id = self.timing_ch;
-        schema::timing_json(s, &mut self.buf);
-        let r = self.w.write_to_known_channel(&h, &self.buf);
-        r.map_err(|e| self.mc(e))?;
+        r.map_err(|e| self.mc(e))
+    }
+
+    /// Writes one cycle: a state and a timing message, `sequence` = cycle.
+    pub fn write_state(&mut self, s: &State) -> Result<(), WriteError> {
+        let seq = s.cycle as u32;
+        self.write(&StateMessage::from(s), self.state_ch, seq, s.t_ns)?;
+        self.write(&TimingMessage::from(s), self.timing_ch, seq, s.t_ns)?;
         self.states += 1;
         Ok(())
     }
 
-    /// Writes an event; `source` is `rdbd` or `rdb-log`.
-    pub fn write_event(&mut self, e: &Event, source: &'static str) -> Result<(), WriteError> {
-        let t = self.log_time(e.t_ns);
-        let h = MessageHeader {
-            channel_id: self.events_ch,
-            sequence: e.seq,
-            log_time: t,
-            publish_time: t,
-        };
-        schema::event_json(e, source, &mut self.buf);
-        let r = self.w.write_to_known_channel(&h, &self.buf);
-        r.map_err(|e| self.mc(e))?;
+    /// Writes an event published by `source`.
+    pub fn write_event(&mut self, e: &Event, source: Source) -> Result<(), WriteError> {
+        self.write(&EventMessage::new(e, source), self.events_ch, e.seq, e.t_ns)?;
         self.events += 1;
         Ok(())
     }
@@ -211,8 +199,19 @@ impl RunFile {
             path: path.clone(),
             source,
         })?;
+        tracing::debug!(path = %path.display(), "run file complete");
         Ok(path)
     }
+}
+
+/// Adds `M`'s schema (JSON Schema) and its channel (JSON messages on `M::TOPIC`).
+fn add_channel<M: Message>(
+    w: &mut mcap::Writer<BufWriter<File>>,
+    meta: &BTreeMap<String, String>,
+) -> Result<u16, mcap::McapError> {
+    let schema = schema::json_schema::<M>();
+    let id = w.add_schema(M::SCHEMA_NAME, "jsonschema", schema.as_bytes())?;
+    w.add_channel(id, M::TOPIC, "json", meta)
 }
 
 /// `YYYYMMDD-HHMMSS` (UTC) of a wall-clock time in ns since the epoch.

@@ -1,5 +1,5 @@
 //! End-to-end: a real fake-rdbd *process* (this binary re-executed, see
-//! `ipc::fake::spawn_child`) publishing at 1 kHz, the real `rdb-log` binary,
+//! `kit::fake::spawn_child`) publishing at 1 kHz, the real `rdb-log` binary,
 //! and the MCAP files read back. `harness = false` so `main` can dispatch the
 //! child role; the cases run in parallel threads, each on its own prefix.
 //! No timing asserts: only counts, contents, and generous timeouts.
@@ -7,17 +7,17 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use ipc::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
 use ipc::ServicePrefix;
+use kit::dir::temp_dir;
+use kit::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
+use kit::process::{interrupt, wait_with_limit};
+use kit::wait;
 use rdb_log::read::{export_csv, read_run};
 
-fn out_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rdb-log-e2e-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+/// Generous: a noisy 2-vCPU VM may stall for seconds.
+const LIMIT: Duration = Duration::from_secs(30);
 
 fn logger(prefix: &ServicePrefix, dir: &Path, once: bool) -> Child {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rdb-log"));
@@ -34,22 +34,8 @@ fn logger(prefix: &ServicePrefix, dir: &Path, once: bool) -> Child {
         .expect("spawn rdb-log")
 }
 
-fn wait(child: &mut Child, timeout: Duration, what: &str) -> std::process::ExitStatus {
-    let t0 = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            return s;
-        }
-        if t0.elapsed() > timeout {
-            let _ = child.kill();
-            panic!("{what} did not exit within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn finish_fake(mut child: Child) -> FakeReport {
-    let status = wait(&mut child, Duration::from_secs(60), "fake-rdbd");
+    let status = wait_with_limit(&mut child, Duration::from_secs(60));
     assert!(status.success(), "fake-rdbd failed: {status}");
     let mut line = String::new();
     BufReader::new(child.stdout.take().unwrap())
@@ -59,7 +45,7 @@ fn finish_fake(mut child: Child) -> FakeReport {
 }
 
 fn logger_paths(mut child: Child, timeout: Duration) -> (Vec<PathBuf>, String) {
-    let status = wait(&mut child, timeout, "rdb-log");
+    let status = wait_with_limit(&mut child, timeout);
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     assert!(status.success(), "rdb-log failed: {status}\n{err}");
@@ -70,20 +56,29 @@ fn logger_paths(mut child: Child, timeout: Duration) -> (Vec<PathBuf>, String) {
     (paths, err)
 }
 
-/// Waits until `n` state subscribers (the loggers) are attached, so the
-/// publisher starts only when they listen.
+/// Waits until `n` loggers (living ones: dead ports are cleaned first) are
+/// attached to state and events, so the publisher starts only when they listen.
 fn settle(prefix: &ServicePrefix, n: usize) {
-    let (node, _) = ipc::create_node("rdb-log-e2e").unwrap();
-    let (a, ok) = ipc::wait_attached(&node, prefix, Duration::from_secs(30), |a| {
+    wait::attached(prefix, &format!("{n} rdb-log attached"), LIMIT, |a| {
         a.state_subscribers >= n && a.event_subscribers >= n
-    })
-    .unwrap();
-    assert!(ok, "rdb-log did not attach within 30 s: {a:?}");
+    });
+}
+
+/// The unfinished run files (`*.mcap.part`) in `dir`.
+fn part_files(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "part"))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 fn every_cycle_is_recorded_with_metadata() {
     let prefix = ServicePrefix::unique("log_all");
-    let dir = out_dir("all");
+    let dir = temp_dir("log-all");
     let log = logger(&prefix, &dir, true);
     settle(&prefix, 1);
     let fake = spawn_child(&FakeOptions::new(prefix.clone(), 3.0)).unwrap();
@@ -100,8 +95,8 @@ fn every_cycle_is_recorded_with_metadata() {
     }
     let md = &run.metadata;
     assert_eq!(md["trajectory"], "fake_8mm_10dps");
-    assert_eq!(md["config"], ipc::fake::FAKE_CONFIG_TOML);
-    assert_eq!(md["robot"], ipc::fake::FAKE_ROBOT_TOML);
+    assert_eq!(md["config"], kit::fake::FAKE_CONFIG_TOML);
+    assert_eq!(md["robot"], kit::fake::FAKE_ROBOT_TOML);
     assert!(md["rdbd_version"].starts_with("fake-rdbd"));
     assert_eq!(md["lost_cycles"], "0");
     assert_eq!(md["end_reason"], "RunEnd");
@@ -145,12 +140,11 @@ fn every_cycle_is_recorded_with_metadata() {
     assert_eq!(row.len(), header.len());
     let ci = header.iter().position(|c| *c == "cycle").unwrap();
     assert_eq!(row[ci], "10");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn stale_daemon_ends_the_run() {
     let prefix = ServicePrefix::unique("log_stale");
-    let dir = out_dir("stale");
+    let dir = temp_dir("log-stale");
     let log = logger(&prefix, &dir, true);
     settle(&prefix, 1);
     let mut o = FakeOptions::new(prefix.clone(), 1.0);
@@ -165,22 +159,24 @@ fn stale_daemon_ends_the_run() {
         "{:?}",
         run.metadata
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn kill9_of_a_logger_does_not_disturb_the_publisher() {
     let prefix = ServicePrefix::unique("log_kill");
-    let dir = out_dir("kill");
+    let dir = temp_dir("log-kill");
     let mut first = logger(&prefix, &dir, false);
     settle(&prefix, 1);
     let fake = spawn_child(&FakeOptions::new(prefix.clone(), 4.0)).unwrap();
-    std::thread::sleep(Duration::from_millis(1000));
+    // Killed while it records: once its run file exists.
+    wait::until("the first rdb-log's run file", LIMIT, || {
+        part_files(&dir).pop()
+    });
     first.kill().unwrap(); // SIGKILL
     first.wait().unwrap();
     // A second logger attaches mid-run: it cleans the dead node and learns
     // the run's documents from the event history.
-    std::thread::sleep(Duration::from_millis(300));
     let second = logger(&prefix, &dir, true);
+    settle(&prefix, 1);
     let report = finish_fake(fake);
     assert_eq!(report.stats.sent, 4000);
     assert_eq!(
@@ -203,12 +199,11 @@ fn kill9_of_a_logger_does_not_disturb_the_publisher() {
         "from event history"
     );
     assert_eq!(run.metadata["start_reason"], "state");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn one_file_per_run_and_sigint_finalises() {
     let prefix = ServicePrefix::unique("log_runs");
-    let dir = out_dir("runs");
+    let dir = temp_dir("log-runs");
     let log = logger(&prefix, &dir, false);
     settle(&prefix, 1);
     let mut o = FakeOptions::new(prefix.clone(), 1.0);
@@ -220,11 +215,7 @@ fn one_file_per_run_and_sigint_finalises() {
     o3.no_run_end = true;
     o3.trajectory = "third".into();
     let _ = finish_fake(spawn_child(&o3).unwrap());
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(log.id() as i32),
-        nix::sys::signal::Signal::SIGINT,
-    )
-    .unwrap();
+    interrupt(&log);
     let (paths, err) = logger_paths(log, Duration::from_secs(30));
     assert_eq!(paths.len(), 3, "{paths:?}\n{err}");
     let runs: Vec<_> = paths.iter().map(|p| read_run(p).unwrap()).collect();
@@ -234,11 +225,10 @@ fn one_file_per_run_and_sigint_finalises() {
     assert_eq!(runs[2].metadata["trajectory"], "third");
     assert_eq!(runs[2].metadata["end_reason"], "logger stopped (signal)");
     assert_eq!(runs[2].states.len(), 500);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn main() {
-    ipc::fake::run_test_cases(&[
+    kit::fake::run_test_cases(&[
         (
             "every_cycle_is_recorded_with_metadata",
             every_cycle_is_recorded_with_metadata,

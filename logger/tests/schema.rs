@@ -1,6 +1,6 @@
 //! The JSON messages, their schemas and the State read-back agree exactly.
 
-use ipc::{CycleTiming, State};
+use ipc::{CycleTiming, Event, State};
 use rdb_log::schema::*;
 use serde_json::Value;
 
@@ -40,7 +40,13 @@ fn random_state(seed: &mut u64) -> State {
         psi: 0.1 + 0.2,
         travel_mm: 1e22,
         phi_true: std::f64::consts::PI,
-        timing: CycleTiming::default(),
+        timing: CycleTiming {
+            wake_latency_ns: lcg(seed),
+            read_ns: lcg(seed),
+            update_ns: lcg(seed),
+            write_ns: lcg(seed),
+            publish_ns: lcg(seed),
+        },
         missed_cycles: lcg(seed),
         samples_lost: 7,
         duty,
@@ -61,66 +67,241 @@ fn random_state(seed: &mut u64) -> State {
     }
 }
 
+/// Writes `msg` and reads it back as `M`.
+fn round_trip<M: Message + serde::de::DeserializeOwned>(msg: &M, buf: &mut Vec<u8>) -> M {
+    write_json(msg, buf).unwrap();
+    from_json::<M>(buf).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(buf)))
+}
+
 #[test]
 fn state_round_trips_exactly_through_json() {
     let mut seed = 42;
     let mut buf = Vec::new();
     for _ in 0..20_000 {
         let s = random_state(&mut seed);
-        state_json(&s, &mut buf);
-        let v: Value = serde_json::from_slice(&buf).expect("valid JSON");
-        let back = state_from_json(&v).unwrap();
+        let mut back = State::from(&round_trip(&StateMessage::from(&s), &mut buf));
+        back.timing = (&round_trip(&TimingMessage::from(&s), &mut buf)).into();
         assert_eq!(back, s, "{}", String::from_utf8_lossy(&buf));
+        // `==` holds for 0.0 vs -0.0; Debug prints the shortest round-trip
+        // text of every float, so equal Debug means equal bits.
+        assert_eq!(format!("{back:?}"), format!("{s:?}"));
     }
 }
 
 #[test]
 fn non_finite_numbers_are_null_and_read_back_as_nan() {
-    let s = State {
+    let mut s = State {
         psi: f64::NAN,
         phi_true: f64::INFINITY,
         ..State::default()
     };
+    s.theta_ref[1] = f64::NEG_INFINITY;
+    s.duty[2] = f32::NAN;
     let mut buf = Vec::new();
-    state_json(&s, &mut buf);
+    write_json(&StateMessage::from(&s), &mut buf).unwrap();
     let v: Value = serde_json::from_slice(&buf).unwrap();
-    assert!(v["psi"].is_null() && v["phi_true"].is_null());
-    assert!(state_from_json(&v).unwrap().psi.is_nan());
+    for nulled in [&v["psi"], &v["phi_true"], &v["theta_ref"][1], &v["duty"][2]] {
+        assert!(nulled.is_null(), "{v}");
+    }
+    assert_eq!(v["theta_ref"][0], 0.0);
+    let back = State::from(&from_json::<StateMessage>(&buf).unwrap());
+    assert!(back.psi.is_nan() && back.phi_true.is_nan() && back.theta_ref[1].is_nan());
+    assert!(back.duty[2].is_nan());
+    assert_eq!(back.theta_ref[0], 0.0);
+
+    let schema: Value = serde_json::from_str(&json_schema::<StateMessage>()).unwrap();
+    let number_or_null = serde_json::json!(["number", "null"]);
+    assert_eq!(schema["properties"]["psi"]["type"], number_or_null);
+    assert_eq!(
+        schema["properties"]["theta_ref"]["items"]["type"],
+        number_or_null
+    );
+    assert_eq!(schema["properties"]["has_truth"]["type"], "boolean");
+}
+
+/// Every message with its schema: a default one, written.
+fn messages() -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut buf = Vec::new();
+    let s = State::default();
+    write_json(&StateMessage::from(&s), &mut buf).unwrap();
+    out.push((json_schema::<StateMessage>(), buf.clone()));
+    write_json(&TimingMessage::from(&s), &mut buf).unwrap();
+    out.push((json_schema::<TimingMessage>(), buf.clone()));
+    write_json(
+        &EventMessage::new(&Event::default(), Source::Rdbd),
+        &mut buf,
+    )
+    .unwrap();
+    out.push((json_schema::<EventMessage>(), buf.clone()));
+    out
+}
+
+/// The keys of a JSON object in written order.
+fn keys_in_order(json: &[u8]) -> Vec<String> {
+    let v: serde_json::Map<String, Value> = serde_json::from_slice(json).unwrap();
+    let mut keys: Vec<(usize, String)> = v
+        .keys()
+        .map(|k| {
+            let at = String::from_utf8_lossy(json)
+                .find(&format!("\"{k}\":"))
+                .unwrap();
+            (at, k.clone())
+        })
+        .collect();
+    keys.sort();
+    keys.into_iter().map(|(_, k)| k).collect()
 }
 
 #[test]
-fn schemas_list_exactly_the_message_keys() {
-    let mut buf = Vec::new();
-    for (schema, msg) in [
-        (state_schema(), {
-            state_json(&State::default(), &mut buf);
-            buf.clone()
-        }),
-        (timing_schema(), {
-            timing_json(&State::default(), &mut buf);
-            buf.clone()
-        }),
-        (event_schema(), {
-            event_json(&ipc::Event::default(), "rdbd", &mut buf);
-            buf.clone()
-        }),
-    ] {
+fn schemas_list_exactly_the_message_keys_in_order() {
+    for (schema, msg) in messages() {
         let schema: Value = serde_json::from_str(&schema).unwrap();
-        let msg: Value = serde_json::from_slice(&msg).unwrap();
+        let keys = keys_in_order(&msg);
         let mut props: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
-        let mut keys: Vec<&String> = msg.as_object().unwrap().keys().collect();
+        let mut sorted: Vec<&String> = keys.iter().collect();
         props.sort();
-        keys.sort();
-        assert_eq!(props, keys, "{}", schema["title"]);
-        assert_eq!(schema["required"].as_array().unwrap().len(), keys.len());
+        sorted.sort();
+        assert_eq!(props, sorted, "{}", schema["title"]);
+        let required: Vec<&str> = schema["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_str().unwrap())
+            .collect();
+        assert_eq!(
+            required, keys,
+            "{}: every key required, in written order",
+            schema["title"]
+        );
     }
 }
 
 #[test]
-fn event_text_is_escaped() {
-    let e = ipc::Event::default().with_text("a \"quoted\"\nline\\ \u{1}");
+fn schemas_are_titled_self_contained_and_described() {
+    let titles = [
+        StateMessage::SCHEMA_NAME,
+        TimingMessage::SCHEMA_NAME,
+        EventMessage::SCHEMA_NAME,
+    ];
+    assert_eq!(titles, ["rdb.State", "rdb.Timing", "rdb.Event"]);
+    let topics = [
+        StateMessage::TOPIC,
+        TimingMessage::TOPIC,
+        EventMessage::TOPIC,
+    ];
+    assert_eq!(topics, ["/rdb/state", "/rdb/timing", "/rdb/events"]);
+    for ((text, _), title) in messages().into_iter().zip(titles) {
+        let schema: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(schema["title"], title);
+        assert_eq!(
+            schema["$schema"],
+            "https://json-schema.org/draft/2020-12/schema"
+        );
+        assert_eq!(schema["type"], "object");
+        assert!(!text.contains("$ref") && !text.contains("$defs"), "{text}");
+        assert!(schema["description"].as_str().unwrap().len() > 20);
+        for (name, p) in schema["properties"].as_object().unwrap() {
+            assert!(
+                p["description"].is_string(),
+                "{title}.{name} has no description"
+            );
+        }
+    }
+    let state: Value = serde_json::from_str(&json_schema::<StateMessage>()).unwrap();
+    assert!(state["description"]
+        .as_str()
+        .unwrap()
+        .contains("Angles rad"));
+}
+
+#[test]
+fn event_messages_carry_source_kind_and_escaped_text() {
+    let e = ipc::Event::new(ipc::EventKind::Gap, 3, 4, 5).with_text("a \"quoted\"\nline\\ \u{1}");
     let mut buf = Vec::new();
-    event_json(&e, "rdbd", &mut buf);
+    write_json(&EventMessage::new(&e, Source::RdbLog), &mut buf).unwrap();
     let v: Value = serde_json::from_slice(&buf).unwrap();
     assert_eq!(v["text"], "a \"quoted\"\nline\\ \u{1}");
+    assert_eq!(v["source"], "rdb-log");
+    assert_eq!(v["kind"], "Gap");
+    assert_eq!(v["kind_code"], ipc::EventKind::Gap as u8);
+    let back: EventMessage = from_json(&buf).unwrap();
+    assert_eq!(back, EventMessage::new(&e, Source::RdbLog));
+    let schema: Value = serde_json::from_str(&json_schema::<EventMessage>()).unwrap();
+    let sources: Vec<&Value> = schema["properties"]["source"]["oneOf"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| &s["const"])
+        .collect();
+    assert_eq!(sources, ["rdbd", "rdb-log"]);
+}
+
+/// A default state message with `field` replaced by `value`.
+fn state_with(field: &str, value: Value) -> Vec<u8> {
+    let mut buf = Vec::new();
+    write_json(&StateMessage::from(&State::default()), &mut buf).unwrap();
+    let mut v: Value = serde_json::from_slice(&buf).unwrap();
+    match field.split_once('.') {
+        Some((a, i)) => v[a][i.parse::<usize>().unwrap()] = value,
+        None if value.is_null() => {
+            v.as_object_mut().unwrap().remove(field);
+        }
+        None => v[field] = value,
+    }
+    serde_json::to_vec(&v).unwrap()
+}
+
+#[test]
+fn decode_errors_name_the_message_and_the_field() {
+    let cases = [
+        (state_with("psi", Value::Null), "psi", "missing"),
+        (
+            state_with("theta_ref.1", "x".into()),
+            "theta_ref[1]",
+            "invalid type",
+        ),
+        (
+            state_with("raw_pots.2", 70_000.into()),
+            "raw_pots[2]",
+            "70000",
+        ),
+        (
+            state_with("cmd_duty.0", (-40_000).into()),
+            "cmd_duty[0]",
+            "-40000",
+        ),
+        (state_with("mode_code", 256.into()), "mode_code", "256"),
+        (
+            state_with("has_truth", 1.into()),
+            "has_truth",
+            "invalid type",
+        ),
+        (state_with("run_id", (-1).into()), "run_id", "-1"),
+        (
+            state_with("kp", serde_json::json!([1.0, 2.0])),
+            "kp",
+            "length 2",
+        ),
+    ];
+    for (json, field, problem) in cases {
+        let e = from_json::<StateMessage>(&json).unwrap_err();
+        assert_eq!((e.message, e.field.as_str()), ("state", field), "{e}");
+        let text = e.to_string();
+        assert!(
+            text.contains(problem) && text.contains("state message"),
+            "{text}"
+        );
+        assert!(text.contains(&format!("{field:?}")), "{text}");
+    }
+    let e = from_json::<TimingMessage>(br#"{"cycle":1,"t_ns":"now"}"#).unwrap_err();
+    assert_eq!((e.message, e.field.as_str()), ("timing", "t_ns"), "{e}");
+    let e = from_json::<EventMessage>(br#"{"source":"me"}"#).unwrap_err();
+    assert_eq!((e.message, e.field.as_str()), ("event", "source"), "{e}");
+    let mut buf = Vec::new();
+    write_json(&TimingMessage::from(&State::default()), &mut buf).unwrap();
+    buf.extend_from_slice(b" x");
+    let e = from_json::<TimingMessage>(&buf).unwrap_err();
+    assert_eq!((e.message, e.field.as_str()), ("timing", ""), "{e}");
+    assert!(e.to_string().contains("trailing"), "{e}");
 }

@@ -110,7 +110,7 @@ pub fn describe(label: &str, r: &ControlResponse) -> String {
         )
     } else {
         let why = RejectReason::from_u8(r.reason)
-            .map(|x| format!("{x:?}"))
+            .map(|x| x.name().to_owned())
             .unwrap_or_else(|| format!("reason {}", r.reason));
         format!("{label}: REJECTED ({why}, mode {mode})")
     }

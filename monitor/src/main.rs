@@ -1,24 +1,47 @@
 //! rdb-mon: `rdb-mon` (terminal UI), `rdb-mon --print` (one line per 100 ms),
 //! `rdb-mon --send pause|resume|stop|estop|kp=VALUE[@JOINT]` (one request).
+//!
+//! It logs through `ipc::logging` (stderr; [`LOGGING_HELP`] says where the
+//! UI's log goes): its own losses and staleness, its control requests and
+//! their answers. rdbd's events are rdbd's log; here they are debug lines.
 
-use std::io::Write;
+use std::fs::{File, OpenOptions};
+use std::io::{IsTerminal, Seek, SeekFrom, Write};
+use std::os::fd::OwnedFd;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use ipc::logging::LogFormat;
 use ipc::{
-    try_response, ControlClient, ControlKind, ControlRequest, EventKind, PendingControl,
-    ServicePrefix, SubscribeOptions, JOINT_ALL,
+    try_response, ControlClient, ControlKind, ControlRequest, EventKind, Mode, PendingControl,
+    RunEndReason, ServicePrefix, SubscribeOptions, JOINT_ALL,
 };
+use nix::sys::memfd::{memfd_create, MFdFlags};
+use nix::unistd::{dup, dup2_stderr};
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use rdb_mon::app::{describe, Action, Keys};
-use rdb_mon::model::Model;
+use rdb_mon::model::{Change, Model, Watch};
 use rdb_mon::{print, ui};
+use tracing::{debug, error, info, warn};
+
+/// Where the log goes (the end of `--help`).
+const LOGGING_HELP: &str = "\
+Logging: on stderr, filtered by RUST_LOG (default info), as --log-format text
+or json. --print and --send log to stderr as they run. The UI owns the
+terminal, so while it is up its log is held back (in memory) and written to
+stderr when it closes, or, with --log-file FILE, appended to FILE as it
+happens (follow it with `tail -f FILE` in another terminal).";
 
 #[derive(Parser, Debug)]
-#[command(version, about = "Live monitor of rdbd (attach and detach at will)")]
+#[command(
+    version,
+    about = "Live monitor of rdbd (attach and detach at will)",
+    after_help = LOGGING_HELP
+)]
 struct Cli {
     /// Service prefix (default: $RDB_IPC_PREFIX or "rdb").
     #[arg(long)]
@@ -39,13 +62,107 @@ struct Cli {
     /// kp=VALUE (all joints) or kp=VALUE@J (joint 1..3).
     #[arg(long)]
     send: Option<String>,
+    /// Log as `text` (coloured on a terminal) or `json` (one object per line).
+    #[arg(long, value_name = "FORMAT", default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+    /// UI only: append the log to FILE while the UI is up, instead of holding
+    /// it back until the UI closes.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["print", "send"])]
+    log_file: Option<PathBuf>,
+}
+
+/// While the UI owns the terminal, stderr (where the log writes) points at a
+/// file instead: `--log-file`, appended to as it happens, or an in-memory
+/// file whose contents go to the real stderr on drop. Dropping restores
+/// stderr, also while a panic unwinds, so a panic message is replayed after
+/// the terminal is restored.
+struct StderrAside {
+    real: OwnedFd,
+    held: Option<File>,
+}
+
+impl StderrAside {
+    fn new(log_file: Option<&Path>) -> Result<StderrAside, String> {
+        let (file, held) = match log_file {
+            Some(p) => {
+                let f = OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(p)
+                    .map_err(|e| format!("--log-file {}: {e}", p.display()))?;
+                (f, false)
+            }
+            None => {
+                let fd = memfd_create("rdb-mon-log", MFdFlags::MFD_CLOEXEC)
+                    .map_err(|e| format!("cannot hold the log back (memfd_create): {e}"))?;
+                (File::from(fd), true)
+            }
+        };
+        let real = dup(std::io::stderr()).map_err(|e| format!("cannot save stderr: {e}"))?;
+        dup2_stderr(&file).map_err(|e| format!("cannot point stderr at the log: {e}"))?;
+        Ok(StderrAside {
+            real,
+            held: held.then_some(file),
+        })
+    }
+}
+
+impl Drop for StderrAside {
+    fn drop(&mut self) {
+        // If stderr cannot be restored there is nowhere to say so.
+        if dup2_stderr(&self.real).is_err() {
+            return;
+        }
+        if let Some(held) = self.held.as_mut() {
+            let _ = held
+                .seek(SeekFrom::Start(0))
+                .and_then(|_| std::io::copy(held, &mut std::io::stderr()));
+        }
+    }
+}
+
+/// One log line per change of what the monitor sees.
+fn log_changes(watch: &mut Watch, model: &Model, now_ns: u64) {
+    watch.look(model, now_ns, |c| match c {
+        Change::Stale => {
+            warn!("STALE: no sample from rdbd within 100 ms (is it running on this prefix?)")
+        }
+        Change::Live => info!("samples arriving"),
+        Change::Lost(n) => warn!(
+            cycles = n,
+            total = model.tracker.lost,
+            "this monitor missed cycles (its queue overflowed)"
+        ),
+    });
+}
+
+/// rdbd's events as debug lines (rdbd logs them itself).
+fn log_event(e: &ipc::Event) {
+    let (run_id, cycle, text) = (e.run_id, e.cycle, e.text());
+    match e.kind() {
+        Some(EventKind::Fault) => debug!(run_id, cycle, text, "rdbd: fault"),
+        Some(EventKind::Message) => debug!(run_id, cycle, level = e.key, text, "rdbd: message"),
+        Some(EventKind::RunStart) => debug!(run_id, trajectory = text, "rdbd: run started"),
+        Some(EventKind::RunEnd) => debug!(
+            run_id,
+            reason = RunEndReason::from_u32(e.code).map(RunEndReason::name),
+            "rdbd: run ended"
+        ),
+        Some(EventKind::ModeChange) => debug!(
+            run_id,
+            cycle,
+            mode = Mode::from_u8(e.key).map(Mode::name),
+            "rdbd: mode changed"
+        ),
+        _ => {}
+    }
 }
 
 fn main() -> ExitCode {
     match try_main() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("rdb-mon: {e}");
+            error!("{e}");
             ExitCode::FAILURE
         }
     }
@@ -53,6 +170,18 @@ fn main() -> ExitCode {
 
 fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
     let cli = Cli::parse();
+    let ui = !cli.print && cli.send.is_none();
+    let on_terminal = std::io::stdout().is_terminal();
+    // Stderr is set aside before the subscriber is made, so that it sees no
+    // terminal and writes no colour codes into the file. If setting aside
+    // fails, the subscriber still writes to the real stderr, which then shows
+    // the error.
+    let aside = (ui && on_terminal).then(|| StderrAside::new(cli.log_file.as_deref()));
+    ipc::logging::init(cli.log_format);
+    let _aside = aside.transpose()?;
+    if ui && !on_terminal {
+        return Err("the UI needs a terminal on stdout: use --print or --send in scripts".into());
+    }
     let prefix = match &cli.prefix {
         Some(p) => ServicePrefix::new(p)?,
         None => ServicePrefix::from_env()?,
@@ -63,6 +192,7 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
         return send_one(&mut client, req);
     }
     let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR)?;
+    info!(prefix = prefix.as_str(), "attached");
     if cli.print {
         let stop = Arc::new(AtomicBool::new(false));
         {
@@ -71,6 +201,7 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
                 .map_err(|e| format!("installing the SIGINT/SIGTERM handler: {e}"))?;
         }
         let mut model = Model::new(cli.window);
+        let mut watch = Watch::default();
         let t0 = Instant::now();
         let mut next = t0;
         let out = std::io::stdout();
@@ -83,7 +214,9 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
             }
             states.drain(|s| model.push(s))?;
             next += Duration::from_millis(100);
-            let line = print::line(&model, ipc::monotonic_ns());
+            let now = ipc::monotonic_ns();
+            log_changes(&mut watch, &model, now);
+            let line = print::line(&model, now);
             let mut o = out.lock();
             if writeln!(o, "{line}").and_then(|_| o.flush()).is_err() {
                 break; // stdout closed (e.g. `| head`)
@@ -139,6 +272,7 @@ fn parse_send(s: &str) -> Result<ControlRequest, String> {
 
 fn send_one(client: &mut ControlClient, s: &str) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let req = parse_send(s)?;
+    debug!(request = s, id = req.id, "sending");
     match client.request(req, Duration::from_secs(1))? {
         Some(r) => {
             println!("{}", describe(s, &r));
@@ -169,6 +303,7 @@ fn tui(
     client: &mut ControlClient,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let mut model = Model::new(cli.window);
+    let mut watch = Watch::default();
     let mut keys = Keys::new(cli.kp_step);
     let mut pending: Vec<Pending> = Vec::new();
     let mut status = String::new();
@@ -176,26 +311,32 @@ fn tui(
     let result = (|| -> Result<(), Box<dyn std::error::Error>> {
         loop {
             states.drain(|s| model.push(s))?;
-            events.drain(|e| match e.kind() {
-                Some(EventKind::Fault) | Some(EventKind::Message) => {
-                    status = format!("event: {}", e.text())
+            events.drain(|e| {
+                log_event(e);
+                match e.kind() {
+                    Some(EventKind::Fault) | Some(EventKind::Message) => {
+                        status = format!("event: {}", e.text())
+                    }
+                    Some(EventKind::RunStart) => status = format!("run started: {}", e.text()),
+                    Some(EventKind::RunEnd) => status = "run ended".into(),
+                    _ => {}
                 }
-                Some(EventKind::RunStart) => status = format!("run started: {}", e.text()),
-                Some(EventKind::RunEnd) => status = "run ended".into(),
-                _ => {}
             })?;
             pending.retain(|p| {
                 if let Some(r) = try_response(&p.handle) {
                     status = describe(p.label, &r);
+                    info!(request = p.label, accepted = r.is_accepted(), "{status}");
                     false
                 } else if p.sent.elapsed() > Duration::from_secs(1) {
                     status = format!("{}: no answer within 1 s (no rdbd?)", p.label);
+                    warn!(request = p.label, "no answer within 1 s");
                     false
                 } else {
                     true
                 }
             });
             let now = ipc::monotonic_ns();
+            log_changes(&mut watch, &model, now);
             terminal.draw(|f| {
                 ui::draw(
                     f,
@@ -226,12 +367,18 @@ fn tui(
                         Action::Send(label, reqs) => {
                             for r in reqs {
                                 match client.send(r) {
-                                    Ok(handle) => pending.push(Pending {
-                                        label,
-                                        handle,
-                                        sent: Instant::now(),
-                                    }),
-                                    Err(e) => status = format!("{label}: {e}"),
+                                    Ok(handle) => {
+                                        debug!(request = label, id = r.id, "sent");
+                                        pending.push(Pending {
+                                            label,
+                                            handle,
+                                            sent: Instant::now(),
+                                        })
+                                    }
+                                    Err(e) => {
+                                        warn!(request = label, error = %e, "not sent");
+                                        status = format!("{label}: {e}")
+                                    }
                                 }
                             }
                             if status.is_empty() || !status.contains(label) {

@@ -131,3 +131,83 @@ impl Model {
         self.age_ns(now_ns).is_none_or(|a| a > STALE_NS)
     }
 }
+
+/// A change worth one log line: the monitor logs changes, not samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Change {
+    /// No sample younger than [`STALE_NS`] (or none yet).
+    Stale,
+    /// Samples are fresh (again).
+    Live,
+    /// This monitor missed this many more cycles (its own queue overflowed).
+    Lost(u64),
+}
+
+/// What was last reported about a [`Model`].
+#[derive(Debug, Clone, Default)]
+pub struct Watch {
+    stale: Option<bool>,
+    run_id: u64,
+    lost: u64,
+}
+
+impl Watch {
+    /// Calls `on` with each change since the last call (staleness on the
+    /// first call, whichever it is).
+    pub fn look(&mut self, model: &Model, now_ns: u64, mut on: impl FnMut(Change)) {
+        let stale = model.stale(now_ns);
+        if self.stale != Some(stale) {
+            self.stale = Some(stale);
+            on(if stale { Change::Stale } else { Change::Live });
+        }
+        let run_id = model.latest.map_or(0, |s| s.run_id);
+        if run_id != self.run_id {
+            // The tracker counts per run.
+            self.run_id = run_id;
+            self.lost = 0;
+        }
+        let lost = model.tracker.lost;
+        if lost > self.lost {
+            on(Change::Lost(lost - self.lost));
+            self.lost = lost;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(run_id: u64, cycle: u64, t_ns: u64) -> State {
+        State {
+            run_id,
+            cycle,
+            t_ns,
+            ..State::default()
+        }
+    }
+
+    fn look(w: &mut Watch, m: &Model, now_ns: u64) -> Vec<Change> {
+        let mut seen = Vec::new();
+        w.look(m, now_ns, |c| seen.push(c));
+        seen
+    }
+
+    #[test]
+    fn watch_reports_staleness_and_own_losses_once_each() {
+        let mut m = Model::new(10.0);
+        let mut w = Watch::default();
+        assert_eq!(look(&mut w, &m, 0), [Change::Stale], "nothing received yet");
+        assert_eq!(look(&mut w, &m, 1), [], "still stale: said once");
+        m.push(&state(7, 0, 1_000));
+        m.push(&state(7, 1, 2_000));
+        assert_eq!(look(&mut w, &m, 3_000), [Change::Live]);
+        m.push(&state(7, 5, 3_000)); // cycles 2..=4 missed
+        assert_eq!(look(&mut w, &m, 4_000), [Change::Lost(3)]);
+        assert_eq!(look(&mut w, &m, 5_000), [], "the same loss is not repeated");
+        m.push(&state(8, 0, 6_000)); // a new run: the tracker starts again at 0
+        m.push(&state(8, 3, 7_000));
+        assert_eq!(look(&mut w, &m, 8_000), [Change::Lost(2)]);
+        assert_eq!(look(&mut w, &m, 7_000 + STALE_NS + 1), [Change::Stale]);
+    }
+}

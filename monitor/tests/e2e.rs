@@ -1,13 +1,19 @@
 //! End-to-end against a real fake-rdbd process (this binary re-executed,
-//! `ipc::fake::spawn_child`) and the real `rdb-mon` binary. No timing
+//! `kit::fake::spawn_child`) and the real `rdb-mon` binary. No timing
 //! asserts beyond generous timeouts.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use ipc::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
 use ipc::ServicePrefix;
+use kit::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
+use kit::process::{wait_with_limit, Lines};
+use kit::rig::print_value;
+use kit::wait;
+
+/// Generous: a noisy 2-vCPU VM may stall for seconds.
+const LIMIT: Duration = Duration::from_secs(30);
 
 fn mon(prefix: &ServicePrefix, args: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_rdb-mon"))
@@ -20,22 +26,8 @@ fn mon(prefix: &ServicePrefix, args: &[&str]) -> Child {
         .expect("spawn rdb-mon")
 }
 
-fn wait(child: &mut Child, timeout: Duration, what: &str) -> std::process::ExitStatus {
-    let t0 = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        if t0.elapsed() > timeout {
-            let _ = child.kill();
-            panic!("{what} did not exit within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn finish_fake(mut child: Child) -> FakeReport {
-    assert!(wait(&mut child, Duration::from_secs(60), "fake-rdbd").success());
+    assert!(wait_with_limit(&mut child, Duration::from_secs(60)).success());
     let mut line = String::new();
     BufReader::new(child.stdout.take().unwrap())
         .read_line(&mut line)
@@ -48,15 +40,12 @@ fn print_lines_then_stale_after_the_publisher_stops() {
     let mut o = FakeOptions::new(prefix.clone(), 2.0);
     o.sim = true;
     let mut m = mon(&prefix, &["--print", "--duration", "4.5"]);
-    let (node, _) = ipc::create_node("rdb-mon-e2e").unwrap();
-    let (a, ok) = ipc::wait_attached(&node, &prefix, Duration::from_secs(30), |a| {
+    wait::attached(&prefix, "rdb-mon attached", LIMIT, |a| {
         a.state_subscribers >= 1
-    })
-    .unwrap();
-    assert!(ok, "rdb-mon did not attach: {a:?}");
+    });
     let fake = spawn_child(&o).unwrap();
     let report = finish_fake(fake);
-    assert!(wait(&mut m, Duration::from_secs(30), "rdb-mon").success());
+    assert!(wait_with_limit(&mut m, LIMIT).success());
     let lines: Vec<String> = BufReader::new(m.stdout.take().unwrap())
         .lines()
         .map(|l| l.unwrap())
@@ -85,12 +74,16 @@ fn print_lines_then_stale_after_the_publisher_stops() {
 fn control_requests_are_answered_and_monitors_never_disturb() {
     let prefix = ServicePrefix::unique("mon_ctl");
     let fake = spawn_child(&FakeOptions::new(prefix.clone(), 3.0)).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    // A monitor killed with -9 while attached.
+    wait::attached(&prefix, "fake-rdbd's publisher and server", LIMIT, |a| {
+        a.state_publishers >= 1 && a.control_servers >= 1
+    });
+    // A monitor killed with -9 while attached, once it shows live data.
     let mut victim = mon(&prefix, &["--print"]);
-    std::thread::sleep(Duration::from_millis(500));
+    let mut shown = Lines::read(victim.stdout.take().unwrap());
+    shown.wait_for("stale=0", LIMIT, |l| print_value(l, "stale") == Some("0"));
     victim.kill().unwrap();
     victim.wait().unwrap();
+    drop(shown);
     let send = |what: &str| {
         let out = Command::new(env!("CARGO_BIN_EXE_rdb-mon"))
             .args(["--prefix", prefix.as_str(), "--send", what])
@@ -127,7 +120,7 @@ fn control_requests_are_answered_and_monitors_never_disturb() {
 }
 
 fn main() {
-    ipc::fake::run_test_cases(&[
+    kit::fake::run_test_cases(&[
         (
             "print_lines_then_stale_after_the_publisher_stops",
             print_lines_then_stale_after_the_publisher_stops,

@@ -16,10 +16,13 @@
 //! BENCH_CHURN_ROUNDS sets the rounds (default 5). Needs the release binaries
 //! (`cargo build --release --bins`, which `make bench` runs).
 
-use e2e::{
-    ipc_prefix, kill9, logger_command, missed_beyond_machine, monitor_command, read_report,
-    temp_dir, wait_with_limit, KillOnDrop,
+use ipc::ServicePrefix;
+use kit::dir::temp_dir;
+use kit::process::{interrupt, kill9, wait_with_limit, KillOnDrop};
+use kit::rig::{
+    logger_command, missed_beyond_machine, monitor_command, rdbd_loopback_command, read_report,
 };
+use kit::wait;
 use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -47,7 +50,7 @@ struct Readers {
 }
 
 /// rdb-log and rdb-mon --print, quiet: the table is the output.
-fn start_readers(logs: &Path, prefix: &str) -> Readers {
+fn start_readers(logs: &Path, prefix: &ServicePrefix) -> Readers {
     let log = logger_command(logs, prefix)
         .stderr(Stdio::null())
         .spawn()
@@ -71,20 +74,29 @@ struct Outcome {
 }
 
 fn run(condition: Condition, tag: &str) -> Outcome {
-    let prefix = ipc_prefix(tag);
+    let prefix = ServicePrefix::unique(tag);
     let out = temp_dir(tag);
     let logs = out.join("logs");
     let mut readers = (condition != Condition::None).then(|| start_readers(&logs, &prefix));
-    std::thread::sleep(Duration::from_millis(800));
+    if readers.is_some() {
+        wait::attached(
+            &prefix,
+            "rdb-log and rdb-mon attached",
+            Duration::from_secs(30),
+            |a| a.state_subscribers >= 2 && a.event_subscribers >= 1,
+        );
+    }
     let mut daemon = KillOnDrop(
-        e2e::rdbd_loopback_command("8mm_30dps", &out, &prefix)
+        rdbd_loopback_command("8mm_30dps", &out, &prefix)
             .stderr(Stdio::null())
             .spawn()
             .expect("spawn rdbd"),
     );
     let mut churns = 0;
     if condition == Condition::Churned {
-        // From the approach into playback, until rdbd is done.
+        // The churn is on a clock, not on readiness: both readers killed
+        // with -9 and started again every 1.5 s (down 300 ms, up 1.2 s),
+        // from the approach into playback, until rdbd is done.
         std::thread::sleep(Duration::from_millis(1500));
         let give_up = Instant::now() + Duration::from_secs(120);
         while daemon.try_wait().expect("try_wait").is_none() && Instant::now() < give_up {
@@ -110,12 +122,11 @@ fn run(condition: Condition, tag: &str) -> Outcome {
         condition.name()
     );
     if let Some(r) = readers.as_ref() {
-        e2e::interrupt(&r.log);
-        e2e::interrupt(&r.mon);
+        interrupt(&r.log);
+        interrupt(&r.mon);
     }
     drop(readers);
     let report = read_report(&out);
-    let _ = std::fs::remove_dir_all(&out);
     let c = &report["cycles"];
     Outcome {
         missed: c["missed"].as_u64().unwrap(),

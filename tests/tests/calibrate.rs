@@ -4,7 +4,10 @@
 //! (the "jig") and types it; the written file must hold the simulator's
 //! calibration (drivers/config/default.toml: zero 1700 counts, 0.1 °/count).
 
-use e2e::{bin, temp_dir, wait_with_limit, Sim};
+use kit::dir::temp_dir;
+use kit::process::{bin, wait_with_limit};
+use kit::rig::Sim;
+use kit::wait;
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 use std::process::{ChildStdin, Command, Stdio};
@@ -62,25 +65,17 @@ fn truth_lines(path: &Path) -> Vec<String> {
 /// written well after the joint stopped: rdb-sim's log is buffered (~1 s), so
 /// wait for 250 more lines (2.5 s of simulated time) than when it stopped.
 fn true_angle_deg(path: &Path, lines_at_stop: usize, joint: usize) -> f64 {
-    let until = Instant::now() + LIMIT;
-    loop {
+    let want = lines_at_stop + 250;
+    let last = wait::until(&format!("{want} lines in the truth log"), LIMIT, || {
         let lines = truth_lines(path);
-        if lines.len() >= lines_at_stop + 250 {
-            let last = lines.last().unwrap();
-            let rad: f64 = last
-                .split(',')
-                .nth(3 + joint)
-                .and_then(|v| v.parse().ok())
-                .unwrap_or_else(|| panic!("truth line {last:?}"));
-            return rad.to_degrees();
-        }
-        assert!(
-            Instant::now() < until,
-            "truth log stuck at {} lines",
-            lines.len()
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+        (lines.len() >= want).then(|| lines[lines.len() - 1].clone())
+    });
+    let rad: f64 = last
+        .split(',')
+        .nth(3 + joint)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("truth line {last:?}"));
+    rad.to_degrees()
 }
 
 /// `name = [a, b, c]` from the file.

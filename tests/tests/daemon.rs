@@ -1,15 +1,19 @@
 //! rdbd as a user runs it: the real binary on the simulated robot, in process
 //! (--loopback) and over a real pseudo-terminal to a real rdb-sim process.
 
-use e2e::{bin, interrupt, ipc_prefix, read_report, temp_dir, wait_with_limit, Sim};
+use ipc::{Mode, ServicePrefix};
+use kit::dir::temp_dir;
+use kit::process::{bin, interrupt, wait_with_limit, KillOnDrop};
+use kit::rig::{read_report, Sim};
+use kit::wait;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-fn rdbd(out: &std::path::Path, tag: &str) -> Command {
+fn rdbd(out: &std::path::Path, prefix: &ServicePrefix) -> Command {
     let mut c = Command::new(bin("rdbd"));
     c.arg("--out-dir")
         .arg(out)
-        .env("RDB_IPC_PREFIX", ipc_prefix(tag))
+        .env("RDB_IPC_PREFIX", prefix.as_str())
         .env("RDBD_CACHE_DIR", out.join("cache"));
     c.stdin(Stdio::null());
     c
@@ -18,7 +22,7 @@ fn rdbd(out: &std::path::Path, tag: &str) -> Command {
 #[test]
 fn loopback_8mm_30dps_completes_a_revolution_with_success() {
     let out = temp_dir("loopback");
-    let mut child = rdbd(&out, "lb")
+    let mut child = rdbd(&out, &ServicePrefix::unique("lb"))
         .args(["--loopback", "--traj", "8mm_30dps"])
         .stdout(Stdio::null())
         .spawn()
@@ -42,7 +46,7 @@ fn serial_port_to_rdb_sim_completes_a_revolution_with_success() {
     let out = temp_dir("serial");
     let truth = out.join("truth.csv");
     let sim = Sim::start(&["--truth-log", truth.to_str().unwrap()]);
-    let mut child = rdbd(&out, "ser")
+    let mut child = rdbd(&out, &ServicePrefix::unique("ser"))
         .args(["--port", &sim.pty, "--traj", "8mm_30dps"])
         .stdout(Stdio::null())
         .spawn()
@@ -73,18 +77,25 @@ fn serial_port_to_rdb_sim_completes_a_revolution_with_success() {
 #[test]
 fn ctrl_c_stops_in_order_and_still_writes_the_report() {
     let out = temp_dir("sigint");
-    let mut child = rdbd(&out, "int")
-        .args(["--loopback", "--traj", "8mm_10dps"])
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_secs(3));
+    let prefix = ServicePrefix::unique("int");
+    let mut child = KillOnDrop(
+        rdbd(&out, &prefix)
+            .args(["--loopback", "--traj", "8mm_10dps"])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    // Interrupted while it plays the 36 s path.
+    wait::state(&prefix, "rdbd playing", Duration::from_secs(60), |s| {
+        s.mode == Mode::Running as u8
+    });
     interrupt(&child);
     let status = wait_with_limit(&mut child, Duration::from_secs(20));
     assert!(status.success(), "{status}");
     let r = read_report(&out);
     assert_eq!(r["end"], "Stopped");
-    assert!(r["playback_s"].as_f64().unwrap() < 36.0);
+    let playback = r["playback_s"].as_f64().unwrap();
+    assert!(playback > 0.0 && playback < 36.0, "playback_s {playback}");
 }
 
 #[test]
@@ -102,7 +113,7 @@ fn bad_flags_and_files_get_errors_that_name_them() {
         (&["--port", "/dev/does-not-exist"], "/dev/does-not-exist"),
     ];
     for (args, expect) in cases {
-        let o = rdbd(&out, "flags")
+        let o = rdbd(&out, &ServicePrefix::unique("flags"))
             .args(args)
             .arg("--dry-run")
             .output()
@@ -111,7 +122,7 @@ fn bad_flags_and_files_get_errors_that_name_them() {
         assert!(!o.status.success(), "{args:?} succeeded");
         assert!(err.contains(expect), "{args:?}: {err}");
     }
-    let o = rdbd(&out, "flags")
+    let o = rdbd(&out, &ServicePrefix::unique("flags"))
         .args(["--dry-run", "--traj", "flip"])
         .output()
         .unwrap();

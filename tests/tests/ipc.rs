@@ -2,15 +2,19 @@
 //! rdb-log and rdb-mon; readers killed with -9 and restarted mid-run; the MCAP
 //! file of an undisturbed run read back cycle by cycle.
 
-use e2e::{
-    ipc_prefix, kill9, logger, missed_beyond_machine, monitor, read_report, temp_dir,
-    wait_with_limit, KillOnDrop,
-};
+use ipc::ServicePrefix;
+use kit::dir::temp_dir;
+use kit::process::{interrupt, kill9, wait_with_limit, KillOnDrop};
+use kit::rig::{logger, missed_beyond_machine, monitor, print_value, rdbd_loopback, read_report};
+use kit::wait;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-fn rdbd(out: &Path, prefix: &str) -> KillOnDrop {
-    e2e::rdbd_loopback("8mm_30dps", out, prefix)
+/// Generous: a noisy 2-vCPU VM may stall for seconds.
+const LIMIT: Duration = Duration::from_secs(30);
+
+fn rdbd(out: &Path, prefix: &ServicePrefix) -> KillOnDrop {
+    rdbd_loopback("8mm_30dps", out, prefix)
 }
 
 fn mcap_files(dir: &Path) -> Vec<PathBuf> {
@@ -23,6 +27,14 @@ fn mcap_files(dir: &Path) -> Vec<PathBuf> {
         .collect();
     v.sort();
     v
+}
+
+/// Waits until rdb-log has finished the run's file (renamed from `.part`
+/// when it read RunEnd).
+fn finished_file(logs: &Path) -> PathBuf {
+    wait::until("rdb-log's finished run file", LIMIT, || {
+        mcap_files(logs).pop()
+    })
 }
 
 /// MCAP `sequence` of every `/rdb/state` message, read with the mcap crate.
@@ -39,15 +51,17 @@ fn state_sequences(file: &Path) -> Vec<u32> {
 #[test]
 fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
     // Run A: the logger attached throughout, nothing disturbed.
-    let prefix_a = ipc_prefix("ipca");
+    let prefix_a = ServicePrefix::unique("ipca");
     let out_a = temp_dir("ipc-a");
     let logs_a = out_a.join("logs");
     let mut log_a = logger(&logs_a, &prefix_a);
-    std::thread::sleep(Duration::from_millis(800));
+    wait::attached(&prefix_a, "rdb-log attached", LIMIT, |a| {
+        a.state_subscribers >= 1 && a.event_subscribers >= 1
+    });
     let mut daemon_a = rdbd(&out_a, &prefix_a);
     assert!(wait_with_limit(&mut daemon_a, Duration::from_secs(90)).success());
-    std::thread::sleep(Duration::from_millis(500));
-    e2e::interrupt(&log_a);
+    finished_file(&logs_a);
+    interrupt(&log_a);
     wait_with_limit(&mut log_a, Duration::from_secs(20));
     let report_a = read_report(&out_a);
     let executed = report_a["cycles"]["executed"].as_u64().unwrap();
@@ -65,28 +79,37 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
     );
 
     // Run B: logger and monitor attached, both killed with -9 and restarted mid-run.
-    let prefix_b = ipc_prefix("ipcb");
+    let prefix_b = ServicePrefix::unique("ipcb");
     let out_b = temp_dir("ipc-b");
     let logs_b = out_b.join("logs");
     let mut log_b = logger(&logs_b, &prefix_b);
-    let (mut mon_b, _) = monitor(&prefix_b);
-    std::thread::sleep(Duration::from_millis(800));
+    let (mut mon_b, mut shown_b) = monitor(&prefix_b);
+    wait::attached(&prefix_b, "rdb-log and rdb-mon attached", LIMIT, |a| {
+        a.state_subscribers >= 2 && a.event_subscribers >= 1
+    });
     let mut daemon_b = rdbd(&out_b, &prefix_b);
-    // Mid-run: rdbd needs ~1 s to approach the path's start, then plays 12 s.
-    std::thread::sleep(Duration::from_secs(5));
+    // Mid-run: rdbd approaches the path's start for ~1 s, then plays 12 s;
+    // the readers are killed 4 s in, while they read.
+    shown_b.wait_for("mode=Running at t >= 4 s", Duration::from_secs(60), |l| {
+        print_value(l, "mode") == Some("Running")
+            && print_value(l, "t")
+                .and_then(|t| t.parse::<f64>().ok())
+                .is_some_and(|t| t >= 4.0)
+    });
     kill9(&mut mon_b);
     kill9(&mut log_b);
-    std::thread::sleep(Duration::from_millis(500));
     let mut log_b2 = logger(&logs_b, &prefix_b);
-    let (mut mon_b2, lines) = monitor(&prefix_b);
+    let (mut mon_b2, mut shown_b2) = monitor(&prefix_b);
     assert!(wait_with_limit(&mut daemon_b, Duration::from_secs(90)).success());
-    std::thread::sleep(Duration::from_millis(500));
-    e2e::interrupt(&log_b2);
+    finished_file(&logs_b);
+    interrupt(&log_b2);
     wait_with_limit(&mut log_b2, Duration::from_secs(20));
-    std::thread::sleep(Duration::from_millis(300));
-    e2e::interrupt(&mon_b2);
+    // The restarted monitor saw the run.
+    shown_b2.wait_for("mode=Running", LIMIT, |l| {
+        print_value(l, "mode") == Some("Running")
+    });
+    interrupt(&mon_b2);
     wait_with_limit(&mut mon_b2, Duration::from_secs(20));
-    let lines = lines.join().unwrap();
 
     let report_b = read_report(&out_b);
     assert_eq!(report_b["end"], "Completed");
@@ -120,10 +143,5 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
     assert!(
         seq.windows(2).all(|w| w[1] == w[0] + 1),
         "no gap after joining"
-    );
-    // The restarted monitor saw the run.
-    assert!(
-        lines.iter().any(|l| l.contains("mode=Running")),
-        "{lines:?}"
     );
 }

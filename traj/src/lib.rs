@@ -1,9 +1,11 @@
 //! The trajectory catalogue: turns a name such as `8mm_10dps` into a
 //! [`Trajectory`] ready to play, generating the joint path once and keeping it in
-//! an on-disk cache so that rdbd starts in well under a second; plus the Fig. 4
-//! plot. Everything numeric lives in the `model` crate; this crate adds files.
-
-pub mod plot;
+//! an on-disk cache so that rdbd starts in well under a second. Everything
+//! numeric lives in the `model` crate; this crate adds files and threads.
+//!
+//! Progress is reported through callbacks, never drawn: the `rdb-traj` command
+//! (package `rdb-traj-cli`) turns them into progress bars and adds the plots,
+//! so rdbd links neither.
 
 use model::format::{self, FormatError};
 use model::{
@@ -85,6 +87,10 @@ impl PathCache {
 
     /// The path from the cache, or generated (and stored) when the cache has no
     /// valid entry. A corrupt entry is regenerated, never trusted.
+    ///
+    /// `progress(done, total)` is called while the path generates, as
+    /// [`model::generate`] calls it (`done` samples of `total`); it is not
+    /// called on a cache hit.
     pub fn get(
         &self,
         robot: &Robot,
@@ -94,9 +100,18 @@ impl PathCache {
         let file = self.file_for(robot, spec);
         if let Some(f) = &file {
             if let Ok(text) = std::fs::read_to_string(f) {
-                if let Ok((path, header)) = format::from_csv(&text) {
-                    if header.robot_hash == robot_hash(robot) && path.spec == *spec {
+                match format::from_csv(&text) {
+                    Ok((path, header))
+                        if header.robot_hash == robot_hash(robot) && path.spec == *spec =>
+                    {
+                        tracing::debug!(file = %f.display(), "joint path from the cache");
                         return path;
+                    }
+                    Ok(_) => {
+                        tracing::warn!(file = %f.display(), "cache entry is for another robot or spec; regenerating")
+                    }
+                    Err(e) => {
+                        tracing::warn!(file = %f.display(), error = %e, "corrupt cache entry; regenerating")
                     }
                 }
             }
@@ -104,7 +119,9 @@ impl PathCache {
         let path = generate(robot, spec, progress);
         if let Some(f) = &file {
             // A cache that cannot be written only costs time next start.
-            let _ = write_atomically(f, &to_csv(robot, &path));
+            if let Err(e) = write_atomically(f, &to_csv(robot, &path)) {
+                tracing::warn!(file = %f.display(), error = %e, "cannot write the path cache");
+            }
         }
         path
     }
@@ -178,6 +195,10 @@ pub fn load(
 
 /// Generates several paths at once, one thread per core, each with its own
 /// warm-started sequence (a path is sequential in φ; different paths are not).
+///
+/// `progress(i, done, total)`: path `specs[i]` has `done` of its `total`
+/// samples. It is called from the worker threads, so it must be `Sync`; paths
+/// that come from the cache report nothing.
 pub fn generate_many(
     robot: &Robot,
     specs: &[PathSpec],

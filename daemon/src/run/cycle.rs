@@ -1,0 +1,338 @@
+//! What one cycle saw and did, and the State the loop publishes for it: a
+//! pure function of the cycle's inputs and outputs, so that what readers
+//! (and a replay) see is pinned by unit tests, not by the loop's order of
+//! statements.
+
+use crate::controller::Output;
+use crate::timing::Wake;
+use drivers::{Calibration, ErrorKind, RawCommand, RawSample, SimTruth};
+use ipc::{CycleTiming, State};
+
+/// What the loop knows of the robot: the newest sample and its calibrated
+/// values. A cycle without a new sample keeps them (the controller counts
+/// such cycles as stale).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sensed {
+    /// The newest SAMPLE, raw.
+    pub raw: RawSample,
+    /// Joint angles, rad.
+    pub theta: [f64; 3],
+    /// Motor-supply current, A.
+    pub motor_current_a: f64,
+    /// Magnet-supply current, A.
+    pub magnet_current_a: f64,
+}
+
+impl Sensed {
+    /// Takes a new sample through the calibration.
+    pub fn update(&mut self, sample: RawSample, calibration: &Calibration) {
+        let (motor, magnet) = calibration.currents(sample.motor_shunt, sample.magnet_shunt);
+        *self = Sensed {
+            raw: sample,
+            theta: calibration.joint_angles(sample.pots),
+            motor_current_a: motor,
+            magnet_current_a: magnet,
+        };
+    }
+}
+
+/// What this cycle's `board.read()` brought.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReadOutcome {
+    /// A new sample (the newest of `received`).
+    Fresh,
+    /// Nothing new yet.
+    Nothing,
+    /// The read failed: the link is lost or the board reset.
+    Failed(ErrorKind),
+}
+
+/// What the run has accumulated up to and including this cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Totals {
+    /// Motor energy, J.
+    pub motor_energy_j: f64,
+    /// Magnet energy, J.
+    pub magnet_energy_j: f64,
+    /// Periods missed (skipped deadlines).
+    pub missed_cycles: u64,
+    /// Board samples lost on the link (sequence gaps).
+    pub samples_lost: u64,
+}
+
+impl Totals {
+    /// Adds one cycle: the powers over `span_s` (this period and the ones
+    /// it skipped), the periods it skipped, and the samples the link lost.
+    pub fn add(&mut self, power: Power, span_s: f64, missed: u64, lost: u32) {
+        self.motor_energy_j += power.motor_w * span_s;
+        self.magnet_energy_j += power.magnet_w * span_s;
+        self.missed_cycles += missed;
+        self.samples_lost += u64::from(lost);
+    }
+}
+
+/// Electrical power drawn from the supply, W.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Power {
+    pub motor_w: f64,
+    pub magnet_w: f64,
+}
+
+impl Power {
+    /// The supply voltage times each shunt's current.
+    pub fn of(sensed: &Sensed, supply_v: f64) -> Power {
+        Power {
+            motor_w: supply_v * sensed.motor_current_a,
+            magnet_w: supply_v * sensed.magnet_current_a,
+        }
+    }
+}
+
+/// Everything the published State of one cycle is made of.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleRecord<'a> {
+    pub run_id: u64,
+    /// Index of this cycle (0, 1, 2, … executed cycles).
+    pub cycle: u64,
+    /// Deadline index (1 kHz periods since the start; skips over missed ones).
+    pub tick: u64,
+    pub period_ns: u64,
+    pub wake: &'a Wake,
+    pub sensed: &'a Sensed,
+    pub output: &'a Output,
+    /// The COMMAND sent this cycle.
+    pub command: &'a RawCommand,
+    /// Kp per joint in use after this cycle's requests, duty per degree.
+    pub kp: [f64; 3],
+    /// ψ: the rolling angle the measured joints imply, rad.
+    pub psi: f64,
+    /// The simulator's truth, in simulation only.
+    pub truth: Option<SimTruth>,
+    pub power: Power,
+    pub totals: &'a Totals,
+    pub timing: CycleTiming,
+}
+
+/// The State published for one cycle.
+pub fn state_for_cycle(r: &CycleRecord<'_>) -> State {
+    let out = r.output;
+    let s = r.sensed;
+    let error = [0, 1, 2].map(|j| out.theta_ref[j] - s.theta[j]);
+    let link_flag = if out.link_stale {
+        ipc::fault::LINK_LOST
+    } else {
+        0
+    };
+    let (has_truth, phi_true, travel_mm) = match r.truth {
+        Some(t) => (1, t.phi, t.distance_mm),
+        None => (0, 0.0, 0.0),
+    };
+    State {
+        run_id: r.run_id,
+        cycle: r.cycle,
+        t_ns: r.wake.now_ns,
+        t_run_ns: r.tick * r.period_ns,
+        theta_ref: out.theta_ref,
+        theta_meas: s.theta,
+        error,
+        motor_current_a: s.motor_current_a,
+        magnet_current_a: s.magnet_current_a,
+        motor_power_w: r.power.motor_w,
+        magnet_power_w: r.power.magnet_w,
+        motor_energy_j: r.totals.motor_energy_j,
+        magnet_energy_j: r.totals.magnet_energy_j,
+        phi_ref: out.phi_ref,
+        psi: r.psi,
+        travel_mm,
+        phi_true,
+        timing: r.timing,
+        missed_cycles: r.totals.missed_cycles,
+        samples_lost: r.totals.samples_lost,
+        duty: out.duty.map(|d| d as f32),
+        kp: r.kp.map(|k| k as f32),
+        fault_flags: out.fault.flags() | link_flag,
+        board_seq: s.raw.seq,
+        board_time_us: s.raw.board_time_us,
+        board_last_command_seq: s.raw.last_command_seq,
+        raw_pots: s.raw.pots,
+        raw_motor_shunt: s.raw.motor_shunt,
+        raw_magnet_shunt: s.raw.magnet_shunt,
+        board_status: s.raw.status.bits(),
+        cmd_duty: r.command.duty,
+        mode: out.mode as u8,
+        magnets: r.command.magnets.bits(),
+        has_truth,
+        reserved: [0; 3],
+    }
+}
+
+/// The duty on the wire: −1..1 scaled to the board's full scale, rounded.
+pub fn wire_duty(duty: [f64; 3], full_scale: i16) -> [i16; 3] {
+    let fs = f64::from(full_scale);
+    duty.map(|d| (d * fs).round() as i16)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::Fault;
+    use drivers::protocol::{Magnets, StatusFlags};
+    use ipc::Mode;
+
+    fn output() -> Output {
+        Output {
+            duty: [0.25, -1.0, 0.0],
+            magnets: [true, false],
+            theta_ref: [1.0, 2.0, 3.0],
+            phi_ref: 0.5,
+            mode: Mode::Running,
+            fault: Fault::None,
+            playback_s: 1.5,
+            link_stale: false,
+        }
+    }
+
+    fn sensed() -> Sensed {
+        Sensed {
+            raw: RawSample {
+                seq: 41,
+                board_time_us: 41_000,
+                pots: [1700, 1800, 1900],
+                motor_shunt: 100,
+                magnet_shunt: 50,
+                status: StatusFlags::DUTY_CLAMPED,
+                last_command_seq: 40,
+                received: 1,
+                lost: 0,
+            },
+            theta: [0.9, 2.5, 3.0],
+            motor_current_a: 0.5,
+            magnet_current_a: 0.25,
+        }
+    }
+
+    fn record<'a>(
+        wake: &'a Wake,
+        sensed: &'a Sensed,
+        out: &'a Output,
+        cmd: &'a RawCommand,
+        totals: &'a Totals,
+    ) -> CycleRecord<'a> {
+        CycleRecord {
+            run_id: 9,
+            cycle: 1200,
+            tick: 1203,
+            period_ns: 1_000_000,
+            wake,
+            sensed,
+            output: out,
+            command: cmd,
+            kp: [0.1, 0.2, 0.3],
+            psi: 0.45,
+            truth: None,
+            power: Power::of(sensed, 24.0),
+            totals,
+            timing: CycleTiming {
+                wake_latency_ns: 20_000,
+                ..CycleTiming::default()
+            },
+        }
+    }
+
+    const WAKE: Wake = Wake {
+        deadline_ns: 5_000_000,
+        now_ns: 5_020_000,
+        latency_ns: 20_000,
+        missed: 0,
+    };
+
+    #[test]
+    fn the_state_carries_the_cycle_the_measurement_the_decision_and_the_wire_values() {
+        let (s, out) = (sensed(), output());
+        let cmd = RawCommand {
+            duty: wire_duty(out.duty, 10_000),
+            magnets: Magnets::new(true, false),
+        };
+        let totals = Totals {
+            motor_energy_j: 3.0,
+            magnet_energy_j: 1.0,
+            missed_cycles: 3,
+            samples_lost: 2,
+        };
+        let st = state_for_cycle(&record(&WAKE, &s, &out, &cmd, &totals));
+        assert_eq!((st.run_id, st.cycle, st.t_ns), (9, 1200, 5_020_000));
+        // Run time follows the deadline grid, not the count of executed cycles.
+        assert_eq!(st.t_run_ns, 1_203_000_000);
+        assert_eq!(st.theta_meas, s.theta);
+        for j in 0..3 {
+            assert_eq!(st.error[j], out.theta_ref[j] - s.theta[j]);
+        }
+        assert_eq!(st.duty, [0.25, -1.0, 0.0]);
+        assert_eq!(st.cmd_duty, [2500, -10_000, 0]);
+        assert_eq!(st.kp, [0.1f32, 0.2, 0.3]);
+        assert_eq!((st.motor_power_w, st.magnet_power_w), (12.0, 6.0));
+        assert_eq!((st.motor_energy_j, st.magnet_energy_j), (3.0, 1.0));
+        assert_eq!((st.missed_cycles, st.samples_lost), (3, 2));
+        assert_eq!(
+            (st.board_seq, st.board_time_us, st.board_last_command_seq),
+            (41, 41_000, 40)
+        );
+        assert_eq!(st.raw_pots, [1700, 1800, 1900]);
+        assert_eq!(st.board_status, StatusFlags::DUTY_CLAMPED.bits());
+        assert_eq!(st.mode(), Some(Mode::Running));
+        assert_eq!(st.magnets, ipc::magnet::M0);
+        assert_eq!(st.timing.wake_latency_ns, 20_000);
+        assert_eq!((st.has_truth, st.truth()), (0, None));
+        assert_eq!(st.fault_flags, 0);
+    }
+
+    #[test]
+    fn a_stale_link_and_a_fault_both_show_in_the_flags_and_truth_only_in_simulation() {
+        let s = sensed();
+        let out = Output {
+            link_stale: true,
+            fault: Fault::OverCurrent,
+            mode: Mode::Fault,
+            ..output()
+        };
+        let cmd = RawCommand::default();
+        let totals = Totals::default();
+        let mut r = record(&WAKE, &s, &out, &cmd, &totals);
+        r.truth = Some(SimTruth {
+            phi: 1.25,
+            distance_mm: 80.0,
+            ..SimTruth::default()
+        });
+        let st = state_for_cycle(&r);
+        assert_eq!(
+            st.fault_flags,
+            ipc::fault::LINK_LOST | ipc::fault::OVERCURRENT
+        );
+        assert_eq!(st.truth(), Some(1.25));
+        assert_eq!(st.travel_mm, 80.0);
+        assert_eq!(st.mode(), Some(Mode::Fault));
+    }
+
+    #[test]
+    fn energy_covers_the_skipped_periods_and_losses_add_up() {
+        let mut t = Totals::default();
+        let p = Power {
+            motor_w: 10.0,
+            magnet_w: 2.0,
+        };
+        t.add(p, 0.001, 0, 0);
+        t.add(p, 0.001 * 188.0, 187, 3);
+        assert!((t.motor_energy_j - 10.0 * 0.189).abs() < 1e-12);
+        assert!((t.magnet_energy_j - 2.0 * 0.189).abs() < 1e-12);
+        assert_eq!((t.missed_cycles, t.samples_lost), (187, 3));
+    }
+
+    #[test]
+    fn wire_duty_rounds_to_the_nearest_count() {
+        assert_eq!(
+            wire_duty([0.00005, -0.00005, 0.123456], 10_000),
+            [1, -1, 1235]
+        );
+        assert_eq!(wire_duty([1.0, -1.0, 0.0], 10_000), [10_000, -10_000, 0]);
+    }
+}

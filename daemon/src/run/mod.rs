@@ -1,0 +1,313 @@
+//! The 1 kHz loop, generic over the clock and the bus, over any [`Plant`].
+//! Each cycle has five phases; only the middle three are the control path:
+//!
+//! ```text
+//! pace    clock_nanosleep(TIMER_ABSTIME) to the next deadline, count misses
+//! sense   board.read()            -> Sensed (newest sample, calibrated)
+//! decide  requests, safety, controller.update() -> Output
+//! act     board.write(command)
+//! report  state_for_cycle(..) -> publish; events; account timing
+//! ```
+//!
+//! Everything it needs is allocated before the first cycle; a cycle allocates
+//! nothing, locks nothing, logs nothing and never waits on a subscriber (the
+//! zero-allocation test runs it under a counting allocator). Everything that
+//! steers a run is an input: the plant's samples, and the operator's
+//! requests (stop signal, rdb/control), each applied at a known cycle.
+
+pub mod cycle;
+pub mod requests;
+
+use crate::bus::{Bus, NullBus};
+use crate::controller::{is_final, Controller, Fault, Measurement, Output};
+use crate::stats::RunStats;
+use crate::timing::{Clock, Pacer, Wake};
+use cycle::{state_for_cycle, wire_duty, CycleRecord, Power, ReadOutcome, Sensed, Totals};
+use drivers::protocol::Magnets;
+use drivers::{Board, Calibration, Plant, RawCommand};
+use ipc::{CycleTiming, Event, EventKind, Mode};
+use model::Kinematics;
+use requests::{answer, Ack, Acks, NoOperator, Operator};
+
+/// Fixed inputs of a run.
+#[derive(Debug, Clone)]
+pub struct LoopParams {
+    /// ADC counts to angles and currents.
+    pub calibration: Calibration,
+    /// For ψ of the measured joints.
+    pub kinematics: Kinematics,
+    pub period_ns: u64,
+    pub run_id: u64,
+    pub supply_v: f64,
+    pub pwm_full_scale: i16,
+    pub max_consecutive_overruns: u32,
+    /// Cycles of zero output sent after the run ends, so the board sees them.
+    pub drain_cycles: u32,
+    /// Stop after this many cycles even if the trajectory is not done.
+    pub max_cycles: Option<u64>,
+}
+
+impl LoopParams {
+    /// A run at 1 kHz with the configuration's supply and overrun limit, 20
+    /// cycles of zero output after the end, and no cycle budget.
+    pub fn new(
+        calibration: Calibration,
+        robot: &model::Robot,
+        config: &crate::config::Config,
+        run_id: u64,
+    ) -> LoopParams {
+        LoopParams {
+            calibration,
+            kinematics: Kinematics::new(robot),
+            period_ns: 1_000_000,
+            run_id,
+            supply_v: config.supply.voltage_v,
+            pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
+            max_consecutive_overruns: config.safety.max_consecutive_overruns,
+            drain_cycles: 20,
+            max_cycles: None,
+        }
+    }
+}
+
+/// One experiment in batch mode: the real loop and controller over the
+/// simulated robot and board, on a simulated clock, as fast as the CPU goes
+/// (a 36 s run takes well under a second in release).
+pub fn run_simulated(
+    trajectory: &model::Trajectory,
+    robot: &model::Robot,
+    config: &crate::config::Config,
+    sim: sim::SimParams,
+    seed: u64,
+) -> RunStats {
+    let calibration = Calibration::default();
+    let mut board = sim::SimBoard::new(sim::SimRobot::new(sim, robot, calibration.clone(), seed))
+        .expect("the simulated board handshakes");
+    let mut controller = Controller::new(trajectory, config, robot);
+    let params = LoopParams::new(calibration, robot, config, seed);
+    let mut stats = RunStats::new(params.period_ns);
+    run_loop(
+        &mut Plant::Simulated(&mut board),
+        &mut crate::timing::SimulatedClock::default(),
+        &mut NullBus,
+        &mut NoOperator,
+        &mut controller,
+        &params,
+        &mut stats,
+    );
+    stats
+}
+
+/// What the loop carries from one cycle to the next (besides the
+/// controller's own state): the newest measurement, the run's totals, and
+/// what it last told readers.
+struct Carry {
+    sensed: Sensed,
+    totals: Totals,
+    previous_mode: Mode,
+    previous_fault: Fault,
+    /// The previous cycle's publish took this long (a cycle cannot time its
+    /// own publish).
+    previous_publish_ns: u64,
+    acks: Acks,
+}
+
+/// The loop. Returns when the controller reaches Done or Fault, after
+/// `drain_cycles` more cycles of zero output.
+pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
+    plant: &mut Plant<'_>,
+    clock: &mut C,
+    bus: &mut X,
+    operator: &mut O,
+    controller: &mut Controller<'_>,
+    params: &LoopParams,
+    stats: &mut RunStats,
+) {
+    let start = clock.now_ns();
+    let mut pacer = Pacer::new(params.period_ns, start);
+    let mut carry = Carry {
+        sensed: Sensed::default(),
+        totals: Totals::default(),
+        previous_mode: Mode::Idle,
+        previous_fault: Fault::None,
+        previous_publish_ns: 0,
+        acks: Acks::default(),
+    };
+    let mut drain_left = params.drain_cycles;
+    let mut cycle: u64 = 0;
+
+    loop {
+        // pace
+        let wake = pacer.wait(clock);
+        let tick = (wake.deadline_ns - start) / params.period_ns;
+        if wake.missed > 0 {
+            if let Some(sim) = plant.sim() {
+                sim.skip_periods(wake.missed);
+            }
+        }
+
+        // sense
+        let t_sense = clock.now_ns();
+        let read = sense(plant.board(), &params.calibration, &mut carry.sensed);
+        if let ReadOutcome::Failed(_) = read {
+            stats.board_errors += 1;
+        }
+
+        // decide
+        let t_decide = clock.now_ns();
+        let measurement = Measurement {
+            fresh: read == ReadOutcome::Fresh,
+            theta: carry.sensed.theta,
+            motor_current: carry.sensed.motor_current_a,
+        };
+        carry.acks.clear();
+        take_requests(controller, operator, cycle, tick, &mut carry.acks);
+        if pacer.consecutive_overruns() >= params.max_consecutive_overruns {
+            controller.fail(Fault::Overrun, tick);
+        }
+        let out = controller.update(&measurement, tick);
+
+        // act
+        let t_act = clock.now_ns();
+        let command = RawCommand {
+            duty: wire_duty(out.duty, params.pwm_full_scale),
+            magnets: Magnets::new(out.magnets[0], out.magnets[1]),
+        };
+        if plant.board().write(&command).is_err() {
+            stats.board_errors += 1;
+        }
+
+        // report
+        let t_report = clock.now_ns();
+        let fresh_lost = if read == ReadOutcome::Fresh {
+            carry.sensed.raw.lost
+        } else {
+            0
+        };
+        let power = Power::of(&carry.sensed, params.supply_v);
+        let span_s = (params.period_ns * (wake.missed + 1)) as f64 * 1e-9;
+        carry.totals.add(power, span_s, wake.missed, fresh_lost);
+        let truth = plant.truth();
+        let state = state_for_cycle(&CycleRecord {
+            run_id: params.run_id,
+            cycle,
+            tick,
+            period_ns: params.period_ns,
+            wake: &wake,
+            sensed: &carry.sensed,
+            output: &out,
+            command: &command,
+            kp: controller.kp(),
+            psi: psi(&params.kinematics, &carry.sensed.theta, out.phi_ref),
+            truth,
+            power,
+            totals: &carry.totals,
+            timing: CycleTiming {
+                wake_latency_ns: wake.latency_ns,
+                read_ns: t_decide - t_sense,
+                update_ns: t_act - t_decide,
+                write_ns: t_report - t_act,
+                publish_ns: carry.previous_publish_ns,
+            },
+        });
+        bus.publish_state(&state);
+        let t_published = clock.now_ns();
+        carry.previous_publish_ns = t_published - t_report;
+        publish_events(bus, params.run_id, cycle, &wake, &out, &mut carry);
+        let timing = CycleTiming {
+            publish_ns: carry.previous_publish_ns,
+            ..state.timing
+        };
+        stats.record_cycle(&wake, &state, &out, truth.as_ref(), &timing);
+        cycle += 1;
+
+        // end of the run?
+        let over_budget = params.max_cycles.is_some_and(|m| cycle >= m);
+        if over_budget && !is_final(out.mode) {
+            let _ = controller.request(crate::controller::Request::Stop, tick);
+        }
+        if is_final(out.mode) {
+            if drain_left == 0 {
+                break;
+            }
+            drain_left -= 1;
+        }
+    }
+    stats.wall_ns = clock.now_ns() - start;
+    stats.finish(
+        pacer.executed(),
+        pacer.missed_total(),
+        carry.totals.motor_energy_j,
+        carry.totals.magnet_energy_j,
+    );
+}
+
+/// Sense: takes the newest sample, if one came, through the calibration.
+fn sense(board: &mut dyn Board, calibration: &Calibration, sensed: &mut Sensed) -> ReadOutcome {
+    match board.read() {
+        Ok(Some(sample)) => {
+            sensed.update(sample, calibration);
+            ReadOutcome::Fresh
+        }
+        Ok(None) => ReadOutcome::Nothing,
+        // A lost link shows as missing samples: the controller zeroes PWM
+        // after `link_stale_cycles` and faults after `link_fault_ms`.
+        Err(e) => ReadOutcome::Failed(e.kind()),
+    }
+}
+
+/// Decide, first half: the operator's requests due at this cycle, applied
+/// to the controller at `tick` and remembered for the record.
+fn take_requests<O: Operator + ?Sized>(
+    controller: &mut Controller<'_>,
+    operator: &mut O,
+    cycle: u64,
+    tick: u64,
+    acks: &mut Acks,
+) {
+    operator.requests(cycle, &mut |request, source| {
+        let response = answer(controller, request, tick);
+        acks.push(Ack {
+            request: *request,
+            response,
+            source,
+        });
+        response
+    });
+}
+
+/// ψ of the measured joints on the grounded link of φ_ref (0 for gaits,
+/// whose φ_ref is NaN).
+fn psi(kinematics: &Kinematics, theta: &[f64; 3], phi_ref: f64) -> f64 {
+    let phi_for_ground = if phi_ref.is_nan() { 0.0 } else { phi_ref };
+    kinematics.cg_offset_at(theta, phi_for_ground).angle
+}
+
+/// Report, events: mode changes, newly latched faults, and the requests
+/// handled this cycle.
+fn publish_events<X: Bus + ?Sized>(
+    bus: &mut X,
+    run_id: u64,
+    cycle: u64,
+    wake: &Wake,
+    out: &Output,
+    carry: &mut Carry,
+) {
+    for ack in carry.acks.iter() {
+        bus.publish_event(&ack.event(run_id, cycle, wake.now_ns));
+    }
+    if out.mode != carry.previous_mode {
+        let mut e = Event::new(EventKind::ModeChange, run_id, cycle, wake.now_ns);
+        e.key = out.mode as u8;
+        e.code = u32::from(carry.previous_mode as u8);
+        bus.publish_event(&e);
+        carry.previous_mode = out.mode;
+    }
+    if out.fault != carry.previous_fault {
+        let mut e = Event::new(EventKind::Fault, run_id, cycle, wake.now_ns);
+        e.code = out.fault.flags();
+        e.set_text(out.fault.describe());
+        bus.publish_event(&e);
+        carry.previous_fault = out.fault;
+    }
+}

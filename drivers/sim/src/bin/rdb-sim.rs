@@ -1,0 +1,494 @@
+//! rdb-sim: the simulated robot and its I/O board on a pseudo-terminal, in
+//! real time, so that rdbd (or any host) runs its real serial code path.
+//!
+//! `rdb-sim --pty` prints `PTY <slave path>` as the first line of stdout,
+//! then runs the board on its own 1 kHz timer (`clock_nanosleep` with
+//! absolute deadlines on CLOCK_MONOTONIC; a missed period is skipped, never
+//! caught up in a burst). docs/simulator.md has the model, the parameters and
+//! the fault flags.
+//!
+//! Diagnostics are `tracing` events on stderr (`RUST_LOG`, default `info`;
+//! `--log-format json` for journald and scripts): what the host does on the
+//! link (first frame, START/STOP, watchdog, TX overflow), injected faults,
+//! disconnects, resets, and the exit reason with the board's counters. The
+//! loop logs transitions only, never one line per tick.
+//!
+//! Exits 0 on SIGINT/SIGTERM, on `--duration-s`, after `--disconnect-after-s`
+//! (unless `--reopen-after-ms`), and with `--exit-on-stdin-eof` when stdin
+//! closes (tests use that so that a dead test never leaves a simulator behind).
+
+use clap::Parser;
+use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint};
+use drivers::{Calibration, SimTruth};
+use ipc::logging::LogFormat;
+use nix::sys::time::TimeSpec;
+use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
+use sim::pty::Pty;
+use sim::{SimHardware, SimParams, SimRobot, TxFaults};
+use std::fs::File;
+use std::io::{BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use tracing::{debug, error, info, warn};
+
+/// The simulated RDB and its I/O board on a pseudo-terminal.
+#[derive(Debug, Parser)]
+#[command(name = "rdb-sim", version)]
+struct Args {
+    /// Open a pseudo-terminal and serve the wire protocol on it (the only
+    /// transport so far; required).
+    #[arg(long)]
+    pty: bool,
+    /// Simulator parameters (TOML, the format of drivers/sim/config/sim.toml);
+    /// default: the shipped file.
+    #[arg(long, value_name = "FILE")]
+    sim_config: Option<PathBuf>,
+    /// Seed of sensor noise and fault injection: the same seed gives the
+    /// same noise sequence.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also make PATH a symlink to the current pty slave (updated on
+    /// reopen), so a host can reconnect to a stable path.
+    #[arg(long, value_name = "PATH")]
+    link: Option<PathBuf>,
+    /// Flip one random bit of each transmitted byte with probability P.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    corrupt_rate: f64,
+    /// Drop each transmitted frame whole with probability P.
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    drop_rate: f64,
+    /// Freeze the board (no ticks: no SAMPLEs, no COMMANDs handled, physics
+    /// paused) for N ms ...
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    stall_ms: u64,
+    /// ... every S seconds.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    stall_every_s: f64,
+    /// Close the pty master after S seconds: the host sees EIO / hang-up.
+    #[arg(long, value_name = "S")]
+    disconnect_after_s: Option<f64>,
+    /// After a disconnect, open a new pty after N ms (a board plugged in
+    /// again: fresh reset), print its `PTY` line and update --link.
+    #[arg(long, value_name = "N")]
+    reopen_after_ms: Option<u64>,
+    /// Reset the board after S seconds (as a brown-out would): PWM 0,
+    /// magnets off, idle, an unsolicited HELLO; the robot keeps its state.
+    #[arg(long, value_name = "S")]
+    reset_after_s: Option<f64>,
+    /// Stop after S seconds.
+    #[arg(long, value_name = "S")]
+    duration_s: Option<f64>,
+    /// Exit when stdin reaches end of file.
+    #[arg(long)]
+    exit_on_stdin_eof: bool,
+    /// Write the true state as CSV at 100 Hz (time, φ, φ̇, θ₁..θ₃, distance,
+    /// energies).
+    #[arg(long, value_name = "FILE")]
+    truth_log: Option<PathBuf>,
+    /// Log on stderr as `text` (coloured on a terminal) or `json` (one object
+    /// per line). RUST_LOG filters (default info; debug adds stalls, timer
+    /// overruns and rejected host frames).
+    #[arg(long, value_name = "FORMAT", default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    ipc::logging::init(args.log_format);
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            error!("{e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+const PERIOD_NS: i64 = 1_000_000;
+
+/// Board ticks without a TX drop that end a drop episode (1 s).
+const TX_QUIET_TICKS: u64 = 1000;
+
+/// Why the board loop ended: the `reason` of rdb-sim's last log line.
+#[derive(Debug, Clone, Copy)]
+enum Exit {
+    /// SIGINT or SIGTERM.
+    Signal,
+    /// `--exit-on-stdin-eof` and stdin closed.
+    StdinClosed,
+    /// `--duration-s` elapsed.
+    Duration,
+    /// `--disconnect-after-s` without `--reopen-after-ms`.
+    Disconnected,
+}
+
+fn now_ns() -> i64 {
+    let t = clock_gettime(ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC exists");
+    t.tv_sec() * 1_000_000_000 + t.tv_nsec()
+}
+
+fn sleep_until(deadline_ns: i64) {
+    let ts = TimeSpec::new(deadline_ns / 1_000_000_000, deadline_ns % 1_000_000_000);
+    // EINTR (a signal) just ends this sleep early; the loop re-checks.
+    let _ = clock_nanosleep(
+        ClockId::CLOCK_MONOTONIC,
+        ClockNanosleepFlags::TIMER_ABSTIME,
+        &ts,
+    );
+}
+
+fn open_pty(link: Option<&PathBuf>, board: &BoardConfig) -> Result<Pty, String> {
+    let pty = Pty::open().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
+    if let Some(link) = link {
+        // Atomic replace: a host never sees the link missing.
+        let tmp = link.with_extension("rdb-sim-tmp");
+        let _ = std::fs::remove_file(&tmp);
+        std::os::unix::fs::symlink(pty.path(), &tmp)
+            .and_then(|()| std::fs::rename(&tmp, link))
+            .map_err(|e| format!("cannot make symlink {}: {e}", link.display()))?;
+    }
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "PTY {}", pty.path().display())
+        .and_then(|()| out.flush())
+        .map_err(|e| format!("stdout: {e}"))?;
+    info!(
+        pty = %pty.path().display(),
+        link = link.map(|l| tracing::field::display(l.display())),
+        board_id = format_args!("{:#010x}", board.board_id),
+        "serving the board"
+    );
+    Ok(pty)
+}
+
+fn check_rates(args: &Args) -> Result<(), String> {
+    for (name, p) in [
+        ("--corrupt-rate", args.corrupt_rate),
+        ("--drop-rate", args.drop_rate),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(format!("{name} must be a probability in [0, 1], got {p}"));
+        }
+    }
+    Ok(())
+}
+
+fn sim_params(path: Option<&Path>) -> Result<SimParams, String> {
+    let Some(path) = path else {
+        return Ok(SimParams::default());
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    SimParams::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A flag the SIGINT/SIGTERM handler sets.
+fn flag_on_signal() -> Result<Arc<AtomicBool>, String> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let set = flag.clone();
+    ctrlc::set_handler(move || set.store(true, Ordering::SeqCst))
+        .map_err(|e| format!("cannot install the SIGINT/SIGTERM handler: {e}"))?;
+    Ok(flag)
+}
+
+/// A flag set when stdin reaches end of file (read on its own thread).
+fn flag_on_stdin_eof() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let set = flag.clone();
+    std::thread::spawn(move || {
+        let mut sink = [0u8; 256];
+        let mut stdin = std::io::stdin();
+        while matches!(stdin.read(&mut sink), Ok(n) if n > 0) {}
+        set.store(true, Ordering::SeqCst);
+    });
+    flag
+}
+
+fn create_truth_log(path: &Path) -> Result<BufWriter<File>, String> {
+    let f = File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+    let mut w = BufWriter::new(f);
+    writeln!(
+        w,
+        "time_s,phi_rad,phi_dot_rad_s,theta1_rad,theta2_rad,theta3_rad,distance_mm,motor_energy_j,magnet_energy_j"
+    )
+    .map_err(|e| format!("truth log: {e}"))?;
+    Ok(w)
+}
+
+fn write_truth_row(w: &mut impl Write, t: &SimTruth) -> Result<(), String> {
+    writeln!(
+        w,
+        "{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.4},{:.4}",
+        t.time_s,
+        t.phi,
+        t.phi_dot,
+        t.theta[0],
+        t.theta[1],
+        t.theta[2],
+        t.distance_mm,
+        t.motor_energy_j,
+        t.magnet_energy_j
+    )
+    .map_err(|e| format!("truth log: {e}"))
+}
+
+/// Logs the fault injection asked for on the command line, once at start.
+fn log_fault_plan(args: &Args) {
+    let any = args.corrupt_rate > 0.0
+        || args.drop_rate > 0.0
+        || args.stall_ms > 0
+        || args.disconnect_after_s.is_some()
+        || args.reset_after_s.is_some();
+    if any {
+        info!(
+            corrupt_rate = args.corrupt_rate,
+            drop_rate = args.drop_rate,
+            stall_ms = args.stall_ms,
+            stall_every_s = (args.stall_ms > 0).then_some(args.stall_every_s),
+            disconnect_after_s = args.disconnect_after_s,
+            reopen_after_ms = args.reopen_after_ms,
+            reset_after_s = args.reset_after_s,
+            "fault injection on"
+        );
+    }
+}
+
+/// One board tick's I/O: the host's bytes in, a tick of physics and of the
+/// board, the board's bytes out (as much as the pty takes).
+fn serve_tick(
+    port: &Pty,
+    board: &mut BoardEndpoint<SimHardware>,
+    rx: &mut [u8],
+    ticks: u64,
+) -> Result<(), String> {
+    loop {
+        match port.read(rx) {
+            Ok(0) => break,
+            Ok(n) => board.on_rx_bytes(&rx[..n]),
+            Err(e) => return Err(format!("{}: {e}", port.path().display())),
+        }
+    }
+    board.hardware_mut().robot_mut().step_tick();
+    board.on_tick((ticks * 1000) as u32);
+    let hw = board.hardware_mut();
+    let pending = hw.tx_pending();
+    if !pending.is_empty() {
+        match port.write(pending) {
+            Ok(n) => hw.tx_consume(n),
+            Err(e) => return Err(format!("{}: {e}", port.path().display())),
+        }
+    }
+    Ok(())
+}
+
+/// Turns changes of one board's link state into log events, so that the
+/// 1 kHz loop logs transitions, not states. A reset board gets a new one.
+#[derive(Debug, Default)]
+struct LinkWatch {
+    last: BoardCounters,
+    streaming: bool,
+    watchdog_tripped: bool,
+    /// While frames are being dropped: (drops before the episode, tick of
+    /// the newest drop).
+    dropping: Option<(u32, u64)>,
+}
+
+impl LinkWatch {
+    fn observe(&mut self, board: &BoardEndpoint<SimHardware>, tick: u64) {
+        let c = board.counters();
+        if self.last.rx_frames == 0 && c.rx_frames > 0 {
+            info!("host connected: first frame since the board's reset");
+        }
+        if board.is_streaming() != self.streaming {
+            self.streaming = board.is_streaming();
+            if self.streaming {
+                info!("streaming started (host sent START)");
+            } else {
+                info!("streaming stopped (STOP, or an incompatible HELLO_REQUEST)");
+            }
+        }
+        if board.watchdog_tripped() != self.watchdog_tripped {
+            self.watchdog_tripped = board.watchdog_tripped();
+            if self.watchdog_tripped {
+                warn!(
+                    timeout_ms = board.config().watchdog_timeout_ms,
+                    "watchdog tripped: no COMMAND from the host in time (host gone?), PWM zeroed"
+                );
+            } else {
+                info!("watchdog cleared");
+            }
+        }
+        if c.rx_crc_errors != self.last.rx_crc_errors {
+            debug!(total = c.rx_crc_errors, "host frame rejected: bad CRC");
+        }
+        if c.rx_frame_errors != self.last.rx_frame_errors {
+            debug!(
+                total = c.rx_frame_errors,
+                "bad frame from the host (framing, length or type)"
+            );
+        }
+        if c.tx_dropped != self.last.tx_dropped {
+            match &mut self.dropping {
+                Some((_, newest)) => *newest = tick,
+                None => {
+                    warn!(
+                        total = c.tx_dropped,
+                        "TX buffer full: the host is not reading, frames dropped"
+                    );
+                    self.dropping = Some((self.last.tx_dropped, tick));
+                }
+            }
+        } else if let Some((before, newest)) = self.dropping {
+            if tick - newest >= TX_QUIET_TICKS {
+                info!(
+                    dropped = c.tx_dropped.wrapping_sub(before),
+                    "TX buffer draining again"
+                );
+                self.dropping = None;
+            }
+        }
+        self.last = c;
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    if !args.pty {
+        return Err("nothing to do: pass --pty (the only transport)".into());
+    }
+    check_rates(args)?;
+    let params = sim_params(args.sim_config.as_deref())?;
+    let signalled = flag_on_signal()?;
+    let stdin_closed = args.exit_on_stdin_eof.then(flag_on_stdin_eof);
+    let mut truth_log = args
+        .truth_log
+        .as_deref()
+        .map(create_truth_log)
+        .transpose()?;
+
+    let robot = model::Robot::default_rdb();
+    let faults = TxFaults {
+        corrupt_rate: args.corrupt_rate,
+        drop_rate: args.drop_rate,
+    };
+    let new_board = |seed: u64| {
+        let sim = SimRobot::new(params, &robot, Calibration::default(), seed);
+        let config = BoardConfig {
+            board_id: 0x5151_0000 | (seed as u32 & 0xFFFF),
+            ..BoardConfig::DEFAULT
+        };
+        BoardEndpoint::new(SimHardware::new(sim, faults, seed), config)
+    };
+    let mut board = new_board(args.seed);
+    let mut pty = Some(open_pty(args.link.as_ref(), board.config())?);
+    log_fault_plan(args);
+
+    let mut watch = LinkWatch::default();
+    let mut rx = [0u8; 4096];
+    let mut ticks: u64 = 0;
+    let mut missed: u64 = 0;
+    let mut stall_until: Option<i64> = None;
+    let stall_every_ticks = (args.stall_every_s * 1000.0).round().max(1.0) as u64;
+    let start = now_ns();
+    let mut deadline = start + PERIOD_NS;
+    let mut disconnected_at: Option<i64> = None;
+    let mut reopened = false;
+    let mut reset_done = false;
+    let exit = loop {
+        if signalled.load(Ordering::SeqCst) {
+            break Exit::Signal;
+        }
+        if stdin_closed
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::SeqCst))
+        {
+            break Exit::StdinClosed;
+        }
+        sleep_until(deadline);
+        let now = now_ns();
+        if now - deadline >= PERIOD_NS {
+            // Overrun (a hypervisor pause): skip the missed periods.
+            let skip = (now - deadline) / PERIOD_NS;
+            missed += skip as u64;
+            deadline += skip * PERIOD_NS;
+            debug!(skipped = skip, "timer overrun: periods skipped");
+        }
+        deadline += PERIOD_NS;
+        let elapsed_s = (now - start) as f64 * 1e-9;
+        let elapsed_ms = (now - start) / 1_000_000;
+        if args.duration_s.is_some_and(|d| elapsed_s >= d) {
+            break Exit::Duration;
+        }
+        if let (Some(after), false) = (args.disconnect_after_s, reopened) {
+            if disconnected_at.is_none() && elapsed_s >= after {
+                pty = None; // closes master and our slave fd: the host sees hang-up
+                disconnected_at = Some(now);
+                info!(elapsed_ms, "disconnected: pty closed");
+                if args.reopen_after_ms.is_none() {
+                    break Exit::Disconnected;
+                }
+            }
+        }
+        if let (Some(t), Some(ms)) = (disconnected_at, args.reopen_after_ms) {
+            if pty.is_none() && now - t >= ms as i64 * 1_000_000 {
+                board = new_board(args.seed.wrapping_add(1));
+                watch = LinkWatch::default();
+                info!(elapsed_ms, "reopening: a fresh board on a new pty");
+                pty = Some(open_pty(args.link.as_ref(), board.config())?);
+                reopened = true;
+            }
+        }
+        if let (Some(after), false) = (args.reset_after_s, reset_done) {
+            if elapsed_s >= after {
+                // A fresh endpoint over the same robot: the MCU rebooted.
+                let cfg = *board.config();
+                let hw = board.into_hardware();
+                board = BoardEndpoint::new(hw, cfg);
+                watch = LinkWatch::default();
+                reset_done = true;
+                info!(
+                    elapsed_ms,
+                    "board reset (brown-out): PWM 0, magnets off, idle, unsolicited HELLO"
+                );
+            }
+        }
+        let Some(port) = pty.as_ref() else {
+            continue;
+        };
+        if let Some(until) = stall_until {
+            if now < until {
+                continue;
+            }
+            stall_until = None;
+        }
+        ticks += 1;
+        if args.stall_ms > 0 && ticks % stall_every_ticks == 0 {
+            stall_until = Some(now + args.stall_ms as i64 * 1_000_000);
+            debug!(stall_ms = args.stall_ms, "stall injected: board frozen");
+        }
+        serve_tick(port, &mut board, &mut rx, ticks)?;
+        watch.observe(&board, ticks);
+        if let Some(w) = truth_log.as_mut() {
+            if ticks % 10 == 0 {
+                write_truth_row(w, &board.hardware().robot().truth())?;
+            }
+        }
+    };
+    if let Some(mut w) = truth_log {
+        w.flush().map_err(|e| format!("truth log: {e}"))?;
+    }
+    let c = board.counters();
+    info!(
+        reason = ?exit,
+        ticks,
+        missed_periods = missed,
+        rx_frames = c.rx_frames,
+        rx_crc_errors = c.rx_crc_errors,
+        rx_frame_errors = c.rx_frame_errors,
+        commands = c.commands_applied,
+        watchdog_trips = c.watchdog_trips,
+        tx_dropped = c.tx_dropped,
+        "stopped"
+    );
+    Ok(())
+}

@@ -1,0 +1,20 @@
+//! rdb-test-kit: what the workspace's tests share (dev-only, never shipped).
+//!
+//! * [`fake`]: a synthetic rdbd publisher for the logger and monitor tests
+//!   (and `cargo run -p rdb-test-kit --example fake-rdbd`).
+//! * [`conformance`]: the generic tests every `Board` must pass.
+//! * [`rig`]: the workspace's binaries as the end-to-end tests start them
+//!   (rdbd, rdb-sim, rdb-log, rdb-mon), and rdbd's report read back.
+//! * [`process`]: child processes with deadlines, killed when a test ends.
+//! * [`wait`]: wait for a condition (a port attached, a state published, a
+//!   file written) with a deadline that fails the test, instead of sleeping.
+//! * [`dir`]: a directory per test, kept when the test fails.
+
+#![warn(missing_docs)]
+
+pub mod conformance;
+pub mod dir;
+pub mod fake;
+pub mod process;
+pub mod rig;
+pub mod wait;

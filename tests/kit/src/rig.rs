@@ -1,0 +1,168 @@
+//! The workspace's binaries as the end-to-end tests run them: each on its
+//! own shared-memory prefix (`ipc::ServicePrefix::unique`) and directory
+//! ([`crate::dir::temp_dir`]), so tests run in parallel and beside a real
+//! rdbd; and rdbd's JSON report read back.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+
+use ipc::ServicePrefix;
+
+use crate::process::{bin, KillOnDrop, Lines};
+
+/// A running `rdb-sim --pty` and the pty path it printed; killed on drop.
+pub struct Sim {
+    /// The simulator process.
+    pub child: Child,
+    /// Its pseudo-terminal, for `rdbd --port`.
+    pub pty: String,
+}
+
+impl Sim {
+    /// Starts `rdb-sim --pty <extra>` and reads the `PTY <path>` line.
+    pub fn start(extra: &[&str]) -> Sim {
+        let mut child = Command::new(bin("rdb-sim"))
+            .arg("--pty")
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn rdb-sim");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().expect("stdout"))
+            .read_line(&mut line)
+            .expect("rdb-sim prints its pty");
+        let pty = line
+            .trim()
+            .strip_prefix("PTY ")
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+            .to_string();
+        Sim { child, pty }
+    }
+}
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The `rdbd --loopback --traj <traj>` command publishing under `prefix`, its
+/// report and path cache in `out`.
+pub fn rdbd_loopback_command(traj: &str, out: &Path, prefix: &ServicePrefix) -> Command {
+    let mut cmd = Command::new(bin("rdbd"));
+    cmd.args(["--loopback", "--traj", traj, "--out-dir"])
+        .arg(out)
+        .env("RDB_IPC_PREFIX", prefix.as_str())
+        .env("RDBD_CACHE_DIR", out.join("cache"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
+    cmd
+}
+
+/// `rdbd --loopback --traj <traj>` publishing under `prefix`, its report and
+/// path cache in `out`.
+pub fn rdbd_loopback(traj: &str, out: &Path, prefix: &ServicePrefix) -> KillOnDrop {
+    KillOnDrop(
+        rdbd_loopback_command(traj, out, prefix)
+            .spawn()
+            .expect("spawn rdbd"),
+    )
+}
+
+/// The `rdb-log` command recording the runs published under `prefix` into `dir`.
+pub fn logger_command(dir: &Path, prefix: &ServicePrefix) -> Command {
+    let mut cmd = Command::new(bin("rdb-log"));
+    cmd.arg("--out-dir")
+        .arg(dir)
+        .arg("--prefix")
+        .arg(prefix.as_str())
+        .stdout(Stdio::null());
+    cmd
+}
+
+/// `rdb-log` recording the runs published under `prefix` into `dir`.
+pub fn logger(dir: &Path, prefix: &ServicePrefix) -> KillOnDrop {
+    KillOnDrop(logger_command(dir, prefix).spawn().expect("spawn rdb-log"))
+}
+
+/// The `rdb-mon --print` command on `prefix`.
+pub fn monitor_command(prefix: &ServicePrefix) -> Command {
+    let mut cmd = Command::new(bin("rdb-mon"));
+    cmd.args(["--print", "--prefix", prefix.as_str()]);
+    cmd
+}
+
+/// `rdb-mon --print` on `prefix`, and its lines as they come.
+pub fn monitor(prefix: &ServicePrefix) -> (KillOnDrop, Lines) {
+    let mut child = monitor_command(prefix)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn rdb-mon");
+    let lines = Lines::read(child.stdout.take().expect("stdout"));
+    (KillOnDrop(child), lines)
+}
+
+/// The value of `key` in an `rdb-mon --print` line (`t=1.234 cycle=… mode=…`).
+pub fn print_value<'a>(line: &'a str, key: &str) -> Option<&'a str> {
+    line.split(' ')
+        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+}
+
+/// Missed periods less the hypervisor's stolen time on the loop's CPU (in
+/// periods of 1 ms), or, where the kernel does not report steal, less the
+/// periods lost in pauses of 10 ms or more: an estimate of the loop's own
+/// misses. Signed, not floored like the report's `missed_beyond_stolen`: a
+/// few periods below zero are the 10 ms resolution of the steal counter and
+/// stolen time that cost no period, and a run with more stolen time than
+/// misses must not get credit that would hide misses of its own.
+pub fn missed_beyond_machine(report: &serde_json::Value) -> i64 {
+    let c = &report["cycles"];
+    let missed = c["missed"].as_i64().expect("cycles.missed");
+    match c["stolen_ms"].as_f64() {
+        Some(ms) => missed - ms.round() as i64,
+        None => {
+            missed
+                - c["missed_in_pauses"]
+                    .as_i64()
+                    .expect("cycles.missed_in_pauses")
+        }
+    }
+}
+
+/// The JSON report rdbd wrote into `dir`.
+pub fn read_report(dir: &Path) -> serde_json::Value {
+    let file = std::fs::read_dir(dir)
+        .expect("report dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "json"))
+        .unwrap_or_else(|| panic!("no report in {}", dir.display()));
+    serde_json::from_str(&std::fs::read_to_string(&file).expect("read report"))
+        .expect("report is JSON")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn print_value_finds_whole_keys_only() {
+        let line = "t=4.250 cycle=4250 mode=Running kp=[4.000,4.000,4.000] stale=0";
+        assert_eq!(print_value(line, "t"), Some("4.250"));
+        assert_eq!(print_value(line, "mode"), Some("Running"));
+        assert_eq!(print_value(line, "kp"), Some("[4.000,4.000,4.000]"));
+        assert_eq!(print_value(line, "cy"), None, "a key's prefix is no key");
+        assert_eq!(print_value(line, "missed"), None);
+    }
+
+    #[test]
+    fn missed_beyond_machine_subtracts_stolen_time_or_pauses() {
+        let stolen = serde_json::json!({"cycles": {"missed": 120, "stolen_ms": 149.6}});
+        assert_eq!(missed_beyond_machine(&stolen), -30);
+        let pauses = serde_json::json!({"cycles": {"missed": 120, "stolen_ms": null, "missed_in_pauses": 100}});
+        assert_eq!(missed_beyond_machine(&pauses), 20);
+    }
+}

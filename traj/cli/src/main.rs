@@ -1,0 +1,402 @@
+//! rdb-traj: generate, inspect and plot the feed-forward joint paths of the
+//! paper (Section III.A) and the walking gaits (Section IV.C), without MATLAB.
+//!
+//! What a command is asked for (tables, summaries, the files it wrote) goes to
+//! stdout; diagnostics go to the log on stderr (`--log-format`, `RUST_LOG`).
+
+mod plot;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use ipc::logging::LogFormat;
+use model::trajectory::{PAPER_LENGTHS_MM, PAPER_RATES_DPS};
+use model::{Objective, PathSpec, PathSummary, Robot, Trajectory, TrajectoryName};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use traj::{default_cache_dir, PathCache};
+
+#[derive(Parser)]
+#[command(name = "rdb-traj", version, about = "Generate, inspect and plot RDB joint paths and gaits", long_about = None)]
+struct Cli {
+    /// Robot description (TOML); default: the shipped robots/rdb.toml.
+    #[arg(long, global = true, value_name = "FILE")]
+    robot: Option<PathBuf>,
+    /// Objective per sample: least joint articulation at L_max (default) or the paper's max-L.
+    #[arg(long, global = true, value_enum, default_value_t = ObjectiveArg::MinArticulation)]
+    objective: ObjectiveArg,
+    /// Cache directory for generated paths (default: $RDBD_CACHE_DIR or ~/.cache/rdbd/paths).
+    #[arg(long, global = true, value_name = "DIR")]
+    cache_dir: Option<PathBuf>,
+    /// Generate afresh and do not touch the cache.
+    #[arg(long, global = true)]
+    no_cache: bool,
+    /// Log format on stderr: text or json.
+    #[arg(long, global = true, value_name = "FORMAT", default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ObjectiveArg {
+    MinArticulation,
+    /// The paper's plain objective: maximise L up to L_max.
+    Paper,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the named trajectories (the paper's grid and the gaits).
+    List,
+    /// Generate joint paths for one or more L_max values (mm), print their summaries,
+    /// write them as CSV and optionally plot them (Fig. 4).
+    Gen {
+        /// L_max values in mm (e.g. 2 8), or trajectory names (8mm_10dps). Default: 2 4 6 8.
+        lengths: Vec<String>,
+        /// Resolution in φ, degrees.
+        #[arg(long, default_value_t = PathSpec::DEFAULT_STEP_DEG)]
+        step: f64,
+        /// Directory for the CSV files.
+        #[arg(long, default_value = "out/paths")]
+        out_dir: PathBuf,
+        /// Also write a Fig. 4-style PNG here.
+        #[arg(long, value_name = "PNG")]
+        plot: Option<PathBuf>,
+    },
+    /// Print the summary of a named trajectory or of a path file (CSV).
+    Show {
+        /// A name (8mm_10dps, flip, inchworm_4) or a path file.
+        what: String,
+    },
+    /// Plot named trajectories or path files (Fig. 4).
+    Plot {
+        /// Rolling names (8mm_10dps), L_max values in mm (8), or path files (CSV).
+        #[arg(required = true)]
+        what: Vec<String>,
+        #[arg(long, default_value = "out/fig4.png")]
+        out: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    ipc::logging::init(cli.log_format);
+    match try_main(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+fn try_main(cli: Cli) -> Result<()> {
+    let robot = match &cli.robot {
+        Some(f) => {
+            let text =
+                std::fs::read_to_string(f).map_err(|e| format!("--robot {}: {e}", f.display()))?;
+            Robot::from_toml_str(&text).map_err(|e| format!("--robot {}: {e}", f.display()))?
+        }
+        None => Robot::default_rdb(),
+    };
+    let objective = match cli.objective {
+        ObjectiveArg::MinArticulation => Objective::MinArticulation,
+        ObjectiveArg::Paper => Objective::MaxLength,
+    };
+    let cache = if cli.no_cache {
+        PathCache::disabled()
+    } else {
+        PathCache::new(cli.cache_dir.clone().unwrap_or_else(default_cache_dir))
+    };
+    match cli.command {
+        Command::List => list(&robot, &cache, objective),
+        Command::Gen {
+            lengths,
+            step,
+            out_dir,
+            plot,
+        } => gen(&robot, &cache, objective, &lengths, step, &out_dir, plot),
+        Command::Show { what } => show(&robot, &cache, objective, &what),
+        Command::Plot { what, out } => {
+            let paths = what
+                .iter()
+                .map(|w| path_of(&robot, &cache, objective, w))
+                .collect::<Result<Vec<_>>>()?;
+            plot::fig4(&paths, &out).map_err(|e| format!("--out {}: {e}", out.display()))?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+fn list(robot: &Robot, _cache: &PathCache, _objective: Objective) -> Result<()> {
+    println!(
+        "{:<14} {:>9} {:>9} {:>10}  what",
+        "name", "L_max mm", "rate °/s", "duration s"
+    );
+    for name in TrajectoryName::catalogue() {
+        match name {
+            TrajectoryName::Rolling { l_max_mm, rate_dps } => {
+                println!(
+                    "{:<14} {:>9} {:>9} {:>10.1}  rolling, one revolution",
+                    name.to_string(),
+                    l_max_mm,
+                    rate_dps,
+                    360.0 / rate_dps
+                )
+            }
+            TrajectoryName::Gait { kind, steps } => {
+                let g = model::Gait::new(robot, kind, steps);
+                println!(
+                    "{:<14} {:>9} {:>9} {:>10.1}  {} steps of {:.0} mm ({:.2} m)",
+                    name.to_string(),
+                    "-",
+                    "-",
+                    g.duration(),
+                    steps,
+                    g.step_length,
+                    g.distance() / 1000.0
+                )
+            }
+        }
+    }
+    println!(
+        "\nAny <L>mm_<rate>dps works (L in (0, {}] mm, rate in (0, {}] °/s); flip_<N> and inchworm_<N> set the step count.",
+        model::trajectory::MAX_LENGTH_MM,
+        model::trajectory::MAX_RATE_DPS
+    );
+    println!("The paper's grid: L_max {PAPER_LENGTHS_MM:?} mm x rates {PAPER_RATES_DPS:?} °/s.");
+    Ok(())
+}
+
+/// `8`, `8mm`, or `8mm_10dps` → 8.0.
+fn length_of(arg: &str) -> Result<f64> {
+    if let Ok(TrajectoryName::Rolling { l_max_mm, .. }) = TrajectoryName::parse(arg) {
+        return Ok(l_max_mm);
+    }
+    let l: f64 = arg
+        .trim_end_matches("mm")
+        .parse()
+        .map_err(|_| format!("{arg:?} is neither an L_max in mm (e.g. 8) nor a rolling trajectory name (e.g. 8mm_10dps)"))?;
+    if !(l > 0.0 && l <= model::trajectory::MAX_LENGTH_MM) {
+        return Err(format!(
+            "L_max {l} mm is outside (0, {}] mm",
+            model::trajectory::MAX_LENGTH_MM
+        )
+        .into());
+    }
+    Ok(l)
+}
+
+fn gen(
+    robot: &Robot,
+    cache: &PathCache,
+    objective: Objective,
+    lengths: &[String],
+    step: f64,
+    out_dir: &std::path::Path,
+    plot: Option<PathBuf>,
+) -> Result<()> {
+    if !(step > 0.0 && step <= 10.0) {
+        return Err(format!("--step {step}: must be in (0, 10] degrees").into());
+    }
+    let lengths = if lengths.is_empty() {
+        PAPER_LENGTHS_MM.to_vec()
+    } else {
+        lengths
+            .iter()
+            .map(|l| length_of(l))
+            .collect::<Result<Vec<_>>>()?
+    };
+    let specs: Vec<PathSpec> = lengths
+        .iter()
+        .map(|&l| PathSpec {
+            l_max: l,
+            step_deg: step,
+            objective,
+        })
+        .collect();
+    let bars = ProgressBars::new(&specs);
+    let started = std::time::Instant::now();
+    let paths = traj::generate_many(robot, &specs, cache, |i, done, _| bars.set(i, done));
+    bars.finish();
+    let elapsed = started.elapsed();
+    std::fs::create_dir_all(out_dir)
+        .map_err(|e| format!("--out-dir {}: {e}", out_dir.display()))?;
+    for path in &paths {
+        println!("{}", PathSummary::of(path, robot.theta_nom));
+        let file = out_dir.join(format!("path_{}mm.csv", path.spec.l_max));
+        traj::write_atomically(&file, &traj::to_csv(robot, path))
+            .map_err(|e| format!("{}: {e}", file.display()))?;
+        println!("  wrote {}\n", file.display());
+    }
+    println!(
+        "{} paths ({}) in {:.2} s",
+        paths.len(),
+        objective.name(),
+        elapsed.as_secs_f64()
+    );
+    if let Some(png) = plot {
+        plot::fig4(&paths, &png).map_err(|e| format!("--plot {}: {e}", png.display()))?;
+        println!("wrote {}", png.display());
+    }
+    Ok(())
+}
+
+/// One indicatif bar per path on stderr (hidden when stderr is not a
+/// terminal), fed by the library's progress callback.
+struct ProgressBars {
+    bars: Vec<ProgressBar>,
+}
+
+impl ProgressBars {
+    fn new(specs: &[PathSpec]) -> ProgressBars {
+        let multi = MultiProgress::new();
+        let style =
+            ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} samples {elapsed}")
+                .expect("valid template")
+                .progress_chars("=> ");
+        let bars = specs
+            .iter()
+            .map(|s| {
+                let b = multi.add(ProgressBar::new(s.sample_count() as u64));
+                b.set_style(style.clone());
+                b.set_prefix(format!("{} mm", s.l_max));
+                b
+            })
+            .collect();
+        ProgressBars { bars }
+    }
+
+    /// Path `i` has `done` samples. Every 64th only: the bar needs no more, and
+    /// the callback runs once per sample on every worker.
+    fn set(&self, i: usize, done: usize) {
+        if done % 64 == 0 {
+            self.bars[i].set_position(done as u64);
+        }
+    }
+
+    fn finish(&self) {
+        for b in &self.bars {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn path_of(
+    robot: &Robot,
+    cache: &PathCache,
+    objective: Objective,
+    what: &str,
+) -> Result<model::JointPath> {
+    let file = std::path::Path::new(what);
+    if what.ends_with(".csv") || file.is_file() {
+        return Ok(traj::read_path_file(file)?);
+    }
+    let l = length_of(what)?;
+    Ok(cache.get(
+        robot,
+        &PathSpec {
+            objective,
+            ..PathSpec::new(l)
+        },
+        |_, _| {},
+    ))
+}
+
+fn show(robot: &Robot, cache: &PathCache, objective: Objective, what: &str) -> Result<()> {
+    if let Ok(TrajectoryName::Gait { .. }) = TrajectoryName::parse(what) {
+        let loaded = traj::load(what, robot, cache, objective)?;
+        let Trajectory::Gait(g) = loaded.trajectory else {
+            unreachable!("a gait name loads a gait")
+        };
+        println!(
+            "{}: {} steps, step {:.1} mm (free foot travels {:.1} mm), {:.2} m in {:.1} s",
+            what,
+            g.steps,
+            g.step_length,
+            g.free_foot_travel,
+            g.distance() / 1000.0,
+            g.duration()
+        );
+        println!(
+            "{:>4} {:>9} {:>9} {:>9}  magnets  dwell s",
+            "#", "θ1 °", "θ2 °", "θ3 °"
+        );
+        for (i, k) in g.keyframes.iter().enumerate() {
+            let m = |on: bool| if on { "on " } else { "off" };
+            println!(
+                "{:>4} {:>9.2} {:>9.2} {:>9.2}  {} {}  {:.2}",
+                i,
+                k.theta[0].to_degrees(),
+                k.theta[1].to_degrees(),
+                k.theta[2].to_degrees(),
+                m(k.magnets[0]),
+                m(k.magnets[1]),
+                k.dwell
+            );
+        }
+        return Ok(());
+    }
+    let path = path_of(robot, cache, objective, what)?;
+    println!("{}", PathSummary::of(&path, robot.theta_nom));
+    if let Ok(TrajectoryName::Rolling { rate_dps, .. }) = TrajectoryName::parse(what) {
+        let max_rate = path
+            .samples
+            .windows(2)
+            .flat_map(|w| {
+                (0..3).map(move |j| (w[1].theta[j] - w[0].theta[j]).abs() / (w[1].phi - w[0].phi))
+            })
+            .fold(0.0, f64::max)
+            * rate_dps;
+        println!(
+            "  played at {rate_dps} °/s: {:.1} s per revolution, fastest joint {:.1} °/s (robot limit {:.0} °/s)",
+            360.0 / rate_dps,
+            max_rate,
+            robot.joint_max_speed.to_degrees()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_well_formed() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn log_format_is_text_by_default_json_on_request_and_nothing_else() {
+        let cli = Cli::try_parse_from(["rdb-traj", "list"]).unwrap();
+        assert_eq!(cli.log_format, LogFormat::Text);
+        let cli = Cli::try_parse_from(["rdb-traj", "list", "--log-format", "json"]).unwrap();
+        assert_eq!(cli.log_format, LogFormat::Json);
+        let e = Cli::try_parse_from(["rdb-traj", "--log-format", "xml", "list"])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("xml") && e.contains("--log-format"), "{e}");
+    }
+
+    #[test]
+    fn lengths_come_from_numbers_or_rolling_names_and_bad_ones_are_named() {
+        assert_eq!(length_of("8").unwrap(), 8.0);
+        assert_eq!(length_of("6mm").unwrap(), 6.0);
+        assert_eq!(length_of("4mm_20dps").unwrap(), 4.0);
+        let e = length_of("flip").unwrap_err().to_string();
+        assert!(e.contains("\"flip\""), "{e}");
+        let e = length_of("0").unwrap_err().to_string();
+        assert!(e.contains("L_max 0 mm is outside"), "{e}");
+    }
+
+    #[test]
+    fn plot_needs_something_to_plot() {
+        assert!(Cli::try_parse_from(["rdb-traj", "plot"]).is_err());
+    }
+}
