@@ -18,9 +18,6 @@ use model::{Robot, Trajectory};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
-/// `Event::key` of a warning `Message` (docs/ipc.md: 0 info, 1 warning, 2 error).
-const MESSAGE_WARNING: u8 = 1;
-
 /// What to run.
 pub struct LivePlan {
     pub trajectory: Trajectory,
@@ -195,7 +192,7 @@ fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, realtime: &RtStatus) {
             "running without real-time scheduling: {}",
             realtime.problems.join("; ")
         ));
-        m.key = MESSAGE_WARNING;
+        m.key = ipc::MessageLevel::Warning as u8;
         bus.publish_event(&m);
     }
 }

@@ -110,8 +110,8 @@ enum CliError {
     Setup(#[from] setup::SetupError),
     #[error(transparent)]
     Live(#[from] daemon::live::LiveError),
-    #[error("{0}")]
-    Calibrate(String),
+    #[error(transparent)]
+    Calibrate(#[from] daemon::calibrate::CalibrateError),
     #[error("{flag} {value}: {why}")]
     Flag {
         flag: &'static str,
@@ -142,7 +142,7 @@ fn main() -> ExitCode {
 
 fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
     if let Some(Command::Calibrate(args)) = &cli.command {
-        daemon::calibrate::run_cli(args).map_err(CliError::Calibrate)?;
+        daemon::calibrate::run_cli(args)?;
         return Ok(ExitCode::SUCCESS);
     }
     if cli.print_config {

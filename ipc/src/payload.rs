@@ -13,7 +13,7 @@ use strum::{FromRepr, IntoStaticStr, VariantArray};
 
 /// Version of this contract. Bumped (together with every `::vN` type name)
 /// whenever a payload's layout or meaning changes.
-pub const IPC_VERSION: u32 = 1;
+pub const IPC_VERSION: u32 = 2;
 
 /// Number of servo joints (θ1, θ2, θ3).
 pub const JOINTS: usize = 3;
@@ -111,7 +111,7 @@ pub mod magnet {
 /// and `write_ns` are this cycle's (known before it publishes); `publish_ns` is
 /// the previous cycle's publish (a cycle cannot time its own publish).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("rdb::CycleTiming::v1")]
+#[type_name("rdb::CycleTiming::v2")]
 #[repr(C)]
 pub struct CycleTiming {
     /// Wake-up time minus the absolute deadline.
@@ -133,7 +133,7 @@ pub struct CycleTiming {
 /// `raw_*`, `board_*` and `cmd_*` are the wire values (docs/protocol.md) so a
 /// recording can be replayed bit-exactly.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("rdb::State::v1")]
+#[type_name("rdb::State::v2")]
 #[repr(C)]
 pub struct State {
     /// Identifier of the run (nonzero, new per run; e.g. start time). 0: no run.
@@ -190,6 +190,19 @@ pub struct State {
     pub board_time_us: u32,
     /// The last command sequence number the board had applied.
     pub board_last_command_seq: u32,
+    /// SAMPLEs received since the previous one the loop took, this one
+    /// included (1 normally; more after a stall). Of the sample used.
+    pub board_received: u32,
+    /// SAMPLEs missing by sequence number before the sample used.
+    pub board_lost: u32,
+    /// Frames from the board rejected for their CRC, since the link opened.
+    pub link_crc_errors: u32,
+    /// Other receive errors (COBS, length, type), since the link opened.
+    pub link_frame_errors: u32,
+    /// Board resets seen (seq backwards, unsolicited HELLO), since the link opened.
+    pub link_board_resets: u32,
+    /// Successful re-handshakes after a lost link, since the link opened.
+    pub link_reconnects: u32,
     /// Raw potentiometer ADC counts.
     pub raw_pots: [u16; JOINTS],
     /// Raw motor-shunt ADC counts.
@@ -206,8 +219,14 @@ pub struct State {
     pub magnets: u8,
     /// 1 when `phi_true` is valid (simulation), else 0.
     pub has_truth: u8,
-    /// Zero. Keeps the size a multiple of 8 without implicit padding.
-    pub reserved: [u8; 3],
+    /// What this cycle's `board.read()` brought ([`ReadOutcome`] as `u8`):
+    /// the `raw_*` and `board_*` fields are this cycle's sample only when it
+    /// is `Fresh`; otherwise they repeat the last one.
+    pub read_outcome: u8,
+    /// Why the read failed ([`LinkErrorKind`] as `u8`), 0 when it did not.
+    pub read_error: u8,
+    /// Why this cycle's `board.write()` failed ([`LinkErrorKind`]), 0 when it did not.
+    pub write_error: u8,
 }
 
 impl State {
@@ -219,6 +238,124 @@ impl State {
     /// True φ if the publisher is a simulation.
     pub fn truth(&self) -> Option<f64> {
         (self.has_truth != 0).then_some(self.phi_true)
+    }
+}
+
+/// What a cycle's `board.read()` brought (`State::read_outcome`).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    strum::FromRepr,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantArray,
+)]
+#[repr(u8)]
+pub enum ReadOutcome {
+    /// A new sample.
+    Fresh = 0,
+    /// Nothing new yet.
+    Nothing = 1,
+    /// The read failed (`State::read_error` says why).
+    Failed = 2,
+}
+
+impl ReadOutcome {
+    /// Every value, in wire order.
+    pub const ALL: &'static [ReadOutcome] = ReadOutcome::VARIANTS;
+
+    /// Decodes a wire byte; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<ReadOutcome> {
+        ReadOutcome::from_repr(v)
+    }
+
+    /// The name in logs and files.
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
+}
+
+/// Why a board operation failed (`State::read_error`, `State::write_error`):
+/// the board driver's error kinds, 0 for none.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    strum::FromRepr,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantArray,
+)]
+#[repr(u8)]
+pub enum LinkErrorKind {
+    /// No failure.
+    None = 0,
+    /// Nothing arrived in time (the link is lost).
+    Timeout = 1,
+    /// The byte stream did not form frames.
+    Framing = 2,
+    /// Frames failed their CRC.
+    Checksum = 3,
+    /// The port is gone or not open.
+    Disconnected = 4,
+    /// The board broke the protocol or reset.
+    Protocol = 5,
+    /// Another operating-system error.
+    Io = 6,
+}
+
+impl LinkErrorKind {
+    /// Every value, in wire order.
+    pub const ALL: &'static [LinkErrorKind] = LinkErrorKind::VARIANTS;
+
+    /// Decodes a wire byte; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<LinkErrorKind> {
+        LinkErrorKind::from_repr(v)
+    }
+
+    /// The name in logs and files.
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
+}
+
+/// `Event::key` of a `Message` event.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    strum::FromRepr,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantArray,
+)]
+#[repr(u8)]
+pub enum MessageLevel {
+    /// For information.
+    Info = 0,
+    /// Something a person should look at (e.g. no real-time scheduling).
+    Warning = 1,
+    /// Something failed.
+    Error = 2,
+}
+
+impl MessageLevel {
+    /// Every value, in wire order.
+    pub const ALL: &'static [MessageLevel] = MessageLevel::VARIANTS;
+
+    /// Decodes `Event::key`; `None` for an unknown value.
+    pub const fn from_u8(v: u8) -> Option<MessageLevel> {
+        MessageLevel::from_repr(v)
     }
 }
 
@@ -327,6 +464,9 @@ pub enum RunInfoKey {
     Version = 4,
     /// Board identity and protocol version (free text).
     Board = 5,
+    /// The simulator's parameters (TOML) and seed, when the board was the
+    /// in-process simulator: what `rdbd --replay --into-sim` rebuilds it from.
+    Simulator = 6,
 }
 
 impl RunInfoKey {
@@ -350,7 +490,7 @@ pub const EVENT_TEXT_MAX: usize = 1024;
 /// Published by rdbd on `<prefix>/events` when something happens (rare; not
 /// every cycle). Fixed size, no heap. Field use per kind: see [`EventKind`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("rdb::Event::v1")]
+#[type_name("rdb::Event::v2")]
 #[repr(C)]
 pub struct Event {
     /// The run this event belongs to (`State::run_id`).
@@ -577,7 +717,7 @@ pub const JOINT_ALL: u8 = 255;
 /// Sent by a client (rdb-mon) on `<prefix>/control`; rdbd answers with one
 /// [`ControlResponse`] carrying the same `id`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("rdb::ControlRequest::v1")]
+#[type_name("rdb::ControlRequest::v2")]
 #[repr(C)]
 pub struct ControlRequest {
     /// Chosen by the client, echoed in the response.
@@ -683,7 +823,7 @@ impl RejectReason {
 
 /// rdbd's answer to a [`ControlRequest`].
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("rdb::ControlResponse::v1")]
+#[type_name("rdb::ControlResponse::v2")]
 #[repr(C)]
 pub struct ControlResponse {
     /// The request's `id`.

@@ -7,7 +7,7 @@ use ipc::*;
 
 #[test]
 fn state_layout_is_pinned() {
-    assert_eq!(size_of::<State>(), 304);
+    assert_eq!(size_of::<State>(), 328);
     assert_eq!(align_of::<State>(), 8);
     assert_eq!(offset_of!(State, run_id), 0);
     assert_eq!(offset_of!(State, cycle), 8);
@@ -26,12 +26,20 @@ fn state_layout_is_pinned() {
     assert_eq!(offset_of!(State, kp), 252);
     assert_eq!(offset_of!(State, fault_flags), 264);
     assert_eq!(offset_of!(State, board_seq), 268);
-    assert_eq!(offset_of!(State, raw_pots), 280);
-    assert_eq!(offset_of!(State, cmd_duty), 292);
-    assert_eq!(offset_of!(State, mode), 298);
-    assert_eq!(offset_of!(State, magnets), 299);
-    assert_eq!(offset_of!(State, has_truth), 300);
-    assert_eq!(offset_of!(State, reserved), 301);
+    assert_eq!(offset_of!(State, board_received), 280);
+    assert_eq!(offset_of!(State, board_lost), 284);
+    assert_eq!(offset_of!(State, link_crc_errors), 288);
+    assert_eq!(offset_of!(State, link_frame_errors), 292);
+    assert_eq!(offset_of!(State, link_board_resets), 296);
+    assert_eq!(offset_of!(State, link_reconnects), 300);
+    assert_eq!(offset_of!(State, raw_pots), 304);
+    assert_eq!(offset_of!(State, cmd_duty), 316);
+    assert_eq!(offset_of!(State, mode), 322);
+    assert_eq!(offset_of!(State, magnets), 323);
+    assert_eq!(offset_of!(State, has_truth), 324);
+    assert_eq!(offset_of!(State, read_outcome), 325);
+    assert_eq!(offset_of!(State, read_error), 326);
+    assert_eq!(offset_of!(State, write_error), 327);
 }
 
 #[test]
@@ -44,6 +52,7 @@ fn state_has_no_implicit_padding() {
         + 2 * 8
         + 6 * 4
         + 4 * 4
+        + 6 * 4
         + 9 * 2
         + 3
         + 3;
@@ -82,7 +91,7 @@ fn control_layouts_are_pinned() {
 
 #[test]
 fn type_names_carry_the_version() {
-    assert_eq!(IPC_VERSION, 1);
+    assert_eq!(IPC_VERSION, 2);
     // SAFETY: `type_name` is unsafe only because implementors promise a unique
     // name; reading it has no precondition.
     let names = unsafe {
@@ -96,10 +105,10 @@ fn type_names_carry_the_version() {
     assert_eq!(
         names,
         [
-            "rdb::State::v1",
-            "rdb::Event::v1",
-            "rdb::ControlRequest::v1",
-            "rdb::ControlResponse::v1"
+            "rdb::State::v2",
+            "rdb::Event::v2",
+            "rdb::ControlRequest::v2",
+            "rdb::ControlResponse::v2"
         ]
     );
 }
@@ -158,8 +167,20 @@ fn wire_enums_round_trip_through_value_and_name() {
     #[rustfmt::skip]
     pin(RunInfoKey::ALL, &[
         (I::Trajectory, 1, "trajectory"), (I::Config, 2, "config"), (I::Robot, 3, "robot"),
-        (I::Version, 4, "rdbd_version"), (I::Board, 5, "board"),
+        (I::Version, 4, "rdbd_version"), (I::Board, 5, "board"), (I::Simulator, 6, "simulator"),
     ], |v| v as u8, RunInfoKey::from_u8, RunInfoKey::name);
+    use ReadOutcome as O;
+    #[rustfmt::skip]
+    pin(ReadOutcome::ALL, &[
+        (O::Fresh, 0, "Fresh"), (O::Nothing, 1, "Nothing"), (O::Failed, 2, "Failed"),
+    ], |v| v as u8, ReadOutcome::from_u8, ReadOutcome::name);
+    use LinkErrorKind as L;
+    #[rustfmt::skip]
+    pin(LinkErrorKind::ALL, &[
+        (L::None, 0, "None"), (L::Timeout, 1, "Timeout"), (L::Framing, 2, "Framing"),
+        (L::Checksum, 3, "Checksum"), (L::Disconnected, 4, "Disconnected"),
+        (L::Protocol, 5, "Protocol"), (L::Io, 6, "Io"),
+    ], |v| v as u8, LinkErrorKind::from_u8, LinkErrorKind::name);
     use ControlKind as C;
     #[rustfmt::skip]
     pin(ControlKind::ALL, &[

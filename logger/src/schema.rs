@@ -104,7 +104,7 @@ fn f32_nums(a: &[f32; 3]) -> [Num; 3] {
     a.map(|x| Num(x.into()))
 }
 
-/// rdbd's state of one control cycle (rdb::State::v1), one message per cycle. Angles rad, lengths mm, time ns, currents A, power W, energy J, duty -1..1; non-finite numbers are null.
+/// rdbd's state of one control cycle (rdb::State::v2), one message per cycle. Angles rad, lengths mm, time ns, currents A, power W, energy J, duty -1..1; non-finite numbers are null.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StateMessage {
     /// Identifier of the run (nonzero, new per run).
@@ -177,6 +177,24 @@ pub struct StateMessage {
     pub board_status: u16,
     /// Duty sent on the wire (signed, board full scale).
     pub cmd_duty: [i16; 3],
+    /// SAMPLEs received since the previous one the loop took, this one included.
+    pub board_received: u32,
+    /// SAMPLEs missing by sequence number before the sample used.
+    pub board_lost: u32,
+    /// Frames from the board rejected for their CRC, since the link opened.
+    pub link_crc_errors: u32,
+    /// Other receive errors (COBS, length, type), since the link opened.
+    pub link_frame_errors: u32,
+    /// Board resets seen, since the link opened.
+    pub link_board_resets: u32,
+    /// Re-handshakes after a lost link, since the link opened.
+    pub link_reconnects: u32,
+    /// What this cycle's board read brought: 0 a new sample (the raw and board fields are this cycle's), 1 nothing new (they repeat the last), 2 the read failed.
+    pub read_outcome: u8,
+    /// Why the read failed: 0 none, 1 Timeout, 2 Framing, 3 Checksum, 4 Disconnected, 5 Protocol, 6 Io.
+    pub read_error: u8,
+    /// Why this cycle's command could not be written (same codes as read_error).
+    pub write_error: u8,
 }
 
 impl Message for StateMessage {
@@ -223,6 +241,15 @@ impl From<&State> for StateMessage {
             raw_magnet_shunt: s.raw_magnet_shunt,
             board_status: s.board_status,
             cmd_duty: s.cmd_duty,
+            board_received: s.board_received,
+            board_lost: s.board_lost,
+            link_crc_errors: s.link_crc_errors,
+            link_frame_errors: s.link_frame_errors,
+            link_board_resets: s.link_board_resets,
+            link_reconnects: s.link_reconnects,
+            read_outcome: s.read_outcome,
+            read_error: s.read_error,
+            write_error: s.write_error,
         }
     }
 }
@@ -259,6 +286,12 @@ impl From<&StateMessage> for State {
             board_seq: m.board_seq,
             board_time_us: m.board_time_us,
             board_last_command_seq: m.board_last_command_seq,
+            board_received: m.board_received,
+            board_lost: m.board_lost,
+            link_crc_errors: m.link_crc_errors,
+            link_frame_errors: m.link_frame_errors,
+            link_board_resets: m.link_board_resets,
+            link_reconnects: m.link_reconnects,
             raw_pots: m.raw_pots,
             raw_motor_shunt: m.raw_motor_shunt,
             raw_magnet_shunt: m.raw_magnet_shunt,
@@ -267,7 +300,9 @@ impl From<&StateMessage> for State {
             mode: m.mode_code,
             magnets: m.magnets,
             has_truth: m.has_truth.into(),
-            reserved: [0; 3],
+            read_outcome: m.read_outcome,
+            read_error: m.read_error,
+            write_error: m.write_error,
         }
     }
 }
@@ -339,7 +374,7 @@ pub enum Source {
     RdbLog,
 }
 
-/// An event (rdb::Event::v1) from rdbd, or a Gap event of rdb-log's own. Field use per kind: docs/ipc.md.
+/// An event (rdb::Event::v2) from rdbd, or a Gap event of rdb-log's own. Field use per kind: docs/ipc.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct EventMessage<'a> {
     /// Who published it: rdbd, or rdb-log for its own Gap events.

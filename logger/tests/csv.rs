@@ -12,6 +12,8 @@ motor_current_a,magnet_current_a,motor_power_w,magnet_power_w,motor_energy_j,mag
 phi_ref,psi,travel_mm,has_truth,phi_true,magnets,fault_flags,missed_cycles,samples_lost,\
 board_seq,board_time_us,board_last_command_seq,raw_pots_0,raw_pots_1,raw_pots_2,\
 raw_motor_shunt,raw_magnet_shunt,board_status,cmd_duty_0,cmd_duty_1,cmd_duty_2,\
+board_received,board_lost,link_crc_errors,link_frame_errors,link_board_resets,link_reconnects,\
+read_outcome,read_error,write_error,\
 wake_latency_ns,read_ns,update_ns,write_ns,publish_ns";
 
 fn state() -> State {
@@ -56,7 +58,15 @@ fn state() -> State {
         mode: ipc::Mode::Running as u8,
         magnets: 1,
         has_truth: 1,
-        reserved: [0; 3],
+        board_received: 2,
+        board_lost: 1,
+        link_crc_errors: 3,
+        link_frame_errors: 4,
+        link_board_resets: 5,
+        link_reconnects: 6,
+        read_outcome: 2,
+        read_error: 4,
+        write_error: 4,
     }
 }
 
@@ -89,6 +99,7 @@ fn export_pins_the_header_and_a_row() {
          1.5,0.0,-0.0,12.0,3.25,1e+22,\
          0.125,0.30000000000000004,8.0,1,0.75,1,5,2,3,\
          99,123456,98,0,2048,4095,11,12,32769,-32768,0,32767,\
+         2,1,3,4,5,6,2,4,4,\
          15000,20,30,40,50"
     );
     let row2: Vec<&str> = lines[2].split(',').collect();

@@ -63,7 +63,15 @@ fn random_state(seed: &mut u64) -> State {
         mode: 5,
         magnets: 3,
         has_truth: 1,
-        reserved: [0; 3],
+        board_received: lcg(seed) as u32,
+        board_lost: lcg(seed) as u32,
+        link_crc_errors: lcg(seed) as u32,
+        link_frame_errors: lcg(seed) as u32,
+        link_board_resets: lcg(seed) as u32,
+        link_reconnects: lcg(seed) as u32,
+        read_outcome: lcg(seed) as u8,
+        read_error: lcg(seed) as u8,
+        write_error: lcg(seed) as u8,
     }
 }
 

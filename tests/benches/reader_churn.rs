@@ -81,7 +81,7 @@ fn run(condition: Condition, tag: &str) -> Outcome {
     if readers.is_some() {
         wait::attached(
             &prefix,
-            "rdb-log and rdb-mon attached",
+            "rdb-log (state, events) and rdb-mon --print (state) attached",
             Duration::from_secs(30),
             |a| a.state_subscribers >= 2 && a.event_subscribers >= 1,
         );

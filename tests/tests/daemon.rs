@@ -34,10 +34,15 @@ fn loopback_8mm_30dps_completes_a_revolution_with_success() {
     assert_eq!(r["success"], true, "{r:#}");
     assert!(r["max_rolling_angle_deg"].as_f64().unwrap() > 330.0);
     assert!(r["energy"]["motor_j_per_m"].as_f64().unwrap() > 0.0);
+    // Every period of the run on the clock was either executed or counted
+    // as missed (the report's elapsed_periods is their sum; wall_periods is
+    // the clock's, rounded down, so the last cycle's work may add one).
     let c = &r["cycles"];
-    assert_eq!(
-        c["executed"].as_u64().unwrap() + c["missed"].as_u64().unwrap(),
-        c["elapsed_periods"].as_u64().unwrap()
+    let counted = c["executed"].as_u64().unwrap() + c["missed"].as_u64().unwrap();
+    let wall = c["wall_periods"].as_u64().unwrap();
+    assert!(
+        (counted..=counted + 1).contains(&wall),
+        "{counted} periods executed or missed, {wall} on the clock\n{r:#}"
     );
 }
 

@@ -84,9 +84,12 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
     let logs_b = out_b.join("logs");
     let mut log_b = logger(&logs_b, &prefix_b);
     let (mut mon_b, mut shown_b) = monitor(&prefix_b);
-    wait::attached(&prefix_b, "rdb-log and rdb-mon attached", LIMIT, |a| {
-        a.state_subscribers >= 2 && a.event_subscribers >= 1
-    });
+    wait::attached(
+        &prefix_b,
+        "rdb-log (state, events) and rdb-mon --print (state) attached",
+        LIMIT,
+        |a| a.state_subscribers >= 2 && a.event_subscribers >= 1,
+    );
     let mut daemon_b = rdbd(&out_b, &prefix_b);
     // Mid-run: rdbd approaches the path's start for ~1 s, then plays 12 s;
     // the readers are killed 4 s in, while they read.

@@ -60,7 +60,18 @@ pub struct Narrator {
     stale_told: bool,
     missed: u64,
     samples_lost: u64,
+    /// The read error kind of the previous cycle (0: none).
+    read_error: u8,
+    resets: u32,
+    reconnects: u32,
+    /// CRC and frame errors told so far, and the cycle of the last line
+    /// about them (they can come every cycle on a noisy line).
+    errors_told: (u32, u32),
+    errors_told_at: Option<u64>,
 }
+
+/// At most one line about CRC and frame errors per this many cycles.
+const ERROR_LINE_EVERY: u64 = 1000;
 
 impl Narrator {
     /// What one cycle's state adds to the log (most add nothing).
@@ -122,7 +133,60 @@ impl Narrator {
             ));
         }
         self.samples_lost = s.samples_lost;
+        self.link_notes(s, &mut notes);
         notes
+    }
+
+    /// Board resets, reconnects, read failures by kind, CRC and frame errors.
+    fn link_notes(&mut self, s: &State, notes: &mut Vec<Note>) {
+        if s.link_board_resets > self.resets {
+            notes.push(Note::new(
+                Level::Warn,
+                s.cycle,
+                format!(
+                    "board reset (its outputs are off; {} in the run)",
+                    s.link_board_resets
+                ),
+            ));
+        }
+        self.resets = s.link_board_resets;
+        if s.link_reconnects > self.reconnects {
+            notes.push(Note::new(
+                Level::Info,
+                s.cycle,
+                format!(
+                    "link: reconnected, handshake done ({} in the run)",
+                    s.link_reconnects
+                ),
+            ));
+        }
+        self.reconnects = s.link_reconnects;
+        if s.read_error != self.read_error && s.read_error != 0 {
+            let kind = ipc::LinkErrorKind::from_u8(s.read_error)
+                .map_or_else(|| format!("kind {}", s.read_error), |k| k.name().to_string());
+            notes.push(Note::new(
+                Level::Warn,
+                s.cycle,
+                format!("board read failed: {kind}"),
+            ));
+        }
+        self.read_error = s.read_error;
+        let errors = (s.link_crc_errors, s.link_frame_errors);
+        let due = self
+            .errors_told_at
+            .is_none_or(|at| s.cycle >= at + ERROR_LINE_EVERY);
+        if errors != self.errors_told && due {
+            notes.push(Note::new(
+                Level::Warn,
+                s.cycle,
+                format!(
+                    "link: {} CRC errors and {} frame errors from the board so far",
+                    errors.0, errors.1
+                ),
+            ));
+            self.errors_told = errors;
+            self.errors_told_at = Some(s.cycle);
+        }
     }
 
     /// What an event adds to the log.
@@ -146,9 +210,9 @@ impl Narrator {
             EventKind::Fault => (Level::Error, format!("fault: {}", e.text())),
             EventKind::ControlAck => ack_note(e),
             EventKind::Message => (
-                match e.key {
-                    0 => Level::Info,
-                    1 => Level::Warn,
+                match ipc::MessageLevel::from_u8(e.key) {
+                    Some(ipc::MessageLevel::Info) => Level::Info,
+                    Some(ipc::MessageLevel::Warning) => Level::Warn,
                     _ => Level::Error,
                 },
                 e.text().to_string(),
@@ -234,6 +298,38 @@ mod tests {
         assert_eq!(pause[0].level, Level::Warn);
         assert!(pause[0].text.contains("187 periods missed (189 in the run)"));
         assert!(n.on_state(&late(12, 189, 0)).is_empty());
+    }
+
+    #[test]
+    fn resets_reconnects_and_read_failures_are_told_and_line_errors_at_most_once_a_second() {
+        let mut n = Narrator::default();
+        let reset = State {
+            link_board_resets: 1,
+            read_outcome: ipc::ReadOutcome::Failed as u8,
+            read_error: ipc::LinkErrorKind::Protocol as u8,
+            ..state(5)
+        };
+        let notes = n.on_state(&reset);
+        let texts: Vec<&str> = notes.iter().map(|n| n.text.as_str()).collect();
+        assert!(texts.iter().any(|t| t.starts_with("board reset")), "{texts:?}");
+        assert!(texts.contains(&"board read failed: Protocol"), "{texts:?}");
+        let back = State {
+            link_board_resets: 1,
+            link_reconnects: 1,
+            ..state(6)
+        };
+        let notes = n.on_state(&back);
+        assert_eq!(notes.len(), 1);
+        assert!(notes[0].text.starts_with("link: reconnected"));
+        let noisy = |c, crc| State {
+            link_board_resets: 1,
+            link_reconnects: 1,
+            link_crc_errors: crc,
+            ..state(c)
+        };
+        let told: Vec<Note> = (10..2100).flat_map(|c| n.on_state(&noisy(c, c as u32))).collect();
+        assert_eq!(told.len(), 3, "one line per 1000 cycles: {told:?}");
+        assert!(told[0].text.contains("10 CRC errors"));
     }
 
     #[test]

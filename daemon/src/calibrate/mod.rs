@@ -87,13 +87,6 @@ pub enum CalibrateError {
     LinkLost(#[from] LinkLost),
 }
 
-// Temporary: rdbd's main.rs still maps the error with `CliError::Calibrate(String)`.
-impl From<CalibrateError> for String {
-    fn from(e: CalibrateError) -> String {
-        e.to_string()
-    }
-}
-
 /// Guided two-point calibration of the joint pots, written into a config file.
 ///
 /// Holds the robot at the closed ring (all joints at 120°), then each joint
@@ -128,14 +121,7 @@ pub struct CalibrateArgs {
 }
 
 /// Runs `rdbd calibrate` on the process's stdin/stdout.
-///
-/// Generic over the error only while main.rs takes a `String` (through the
-/// `From` above); `E = CalibrateError` is the error itself.
-pub fn run_cli<E: From<CalibrateError>>(args: &CalibrateArgs) -> Result<(), E> {
-    calibrate(args).map_err(E::from)
-}
-
-fn calibrate(args: &CalibrateArgs) -> Result<(), CalibrateError> {
+pub fn run_cli(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     if !(args.jog_duty > 0.0 && args.jog_duty <= 60.0) {
         return Err(CalibrateError::JogDuty(args.jog_duty));
     }

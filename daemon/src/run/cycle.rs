@@ -5,8 +5,8 @@
 
 use crate::controller::Output;
 use crate::timing::Wake;
-use drivers::{Calibration, ErrorKind, RawCommand, RawSample, SimTruth};
-use ipc::{CycleTiming, State};
+use drivers::{Calibration, ErrorKind, LinkHealth, RawCommand, RawSample, SimTruth};
+use ipc::{CycleTiming, LinkErrorKind, State};
 
 /// What the loop knows of the robot: the newest sample and its calibrated
 /// values. A cycle without a new sample keeps them (the controller counts
@@ -45,6 +45,54 @@ pub enum ReadOutcome {
     Nothing,
     /// The read failed: the link is lost or the board reset.
     Failed(ErrorKind),
+}
+
+impl ReadOutcome {
+    /// As `State::read_outcome` and `State::read_error` carry it.
+    pub fn wire(self) -> (ipc::ReadOutcome, LinkErrorKind) {
+        match self {
+            ReadOutcome::Fresh => (ipc::ReadOutcome::Fresh, LinkErrorKind::None),
+            ReadOutcome::Nothing => (ipc::ReadOutcome::Nothing, LinkErrorKind::None),
+            ReadOutcome::Failed(kind) => (ipc::ReadOutcome::Failed, link_error(kind)),
+        }
+    }
+
+    /// Back from the wire (a replay): `None` for values this build does not know.
+    pub fn from_wire(outcome: u8, error: u8) -> Option<ReadOutcome> {
+        Some(match ipc::ReadOutcome::from_u8(outcome)? {
+            ipc::ReadOutcome::Fresh => ReadOutcome::Fresh,
+            ipc::ReadOutcome::Nothing => ReadOutcome::Nothing,
+            ipc::ReadOutcome::Failed => {
+                ReadOutcome::Failed(error_kind(LinkErrorKind::from_u8(error)?)?)
+            }
+        })
+    }
+}
+
+/// A board error's kind as the shared-memory contract names it.
+pub fn link_error(kind: ErrorKind) -> LinkErrorKind {
+    match kind {
+        ErrorKind::Timeout => LinkErrorKind::Timeout,
+        ErrorKind::Framing => LinkErrorKind::Framing,
+        ErrorKind::Checksum => LinkErrorKind::Checksum,
+        ErrorKind::Disconnected => LinkErrorKind::Disconnected,
+        ErrorKind::Protocol => LinkErrorKind::Protocol,
+        _ => LinkErrorKind::Io,
+    }
+}
+
+/// The board error kind a recorded [`LinkErrorKind`] stands for (`None` for
+/// `LinkErrorKind::None`).
+pub fn error_kind(kind: LinkErrorKind) -> Option<ErrorKind> {
+    Some(match kind {
+        LinkErrorKind::None => return None,
+        LinkErrorKind::Timeout => ErrorKind::Timeout,
+        LinkErrorKind::Framing => ErrorKind::Framing,
+        LinkErrorKind::Checksum => ErrorKind::Checksum,
+        LinkErrorKind::Disconnected => ErrorKind::Disconnected,
+        LinkErrorKind::Protocol => ErrorKind::Protocol,
+        LinkErrorKind::Io => ErrorKind::Io,
+    })
 }
 
 /// What the run has accumulated up to and including this cycle.
@@ -99,6 +147,12 @@ pub struct CycleRecord<'a> {
     pub period_ns: u64,
     pub wake: &'a Wake,
     pub sensed: &'a Sensed,
+    /// What this cycle's read brought (`sensed` is older unless `Fresh`).
+    pub read: ReadOutcome,
+    /// Why this cycle's write failed, if it did.
+    pub write_error: Option<ErrorKind>,
+    /// The link's counters after this cycle's read and write.
+    pub link: &'a LinkHealth,
     pub output: &'a Output,
     /// The COMMAND sent this cycle.
     pub command: &'a RawCommand,
@@ -123,6 +177,8 @@ pub fn state_for_cycle(r: &CycleRecord<'_>) -> State {
     } else {
         0
     };
+    let (read_outcome, read_error) = r.read.wire();
+    let count = |n: u64| n.min(u64::from(u32::MAX)) as u32;
     let (has_truth, phi_true, travel_mm) = match r.truth {
         Some(t) => (1, t.phi, t.distance_mm),
         None => (0, 0.0, 0.0),
@@ -154,6 +210,12 @@ pub fn state_for_cycle(r: &CycleRecord<'_>) -> State {
         board_seq: s.raw.seq,
         board_time_us: s.raw.board_time_us,
         board_last_command_seq: s.raw.last_command_seq,
+        board_received: s.raw.received,
+        board_lost: s.raw.lost,
+        link_crc_errors: count(r.link.crc_errors),
+        link_frame_errors: count(r.link.frame_errors),
+        link_board_resets: count(r.link.board_resets),
+        link_reconnects: count(r.link.reconnects),
         raw_pots: s.raw.pots,
         raw_motor_shunt: s.raw.motor_shunt,
         raw_magnet_shunt: s.raw.magnet_shunt,
@@ -162,7 +224,9 @@ pub fn state_for_cycle(r: &CycleRecord<'_>) -> State {
         mode: out.mode as u8,
         magnets: r.command.magnets.bits(),
         has_truth,
-        reserved: [0; 3],
+        read_outcome: read_outcome as u8,
+        read_error: read_error as u8,
+        write_error: r.write_error.map_or(LinkErrorKind::None, link_error) as u8,
     }
 }
 
@@ -211,6 +275,19 @@ mod tests {
         }
     }
 
+    const LINK: LinkHealth = LinkHealth {
+        connected: true,
+        samples_received: 1200,
+        samples_lost: 2,
+        duplicates: 0,
+        board_resets: 1,
+        crc_errors: 4,
+        frame_errors: 5,
+        commands_sent: 1200,
+        reconnects: 6,
+        last_sample_age: None,
+    };
+
     fn record<'a>(
         wake: &'a Wake,
         sensed: &'a Sensed,
@@ -225,6 +302,9 @@ mod tests {
             period_ns: 1_000_000,
             wake,
             sensed,
+            read: ReadOutcome::Fresh,
+            write_error: None,
+            link: &LINK,
             output: out,
             command: cmd,
             kp: [0.1, 0.2, 0.3],
@@ -284,6 +364,48 @@ mod tests {
         assert_eq!(st.timing.wake_latency_ns, 20_000);
         assert_eq!((st.has_truth, st.truth()), (0, None));
         assert_eq!(st.fault_flags, 0);
+        assert_eq!((st.board_received, st.board_lost), (1, 0));
+        assert_eq!(
+            (
+                st.link_crc_errors,
+                st.link_frame_errors,
+                st.link_board_resets,
+                st.link_reconnects
+            ),
+            (4, 5, 1, 6)
+        );
+        assert_eq!(
+            (st.read_outcome, st.read_error, st.write_error),
+            (ipc::ReadOutcome::Fresh as u8, 0, 0)
+        );
+    }
+
+    #[test]
+    fn read_and_write_failures_are_named_by_kind_and_read_back() {
+        let (s, out) = (sensed(), output());
+        let (cmd, totals) = (RawCommand::default(), Totals::default());
+        let mut r = record(&WAKE, &s, &out, &cmd, &totals);
+        r.read = ReadOutcome::Failed(ErrorKind::Protocol);
+        r.write_error = Some(ErrorKind::Disconnected);
+        let st = state_for_cycle(&r);
+        assert_eq!(st.read_outcome, ipc::ReadOutcome::Failed as u8);
+        assert_eq!(st.read_error, LinkErrorKind::Protocol as u8);
+        assert_eq!(st.write_error, LinkErrorKind::Disconnected as u8);
+        for outcome in [
+            ReadOutcome::Fresh,
+            ReadOutcome::Nothing,
+            ReadOutcome::Failed(ErrorKind::Timeout),
+            ReadOutcome::Failed(ErrorKind::Io),
+        ] {
+            let (o, e) = outcome.wire();
+            assert_eq!(ReadOutcome::from_wire(o as u8, e as u8), Some(outcome));
+        }
+        assert_eq!(ReadOutcome::from_wire(9, 0), None);
+        assert_eq!(
+            ReadOutcome::from_wire(ipc::ReadOutcome::Failed as u8, 0),
+            None,
+            "a failure without a kind is not a recording this build wrote"
+        );
     }
 
     #[test]

@@ -173,7 +173,8 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             duty: wire_duty(out.duty, params.pwm_full_scale),
             magnets: Magnets::new(out.magnets[0], out.magnets[1]),
         };
-        if plant.board().write(&command).is_err() {
+        let write_error = plant.board().write(&command).err().map(|e| e.kind());
+        if write_error.is_some() {
             stats.board_errors += 1;
         }
 
@@ -188,6 +189,7 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
         let span_s = (params.period_ns * (wake.missed + 1)) as f64 * 1e-9;
         carry.totals.add(power, span_s, wake.missed, fresh_lost);
         let truth = plant.truth();
+        let link = plant.board_ref().health();
         let state = state_for_cycle(&CycleRecord {
             run_id: params.run_id,
             cycle,
@@ -195,6 +197,9 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             period_ns: params.period_ns,
             wake: &wake,
             sensed: &carry.sensed,
+            read,
+            write_error,
+            link: &link,
             output: &out,
             command: &command,
             kp: controller.kp(),

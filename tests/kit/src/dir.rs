@@ -47,3 +47,27 @@ impl Drop for TestDir {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    #[test]
+    fn a_passing_tests_dir_is_removed_and_a_failing_tests_kept() {
+        let passed = temp_dir("kit-pass");
+        let path = passed.path().to_owned();
+        assert!(path.is_dir());
+        drop(passed);
+        assert!(!path.exists());
+
+        let failed = std::panic::catch_unwind(|| {
+            let d = temp_dir("kit-fail");
+            std::panic::panic_any(d.path().to_owned())
+        })
+        .unwrap_err();
+        let path = failed.downcast::<PathBuf>().unwrap();
+        assert!(path.is_dir(), "kept for debugging");
+        std::fs::remove_dir_all(*path).unwrap();
+    }
+}

@@ -10,9 +10,8 @@ use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
 
 use ipc::{
     control_server, create_node, event_publisher, magnet, monotonic_ns, state_publisher,
-    ControlKind, ControlResponse, Event, EventKind, EventPublisher, IpcError, Mode,
-    PublishStats, RejectReason, RunEndReason, RunInfoKey, ServicePrefix, State, IPC_VERSION,
-    JOINT_ALL,
+    ControlKind, ControlResponse, Event, EventKind, EventPublisher, IpcError, Mode, PublishStats,
+    RejectReason, RunEndReason, RunInfoKey, ServicePrefix, State, IPC_VERSION, JOINT_ALL,
 };
 
 /// What the fake publishes.

@@ -150,3 +150,27 @@ impl Lines {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lines_waits_for_a_matching_line_and_keeps_every_line() {
+        let mut lines = Lines::read(&b"mode=Approach\nmode=Running t=1\nmode=Done\n"[..]);
+        let got = lines.wait_for("Running", Duration::from_secs(5), |l| l.contains("Running"));
+        assert_eq!(got, "mode=Running t=1");
+        assert_eq!(
+            lines.all(Duration::from_secs(5)),
+            ["mode=Approach", "mode=Running t=1", "mode=Done"]
+        );
+
+        let e = std::panic::catch_unwind(|| {
+            Lines::read(&b"a\nb\n"[..]).wait_for("c", Duration::from_secs(5), |l| l == "c")
+        })
+        .unwrap_err();
+        let msg = e.downcast::<String>().unwrap();
+        assert!(msg.starts_with("no line with c within 5s"), "{msg}");
+        assert!(msg.ends_with("2 lines read:\na\nb"), "{msg}");
+    }
+}

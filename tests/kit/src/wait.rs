@@ -40,7 +40,10 @@ pub fn attached(
 ) -> Attached {
     let (node, _) = ipc::create_node("rdb-test-kit").expect("iceoryx2 node");
     let (a, held) = ipc::wait_attached(&node, prefix, limit, ok).expect("count attached ports");
-    assert!(held, "timed out after {limit:?} waiting for {what}; attached: {a:?}");
+    assert!(
+        held,
+        "timed out after {limit:?} waiting for {what}; attached: {a:?}"
+    );
     a
 }
 
@@ -68,4 +71,28 @@ pub fn state(
             .expect("receive state");
         found
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn until_returns_the_first_value_and_a_timeout_names_what_it_waited_for() {
+        let mut polls = 0;
+        let v = until("the third poll", Duration::from_secs(5), || {
+            polls += 1;
+            (polls == 3).then_some(polls * 10)
+        });
+        assert_eq!(v, 30);
+
+        let start = Instant::now();
+        let e = std::panic::catch_unwind(|| {
+            until("nothing", Duration::from_millis(50), || None::<()>);
+        })
+        .unwrap_err();
+        assert!(start.elapsed() >= Duration::from_millis(50));
+        let msg = e.downcast::<String>().unwrap();
+        assert_eq!(*msg, "timed out after 50ms waiting for nothing");
+    }
 }
