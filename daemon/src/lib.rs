@@ -9,6 +9,8 @@ pub mod calibrate;
 pub mod config;
 pub mod controller;
 pub mod live;
+pub mod plan;
+pub mod replay;
 pub mod report;
 pub mod rt;
 pub mod run;

@@ -33,6 +33,10 @@ pub struct LivePlan {
     pub max_cycles: Option<u64>,
     /// How the board is named in the run's record ("serial /dev/ttyACM0").
     pub board_name: String,
+    /// What the run records about itself for a replay.
+    pub plan: crate::plan::PlanDoc,
+    /// The simulator's parameters (TOML), when the board is the simulator.
+    pub simulator: Option<String>,
 }
 
 /// How to run it.
@@ -181,9 +185,11 @@ fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, realtime: &RtStatus) {
             concat!("rdbd ", env!("CARGO_PKG_VERSION")).to_string(),
         ),
         (RunInfoKey::Board, plan.board_name.clone()),
+        (RunInfoKey::Plan, plan.plan.to_toml()),
     ];
-    for (key, doc) in &documents {
-        for e in Event::run_info(plan.run_id, 0, t(), *key, doc) {
+    let simulator = plan.simulator.iter().map(|s| (RunInfoKey::Simulator, s.clone()));
+    for (key, doc) in documents.iter().cloned().chain(simulator) {
+        for e in Event::run_info(plan.run_id, 0, t(), key, &doc) {
             bus.publish_event(&e);
         }
     }

@@ -117,6 +117,9 @@ pub struct RunReport {
     pub realtime: RtStatus,
     /// Peak resident memory of the rdbd process (VmHWM), MiB.
     pub peak_rss_mib: Option<f64>,
+    /// A replay's own findings (`rdbd --replay`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<crate::replay::ReplaySummary>,
 }
 
 /// VmHWM of this process from /proc/self/status, MiB.
@@ -228,6 +231,7 @@ impl RunReport {
             },
             realtime: ctx.realtime,
             peak_rss_mib: peak_rss_mib(),
+            replay: None,
         }
     }
 

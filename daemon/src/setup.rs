@@ -224,6 +224,35 @@ pub fn open_board(
 }
 
 impl BoardSource {
+    /// The simulator's parameters as text (the run records them), for a
+    /// loopback board; `None` for a serial one.
+    pub fn simulator_text(&self) -> Result<Option<String>, SetupError> {
+        match self {
+            BoardSource::Serial { .. } => Ok(None),
+            BoardSource::Loopback {
+                sim_config: Some(p),
+                ..
+            } => Ok(Some(read("--sim-config", p)?)),
+            BoardSource::Loopback { .. } => Ok(Some(sim::DEFAULT_SIM_TOML.to_string())),
+        }
+    }
+
+    /// The plan's name of the board kind.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            BoardSource::Serial { .. } => "serial",
+            BoardSource::Loopback { .. } => "loopback",
+        }
+    }
+
+    /// The simulator's seed, for a loopback board.
+    pub fn seed(&self) -> Option<u64> {
+        match self {
+            BoardSource::Serial { .. } => None,
+            BoardSource::Loopback { seed, .. } => Some(*seed),
+        }
+    }
+
     /// How the report names it: "serial /dev/ttyACM0", "loopback simulator".
     pub fn describe(&self) -> String {
         match self {

@@ -464,9 +464,12 @@ pub enum RunInfoKey {
     Version = 4,
     /// Board identity and protocol version (free text).
     Board = 5,
-    /// The simulator's parameters (TOML) and seed, when the board was the
-    /// in-process simulator: what `rdbd --replay --into-sim` rebuilds it from.
+    /// The simulator's parameters (TOML), when the board was the in-process
+    /// simulator: what `rdbd --replay --into-sim` rebuilds it from.
     Simulator = 6,
+    /// The run's plan (TOML): trajectory as asked, objective, gains in use,
+    /// cycle budget, board kind and seed, and for a replay the run replayed.
+    Plan = 7,
 }
 
 impl RunInfoKey {

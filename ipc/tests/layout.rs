@@ -168,6 +168,7 @@ fn wire_enums_round_trip_through_value_and_name() {
     pin(RunInfoKey::ALL, &[
         (I::Trajectory, 1, "trajectory"), (I::Config, 2, "config"), (I::Robot, 3, "robot"),
         (I::Version, 4, "rdbd_version"), (I::Board, 5, "board"), (I::Simulator, 6, "simulator"),
+        (I::Plan, 7, "plan"),
     ], |v| v as u8, RunInfoKey::from_u8, RunInfoKey::name);
     use ReadOutcome as O;
     #[rustfmt::skip]

@@ -37,6 +37,20 @@ pub enum ReadError {
         /// csv's error (I/O).
         source: csv::Error,
     },
+    /// The file was written by an rdbd of another shared-memory contract
+    /// version: its messages have other fields.
+    #[error(
+        "{path}: recorded with IPC version {found}; this build reads version {expected} \
+         (the State layout changed between them: replay it with the rdbd that recorded it)"
+    )]
+    IpcVersion {
+        /// File.
+        path: PathBuf,
+        /// The version the file says.
+        found: u64,
+        /// This build's `ipc::IPC_VERSION`.
+        expected: u32,
+    },
     /// A message is not the JSON its schema says.
     #[error("{path}: message {index} on {topic}: {detail}")]
     Message {
@@ -54,6 +68,10 @@ pub enum ReadError {
 /// A run read back.
 #[derive(Debug, Default)]
 pub struct RecordedRun {
+    /// rdbd's events (not rdb-log's Gap events) decoded, in file order.
+    pub rdbd_events: Vec<ipc::Event>,
+    /// rdb-log's own Gap events: cycles its subscription missed.
+    pub gaps: Vec<ipc::Event>,
     /// The `rdb_run` metadata record (trajectory, config, robot, rdbd_version, counts…).
     pub metadata: BTreeMap<String, String>,
     /// Every recorded cycle in file order, timing merged in.
@@ -66,6 +84,51 @@ pub struct RecordedRun {
 
 /// Reads a finished run file.
 pub fn read_run(path: &Path) -> Result<RecordedRun, ReadError> {
+    let (run, damage) = read_run_until_damage(path)?;
+    match damage {
+        None => Ok(run),
+        Some(d) => Err(ReadError::Mcap {
+            path: path.to_owned(),
+            source: d.source,
+        }),
+    }
+}
+
+/// Where a damaged run file stops being readable.
+#[derive(Debug)]
+pub struct Damage {
+    /// Messages read before it.
+    pub messages_read: usize,
+    /// The last cycle read before it, if any.
+    pub last_cycle: Option<u64>,
+    /// What the MCAP reader found.
+    pub source: mcap::McapError,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.last_cycle {
+            Some(c) => write!(
+                f,
+                "the file is damaged after cycle {c} ({} messages read): {}",
+                self.messages_read, self.source
+            ),
+            None => write!(
+                f,
+                "the file is damaged before its first state ({} messages read): {}",
+                self.messages_read, self.source
+            ),
+        }
+    }
+}
+
+/// Reads a run file as far as it is readable: a file cut short (rdb-log
+/// killed, a full disk) yields what came before the damage, and where it
+/// stopped. The metadata record is written last, so a cut file has none;
+/// its run documents are still in the RunInfo events. An error only for a
+/// file that cannot be read at all or is not MCAP, or a message that does
+/// not decode.
+pub fn read_run_until_damage(path: &Path) -> Result<(RecordedRun, Option<Damage>), ReadError> {
     let buf = std::fs::read(path).map_err(|source| ReadError::Io {
         path: path.to_owned(),
         source,
@@ -75,7 +138,8 @@ pub fn read_run(path: &Path) -> Result<RecordedRun, ReadError> {
         source,
     };
     let mut run = RecordedRun::default();
-    if let Some(summary) = mcap::read::Summary::read(&buf).map_err(mc)? {
+    // A cut file has no summary (or an unreadable one): its metadata is lost.
+    if let Ok(Some(summary)) = mcap::read::Summary::read(&buf) {
         for idx in &summary.metadata_indexes {
             if idx.name == RUN_METADATA {
                 let m = mcap::read::metadata(&buf, idx).map_err(mc)?;
@@ -83,9 +147,32 @@ pub fn read_run(path: &Path) -> Result<RecordedRun, ReadError> {
             }
         }
     }
+    let version_error = |found: u64| ReadError::IpcVersion {
+        path: path.to_owned(),
+        found,
+        expected: ipc::IPC_VERSION,
+    };
+    if let Some(v) = run.metadata.get("ipc_version") {
+        match v.parse::<u64>() {
+            Ok(found) if found == u64::from(ipc::IPC_VERSION) => {}
+            Ok(found) => return Err(version_error(found)),
+            Err(_) => return Err(version_error(0)),
+        }
+    }
     let mut by_cycle: HashMap<u64, usize> = HashMap::new();
+    let mut damage = None;
     for (index, msg) in mcap::MessageStream::new(&buf).map_err(mc)?.enumerate() {
-        let msg = msg.map_err(mc)?;
+        let msg = match msg {
+            Ok(m) => m,
+            Err(source) => {
+                damage = Some(Damage {
+                    messages_read: index,
+                    last_cycle: run.states.last().map(|s| s.cycle),
+                    source,
+                });
+                break;
+            }
+        };
         let bad = |detail: String| ReadError::Message {
             path: path.to_owned(),
             topic: msg.channel.topic.clone(),
@@ -109,13 +196,26 @@ pub fn read_run(path: &Path) -> Result<RecordedRun, ReadError> {
                 }
             }
             EventMessage::TOPIC => {
+                let m: EventMessage =
+                    schema::from_json(&msg.data).map_err(|e| bad(e.to_string()))?;
+                let e = ipc::Event::from(&m);
+                // A cut file has no metadata: its RunStart says the version.
+                if e.kind() == Some(ipc::EventKind::RunStart)
+                    && e.aux != u64::from(ipc::IPC_VERSION)
+                {
+                    return Err(version_error(e.aux));
+                }
+                match m.source {
+                    schema::Source::Rdbd => run.rdbd_events.push(e),
+                    schema::Source::RdbLog => run.gaps.push(e),
+                }
                 let v = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
                 run.events.push(v);
             }
             _ => {}
         }
     }
-    Ok(run)
+    Ok((run, damage))
 }
 
 /// The fields of one JSON object in written order, arrays flattened into

@@ -413,6 +413,24 @@ impl Message for EventMessage<'_> {
     const KIND: &'static str = "event";
 }
 
+/// The recorded Event (replay): every field back, `text` truncated to the
+/// event's capacity as it was when published.
+impl From<&EventMessage<'_>> for Event {
+    fn from(m: &EventMessage<'_>) -> Self {
+        let mut e = Event::new(EventKind::Gap, m.run_id, m.cycle, m.t_ns);
+        e.kind = m.kind_code;
+        e.aux = m.aux;
+        e.values = m.values.map(|x| x.0);
+        e.code = m.code;
+        e.seq = m.seq;
+        e.key = m.key;
+        e.part = m.part;
+        e.parts = m.parts;
+        e.set_text(&m.text);
+        e
+    }
+}
+
 impl<'a> EventMessage<'a> {
     /// The message of `e`, borrowing its text.
     pub fn new(e: &'a Event, source: Source) -> Self {

@@ -12,14 +12,15 @@ use std::time::Duration;
 use ipc::ServicePrefix;
 use kit::dir::temp_dir;
 use kit::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
-use kit::process::{interrupt, wait_with_limit};
+use kit::process::{interrupt, wait_with_limit, KillOnDrop};
 use kit::wait;
 use rdb_log::read::{export_csv, read_run};
 
 /// Generous: a noisy 2-vCPU VM may stall for seconds.
 const LIMIT: Duration = Duration::from_secs(30);
 
-fn logger(prefix: &ServicePrefix, dir: &Path, once: bool) -> Child {
+/// `rdb-log` on `prefix` into `dir`; killed if the test fails before it ends.
+fn logger(prefix: &ServicePrefix, dir: &Path, once: bool) -> KillOnDrop {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rdb-log"));
     c.arg("--out-dir")
         .arg(dir)
@@ -28,10 +29,12 @@ fn logger(prefix: &ServicePrefix, dir: &Path, once: bool) -> Child {
     if once {
         c.arg("--once");
     }
-    c.stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn rdb-log")
+    KillOnDrop(
+        c.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn rdb-log"),
+    )
 }
 
 fn finish_fake(mut child: Child) -> FakeReport {
@@ -44,7 +47,7 @@ fn finish_fake(mut child: Child) -> FakeReport {
     parse_report(&line).unwrap_or_else(|| panic!("bad report {line:?}"))
 }
 
-fn logger_paths(mut child: Child, timeout: Duration) -> (Vec<PathBuf>, String) {
+fn logger_paths(mut child: KillOnDrop, timeout: Duration) -> (Vec<PathBuf>, String) {
     let status = wait_with_limit(&mut child, timeout);
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();

@@ -29,6 +29,12 @@ use ipc::{CycleTiming, Event, EventKind, Mode};
 use model::Kinematics;
 use requests::{answer, Ack, Acks, NoOperator, Operator};
 
+/// The loop's period: 1 kHz.
+pub const PERIOD_NS: u64 = 1_000_000;
+
+/// Cycles of zero output sent after a run ends, so the board sees them.
+pub const DRAIN_CYCLES: u32 = 20;
+
 /// Fixed inputs of a run.
 #[derive(Debug, Clone)]
 pub struct LoopParams {
@@ -43,8 +49,11 @@ pub struct LoopParams {
     pub max_consecutive_overruns: u32,
     /// Cycles of zero output sent after the run ends, so the board sees them.
     pub drain_cycles: u32,
-    /// Stop after this many cycles even if the trajectory is not done.
+    /// Stop in order after this many cycles even if the trajectory is not done.
     pub max_cycles: Option<u64>,
+    /// End the loop after this many cycles, whatever the mode: a replay's
+    /// recording has no more.
+    pub cycle_limit: Option<u64>,
 }
 
 impl LoopParams {
@@ -59,13 +68,14 @@ impl LoopParams {
         LoopParams {
             calibration,
             kinematics: Kinematics::new(robot),
-            period_ns: 1_000_000,
+            period_ns: PERIOD_NS,
             run_id,
             supply_v: config.supply.voltage_v,
             pwm_full_scale: drivers::protocol::PWM_FULL_SCALE,
             max_consecutive_overruns: config.safety.max_consecutive_overruns,
-            drain_cycles: 20,
+            drain_cycles: DRAIN_CYCLES,
             max_cycles: None,
+            cycle_limit: None,
         }
     }
 }
@@ -236,6 +246,9 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
                 break;
             }
             drain_left -= 1;
+        }
+        if params.cycle_limit.is_some_and(|n| cycle >= n) {
+            break;
         }
     }
     stats.wall_ns = clock.now_ns() - start;

@@ -322,6 +322,8 @@ pub fn run_child_if_requested() {
     match run_fake(&o, &stop) {
         Ok(r) => {
             println!("{r}");
+            // Let readers drain the final events before the publisher
+            // disappears (the tests then wait for this process to exit).
             std::thread::sleep(Duration::from_millis(200));
             std::process::exit(0)
         }

@@ -6,6 +6,7 @@
 use clap::{Parser, Subcommand};
 use daemon::controller::{is_final, Fault, DT};
 use daemon::live::{LiveOptions, LiveOutcome, LivePlan};
+use daemon::plan::PlanDoc;
 use daemon::report::{ReportContext, RunReport};
 use daemon::run::requests::{StopLevel, StopSignal};
 use daemon::setup::{self, BoardSource, LoadedConfig};
@@ -36,9 +37,9 @@ use std::sync::Arc;
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
-    /// Trajectory: <L>mm_<rate>dps (e.g. 8mm_10dps, the paper's grid is 2/4/6/8 mm x 10/20/30 °/s), flip[_<N>], inchworm[_<N>].
-    #[arg(long, default_value = "8mm_10dps", value_name = "NAME")]
-    traj: String,
+    /// Trajectory: <L>mm_<rate>dps (e.g. 8mm_10dps, the paper's grid is 2/4/6/8 mm x 10/20/30 °/s), flip[_<N>], inchworm[_<N>] [default: 8mm_10dps; with --replay: the recorded one].
+    #[arg(long, value_name = "NAME")]
+    traj: Option<String>,
     /// List the named trajectories and exit.
     #[arg(long)]
     list_traj: bool,
@@ -75,9 +76,9 @@ struct Cli {
     /// Stop (in order) after this many seconds.
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
-    /// Path objective: least articulation at L_max (default) or the paper's plain max-L.
-    #[arg(long, default_value = "min-articulation", value_parser = ["min-articulation", "paper"])]
-    objective: String,
+    /// Path objective: least articulation at L_max, or the paper's plain max-L [default: min-articulation; with --replay: the recorded one].
+    #[arg(long, value_parser = ["min-articulation", "paper"])]
+    objective: Option<String>,
     /// Load and check everything (config, robot, trajectory, board handshake), then exit.
     #[arg(long)]
     dry_run: bool,
@@ -90,13 +91,31 @@ struct Cli {
     /// Simulator parameters for --loopback (TOML); default: the shipped ones.
     #[arg(long, value_name = "FILE")]
     sim_config: Option<PathBuf>,
-    /// Seed of the simulator's sensor noise (--loopback).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// Seed of the simulator's sensor noise (--loopback) [default: 1; with --replay --into-sim: the recorded one].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Replay a recorded run (an MCAP file of rdb-log's) through the loop and
+    /// controller instead of running the robot. With --kp, --traj, --config or
+    /// --objective: a what-if, open loop over the recorded sensors.
+    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = ["port", "loopback", "dry_run"])]
+    replay: Option<PathBuf>,
+    /// With --replay: check that every command, mode change and state equals
+    /// the recording bit for bit; exit code 1 at the first divergence.
+    #[arg(long, requires = "replay")]
+    verify: bool,
+    /// With --replay: how fast, as a factor of real time, or `max`.
+    #[arg(long, default_value = "1", value_name = "FACTOR|max", requires = "replay")]
+    speed: daemon::replay::clock::Speed,
+    /// With --replay: play the recorded commands into the simulator and
+    /// compare its sensors with the recorded ones.
+    #[arg(long, requires = "replay", conflicts_with_all = ["verify", "kp", "traj", "config", "objective"])]
+    into_sim: bool,
     /// Log format on stderr: text, or json (one object per line).
     #[arg(long, default_value_t = LogFormat::Text, value_name = "FORMAT")]
     log_format: LogFormat,
 }
+
+mod replay;
 
 #[derive(Subcommand, Debug)]
 enum Command {
@@ -125,6 +144,8 @@ enum CliError {
     },
     #[error("installing the Ctrl-C handler: {0}")]
     Signal(#[from] ctrlc::Error),
+    #[error(transparent)]
+    Replay(#[from] daemon::replay::ReplayError),
 }
 
 fn main() -> ExitCode {
@@ -153,6 +174,9 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         list_trajectories();
         return Ok(ExitCode::SUCCESS);
     }
+    if let Some(file) = &cli.replay {
+        return replay::run(&cli, file);
+    }
     let started = std::time::Instant::now();
     let options = live_options(&cli)?;
     let inputs = load_inputs(&cli)?;
@@ -160,12 +184,12 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         Some(port) => BoardSource::Serial { port: port.clone() },
         None => BoardSource::Loopback {
             sim_config: cli.sim_config.clone(),
-            seed: cli.seed,
+            seed: cli.seed.unwrap_or(1),
         },
     };
     let board = setup::open_board(&source, &inputs.robot, &inputs.config.calibration)?;
     tracing::info!(
-        trajectory = %cli.traj,
+        trajectory = %trajectory_name(&cli),
         duration_s = inputs.trajectory.duration(),
         board = %source.describe(),
         load_ms = (started.elapsed().as_secs_f64() * 1000.0).round(),
@@ -176,7 +200,8 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         return Ok(ExitCode::SUCCESS);
     }
     let stop = install_stop_handler()?;
-    let plan = plan(&cli, inputs, &source);
+    let simulator = source.simulator_text()?;
+    let plan = plan(&cli, inputs, &source, simulator);
     let run = RunFacts {
         board: source.describe(),
         run_id: plan.run_id,
@@ -190,6 +215,19 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
+    })
+}
+
+/// The trajectory of a live run: `--traj`, or 8mm_10dps.
+fn trajectory_name(cli: &Cli) -> &str {
+    cli.traj.as_deref().unwrap_or("8mm_10dps")
+}
+
+/// `--objective`, if given.
+fn objective(cli: &Cli) -> Option<Objective> {
+    cli.objective.as_deref().map(|o| match o {
+        "paper" => Objective::MaxLength,
+        _ => Objective::MinArticulation,
     })
 }
 
@@ -207,6 +245,7 @@ struct Inputs {
     robot: Robot,
     config: LoadedConfig,
     trajectory: Trajectory,
+    objective: Objective,
 }
 
 fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
@@ -234,16 +273,14 @@ fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
             });
         }
     }
-    let objective = if cli.objective == "paper" {
-        Objective::MaxLength
-    } else {
-        Objective::MinArticulation
-    };
-    let trajectory = setup::load_trajectory(&cli.traj, &robot, objective, cli.revolutions)?;
+    let objective = objective(&cli).unwrap_or(Objective::MinArticulation);
+    let trajectory =
+        setup::load_trajectory(trajectory_name(&cli), &robot, objective, cli.revolutions)?;
     Ok(Inputs {
         robot,
         config,
         trajectory,
+        objective,
     })
 }
 
@@ -255,10 +292,8 @@ struct Plan {
     distance_m: f64,
 }
 
-fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource) -> Plan {
-    let run_id = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(1, |d| d.as_millis() as u64);
+fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource, simulator: Option<String>) -> Plan {
+    let run_id = new_run_id();
     let distance_m = match &inputs.trajectory {
         Trajectory::Rolling(r) => {
             f64::from(r.revolutions()) * std::f64::consts::TAU * inputs.robot.rolling_radius()
@@ -266,17 +301,33 @@ fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource) -> Plan {
         }
         Trajectory::Gait(g) => g.distance() / 1000.0,
     };
+    let max_cycles = cli.duration.map(|d| (d / DT).ceil() as u64);
+    let record = PlanDoc {
+        trajectory: trajectory_name(cli).to_string(),
+        objective: inputs.objective.name().to_string(),
+        revolutions: cli.revolutions,
+        kp_per_deg: inputs.config.config.control.kp_per_deg,
+        max_cycles,
+        period_ns: daemon::run::PERIOD_NS,
+        drain_cycles: daemon::run::DRAIN_CYCLES,
+        board: source.kind().to_string(),
+        seed: source.seed(),
+        replay_of_run: None,
+        replay_of_file: None,
+    };
     Plan {
         live: LivePlan {
             trajectory: inputs.trajectory,
-            trajectory_name: cli.traj.clone(),
+            trajectory_name: trajectory_name(cli).to_string(),
             robot: inputs.robot,
             config: inputs.config.config,
             config_text: inputs.config.text,
             calibration: inputs.config.calibration,
             run_id,
-            max_cycles: cli.duration.map(|d| (d / DT).ceil() as u64),
+            max_cycles,
             board_name: source.describe(),
+            plan: record,
+            simulator,
         },
         run_id,
         distance_m,
@@ -306,6 +357,25 @@ fn live_options(cli: &Cli) -> Result<LiveOptions, CliError> {
     })
 }
 
+/// A new run's id: the time it starts, ms since the Unix epoch.
+fn new_run_id() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_millis() as u64)
+}
+
+/// Writes `text` into `dir/name` (creating `dir`), returns the path.
+fn write_json(dir: &Path, name: &str, text: &str) -> Result<PathBuf, CliError> {
+    let write = |path: &Path, source| CliError::Write {
+        path: path.to_owned(),
+        source,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| write(dir, e))?;
+    let file = dir.join(name);
+    std::fs::write(&file, text).map_err(|e| write(&file, e))?;
+    Ok(file)
+}
+
 /// Ctrl-C (and SIGTERM) once: an orderly stop; twice: stop at once; a
 /// third time: exit.
 fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
@@ -333,7 +403,7 @@ struct RunFacts {
 /// Prints the run report and writes it as JSON into `--out-dir`.
 fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> Result<(), CliError> {
     let context = ReportContext {
-        trajectory: &cli.traj,
+        trajectory: trajectory_name(cli),
         board: run.board.clone(),
         run_id: run.run_id,
         end: daemon::report::end_text(outcome.fault, outcome.stopped),
@@ -344,14 +414,11 @@ fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> Result<(), CliErr
     };
     let report = RunReport::new(&outcome.stats, context);
     println!("{report}");
-    let out_dir = cli.out_dir.as_path();
-    let write = |path: &Path, source| CliError::Write {
-        path: path.to_owned(),
-        source,
-    };
-    std::fs::create_dir_all(out_dir).map_err(|e| write(out_dir, e))?;
-    let file = out_dir.join(format!("rdbd-{}-report.json", report.run_id));
-    std::fs::write(&file, report.to_json()).map_err(|e| write(&file, e))?;
+    let file = write_json(
+        &cli.out_dir,
+        &format!("rdbd-{}-report.json", report.run_id),
+        &report.to_json(),
+    )?;
     println!("  report              {}", file.display());
     Ok(())
 }

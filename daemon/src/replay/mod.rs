@@ -1,0 +1,485 @@
+//! Replaying a recorded run (`rdbd --replay RUN.mcap`): the recorded board
+//! samples, missed periods and operator requests fed through the unchanged
+//! loop and controller, publishing as live, so rdb-mon and rdb-log attach to
+//! a replay as to a run.
+//!
+//! - replay: the run again, at `--speed`; with `--verify`, every recomputed
+//!   command, mode change and state must equal the recorded ones bit for bit
+//!   ([`compare::first_state_divergence`]).
+//! - what-if: with another gain, trajectory, configuration or objective, the
+//!   loop runs open loop over the recorded sensors; the report says where and
+//!   how much the commands diverge ([`compare::signal_diffs`]).
+//! - into-sim ([`into_sim`]): the recorded commands played into the
+//!   simulator, its sensors set against the recorded ones.
+
+pub mod board;
+pub mod clock;
+pub mod compare;
+pub mod into_sim;
+pub mod operator;
+pub mod recording;
+
+use crate::bus::{Bus, RingBus};
+use crate::controller::{Controller, DT};
+use crate::plan::PlanDoc;
+use crate::run::requests::StopSignal;
+use crate::run::{run_loop, LoopParams};
+use crate::setup::{self, LoadedConfig, SetupError};
+use crate::stats::RunStats;
+use board::ReplayBoard;
+use clock::{ReplayClock, Speed};
+use compare::{Divergence, SignalDiff};
+use drivers::Plant;
+use ipc::{Event, EventKind, MessageLevel, RunInfoKey, ServicePrefix, State};
+use model::{Objective, Robot, Trajectory};
+use operator::ReplayOperator;
+use recording::{Recording, RecordingError};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// What to change in a what-if replay (all `None`: a plain replay).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WhatIf {
+    pub kp: Option<f64>,
+    pub trajectory: Option<String>,
+    pub config: Option<PathBuf>,
+    pub objective: Option<Objective>,
+}
+
+impl WhatIf {
+    /// Whether anything is changed.
+    pub fn any(&self) -> bool {
+        *self != WhatIf::default()
+    }
+
+    /// What is changed, for people: `--kp 0.2, --traj 8mm_10dps`.
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(k) = self.kp {
+            parts.push(format!("--kp {k}"));
+        }
+        if let Some(t) = &self.trajectory {
+            parts.push(format!("--traj {t}"));
+        }
+        if let Some(c) = &self.config {
+            parts.push(format!("--config {}", c.display()));
+        }
+        if let Some(o) = self.objective {
+            parts.push(format!("--objective {}", o.name()));
+        }
+        parts.join(", ")
+    }
+}
+
+/// How to replay.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    pub file: PathBuf,
+    pub speed: Speed,
+    /// Check that the replay equals the recording bit for bit.
+    pub verify: bool,
+    pub what_if: WhatIf,
+    /// Publish for readers (rdb-mon, rdb-log), or not (`--no-ipc`).
+    pub ipc: Option<ServicePrefix>,
+    /// The new run's id.
+    pub run_id: u64,
+}
+
+/// Why a replay could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    #[error("{}: {what}", path.display())]
+    Document {
+        path: PathBuf,
+        what: String,
+    },
+    #[error("shared memory: {0}")]
+    Ipc(#[from] ipc::IpcError),
+}
+
+/// The replay's part of the run report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ReplaySummary {
+    /// The recorded run and its file.
+    pub of_run: u64,
+    pub file: String,
+    pub cycles_replayed: usize,
+    pub cycles_in_file: usize,
+    /// Why the replay ended before the recorded run did.
+    pub cut: Option<String>,
+    pub speed: String,
+    pub wall_s: f64,
+    /// Recorded run time over the replay's wall time.
+    pub realtime_factor: f64,
+    /// `--verify`: whether every compared value was equal, and the first
+    /// that was not.
+    pub verified: Option<bool>,
+    pub divergence: Option<Divergence>,
+    /// A what-if: what was changed, and per signal how much it changed.
+    pub what_if: Option<String>,
+    pub signals: Vec<SignalDiff>,
+}
+
+impl ReplayOutcome {
+    /// The report section.
+    pub fn summary(&self, options: &ReplayOptions) -> ReplaySummary {
+        let divergence = match (&self.verification, &self.what_if) {
+            (Some(d), _) => d.clone(),
+            (None, Some((d, _))) => d.clone(),
+            (None, None) => None,
+        };
+        ReplaySummary {
+            of_run: self.recording.run_id,
+            file: self.recording.path.display().to_string(),
+            cycles_replayed: self.replayed.len(),
+            cycles_in_file: self.recording.cycles_in_file,
+            cut: self.recording.cut.clone(),
+            speed: options.speed.to_string(),
+            wall_s: self.wall_s,
+            realtime_factor: self.realtime_factor,
+            verified: self.verification.as_ref().map(Option::is_none),
+            divergence,
+            what_if: options.what_if.any().then(|| options.what_if.describe()),
+            signals: self.what_if.as_ref().map_or_else(Vec::new, |w| w.1.clone()),
+        }
+    }
+}
+
+/// What a replay did and found.
+pub struct ReplayOutcome {
+    pub recording: Recording,
+    /// The replayed run's states, one per cycle.
+    pub replayed: Vec<State>,
+    pub stats: RunStats,
+    /// Real time the replay took, s.
+    pub wall_s: f64,
+    /// Recorded run time over replay wall time.
+    pub realtime_factor: f64,
+    /// `--verify`: the first difference (`None`: verified).
+    pub verification: Option<Option<Divergence>>,
+    /// What-if: the first command that differs, and the per-signal figures.
+    pub what_if: Option<(Option<Divergence>, Vec<SignalDiff>)>,
+    /// The replayed run's trajectory duration and distance (for its report).
+    pub trajectory_duration_s: f64,
+    pub distance_m: f64,
+    /// How the replayed run ended.
+    pub fault: crate::controller::Fault,
+    pub stopped: bool,
+}
+
+/// The inputs of the replayed run: the recording's, or the what-if's.
+struct Inputs {
+    robot: Robot,
+    config: LoadedConfig,
+    trajectory: Trajectory,
+    plan: PlanDoc,
+}
+
+fn document<'a>(
+    recording: &'a Recording,
+    doc: &'a Option<String>,
+    name: &str,
+) -> Result<&'a str, ReplayError> {
+    doc.as_deref().ok_or_else(|| ReplayError::Document {
+        path: recording.path.clone(),
+        what: format!("the recording has no {name} document (RunInfo)"),
+    })
+}
+
+fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError> {
+    let docs = &recording.documents;
+    let robot = Robot::from_toml_str(document(recording, &docs.robot, "robot")?).map_err(|e| {
+        ReplayError::Document {
+            path: recording.path.clone(),
+            what: format!("its robot document: {e}"),
+        }
+    })?;
+    let mut config = match &what_if.config {
+        Some(file) => setup::load_config(Some(file))?,
+        None => {
+            let mut c = setup::config_from_text(
+                document(recording, &docs.config, "config")?.to_string(),
+                format!("the config recorded in {}", recording.path.display()),
+            )?;
+            // The gains the run used (a `--kp` is not in the config text).
+            c.config.control.kp_per_deg = recording.plan.kp_per_deg;
+            c
+        }
+    };
+    if let Some(kp) = what_if.kp {
+        let c = &config.config.control;
+        if !(c.kp_min..=c.kp_max).contains(&kp) {
+            return Err(ReplayError::Document {
+                path: recording.path.clone(),
+                what: format!(
+                    "--kp {kp}: must be within [{}, {}] duty per degree (control.kp_min/kp_max)",
+                    c.kp_min, c.kp_max
+                ),
+            });
+        }
+        config.config.control.kp_per_deg = [kp; 3];
+    }
+    let plan = &recording.plan;
+    let name = what_if.trajectory.as_deref().unwrap_or(&plan.trajectory);
+    let objective = match what_if.objective {
+        Some(o) => o,
+        None => Objective::from_name(&plan.objective).ok_or_else(|| ReplayError::Document {
+            path: recording.path.clone(),
+            what: format!("its plan names an unknown objective {:?}", plan.objective),
+        })?,
+    };
+    let trajectory = setup::load_trajectory(name, &robot, objective, plan.revolutions)?;
+    let replay_plan = PlanDoc {
+        trajectory: name.to_string(),
+        objective: objective.name().to_string(),
+        kp_per_deg: config.config.control.kp_per_deg,
+        board: "replay".into(),
+        replay_of_run: Some(recording.run_id),
+        replay_of_file: Some(recording.path.display().to_string()),
+        ..plan.clone()
+    };
+    Ok(Inputs {
+        robot,
+        config,
+        trajectory,
+        plan: replay_plan,
+    })
+}
+
+/// The replay's bus: keeps every state and event for the comparison, and
+/// publishes them for readers stamped with this host's clock now (readers
+/// judge staleness by it). It waits for room rather than drop a state: a
+/// replay may run faster than the bus thread publishes.
+struct CaptureBus {
+    inner: Option<RingBus>,
+    states: Vec<State>,
+    events: Vec<Event>,
+}
+
+impl Bus for CaptureBus {
+    fn publish_state(&mut self, state: &State) {
+        self.states.push(*state);
+        if let Some(bus) = &mut self.inner {
+            while bus.state_room() == 0 {
+                std::thread::yield_now();
+            }
+            bus.publish_state(&State {
+                t_ns: ipc::monotonic_ns(),
+                ..*state
+            });
+        }
+    }
+
+    fn publish_event(&mut self, event: &Event) {
+        self.events.push(*event);
+        if let Some(bus) = &mut self.inner {
+            bus.publish_event(&Event {
+                t_ns: ipc::monotonic_ns(),
+                ..*event
+            });
+        }
+    }
+}
+
+/// With readers attached, "as fast as the machine goes" is capped here:
+/// rdb-log drains its 1024-sample queue every millisecond, so a replay
+/// publishing at most half of that per millisecond never overflows it.
+const MAX_SPEED_WITH_READERS: f64 = 500.0;
+
+/// Replays `options.file`. Ctrl-C (`stop`) ends it early.
+pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcome, ReplayError> {
+    let recording = Recording::load(&options.file)?;
+    if let Some(cut) = &recording.cut {
+        tracing::warn!(file = %recording.path.display(), "{cut}");
+    }
+    let inputs = inputs(&recording, &options.what_if)?;
+    let speed = match (options.speed, &options.ipc) {
+        (Speed::Max, Some(_)) => Speed::Times(MAX_SPEED_WITH_READERS),
+        (s, _) => s,
+    };
+    let (ring, control, bus_thread) = match &options.ipc {
+        None => (None, None, None),
+        Some(prefix) => {
+            let (ring, control, thread) = crate::bus::spawn_bus_thread(prefix.clone(), None)?;
+            (Some(ring), Some(control), Some(thread))
+        }
+    };
+    let mut bus = CaptureBus {
+        inner: ring,
+        states: Vec::with_capacity(recording.states.len()),
+        events: Vec::with_capacity(recording.events.len() + 64),
+    };
+    publish_start(&mut bus, options, &recording, &inputs);
+
+    let params = LoopParams {
+        max_cycles: inputs.plan.max_cycles,
+        cycle_limit: Some(recording.states.len() as u64),
+        period_ns: inputs.plan.period_ns,
+        drain_cycles: inputs.plan.drain_cycles,
+        ..LoopParams::new(
+            inputs.config.calibration.clone(),
+            &inputs.robot,
+            &inputs.config.config,
+            options.run_id,
+        )
+    };
+    let mut controller = Controller::new(&inputs.trajectory, &inputs.config.config, &inputs.robot);
+    let mut board = ReplayBoard::new(&recording.states);
+    let mut clock = ReplayClock::new(
+        recording
+            .states
+            .iter()
+            .map(|s| (s.t_run_ns, s.timing.wake_latency_ns)),
+        speed,
+    );
+    let mut operator = ReplayOperator::new(&recording.requests, control, stop);
+    let mut stats = RunStats::new(params.period_ns);
+    let started = Instant::now();
+    run_loop(
+        &mut Plant::Board(&mut board),
+        &mut clock,
+        &mut bus,
+        &mut operator,
+        &mut controller,
+        &params,
+        &mut stats,
+    );
+    let wall_s = started.elapsed().as_secs_f64();
+    publish_end(&mut bus, options.run_id, &stats, &controller);
+    let CaptureBus {
+        inner,
+        states: replayed,
+        events,
+    } = bus;
+    drop(inner);
+    if let Some(t) = bus_thread {
+        t.finish()?;
+    }
+
+    let verification = options.verify.then(|| {
+        compare::first_state_divergence(&recording.states, &replayed)
+            .or_else(|| compare::first_event_divergence(&recording.events, &events))
+    });
+    let what_if = options.what_if.any().then(|| {
+        let signals = compare::signal_diffs(&recording.states, &replayed);
+        (compare::first_command_divergence(&recording.states, &replayed, &signals), signals)
+    });
+    let (fault, stopped) = (controller.fault(), controller.stopped());
+    let distance_m = match &inputs.trajectory {
+        Trajectory::Rolling(r) => {
+            f64::from(r.revolutions()) * std::f64::consts::TAU * inputs.robot.rolling_radius()
+                / 1000.0
+        }
+        Trajectory::Gait(g) => g.distance() / 1000.0,
+    };
+    let replayed_s = replayed.len() as f64 * params.period_ns as f64 * 1e-9;
+    Ok(ReplayOutcome {
+        realtime_factor: replayed_s.max(recording.duration_s()) / wall_s.max(1e-9),
+        recording,
+        replayed,
+        stats,
+        wall_s,
+        verification,
+        what_if,
+        trajectory_duration_s: inputs.trajectory.duration(),
+        distance_m,
+        fault,
+        stopped,
+    })
+}
+
+/// `--into-sim`: the recording's commands into a simulator built from its
+/// simulator document (or `sim_config`), robot, calibration and seed (or
+/// `seed`).
+pub fn play_recording_into_sim(
+    recording: &Recording,
+    sim_config: Option<&std::path::Path>,
+    seed: Option<u64>,
+) -> Result<into_sim::SimComparison, ReplayError> {
+    let inputs = inputs(recording, &WhatIf::default())?;
+    let params = match (sim_config, &recording.documents.simulator) {
+        (Some(file), _) => {
+            let text = std::fs::read_to_string(file).map_err(|source| SetupError::Read {
+                flag: "--sim-config",
+                path: file.to_owned(),
+                source,
+            })?;
+            sim::SimParams::from_toml_str(&text).map_err(|source| SetupError::SimParams {
+                path: file.to_owned(),
+                source,
+            })?
+        }
+        (None, Some(text)) => {
+            sim::SimParams::from_toml_str(text).map_err(|e| ReplayError::Document {
+                path: recording.path.clone(),
+                what: format!("its simulator document: {e}"),
+            })?
+        }
+        (None, None) => sim::SimParams::default(),
+    };
+    let seed = seed.or(recording.plan.seed).unwrap_or(1);
+    into_sim::play_into_sim(
+        &recording.states,
+        params,
+        &inputs.robot,
+        &inputs.config.calibration,
+        seed,
+    )
+    .map_err(|e| ReplayError::Document {
+        path: recording.path.clone(),
+        what: format!("the simulator did not start: {e}"),
+    })
+}
+
+/// RunStart, the replayed run's documents, and a Message that says what
+/// is replayed, so readers and recordings know.
+fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording, inputs: &Inputs) {
+    let run_id = options.run_id;
+    let mut start = Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
+    start.aux = u64::from(ipc::IPC_VERSION);
+    start.values[0] = DT;
+    bus.publish_event(&start);
+    let board = format!("replay of run {} ({})", rec.run_id, rec.path.display());
+    let docs = [
+        (RunInfoKey::Trajectory, inputs.plan.trajectory.clone()),
+        (RunInfoKey::Config, inputs.config.text.clone()),
+        (RunInfoKey::Robot, inputs.robot.to_toml_string()),
+        (
+            RunInfoKey::Version,
+            concat!("rdbd ", env!("CARGO_PKG_VERSION")).to_string(),
+        ),
+        (RunInfoKey::Board, board.clone()),
+        (RunInfoKey::Plan, inputs.plan.to_toml()),
+    ];
+    let simulator = rec.documents.simulator.iter().map(|s| (RunInfoKey::Simulator, s.clone()));
+    for (key, doc) in docs.into_iter().chain(simulator) {
+        for e in Event::run_info(run_id, 0, 0, key, &doc) {
+            bus.publish_event(&e);
+        }
+    }
+    let what = if options.what_if.any() {
+        format!("what-if {board} with {}", options.what_if.describe())
+    } else {
+        board
+    };
+    let mut m = Event::new(EventKind::Message, run_id, 0, 0).with_text(&what);
+    m.key = MessageLevel::Info as u8;
+    bus.publish_event(&m);
+}
+
+fn publish_end(bus: &mut CaptureBus, run_id: u64, stats: &RunStats, controller: &Controller) {
+    let reason = crate::live::end_reason(controller.fault(), controller.stopped());
+    let mut end = Event::new(EventKind::RunEnd, run_id, stats.executed.saturating_sub(1), 0);
+    end.code = reason as u32;
+    end.values = [
+        0.0,
+        stats.motor_energy_j,
+        stats.magnet_energy_j,
+        (stats.executed + stats.missed) as f64 * DT,
+    ];
+    bus.publish_event(&end);
+}

@@ -1,0 +1,60 @@
+//! [`ReplayOperator`]: the recorded requests, each handed to the loop at the
+//! cycle it was applied at. Requests arriving live on `<prefix>/control`
+//! during a replay are refused: a replay's inputs are the recording's. The
+//! replay's own stop signal (Ctrl-C) still stops it.
+
+use super::recording::RecordedRequest;
+use crate::bus::RingControl;
+use crate::run::requests::{signal_request, Operator, RequestSource, StopLevel, StopSignal};
+use ipc::{ControlRequest, ControlResponse, Mode, RejectReason};
+
+pub struct ReplayOperator<'a> {
+    recorded: &'a [RecordedRequest],
+    next: usize,
+    live: Option<RingControl>,
+    stop: &'a StopSignal,
+    seen: StopLevel,
+}
+
+impl<'a> ReplayOperator<'a> {
+    /// The recorded requests (in cycle order), the replay's control ring (its
+    /// requests are refused) and its stop signal.
+    pub fn new(
+        recorded: &'a [RecordedRequest],
+        live: Option<RingControl>,
+        stop: &'a StopSignal,
+    ) -> Self {
+        ReplayOperator {
+            recorded,
+            next: 0,
+            live,
+            stop,
+            seen: StopLevel::None,
+        }
+    }
+}
+
+impl Operator for ReplayOperator<'_> {
+    fn requests(
+        &mut self,
+        cycle: u64,
+        take: &mut dyn FnMut(&ControlRequest, RequestSource) -> ControlResponse,
+    ) {
+        while let Some(r) = self.recorded.get(self.next).filter(|r| r.cycle <= cycle) {
+            take(&r.request, r.source);
+            self.next += 1;
+        }
+        let level = self.stop.level();
+        if level > self.seen {
+            self.seen = level;
+            if let Some(request) = signal_request(level) {
+                take(&request, RequestSource::Signal);
+            }
+        }
+        if let Some(live) = &mut self.live {
+            live.poll(&mut |r| {
+                ControlResponse::rejected(r.id, RejectReason::WrongMode, Mode::Running, [0.0; 3])
+            });
+        }
+    }
+}
