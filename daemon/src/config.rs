@@ -192,10 +192,46 @@ impl Config {
 mod tests {
     use super::*;
 
+    /// The keys of the shipped file, as `table.key`, with the comment lines
+    /// written since the previous key of the same table.
+    fn shipped_keys() -> Vec<(String, Vec<&'static str>)> {
+        let (mut table, mut comments, mut keys) = (String::new(), Vec::new(), Vec::new());
+        for line in DEFAULT_CONFIG_TOML.lines().map(str::trim) {
+            if let Some(t) = line.strip_prefix('[') {
+                table = t.trim_end_matches(']').to_string();
+                comments.clear();
+            } else if let Some(c) = line.strip_prefix('#') {
+                comments.push(c);
+            } else if let Some((key, _)) = line.split_once('=') {
+                keys.push((format!("{table}.{}", key.trim()), std::mem::take(&mut comments)));
+            }
+        }
+        keys
+    }
+
+    /// What the shipped file's header promises: every key is required (the
+    /// error names the one missing) and documented by a comment above it.
     #[test]
-    fn shipped_config_is_valid() {
-        let c = Config::default_config();
-        assert_eq!(c.safety.magnets_on_stop, MagnetPolicy::Keep);
+    fn every_shipped_key_is_required_and_documented() {
+        Config::default_config();
+        let keys = shipped_keys();
+        let tables: std::collections::BTreeSet<_> =
+            keys.iter().map(|(k, _)| k.split('.').next().unwrap()).collect();
+        assert_eq!(tables.into_iter().collect::<Vec<_>>(), ["control", "safety", "supply"]);
+        // A key directly below another shares its comment (kp_min, kp_max).
+        let mut documented = false;
+        for (key, comments) in &keys {
+            documented = !comments.is_empty() || documented;
+            assert!(documented, "{key} has no comment");
+            let name = key.rsplit('.').next().unwrap();
+            let without: String = DEFAULT_CONFIG_TOML
+                .lines()
+                .filter(|l| l.split_once('=').map(|(k, _)| k.trim()) != Some(name))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            let e = Config::from_toml_str(&without).expect_err(key);
+            assert!(e.to_string().contains(name), "{key}: {e}");
+        }
     }
 
     #[test]

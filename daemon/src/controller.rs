@@ -10,7 +10,9 @@ use model::{Robot, Trajectory};
 pub const DT: f64 = 0.001;
 
 /// The visible state machine (the shared-memory contract's `Mode`):
-/// Idle → Approach → Running → Holding → Done, or Fault from anywhere.
+/// Idle → Approach → Running → Holding → Done, or Fault from anywhere; a
+/// Stop request goes to Done from anywhere. Pause is not a mode: it freezes
+/// playback (Running stays Running) until Resume.
 pub use ipc::Mode;
 
 /// The loop ends in these modes.
@@ -34,25 +36,9 @@ pub enum Fault {
     Overrun,
     /// E-stop requested (Ctrl-C twice, or rdb-mon).
     EStop,
-    /// The board failed (reported by the loop).
-    Board,
 }
 
 impl Fault {
-    /// Stable numeric code, published in the shared-memory state.
-    pub fn code(self) -> u32 {
-        match self {
-            Fault::None => 0,
-            Fault::LinkLost => 1,
-            Fault::JointLimit(j) => 0x10 + u32::from(j),
-            Fault::OverCurrent => 2,
-            Fault::ApproachTimeout => 3,
-            Fault::Overrun => 4,
-            Fault::EStop => 5,
-            Fault::Board => 6,
-        }
-    }
-
     /// Fault bits of the shared-memory state (`ipc::fault`).
     pub fn flags(self) -> u32 {
         use ipc::fault;
@@ -64,7 +50,6 @@ impl Fault {
             Fault::ApproachTimeout => fault::TRACKING_ERROR,
             Fault::Overrun => fault::DEADLINE,
             Fault::EStop => fault::ESTOP,
-            Fault::Board => fault::PROTOCOL,
         }
     }
 
@@ -80,7 +65,6 @@ impl Fault {
             Fault::ApproachTimeout => "the robot did not reach the path's start in time",
             Fault::Overrun => "too many consecutive overruns of the 1 kHz loop",
             Fault::EStop => "e-stop",
-            Fault::Board => "board error",
         }
     }
 }
@@ -88,8 +72,10 @@ impl Fault {
 /// Operator requests (Ctrl-C, rdb-mon); the controller validates each.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Request {
-    /// Freeze playback (the servo holds the current reference).
+    /// Freeze playback (the servo holds the current reference; the mode
+    /// does not change).
     Pause,
+    /// Continue playback from where it froze.
     Resume,
     /// Orderly stop: PWM zero, magnets by policy, run ends as Done.
     Stop,
@@ -263,7 +249,8 @@ impl<'t> Controller<'t> {
         self.s.entered = cycle;
     }
 
-    /// Ends the run with `fault` (the loop reports overruns and board errors here).
+    /// Ends the run with `fault` (the loop reports overruns here; a failing
+    /// board shows as missing samples, which `update` turns into LinkLost).
     pub fn fail(&mut self, fault: Fault, cycle: u64) {
         if !is_final(self.s.mode) {
             self.s.fault = fault;

@@ -247,8 +247,24 @@ mod tests {
             "PREEMPT (full)"
         );
         assert!(describe_preemption("#1 SMP", None, None).contains("without forced"));
-        // This machine's kernel says something.
-        assert!(!kernel_preemption().is_empty());
+    }
+
+    #[test]
+    fn this_machines_preemption_model_agrees_with_its_kernel_version() {
+        let version = std::fs::read_to_string("/proc/sys/kernel/version").unwrap();
+        let realtime = std::fs::read_to_string("/sys/kernel/realtime").ok();
+        let got = kernel_preemption();
+        // The version's own word for the model: PREEMPT_RT, PREEMPT_DYNAMIC,
+        // PREEMPT, or none (a kernel without forced preemption).
+        let word = version
+            .split_whitespace()
+            .find(|w| w.starts_with("PREEMPT"));
+        let first = got.split_whitespace().next().unwrap_or("");
+        match (realtime.as_deref().map(str::trim), word) {
+            (Some("1"), _) => assert_eq!(got, "PREEMPT_RT", "{version}"),
+            (_, Some(word)) => assert_eq!(first, word, "{got:?} for {version:?}"),
+            (_, None) => assert!(got.starts_with("without forced"), "{got:?} for {version:?}"),
+        }
     }
 
     #[test]

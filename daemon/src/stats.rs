@@ -45,8 +45,8 @@ pub struct RunStats {
     pub stolen_ns: Option<u64>,
 }
 
-/// A wake-up this late is a pause of the whole machine (measured-facts.md:
-/// 100-280 ms hypervisor pauses), not an overrun of the loop.
+/// A wake-up this late is a pause of the whole machine (a VM's hypervisor
+/// pauses it for 100-280 ms now and then), not an overrun of the loop.
 pub const PAUSE_NS: u64 = 10_000_000;
 
 impl RunStats {

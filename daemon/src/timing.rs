@@ -335,7 +335,11 @@ pub(crate) mod tests {
         let t0 = c.now_ns();
         c.sleep_until_ns(t0 + 2_000_000);
         assert!(c.now_ns() >= t0 + 2_000_000);
-        // A deadline in the past returns at once (no hang).
+        // A deadline in the past returns at once; 50 ms leaves room for a
+        // slow VM, a hang does not fit.
+        let before = c.now_ns();
         c.sleep_until_ns(t0);
+        let took = c.now_ns() - before;
+        assert!(took < 50_000_000, "a past deadline slept {took} ns");
     }
 }

@@ -1,5 +1,8 @@
 //! The real loop (`run_loop`) over the real simulated board, in batch mode on a
-//! simulated clock: what issue 4 says the loop must show.
+//! simulated clock: a full revolution with the modes in order, PWM zero
+//! within three cycles of a lost link and then a fault, a stall counted as
+//! missed cycles without a catch-up burst, and no allocation after start-up
+//! (with the ring bus to real shared memory too).
 
 use daemon::config::Config;
 use daemon::controller::{Controller, Fault};

@@ -2,7 +2,10 @@
 //!
 //! Modelled on ros2_control's `hardware_interface` `read()`/`write()` pair: the
 //! 1 kHz loop calls [`Board::read`] once, computes, then calls [`Board::write`]
-//! once. Every implementation passes the same conformance suite.
+//! once. SerialBoard and the simulator's SimBoard pass the same conformance
+//! suite (`tests/kit/src/conformance.rs`); rdbd's ReplayBoard plays a
+//! recording back and is checked instead by `rdbd --replay --verify` (the
+//! replayed run equals the recorded one bit for bit).
 //!
 //! What only a simulator has (its ground truth, lockstep time) is not part of
 //! the trait: it is [`SimHooks`], which the loop is handed only in simulation.

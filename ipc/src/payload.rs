@@ -24,17 +24,19 @@ pub const JOINTS: usize = 3;
 )]
 #[repr(u8)]
 pub enum Mode {
-    /// Loaded, outputs zero.
+    /// Waiting for the first sample; outputs zero.
     Idle = 0,
     /// Moving slowly from the measured pose to the trajectory's first sample.
     Approach = 1,
-    /// Following the trajectory.
+    /// Following the trajectory. A Pause request freezes playback here: the
+    /// mode stays Running and the servo holds the frozen reference.
     Running = 2,
-    /// Paused: holding the current reference (servo active).
+    /// The trajectory has finished: the servo holds its last pose for
+    /// `control.hold_s`, then the run is Done.
     Holding = 3,
-    /// Trajectory finished; outputs zero.
+    /// The run has ended (completed or stopped); outputs zero.
     Done = 4,
-    /// A fault latched; outputs zero until restart.
+    /// A fault latched (or an e-stop); outputs zero until the run ends.
     Fault = 5,
 }
 
@@ -55,24 +57,33 @@ impl Mode {
 
 /// Bits of `State::fault_flags` (and of `Event::code` for `EventKind::Fault`).
 /// The daemon owns their meaning; these names are what readers display.
+/// Each says which of rdbd's faults sets it; the ones rdbd never sets are
+/// reserved (readers still name them).
 pub mod fault {
-    /// No sample from the board within the link timeout.
+    /// No new sample for `safety.link_stale_cycles` (PWM held at zero; the
+    /// bit clears when samples return), or, latched, none for
+    /// `safety.link_fault_ms`.
     pub const LINK_LOST: u32 = 1 << 0;
-    /// The board reported its watchdog tripped (PWM zeroed by the board).
+    /// Reserved: rdbd does not set it (the board's status word is
+    /// `State::board_status`).
     pub const BOARD_WATCHDOG: u32 = 1 << 1;
-    /// A joint left its configured range.
+    /// A joint left its limits (robot description) plus
+    /// `safety.joint_limit_margin_deg`.
     pub const JOINT_LIMIT: u32 = 1 << 2;
-    /// Motor-supply current above the limit.
+    /// Motor-supply current above `safety.motor_current_limit_a` for
+    /// `safety.motor_current_time_ms`.
     pub const OVERCURRENT: u32 = 1 << 3;
-    /// |θ_ref − θ_meas| above the tracking limit.
+    /// The robot did not reach the path's start within
+    /// `control.approach_timeout_s` (rdbd's only tracking check).
     pub const TRACKING_ERROR: u32 = 1 << 4;
-    /// Too many missed cycles in a row.
+    /// `safety.max_consecutive_overruns` late wake-ups in a row.
     pub const DEADLINE: u32 = 1 << 5;
-    /// Emergency stop requested (control request or key).
+    /// Emergency stop requested (control request, or a second Ctrl-C).
     pub const ESTOP: u32 = 1 << 6;
-    /// The board's status word carries an error bit.
+    /// Reserved: rdbd does not set it (see `State::board_status`).
     pub const BOARD_STATUS: u32 = 1 << 7;
-    /// A board sample's checks failed (protocol, version, resets).
+    /// Reserved: rdbd does not set it (a board reset or protocol error shows
+    /// in `State::read_error`, and as `LINK_LOST` once samples stop).
     pub const PROTOCOL: u32 = 1 << 8;
 
     /// (bit, name) of every known flag.
@@ -107,22 +118,23 @@ pub mod magnet {
     pub const M1: u8 = 1 << 1;
 }
 
-/// Timing of the loop, nanoseconds. `wake_latency_ns`, `read_ns`, `update_ns`
-/// and `write_ns` are this cycle's (known before it publishes); `publish_ns` is
-/// the previous cycle's publish (a cycle cannot time its own publish).
+/// Timing of the loop's phases, nanoseconds. `wake_latency_ns`, `read_ns`,
+/// `update_ns` and `write_ns` are this cycle's (known before it publishes);
+/// `publish_ns` is the previous cycle's (a cycle cannot time its own publish).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[type_name("rdb::CycleTiming::v2")]
 #[repr(C)]
 pub struct CycleTiming {
-    /// Wake-up time minus the absolute deadline.
+    /// Wake-up time minus the absolute deadline (pace).
     pub wake_latency_ns: u64,
-    /// `board.read()` duration.
+    /// Sense: `board.read()` and the calibration.
     pub read_ns: u64,
-    /// `controller.update()` duration.
+    /// Decide: the operator's requests, safety and `controller.update()`.
     pub update_ns: u64,
-    /// `board.write()` duration.
+    /// Act: `board.write()`.
     pub write_ns: u64,
-    /// Previous cycle's `publish()` duration.
+    /// The previous cycle's publish of its state (live: the push into the
+    /// bus thread's ring, not iceoryx2's send).
     pub publish_ns: u64,
 }
 
@@ -138,13 +150,15 @@ pub struct CycleTiming {
 pub struct State {
     /// Identifier of the run (nonzero, new per run; e.g. start time). 0: no run.
     pub run_id: u64,
-    /// Cycle index since the run started (0, 1, 2, …; a missed cycle leaves a gap
-    /// here only if the daemon skips its index — it counts `missed_cycles`).
+    /// Cycles executed since the run started (0, 1, 2, … without gaps: the
+    /// periods the loop missed are counted in `missed_cycles`, not skipped
+    /// here, so a gap a reader sees is a sample it lost).
     pub cycle: u64,
     /// Host `CLOCK_MONOTONIC` at this cycle's wake-up, ns. Readers on the same
     /// host compare it with [`crate::monotonic_ns`] to detect a stale publisher.
     pub t_ns: u64,
-    /// Controller time since the run started, ns (cycle × period in replay too).
+    /// Controller time since the run started, ns: the deadline index × the
+    /// period, so it includes the periods missed (a replay reproduces it).
     pub t_run_ns: u64,
     /// Joint reference θ_ref, rad.
     pub theta_ref: [f64; JOINTS],
@@ -168,7 +182,8 @@ pub struct State {
     pub phi_ref: f64,
     /// ψ: the rolling angle that the measured joints imply (kinematics), rad.
     pub psi: f64,
-    /// Distance travelled L, mm.
+    /// Distance travelled along the ground, mm: the simulator's truth, valid
+    /// when `has_truth != 0` (0 on hardware, which cannot measure it).
     pub travel_mm: f64,
     /// True φ from the simulator, rad; meaningful only when `has_truth != 0`.
     pub phi_true: f64,
@@ -182,7 +197,8 @@ pub struct State {
     pub duty: [f32; JOINTS],
     /// Proportional gain per joint in use.
     pub kp: [f32; JOINTS],
-    /// Latched fault bits ([`fault`]).
+    /// The latched fault's bit ([`fault`]), plus [`fault::LINK_LOST`] while
+    /// samples are stale (latched or not).
     pub fault_flags: u32,
     /// Sequence number of the board sample used this cycle.
     pub board_seq: u32,
@@ -368,21 +384,26 @@ pub enum EventKind {
     /// A run starts. `text`: trajectory name. `aux`: IPC_VERSION. `values[0]`: period s.
     /// Followed by `RunInfo` events carrying the run's documents.
     RunStart = 1,
-    /// A run ends. `code`: [`RunEndReason`]. `values`: [distance mm, motor J, magnet J, duration s].
+    /// A run ends. `code`: [`RunEndReason`]. `values`: [true distance mm (the
+    /// simulator's; 0 on hardware), motor J, magnet J, duration s].
     RunEnd = 2,
     /// Mode changed. `key`: new mode, `code`: old mode.
     ModeChange = 3,
-    /// Fault latched. `code`: newly set fault bits; `text`: description.
+    /// Fault latched. `code`: its [`fault`] bit; `text`: description.
     Fault = 4,
     /// A reader's own loss (never published by rdbd; rdb-log records its gaps
     /// with this kind). `aux`: first missing cycle, `code`: number missing.
     Gap = 5,
-    /// A control request was handled. `aux`: request id, `code`: request kind,
-    /// `key`: response status, `values[0]`: request value.
+    /// A request the loop handled, accepted or rejected: each one from
+    /// `<prefix>/control` and the stop signal's (up to 17 a cycle; a `Busy`
+    /// answer never reached the loop and has none). `aux`: request id,
+    /// `code`: request kind, `key`: response status, `values`: [request
+    /// value, joint, reject reason, 0], `text`: `control` or `signal`.
     ControlAck = 6,
     /// One part of a run document. `key`: [`RunInfoKey`]; `part` of `parts`; `text`: chunk.
     RunInfo = 7,
-    /// Free text (warnings, notes). `key`: 0 info, 1 warning, 2 error.
+    /// Free text (a loop without real-time scheduling, what a replay
+    /// replays). `key`: [`MessageLevel`].
     Message = 8,
 }
 
@@ -462,10 +483,12 @@ pub enum RunInfoKey {
     /// rdbd version string.
     #[strum(to_string = "rdbd_version")]
     Version = 4,
-    /// Board identity and protocol version (free text).
+    /// Where the samples came from (free text): `serial <port>`, `loopback
+    /// simulator`, or `replay of run <id> (<file>)`.
     Board = 5,
-    /// The simulator's parameters (TOML), when the board was the in-process
-    /// simulator: what `rdbd --replay --into-sim` rebuilds it from.
+    /// The simulator's parameters (TOML), when the samples came from the
+    /// in-process simulator (a replay passes its recording's on): what
+    /// `rdbd --replay --into-sim` rebuilds it from.
     Simulator = 6,
     /// The run's plan (TOML): trajectory as asked, objective, gains in use,
     /// cycle budget, board kind and seed, and for a replay the run replayed.
@@ -687,13 +710,15 @@ impl RunInfoAssembler {
 )]
 #[repr(u8)]
 pub enum ControlKind {
-    /// Running → Holding.
+    /// Freeze playback: the servo holds the reference where it is and the
+    /// mode stays as it is (Running; from Approach, playback does not start).
     Pause = 1,
-    /// Holding → Running.
+    /// Continue playback from where it froze.
     Resume = 2,
-    /// End the run normally (outputs ramp to zero).
+    /// End the run in order: PWM zero at once, magnets by
+    /// `safety.magnets_on_stop`, mode Done.
     Stop = 3,
-    /// Emergency stop: outputs zero now, fault latched.
+    /// Emergency stop: PWM zero at once, mode Fault (ESTOP).
     EStop = 4,
     /// Set Kp of `joint` (or all, [`JOINT_ALL`]) to `value`.
     SetKp = 5,
@@ -768,7 +793,7 @@ impl ControlRequest {
 )]
 #[repr(u8)]
 pub enum ResponseStatus {
-    /// Done (or will be at the next cycle).
+    /// Applied: the output of the cycle that took it already follows it.
     Accepted = 1,
     /// Refused; see `reason`.
     Rejected = 2,
@@ -803,9 +828,10 @@ pub enum RejectReason {
     BadJoint = 2,
     /// `value` outside the configured range (or not finite).
     OutOfRange = 3,
-    /// Not possible in the current mode (e.g. Resume while Running).
+    /// The run is over (Done or Fault): nothing is accepted any more.
     WrongMode = 4,
-    /// Too many requests; try again.
+    /// rdbd could not take it: its request ring was full, or the loop did
+    /// not answer within 100 ms (a run that has ended, or stalls). Try again.
     Busy = 5,
 }
 

@@ -2,8 +2,8 @@
 //! wrappers every process uses.
 //!
 //! **Threads.** iceoryx2 nodes and ports are `!Send`: create the node and the
-//! ports on the thread that uses them (the daemon: its loop thread, after
-//! start-up, before SCHED_FIFO work begins).
+//! ports on the thread that uses them (rdbd: its bus thread, which is never
+//! the real-time loop thread: the loop only pushes into rings).
 
 use core::fmt;
 use core::time::Duration;
@@ -48,7 +48,7 @@ pub const CONTROL_SUFFIX: &str = "control";
 /// QoS of `<prefix>/state`. Every process opens with these (iceoryx2 refuses
 /// an open whose QoS asks more than the service was created with).
 pub mod state_qos {
-    /// rdbd, plus one spare (a replay tool, a test).
+    /// rdbd, plus one spare (a second rdbd, `--replay` say, or a test).
     pub const MAX_PUBLISHERS: usize = 2;
     /// Loggers, monitors, tools attached at once.
     pub const MAX_SUBSCRIBERS: usize = 16;

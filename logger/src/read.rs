@@ -21,6 +21,12 @@ pub enum ReadError {
         /// OS error.
         source: std::io::Error,
     },
+    /// The file does not even start like an MCAP file.
+    #[error("{path}: not a readable MCAP file: it does not start with the MCAP magic bytes")]
+    NotMcap {
+        /// File.
+        path: PathBuf,
+    },
     /// Not a valid (finished) MCAP file.
     #[error("{path}: not a readable MCAP file: {source}")]
     Mcap {
@@ -137,6 +143,11 @@ pub fn read_run_until_damage(path: &Path) -> Result<(RecordedRun, Option<Damage>
         path: path.to_owned(),
         source,
     };
+    if !buf.starts_with(mcap::MAGIC) {
+        return Err(ReadError::NotMcap {
+            path: path.to_owned(),
+        });
+    }
     let mut run = RecordedRun::default();
     // A cut file has no summary (or an unreadable one): its metadata is lost.
     if let Ok(Some(summary)) = mcap::read::Summary::read(&buf) {

@@ -88,6 +88,7 @@ fn run_end_waits_for_the_last_cycle_and_ignores_the_rest() {
     let t0 = 10_000 * MS;
     let mut start = Event::new(EventKind::RunStart, 9, 0, t0).with_text("traj_a");
     start.seq = 0;
+    start.aux = u64::from(ipc::IPC_VERSION);
     r.on_event(&start, t0).unwrap();
     for e in Event::run_info(9, 0, t0, RunInfoKey::Robot, "radius = 1") {
         r.on_event(&e, t0).unwrap();

@@ -1,7 +1,6 @@
 //! Planar kinematics of the RDB: the CG in the rolling-circle frame (eq. 1), the
 //! CG offset length L (eq. 2) and angle ψ (eq. 3), and the foot interference
-//! measure u_ij (eqs 8-9). Frames as `shared/design/kinematics.md` reads the paper
-//! (see docs/robot.md): `T(θ, a) = Rot_z(θ)·Trans_x(a)`, frame i at the distal end
+//! measure u_ij (eqs 8-9). Frames as docs/robot.md reads the paper: `T(θ, a) = Rot_z(θ)·Trans_x(a)`, frame i at the distal end
 //! of link i. All angles in radians, lengths in mm.
 
 use crate::robot::Robot;
@@ -458,7 +457,7 @@ mod tests {
 
     #[test]
     fn nominal_cg_matches_table_1_reading() {
-        // kinematics.md: CG in frame c = (0.005, −0.404) mm, L = 0.404, ψ = 0.75°.
+        // docs/robot.md: CG in frame c = (0.005, −0.404) mm, L = 0.404, ψ = 0.75°.
         let k = kin();
         for g in 0..4 {
             let cg = k.cg_offset(&nominal(), g);

@@ -1,5 +1,5 @@
-//! What issue 2 says the generated paths must show, at the default 0.1°
-//! resolution with the shipped robot description.
+//! What the generated paths must show (docs/robot.md, "Path generation"), at the
+//! default 0.1° resolution with the shipped robot description.
 
 use model::{generate, JointPath, Objective, PathSpec, PathSummary, Robot};
 use std::sync::OnceLock;
@@ -47,7 +47,7 @@ fn ten_mm_loses_a_clearly_larger_band_than_eight() {
         s10.fraction_at_l_max < s8.fraction_at_l_max - 0.15,
         "{s8}\n{s10}"
     );
-    // The loss is a wide band around φ = 180° (kinematics.md).
+    // The loss is a wide band around φ = 180° (docs/robot.md, "Δθ_allow").
     let widest = s10
         .short_spans
         .iter()
@@ -57,7 +57,17 @@ fn ten_mm_loses_a_clearly_larger_band_than_eight() {
         widest.from_deg < 150.0 && widest.to_deg > 210.0,
         "{widest:?}"
     );
-    assert!(s10.to_string().contains("short of L_max"));
+    // Every sample in the band is short of L_max, and the summary names it.
+    let p10 = path(10.0);
+    let in_band = p10.samples.iter().filter(|s| {
+        let d = s.phi.to_degrees();
+        d >= widest.from_deg && d <= widest.to_deg
+    });
+    for s in in_band {
+        assert!(s.length < 0.99 * 10.0, "φ {:.1}°: L {}", s.phi.to_degrees(), s.length);
+    }
+    let band = format!("{:.1}°–{:.1}°", widest.from_deg, widest.to_deg);
+    assert!(s10.to_string().contains(&band), "{band} not in\n{s10}");
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! `make bench`: does a reader that comes and goes cost rdbd's loop cycles?
-//! Issue 5's "rdbd's missed-cycle count is no worse than a run without them",
+//! The claim that rdbd's missed-cycle count is no worse than a run without them,
 //! measured as a distribution, because on these VMs the count moves by
 //! hundreds of periods from one run to the next whatever the readers do.
 //!

@@ -1,5 +1,5 @@
-//! Issue 5's end-to-end test: rdbd publishing over real shared memory to a real
-//! rdb-log and rdb-mon; readers killed with -9 and restarted mid-run; the MCAP
+//! rdbd end to end, publishing over real shared memory to a real rdb-log
+//! and rdb-mon; readers killed with -9 and restarted mid-run; the MCAP
 //! file of an undisturbed run read back cycle by cycle.
 
 use ipc::ServicePrefix;

@@ -25,12 +25,13 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Where the loop publishes: [`RingBus`] in a live run, [`NullBus`] for
-/// `--no-ipc` and batch runs; tests have their own. (Requests come in
-/// through an [`Operator`](crate::run::requests::Operator).)
+/// `--no-ipc` and batch runs; a replay and the tests have their own.
+/// (Requests come in through an [`Operator`](crate::run::requests::Operator).)
 pub trait Bus {
     /// Publishes one cycle's state. Must not block or allocate.
     fn publish_state(&mut self, state: &State);
-    /// Publishes an event (mode change, fault, run start/end). Must not block.
+    /// Publishes an event (mode change, fault, request acknowledgement, run
+    /// start/end). Must not block.
     fn publish_event(&mut self, event: &Event);
 }
 

@@ -17,7 +17,7 @@
 //! stops sending COMMANDs: the watchdog trips in simulated time); the
 //! samples of those ticks are counted and the newest is returned by the next
 //! `read()`, which also advances one more tick. Nothing ever sleeps: a batch
-//! run is as fast as the CPU (see `cargo bench -p rdb-drivers`).
+//! run is as fast as the CPU (see `cargo bench -p rdb-sim`).
 
 use drivers::host::{check_hello, ExpectedBoard, HostLink};
 use drivers::{

@@ -34,7 +34,7 @@ use rdb_protocol::{AdcReadings, Magnets, PWM_FULL_SCALE};
 use serde::Deserialize;
 use thiserror::Error;
 
-/// The simulator parameters shipped with rdbd (`drivers/config/sim.toml`).
+/// The simulator parameters shipped with rdbd (`drivers/sim/config/sim.toml`).
 pub const DEFAULT_SIM_TOML: &str = include_str!("../config/sim.toml");
 
 /// Why simulator parameters were rejected; the message names the key.
@@ -135,7 +135,7 @@ pub struct Initial {
     pub theta_deg: [f64; 3],
 }
 
-/// All simulator parameters (`drivers/config/sim.toml`).
+/// All simulator parameters (`drivers/sim/config/sim.toml`).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimParams {
@@ -158,7 +158,7 @@ pub struct SimParams {
 impl Default for SimParams {
     fn default() -> Self {
         SimParams::from_toml_str(DEFAULT_SIM_TOML)
-            .expect("the shipped drivers/config/sim.toml is valid")
+            .expect("the shipped drivers/sim/config/sim.toml is valid")
     }
 }
 
@@ -718,10 +718,68 @@ impl SimRobot {
 mod tests {
     use super::*;
 
+    /// The keys of the shipped file (`table.key`), each with the comment
+    /// lines since the previous key of its table (a key right below another
+    /// shares its comment).
+    fn shipped_keys() -> Vec<(String, String)> {
+        let (mut table, mut comment, mut keys) = (String::new(), String::new(), Vec::new());
+        for line in DEFAULT_SIM_TOML.lines().map(str::trim) {
+            if let Some(t) = line.strip_prefix('[') {
+                table = t.trim_end_matches(']').to_string();
+                comment.clear();
+            } else if let Some(c) = line.strip_prefix('#') {
+                comment.push_str(c);
+            } else if let Some((key, _)) = line.split_once('=') {
+                keys.push((format!("{table}.{}", key.trim()), comment.clone()));
+            }
+        }
+        keys
+    }
+
+    /// What the shipped file's header promises: every key is required (the
+    /// error names the missing one), and every value says where it comes
+    /// from. `[integration]` is the integrator's step, not the robot's.
     #[test]
-    fn shipped_parameters_parse() {
+    fn every_shipped_key_is_required_and_names_its_source() {
+        SimParams::default();
+        let keys = shipped_keys();
+        let tables: std::collections::BTreeSet<_> =
+            keys.iter().map(|(k, _)| k.split('.').next().unwrap()).collect();
+        assert_eq!(
+            tables.into_iter().collect::<Vec<_>>(),
+            ["initial", "integration", "magnet", "motor", "rolling", "sensors", "supply"]
+        );
+        for (key, comment) in &keys {
+            let sourced = ["[paper]", "[datasheet]", "[assumed]"]
+                .iter()
+                .any(|tag| comment.contains(tag));
+            assert!(sourced || key.starts_with("integration."), "{key}: no source");
+            let name = key.rsplit('.').next().unwrap();
+            let without: String = DEFAULT_SIM_TOML
+                .lines()
+                .filter(|l| l.split_once('=').map(|(k, _)| k.trim()) != Some(name))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            let e = SimParams::from_toml_str(&without).expect_err(key);
+            assert!(e.to_string().contains(name), "{key}: {e}");
+        }
+    }
+
+    /// The shipped start state is the closed ring of the shipped robot
+    /// description (its θ_nom on every joint), at φ = 0.
+    #[test]
+    fn the_shipped_start_is_the_closed_ring_of_the_robot_description() {
         let p = SimParams::default();
-        assert_eq!(p.supply.voltage_v, 24.0);
+        let nominal = Robot::default_rdb().nominal_joints();
+        for (j, (deg, nom)) in p.initial.theta_deg.iter().zip(nominal).enumerate() {
+            assert!(
+                (deg.to_radians() - nom).abs() < 1e-12,
+                "joint {}: {deg}° against θ_nom {}°",
+                j + 1,
+                nom.to_degrees()
+            );
+        }
+        assert_eq!(p.initial.phi_deg, 0.0);
     }
 
     #[test]

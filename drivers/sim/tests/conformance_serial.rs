@@ -92,7 +92,7 @@ fn serial_hello_is_announced() {
     common::hello_is_announced(&mut sim.board());
 }
 
-/// Issue 3 (a): 5 s against rdb-sim: samples in order, gaps counted, and
+/// 5 s against rdb-sim: samples in order, gaps counted, and
 /// commanded PWM moves the joints the right way.
 #[test]
 fn serial_five_seconds_in_order_and_duty_moves_joints() {
@@ -137,7 +137,7 @@ fn serial_corrupt_bytes_are_counted_not_fatal() {
     assert!(samples.len() > 300, "{} samples", samples.len());
 }
 
-/// Issue 3 (c): stop sending COMMANDs: PWM zero within the timeout.
+/// Stop sending COMMANDs: PWM zero within the watchdog timeout.
 #[test]
 fn serial_watchdog_zeroes_pwm() {
     let sim = Sim::start(&["--seed", "12"]);
@@ -162,7 +162,7 @@ fn wait_for_error(b: &mut SerialBoard, kind: ErrorKind, within: Duration) -> Dur
     }
 }
 
-/// Issue 3 (d): the simulator closes its pty: SerialBoard reports
+/// The simulator closes its pty: SerialBoard reports
 /// Disconnected cleanly (no panic, no hang) and keeps returning it quickly.
 #[test]
 fn serial_disconnect_is_reported() {

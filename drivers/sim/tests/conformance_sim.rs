@@ -56,7 +56,7 @@ fn sim_is_deterministic_for_a_seed() {
     assert_ne!(run(9), run(10));
 }
 
-/// Issue 3 (b): hold the joints at a constant non-nominal shape with a P loop
+/// Hold the joints at a constant non-nominal shape with a P loop
 /// through the Board (calibrated pots in, duty out): the robot rolls and
 /// comes to rest where ψ says, within the lag that static rolling resistance
 /// allows.

@@ -56,6 +56,15 @@ pub fn interrupt(child: &Child) {
     .expect("SIGINT");
 }
 
+/// Stops the process for `stall` (SIGSTOP, then SIGCONT): a real stall of
+/// everything it does, as a hypervisor pause would be.
+pub fn stall(child: &Child, stall: Duration) {
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).expect("SIGSTOP");
+    std::thread::sleep(stall);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT).expect("SIGCONT");
+}
+
 /// Sends SIGKILL (kill -9) and reaps the process.
 pub fn kill9(child: &mut Child) {
     let _ = child.kill();

@@ -5,6 +5,7 @@
 //! stdout; diagnostics go to the log on stderr (`--log-format`, `RUST_LOG`).
 
 mod plot;
+mod replay;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -76,6 +77,28 @@ enum Command {
         #[arg(long, default_value = "out/fig4.png")]
         out: PathBuf,
     },
+    /// Plot a what-if replay: recorded vs replayed duty and θ_ref per joint (PNG).
+    ///
+    /// Reads the CSV that `rdbd --replay RUN.mcap --kp …` writes (rdbd runs this
+    /// command itself when rdb-traj sits beside it) and draws one row per joint:
+    /// duty in % on the left, θ_ref in degrees on the right, against time in s;
+    /// recorded solid blue, replayed dashed orange. The first cycle where any
+    /// duty or θ_ref differs is marked with a red vertical line.
+    ///
+    /// The CSV needs a header with the columns cycle, t_s, duty_rec_0..2,
+    /// duty_rep_0..2 (-1..1), theta_ref_rec_0..2, theta_ref_rep_0..2 (degrees),
+    /// in any order, and one row per cycle. Exits 2, naming the file and what is
+    /// wrong, if it is empty, lacks a column, or holds a field that is not a number.
+    PlotReplay {
+        /// The what-if CSV (rdbd-<run>-what-if.csv).
+        csv: PathBuf,
+        /// The PNG to write; default: the CSV's path with .png.
+        #[arg(long, value_name = "PNG")]
+        out: Option<PathBuf>,
+        /// Title above the plots; default: names the CSV file.
+        #[arg(long, value_name = "TEXT")]
+        title: Option<String>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -128,7 +151,34 @@ fn try_main(cli: Cli) -> Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
+        Command::PlotReplay { csv, out, title } => plot_replay(&csv, out, title),
     }
+}
+
+fn plot_replay(csv: &std::path::Path, out: Option<PathBuf>, title: Option<String>) -> Result<()> {
+    let text = std::fs::read_to_string(csv).map_err(|e| format!("{}: {e}", csv.display()))?;
+    let rows = replay::parse(&text).map_err(|e| format!("{}: {e}", csv.display()))?;
+    let out = out.unwrap_or_else(|| csv.with_extension("png"));
+    let title = title.unwrap_or_else(|| {
+        let name = csv.file_name().unwrap_or(csv.as_os_str());
+        format!("What-if replay vs recording: {}", name.to_string_lossy())
+    });
+    replay::draw(&rows, &title, &out).map_err(|e| format!("--out {}: {e}", out.display()))?;
+    match replay::first_difference(&rows) {
+        Some(r) => println!(
+            "wrote {} ({} cycles, first difference at cycle {}, t = {:.3} s)",
+            out.display(),
+            rows.len(),
+            r.cycle,
+            r.t_s
+        ),
+        None => println!(
+            "wrote {} ({} cycles, no difference)",
+            out.display(),
+            rows.len()
+        ),
+    }
+    Ok(())
 }
 
 fn list(robot: &Robot, _cache: &PathCache, _objective: Objective) -> Result<()> {
@@ -393,6 +443,27 @@ mod tests {
         assert!(e.contains("\"flip\""), "{e}");
         let e = length_of("0").unwrap_err().to_string();
         assert!(e.contains("L_max 0 mm is outside"), "{e}");
+    }
+
+    #[test]
+    fn plot_replay_needs_a_csv_and_takes_out_and_title() {
+        assert!(Cli::try_parse_from(["rdb-traj", "plot-replay"]).is_err());
+        let cli = Cli::try_parse_from([
+            "rdb-traj",
+            "plot-replay",
+            "r.csv",
+            "--out",
+            "r.png",
+            "--title",
+            "kp 0.2",
+        ])
+        .unwrap();
+        let Command::PlotReplay { csv, out, title } = cli.command else {
+            panic!("not plot-replay")
+        };
+        assert_eq!(csv, PathBuf::from("r.csv"));
+        assert_eq!(out, Some(PathBuf::from("r.png")));
+        assert_eq!(title.as_deref(), Some("kp 0.2"));
     }
 
     #[test]

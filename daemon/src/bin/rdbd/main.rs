@@ -155,7 +155,6 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             tracing::error!("{e}");
-            eprintln!("rdbd: error: {e}");
             ExitCode::from(2)
         }
     }
