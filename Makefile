@@ -40,6 +40,7 @@ bench: bench-deps
 	$(CARGO) bench --locked -p rdb-log --bench logging_rate
 	$(CARGO) bench --locked -p rdb-drivers --bench sim_speed
 	$(CARGO) bench --locked -p rdb-e2e --bench reader_churn
+	$(CARGO) bench --locked -p rdb-e2e --bench replay_speed
 
 # Live tools for a run started elsewhere (e.g. `make run` in another terminal).
 log:

@@ -22,8 +22,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use daemon::config::Config;
-use sim::SimParams;
 use model::{Robot, Trajectory};
+use sim::SimParams;
 
 const LENGTHS_MM: [u32; 4] = [2, 4, 6, 8];
 const RATES_DPS: [u32; 3] = [30, 20, 10];

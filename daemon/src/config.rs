@@ -203,7 +203,10 @@ mod tests {
             } else if let Some(c) = line.strip_prefix('#') {
                 comments.push(c);
             } else if let Some((key, _)) = line.split_once('=') {
-                keys.push((format!("{table}.{}", key.trim()), std::mem::take(&mut comments)));
+                keys.push((
+                    format!("{table}.{}", key.trim()),
+                    std::mem::take(&mut comments),
+                ));
             }
         }
         keys
@@ -215,9 +218,14 @@ mod tests {
     fn every_shipped_key_is_required_and_documented() {
         Config::default_config();
         let keys = shipped_keys();
-        let tables: std::collections::BTreeSet<_> =
-            keys.iter().map(|(k, _)| k.split('.').next().unwrap()).collect();
-        assert_eq!(tables.into_iter().collect::<Vec<_>>(), ["control", "safety", "supply"]);
+        let tables: std::collections::BTreeSet<_> = keys
+            .iter()
+            .map(|(k, _)| k.split('.').next().unwrap())
+            .collect();
+        assert_eq!(
+            tables.into_iter().collect::<Vec<_>>(),
+            ["control", "safety", "supply"]
+        );
         // A key directly below another shares its comment (kp_min, kp_max).
         let mut documented = false;
         for (key, comments) in &keys {

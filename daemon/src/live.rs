@@ -133,7 +133,12 @@ fn loop_thread(
     let mut controller = Controller::new(&plan.trajectory, &plan.config, &plan.robot);
     let params = LoopParams {
         max_cycles: plan.max_cycles,
-        ..LoopParams::new(plan.calibration.clone(), &plan.robot, &plan.config, plan.run_id)
+        ..LoopParams::new(
+            plan.calibration.clone(),
+            &plan.robot,
+            &plan.config,
+            plan.run_id,
+        )
     };
     let mut stats = RunStats::new(params.period_ns);
     let stolen_before = rt::stolen_ns(options.cpu);
@@ -150,7 +155,12 @@ fn loop_thread(
         .zip(rt::stolen_ns(options.cpu))
         .map(|(before, after)| after.saturating_sub(before));
     let (fault, stopped) = (controller.fault(), controller.stopped());
-    publish_end(bus.as_mut(), plan.run_id, &stats, end_reason(fault, stopped));
+    publish_end(
+        bus.as_mut(),
+        plan.run_id,
+        &stats,
+        end_reason(fault, stopped),
+    );
     if let Some(t) = bus_thread {
         let dropped = t.counters.states_dropped.load(Ordering::Relaxed);
         if dropped > 0 {
@@ -187,7 +197,10 @@ fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, realtime: &RtStatus) {
         (RunInfoKey::Board, plan.board_name.clone()),
         (RunInfoKey::Plan, plan.plan.to_toml()),
     ];
-    let simulator = plan.simulator.iter().map(|s| (RunInfoKey::Simulator, s.clone()));
+    let simulator = plan
+        .simulator
+        .iter()
+        .map(|s| (RunInfoKey::Simulator, s.clone()));
     for (key, doc) in documents.iter().cloned().chain(simulator) {
         for e in Event::run_info(plan.run_id, 0, t(), key, &doc) {
             bus.publish_event(&e);

@@ -39,7 +39,10 @@ pub enum SetupError {
     },
     /// The simulator's parameters are not valid.
     #[error("--sim-config {}: {source}", path.display())]
-    SimParams { path: PathBuf, source: sim::SimError },
+    SimParams {
+        path: PathBuf,
+        source: sim::SimError,
+    },
     /// The board could not be opened or did not handshake.
     #[error("{what}: {source}")]
     Board { what: String, source: BoardError },
@@ -57,11 +60,9 @@ fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
 pub fn load_robot(path: Option<&Path>) -> Result<Robot, SetupError> {
     match path {
         None => Ok(Robot::default_rdb()),
-        Some(p) => Robot::from_toml_str(&read("--robot", p)?).map_err(|source| {
-            SetupError::Robot {
-                path: p.to_owned(),
-                source,
-            }
+        Some(p) => Robot::from_toml_str(&read("--robot", p)?).map_err(|source| SetupError::Robot {
+            path: p.to_owned(),
+            source,
         }),
     }
 }
@@ -204,15 +205,16 @@ pub fn open_board(
             Ok(OpenBoard::Hardware(Box::new(board)))
         }
         BoardSource::Loopback { sim_config, seed } => {
-            let params = match sim_config {
-                Some(p) => sim::SimParams::from_toml_str(&read("--sim-config", p)?).map_err(
-                    |source| SetupError::SimParams {
-                        path: p.clone(),
-                        source,
-                    },
-                )?,
-                None => sim::SimParams::default(),
-            };
+            let params =
+                match sim_config {
+                    Some(p) => sim::SimParams::from_toml_str(&read("--sim-config", p)?).map_err(
+                        |source| SetupError::SimParams {
+                            path: p.clone(),
+                            source,
+                        },
+                    )?,
+                    None => sim::SimParams::default(),
+                };
             let robot = sim::SimRobot::new(params, robot, hardware_calibration.clone(), *seed);
             let board = sim::SimBoard::new(robot).map_err(|source| SetupError::Board {
                 what: "the simulated board".into(),
@@ -259,5 +261,52 @@ impl BoardSource {
             BoardSource::Serial { port } => format!("serial {port}"),
             BoardSource::Loopback { .. } => "loopback simulator".into(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped files must fit together: the configuration
+    /// (daemon/config/rdbd.toml), the calibration (drivers/config/default.toml),
+    /// the robot description (robots/rdb.toml) and the simulator's parameters.
+    #[test]
+    fn the_shipped_configuration_calibration_robot_and_simulator_agree() {
+        let loaded = load_config(None).unwrap();
+        assert_eq!(loaded.calibration, Calibration::default());
+        let (config, cal, robot) = (&loaded.config, &loaded.calibration, Robot::default_rdb());
+        // Every pot reads beyond its joint's limit fault, so a joint that
+        // leaves its range faults before its pot rails.
+        let margin = config.safety.joint_limit_margin_deg.to_radians();
+        let (rail_0, rail_1) = (
+            cal.joint_angles([0; 3]),
+            cal.joint_angles([cal.adc_max(); 3]),
+        );
+        for j in 0..3 {
+            let (lo, hi) = (rail_0[j].min(rail_1[j]), rail_0[j].max(rail_1[j]));
+            let (min, max) = (robot.joint_min[j] - margin, robot.joint_max[j] + margin);
+            assert!(
+                lo < min && hi > max,
+                "joint {}: the pot reads {:.1}..{:.1}°, the fault is outside {:.1}..{:.1}°",
+                j + 1,
+                lo.to_degrees(),
+                hi.to_degrees(),
+                min.to_degrees(),
+                max.to_degrees()
+            );
+        }
+        // The motor shunt measures beyond the over-current limit.
+        let (motor_full_scale, _) = cal.currents(cal.adc_max(), 0);
+        assert!(
+            motor_full_scale > config.safety.motor_current_limit_a,
+            "{motor_full_scale} A full scale"
+        );
+        // Energy is the configuration's voltage times the shunt currents; the
+        // simulator drives its motors from its own supply: the same one.
+        assert_eq!(
+            config.supply.voltage_v,
+            sim::SimParams::default().supply.voltage_v
+        );
     }
 }

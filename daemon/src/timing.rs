@@ -216,8 +216,8 @@ impl Histogram {
     pub fn buckets_us(&self) -> Vec<(u64, u64)> {
         let mut out: Vec<(u64, u64)> = Vec::new();
         for v in self.h.iter_recorded() {
-            let us = (self.h.lowest_equivalent(v.value_iterated_to()) / 1000)
-                .min(OVERFLOW_NS / 1000);
+            let us =
+                (self.h.lowest_equivalent(v.value_iterated_to()) / 1000).min(OVERFLOW_NS / 1000);
             let n = u64::from(v.count_at_value());
             match out.last_mut() {
                 Some((last, count)) if *last == us => *count += n,

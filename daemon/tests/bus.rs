@@ -61,7 +61,10 @@ fn a_loop_that_does_not_answer_gets_the_client_busy_in_bounded_time() {
     assert_eq!(answer.reason, RejectReason::Busy as u8);
     assert!(took >= CONTROL_ANSWER_TIMEOUT, "{took:?}");
     // Generous bound: the VM pauses for 100-280 ms now and then.
-    assert!(took < CONTROL_ANSWER_TIMEOUT + Duration::from_secs(2), "{took:?}");
+    assert!(
+        took < CONTROL_ANSWER_TIMEOUT + Duration::from_secs(2),
+        "{took:?}"
+    );
 
     // The loop wakes up: the stale request is answered into the void, and a
     // new request gets its own answer, not the stale one's.

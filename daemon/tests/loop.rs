@@ -4,9 +4,9 @@
 //! missed cycles without a catch-up burst, and no allocation after start-up
 //! (with the ring bus to real shared memory too).
 
+use daemon::bus::{Bus, NullBus};
 use daemon::config::Config;
 use daemon::controller::{Controller, Fault};
-use daemon::bus::{Bus, NullBus};
 use daemon::run::requests::NoOperator;
 use daemon::run::{run_loop, LoopParams};
 use daemon::stats::RunStats;
@@ -14,9 +14,9 @@ use daemon::timing::SimulatedClock;
 use drivers::{
     Board, BoardError, Calibration, LinkHealth, Plant, RawCommand, RawSample, SimHooks, SimTruth,
 };
-use sim::SimBoard;
 use ipc::{Event, Mode, State};
 use model::{Robot, Trajectory};
+use sim::SimBoard;
 
 fn params(robot: &Robot) -> LoopParams {
     LoopParams {

@@ -266,18 +266,34 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The numbers the shipped file's comments give, from its values: a
+    /// change of one without the other fails here.
     #[test]
-    fn shipped_default_parses() {
+    fn the_shipped_calibration_reads_as_its_comments_say() {
         let c = Calibration::default();
-        assert_eq!(c.adc_bits(), 12);
-        assert_eq!(c.adc_max(), 4095);
-        // 1700 counts is θ = 0; 0.1°/count.
-        let th = c.joint_angles([1700, 2600, 800]);
-        assert!(th[0].abs() < 1e-12);
-        assert!((th[1] - 90f64.to_radians()).abs() < 1e-9);
-        assert!((th[2] + 90f64.to_radians()).abs() < 1e-9);
-        let (m, g) = c.currents(0, 0);
-        assert_eq!((m, g), (0.0, 0.0));
+        let near = |got: f64, want: f64, tol: f64| (got - want).abs() <= tol;
+        // Pots: θ = 0 at 1700 counts, 0.1°/count, -170 .. +239.5° over the ADC.
+        let th = c.joint_angles([1700, 2600, 800]).map(f64::to_degrees);
+        assert!(near(th[0], 0.0, 1e-9) && near(th[1], 90.0, 1e-9) && near(th[2], -90.0, 1e-9));
+        let (low, high) = (c.joint_angles([0; 3]), c.joint_angles([c.adc_max(); 3]));
+        assert!(
+            low.iter().all(|a| near(a.to_degrees(), -170.0, 1e-9)),
+            "{low:?}"
+        );
+        assert!(
+            high.iter().all(|a| near(a.to_degrees(), 239.5, 1e-9)),
+            "{high:?}"
+        );
+        // Motor shunt: 8.25 A full scale, 2.0 mA per count; magnet shunt:
+        // 3.3 A full scale, 0.8 mA per count; no current at zero counts.
+        let (motor_fs, magnet_fs) = c.currents(c.adc_max(), c.adc_max());
+        assert!(
+            near(motor_fs, 8.25, 0.005) && near(magnet_fs, 3.3, 0.005),
+            "{motor_fs} {magnet_fs}"
+        );
+        let (motor_step, magnet_step) = c.shunt_resolution();
+        assert!(near(motor_step * 1e3, 2.0, 0.05) && near(magnet_step * 1e3, 0.8, 0.05));
+        assert_eq!(c.currents(0, 0), (0.0, 0.0));
     }
 
     #[test]

@@ -48,12 +48,15 @@ pub const CONTROL_SUFFIX: &str = "control";
 /// QoS of `<prefix>/state`. Every process opens with these (iceoryx2 refuses
 /// an open whose QoS asks more than the service was created with).
 pub mod state_qos {
-    /// rdbd, plus one spare (a second rdbd, `--replay` say, or a test).
+    /// rdbd, plus one spare (a replay tool, a test).
     pub const MAX_PUBLISHERS: usize = 2;
-    /// Loggers, monitors, tools attached at once.
-    pub const MAX_SUBSCRIBERS: usize = 16;
-    /// Per-subscriber queue: 1024 cycles ≈ 1 s of stall before the oldest drop.
-    pub const SUBSCRIBER_BUFFER: usize = 1024;
+    /// Loggers, monitors, bridges, tools attached at once. Each costs the
+    /// publisher's shared memory a full queue: 8 × 4096 states ≈ 11 MB.
+    pub const MAX_SUBSCRIBERS: usize = 8;
+    /// Per-subscriber queue: 4 s at 1 kHz before the oldest drops; 16 ms of
+    /// a replay at 250× real time (a replay publishes as fast as readers can
+    /// take, and iceoryx2 tells a publisher nothing of a slow reader).
+    pub const SUBSCRIBER_BUFFER: usize = 4096;
     /// Samples a late joiner may request (100 ms at 1 kHz).
     pub const HISTORY: usize = 100;
     /// Samples a subscriber may hold at once.

@@ -43,8 +43,9 @@ fn state_reaches_a_subscriber_and_overflow_drops_oldest() {
         "history for late joiners"
     );
 
-    // Overflow: publish 3000 without reading; the publisher never fails.
-    for c in 10..3010 {
+    // Overflow: publish more than a queue holds without reading; the
+    // publisher never fails.
+    for c in 10..10_010 {
         assert!(publisher.publish(&state(7, c)));
     }
     let mut g = GapTracker::default();
@@ -58,10 +59,10 @@ fn state_reaches_a_subscriber_and_overflow_drops_oldest() {
     })
     .unwrap();
     assert_eq!(n, state_qos::SUBSCRIBER_BUFFER);
-    assert_eq!(first, Some(3010 - state_qos::SUBSCRIBER_BUFFER as u64));
-    assert_eq!(g.lost, 3000 - state_qos::SUBSCRIBER_BUFFER as u64);
+    assert_eq!(first, Some(10_010 - state_qos::SUBSCRIBER_BUFFER as u64));
+    assert_eq!(g.lost, 10_000 - state_qos::SUBSCRIBER_BUFFER as u64);
     let st = publisher.stats();
-    assert_eq!(st.sent, 3010);
+    assert_eq!(st.sent, 10_010);
     assert_eq!(st.loan_failed + st.send_failed, 0);
     assert_eq!(st.last_receivers, 2);
     assert!(sub.try_recv().unwrap().is_none());

@@ -13,6 +13,10 @@ use ipc::{Event, ServicePrefix, State, SubscribeOptions};
 
 use crate::recorder::{Recorder, RecorderConfig, RunSummary};
 
+/// More states than this in one drain: poll again without sleeping (a 1 kHz
+/// run brings one or two per 1 ms poll; a replay hundreds).
+const BUSY_BATCH: usize = 64;
+
 /// What the logger does.
 #[derive(Debug, Clone)]
 pub struct LogOptions {
@@ -83,7 +87,20 @@ pub fn run_logger(
         let cfg = opts.recorder.clone();
         std::thread::Builder::new()
             .name("rdb-log-writer".into())
-            .spawn(move || writer_thread(cfg, rx, done, once, finished))
+            .spawn(move || {
+                // The receive side must never fall behind (its queue overflows
+                // and cycles are lost); the writer may (its channel only
+                // grows). Nice +9 makes the scheduler prefer receiving when a
+                // fast replay keeps both busy on a small machine.
+                let low = thread_priority::ThreadPriorityValue::try_from(25u8)
+                    .expect("25 is a valid priority");
+                if let Err(e) = thread_priority::set_current_thread_priority(
+                    thread_priority::ThreadPriority::Crossplatform(low),
+                ) {
+                    tracing::debug!(error = ?e, "the writer thread keeps its priority");
+                }
+                writer_thread(cfg, rx, done, once, finished)
+            })
             .expect("spawning the writer thread")
     };
 
@@ -130,7 +147,11 @@ pub fn run_logger(
                 break;
             }
         }
-        std::thread::sleep(opts.poll);
+        // A big batch means a fast publisher (a replay at many times real
+        // time): drain again at once, before the queue overflows.
+        if batch_s.len() < BUSY_BATCH {
+            std::thread::sleep(opts.poll);
+        }
     }
     let _ = tx.send(Input::Shutdown(if stop.load(Ordering::SeqCst) {
         "logger stopped (signal)"

@@ -109,11 +109,11 @@ fn f32_nums(a: &[f32; 3]) -> [Num; 3] {
 pub struct StateMessage {
     /// Identifier of the run (nonzero, new per run).
     pub run_id: u64,
-    /// Cycle index since the run started.
+    /// Cycles executed since the run started (consecutive; missed periods are in missed_cycles).
     pub cycle: u64,
     /// Host CLOCK_MONOTONIC at this cycle's wake-up, ns.
     pub t_ns: u64,
-    /// Controller time since the run started, ns.
+    /// Controller time since the run started, ns (deadline index x period: includes missed periods).
     pub t_run_ns: u64,
     /// Controller time since the run started, s (t_run_ns / 1e9, for plotting).
     pub t: Num,
@@ -147,7 +147,7 @@ pub struct StateMessage {
     pub phi_ref: Num,
     /// The rolling angle psi that the measured joints imply (kinematics), rad.
     pub psi: Num,
-    /// Distance travelled L, mm.
+    /// Distance travelled along the ground, mm: the simulator's truth, valid when has_truth (0 on hardware).
     pub travel_mm: Num,
     /// True when phi_true is valid (simulation).
     pub has_truth: bool,
@@ -155,7 +155,7 @@ pub struct StateMessage {
     pub phi_true: Num,
     /// Magnets commanded this cycle (bit 0: magnet 0, bit 1: magnet 1).
     pub magnets: u8,
-    /// Latched fault bits.
+    /// The latched fault's bit, plus LINK_LOST (bit 0) while samples are stale.
     pub fault_flags: u32,
     /// Periods missed (overruns, skipped deadlines) since the run started.
     pub missed_cycles: u64,
@@ -316,13 +316,13 @@ pub struct TimingMessage {
     pub t_ns: u64,
     /// Wake-up time minus the absolute deadline, ns.
     pub wake_latency_ns: u64,
-    /// Board read duration, ns.
+    /// Sense phase: board read and calibration, ns.
     pub read_ns: u64,
-    /// Controller update duration, ns.
+    /// Decide phase: requests, safety and the controller update, ns.
     pub update_ns: u64,
-    /// Board write duration, ns.
+    /// Act phase: board write, ns.
     pub write_ns: u64,
-    /// The previous cycle's publish duration, ns.
+    /// The previous cycle's publish of its state (into the bus thread's ring), ns.
     pub publish_ns: u64,
     /// Periods missed since the run started.
     pub missed_cycles: u64,

@@ -1,7 +1,8 @@
 //! Planar kinematics of the RDB: the CG in the rolling-circle frame (eq. 1), the
 //! CG offset length L (eq. 2) and angle ψ (eq. 3), and the foot interference
-//! measure u_ij (eqs 8-9). Frames as docs/robot.md reads the paper: `T(θ, a) = Rot_z(θ)·Trans_x(a)`, frame i at the distal end
-//! of link i. All angles in radians, lengths in mm.
+//! measure u_ij (eqs 8-9). Frames as docs/robot.md reads the paper:
+//! `T(θ, a) = Rot_z(θ)·Trans_x(a)`, frame i at the distal end of link i. All
+//! angles in radians, lengths in mm.
 
 use crate::robot::Robot;
 use nalgebra::{Matrix2x3, Matrix3, Vector2, Vector3};

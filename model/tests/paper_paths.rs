@@ -64,7 +64,12 @@ fn ten_mm_loses_a_clearly_larger_band_than_eight() {
         d >= widest.from_deg && d <= widest.to_deg
     });
     for s in in_band {
-        assert!(s.length < 0.99 * 10.0, "φ {:.1}°: L {}", s.phi.to_degrees(), s.length);
+        assert!(
+            s.length < 0.99 * 10.0,
+            "φ {:.1}°: L {}",
+            s.phi.to_degrees(),
+            s.length
+        );
     }
     let band = format!("{:.1}°–{:.1}°", widest.from_deg, widest.to_deg);
     assert!(s10.to_string().contains(&band), "{band} not in\n{s10}");

@@ -97,7 +97,7 @@ fn control_requests_are_answered_and_monitors_never_disturb() {
     let (code, text) = send("pause");
     assert_eq!(code, Some(0), "{text}");
     assert!(
-        text.contains("accepted") && text.contains("Holding"),
+        text.contains("accepted") && text.contains("Running"),
         "{text}"
     );
     let (code, text) = send("kp=2.5@2");

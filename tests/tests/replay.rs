@@ -309,3 +309,46 @@ fn a_monitor_attached_during_a_replay_sees_the_replayed_states() {
     assert_eq!(run, r["run_id"].to_string(), "the monitor showed the replay's run");
     assert_ne!(run, rec.report["run_id"].to_string());
 }
+
+#[test]
+fn into_sim_on_a_run_through_rdb_sim_on_a_pty_matches_to_the_sensor_noise() {
+    let dir = temp_dir("replay-pty");
+    let logs = dir.join("logs");
+    let prefix = ServicePrefix::unique("replaypty");
+    let sim = kit::rig::Sim::start(&[]);
+    let mut log = logger(&logs, &prefix);
+    wait::attached(&prefix, "rdb-log attached", LIMIT, |a| {
+        a.state_subscribers >= 1 && a.event_subscribers >= 1
+    });
+    let mut daemon = KillOnDrop(
+        Command::new(bin("rdbd"))
+            .args(["--port", &sim.pty, "--traj", "8mm_30dps", "--duration", "5", "--out-dir"])
+            .arg(dir.path())
+            .env("RDB_IPC_PREFIX", prefix.as_str())
+            .env("RDBD_CACHE_DIR", dir.join("cache"))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    assert!(wait_with_limit(&mut daemon, LIMIT).success());
+    let file = wait::until("rdb-log's finished file", LIMIT, || mcap_files(&logs).pop());
+    kit::process::interrupt(&log);
+    wait_with_limit(&mut log, Duration::from_secs(20));
+    drop(sim);
+    let out = dir.join("out");
+    let (o, json) = replay(&file, &["--into-sim"], &out);
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    let r = json.expect("into-sim report");
+    // The same simulator on the board's clock: what differs is where a
+    // command fell between two board ticks, and the pots' noise of half a
+    // count: never more than one count (0.1°), and mostly nothing.
+    let compared = r["compared"].as_f64().unwrap();
+    assert!(compared > 4000.0, "{r:#}");
+    assert!(r["identical_samples"].as_f64().unwrap() / compared > 0.9, "{r:#}");
+    for j in 0..3 {
+        let max = r["joint_error_max_deg"][j].as_f64().unwrap();
+        assert!(max <= 0.1 + 1e-9, "joint {j}: {max}° {r:#}");
+    }
+    assert!(r["rolling_angle_error_rms_deg"].is_null(), "no true φ over a pty");
+}

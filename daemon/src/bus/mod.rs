@@ -271,7 +271,9 @@ fn relay(mut ports: Ports, mut ends: RingEnds, counters: &BusCounters, stop: &At
             if ports.state.publish(&st) {
                 counters.states_published.fetch_add(1, Ordering::Relaxed);
             } else {
-                counters.states_publish_failed.fetch_add(1, Ordering::Relaxed);
+                counters
+                    .states_publish_failed
+                    .fetch_add(1, Ordering::Relaxed);
             }
             for note in narrator.on_state(&st) {
                 note.emit();

@@ -162,8 +162,10 @@ impl Narrator {
         }
         self.reconnects = s.link_reconnects;
         if s.read_error != self.read_error && s.read_error != 0 {
-            let kind = ipc::LinkErrorKind::from_u8(s.read_error)
-                .map_or_else(|| format!("kind {}", s.read_error), |k| k.name().to_string());
+            let kind = ipc::LinkErrorKind::from_u8(s.read_error).map_or_else(
+                || format!("kind {}", s.read_error),
+                |k| k.name().to_string(),
+            );
             notes.push(Note::new(
                 Level::Warn,
                 s.cycle,
@@ -193,7 +195,10 @@ impl Narrator {
     pub fn on_event(&mut self, e: &Event) -> Option<Note> {
         let mode = |b: u8| Mode::from_u8(b).map_or("Unknown", Mode::name);
         let (level, text) = match e.kind()? {
-            EventKind::RunStart => (Level::Info, format!("run {} starts: {}", e.run_id, e.text())),
+            EventKind::RunStart => (
+                Level::Info,
+                format!("run {} starts: {}", e.run_id, e.text()),
+            ),
             EventKind::RunEnd => (
                 Level::Info,
                 format!(
@@ -280,7 +285,11 @@ mod tests {
         assert!(told[0].text.contains("for 20 ms"), "{}", told[0].text);
         let end = n.on_state(&state(60));
         assert_eq!(end[0].level, Level::Info);
-        assert!(end[0].text.contains("link back: no sample for 50 cycles"), "{}", end[0].text);
+        assert!(
+            end[0].text.contains("link back: no sample for 50 cycles"),
+            "{}",
+            end[0].text
+        );
     }
 
     #[test]
@@ -296,7 +305,9 @@ mod tests {
         assert_eq!(short[0].level, Level::Debug);
         let pause = n.on_state(&late(11, 189, 187));
         assert_eq!(pause[0].level, Level::Warn);
-        assert!(pause[0].text.contains("187 periods missed (189 in the run)"));
+        assert!(pause[0]
+            .text
+            .contains("187 periods missed (189 in the run)"));
         assert!(n.on_state(&late(12, 189, 0)).is_empty());
     }
 
@@ -311,7 +322,10 @@ mod tests {
         };
         let notes = n.on_state(&reset);
         let texts: Vec<&str> = notes.iter().map(|n| n.text.as_str()).collect();
-        assert!(texts.iter().any(|t| t.starts_with("board reset")), "{texts:?}");
+        assert!(
+            texts.iter().any(|t| t.starts_with("board reset")),
+            "{texts:?}"
+        );
         assert!(texts.contains(&"board read failed: Protocol"), "{texts:?}");
         let back = State {
             link_board_resets: 1,
@@ -327,7 +341,9 @@ mod tests {
             link_crc_errors: crc,
             ..state(c)
         };
-        let told: Vec<Note> = (10..2100).flat_map(|c| n.on_state(&noisy(c, c as u32))).collect();
+        let told: Vec<Note> = (10..2100)
+            .flat_map(|c| n.on_state(&noisy(c, c as u32)))
+            .collect();
         assert_eq!(told.len(), 3, "one line per 1000 cycles: {told:?}");
         assert!(told[0].text.contains("10 CRC errors"));
     }

@@ -37,6 +37,9 @@ impl std::fmt::Display for Speed {
     }
 }
 
+/// How far ahead of real time a paced replay may run before it sleeps.
+const BURST_NS: u64 = 1_000_000;
+
 /// Virtual time on the recorded grid.
 ///
 /// Each sleep is one wake-up of the loop: the `i`-th returns when the `i`-th
@@ -67,14 +70,19 @@ impl ReplayClock {
         }
     }
 
-    /// Waits in real time until virtual `t` is due at this speed.
+    /// Waits in real time until virtual `t` is due at this speed. Only when
+    /// the replay is a millisecond or more ahead: a sleep costs tens of µs of
+    /// timer slack, more than a cycle takes at high speed, so the loop runs
+    /// in bursts of at most a millisecond.
     fn keep_pace(&mut self, virtual_ns: u64) {
         let Speed::Times(speed) = self.speed else {
             return;
         };
         let start = *self.real_start_ns.get_or_insert_with(|| self.real.now_ns());
         let due = start + (virtual_ns as f64 / speed) as u64;
-        self.real.sleep_until_ns(due);
+        if due >= self.real.now_ns() + BURST_NS {
+            self.real.sleep_until_ns(due);
+        }
     }
 }
 

@@ -57,6 +57,14 @@ impl Rms {
 
 /// Plays `states`' commands into a simulator of `robot` built from `params`
 /// and `seed`, whose ADC counts mean what `calibration` says.
+///
+/// The simulator runs on the recorded *board's* clock, not the host's: it is
+/// ticked until it produces the sample with the recorded sequence number,
+/// and each recorded COMMAND is applied before the tick after which the
+/// recorded board reported having it (the sample's `last_command_seq`). On a
+/// loopback recording that is the lockstep the run had; over a real link
+/// (rdb-sim on a pty, hardware) it reproduces the link's latency as the
+/// board saw it. A board reset (its sequence going back) ends the comparison.
 pub fn play_into_sim(
     states: &[State],
     params: SimParams,
@@ -68,43 +76,56 @@ pub fn play_into_sim(
     let mut joints = [Rms::default(), Rms::default(), Rms::default()];
     let (mut motor, mut magnet, mut phi) = (Rms::default(), Rms::default(), Rms::default());
     let (mut compared, mut identical) = (0, 0);
-    let mut missed_before = 0;
+    // Commands the recorded loop wrote, host seq = index + 1; how many the
+    // simulated board has been given.
+    let commands: Vec<RawCommand> = states
+        .iter()
+        .map(|s| RawCommand {
+            duty: s.cmd_duty,
+            magnets: Magnets::from_bits(s.magnets),
+        })
+        .collect();
+    let mut given: u32 = 0;
+    // Sequence number of the simulator's newest sample.
+    let mut sim_seq: Option<u32> = None;
     for s in states {
-        // The recorded loop woke this many periods late and advanced the
-        // simulator over them before its read: so does this one.
-        let missed = s.missed_cycles.saturating_sub(missed_before);
-        missed_before = s.missed_cycles;
-        if missed > 0 {
-            board.skip_periods(missed);
+        if s.read_outcome != ipc::ReadOutcome::Fresh as u8 {
+            continue;
         }
-        let simulated = board.read().ok().flatten();
-        let fresh = s.read_outcome == ipc::ReadOutcome::Fresh as u8;
-        if let (Some(sim), true) = (simulated, fresh) {
-            let rec = recorded_sample(s);
-            compared += 1;
-            let same = sim.pots == rec.pots
-                && sim.motor_shunt == rec.motor_shunt
-                && sim.magnet_shunt == rec.magnet_shunt;
-            identical += usize::from(same);
-            let (a, b) = (
-                calibration.joint_angles(sim.pots),
-                calibration.joint_angles(rec.pots),
-            );
-            for j in 0..3 {
-                joints[j].add((a[j] - b[j]).to_degrees());
-            }
-            let (sm, sg) = calibration.currents(sim.motor_shunt, sim.magnet_shunt);
-            let (rm, rg) = calibration.currents(rec.motor_shunt, rec.magnet_shunt);
-            motor.add(sm - rm);
-            magnet.add(sg - rg);
+        let rec = recorded_sample(s);
+        let ticks = match sim_seq {
+            None => 1 + u64::from(rec.seq),
+            Some(seq) if rec.seq > seq => u64::from(rec.seq - seq),
+            Some(_) => break,
+        };
+        while given < rec.last_command_seq && (given as usize) < commands.len() {
+            let _ = board.write(&commands[given as usize]);
+            given += 1;
         }
+        board.step_ms((ticks - 1).min(u64::from(u32::MAX)) as u32);
+        let Some(sim) = board.read().ok().flatten() else {
+            continue;
+        };
+        sim_seq = Some(sim.seq);
+        compared += 1;
+        let same = sim.pots == rec.pots
+            && sim.motor_shunt == rec.motor_shunt
+            && sim.magnet_shunt == rec.magnet_shunt;
+        identical += usize::from(same);
+        let (a, b) = (
+            calibration.joint_angles(sim.pots),
+            calibration.joint_angles(rec.pots),
+        );
+        for j in 0..3 {
+            joints[j].add((a[j] - b[j]).to_degrees());
+        }
+        let (sm, sg) = calibration.currents(sim.motor_shunt, sim.magnet_shunt);
+        let (rm, rg) = calibration.currents(rec.motor_shunt, rec.magnet_shunt);
+        motor.add(sm - rm);
+        magnet.add(sg - rg);
         if s.has_truth != 0 {
             phi.add((board.truth().phi - s.phi_true).to_degrees());
         }
-        let _ = board.write(&RawCommand {
-            duty: s.cmd_duty,
-            magnets: Magnets::from_bits(s.magnets),
-        });
     }
     let known = phi.n > 0;
     Ok(SimComparison {

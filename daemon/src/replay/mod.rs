@@ -264,7 +264,7 @@ impl Bus for CaptureBus {
     fn publish_state(&mut self, state: &State) {
         self.states.push(*state);
         if let Some(bus) = &mut self.inner {
-            while bus.state_room() == 0 {
+            while bus.state_room() < crate::bus::STATE_RING - MAX_IN_FLIGHT {
                 std::thread::yield_now();
             }
             bus.publish_state(&State {
@@ -285,10 +285,16 @@ impl Bus for CaptureBus {
     }
 }
 
-/// With readers attached, "as fast as the machine goes" is capped here:
-/// rdb-log drains its 1024-sample queue every millisecond, so a replay
-/// publishing at most half of that per millisecond never overflows it.
-const MAX_SPEED_WITH_READERS: f64 = 500.0;
+/// With readers attached, "as fast as the machine goes" is capped here, and
+/// at most this many states wait in the ring for the bus thread: iceoryx2
+/// gives a publisher no word of a slow reader (a full queue drops its
+/// oldest), so a replay must stay well inside what a reader drains. rdb-log
+/// takes up to 1024 states per drain and drains at once again when busy;
+/// 250 per millisecond, published in bursts of at most 256, leaves it four
+/// milliseconds of slack on a loaded two-core machine (500x lost cycles
+/// there, with rdb-log's writer saturated).
+const MAX_SPEED_WITH_READERS: f64 = 250.0;
+const MAX_IN_FLIGHT: usize = 256;
 
 /// Replays `options.file`. Ctrl-C (`stop`) ends it early.
 pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcome, ReplayError> {

@@ -246,12 +246,19 @@ proptest! {
     }
 
     /// Random bytes biased toward zeros and small codes, which reach the
-    /// decoder's corner cases far more often than uniform bytes.
+    /// decoder's corner cases far more often than uniform bytes: the
+    /// chunking changes nothing, and every frame that comes out re-encodes
+    /// to bytes that decode to the same frame.
     #[test]
     fn cobs_like_bytes(
         bytes in prop::collection::vec(prop_oneof![Just(0u8), 1u8..8, Just(0xFF), any::<u8>()], 0..1024),
     ) {
-        let _ = decode_chunked(&bytes, &[3, 1, 7]);
+        let chunked = decode_chunked(&bytes, &[3, 1, 7]);
+        prop_assert_eq!(&chunked, &decode_chunked(&bytes, &[usize::MAX]));
+        for frame in chunked.iter().flatten() {
+            let mut decoder = Decoder::new();
+            prop_assert_eq!(decoder.feed(&wire(frame)).collect::<Vec<_>>(), vec![Ok(*frame)]);
+        }
     }
 
     /// Valid frames separated by junk (each junk run ended by a 0x00) are all

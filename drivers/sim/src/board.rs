@@ -19,12 +19,12 @@
 //! `read()`, which also advances one more tick. Nothing ever sleeps: a batch
 //! run is as fast as the CPU (see `cargo bench -p rdb-sim`).
 
+use crate::rng::Rng;
+use crate::robot::SimRobot;
 use drivers::host::{check_hello, ExpectedBoard, HostLink};
 use drivers::{
     Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, SimHooks, SimTruth,
 };
-use crate::rng::Rng;
-use crate::robot::SimRobot;
 use rdb_protocol::{
     AdcReadings, BoardConfig, BoardEndpoint, BoardHardware, Frame, Hello, Magnets, MAX_WIRE_LEN,
 };

@@ -24,9 +24,9 @@
 //! - Walking: exactly one magnet on fixes that foot: φ is frozen and the
 //!   robot's position follows the free foot via `gait::foot_two_offset`.
 
-use drivers::SimTruth;
-use drivers::Calibration;
 use crate::rng::Rng;
+use drivers::Calibration;
+use drivers::SimTruth;
 use model::kinematics::RimContact;
 use model::Vector2;
 use model::{Kinematics, Robot};
@@ -743,17 +743,30 @@ mod tests {
     fn every_shipped_key_is_required_and_names_its_source() {
         SimParams::default();
         let keys = shipped_keys();
-        let tables: std::collections::BTreeSet<_> =
-            keys.iter().map(|(k, _)| k.split('.').next().unwrap()).collect();
+        let tables: std::collections::BTreeSet<_> = keys
+            .iter()
+            .map(|(k, _)| k.split('.').next().unwrap())
+            .collect();
         assert_eq!(
             tables.into_iter().collect::<Vec<_>>(),
-            ["initial", "integration", "magnet", "motor", "rolling", "sensors", "supply"]
+            [
+                "initial",
+                "integration",
+                "magnet",
+                "motor",
+                "rolling",
+                "sensors",
+                "supply"
+            ]
         );
         for (key, comment) in &keys {
             let sourced = ["[paper]", "[datasheet]", "[assumed]"]
                 .iter()
                 .any(|tag| comment.contains(tag));
-            assert!(sourced || key.starts_with("integration."), "{key}: no source");
+            assert!(
+                sourced || key.starts_with("integration."),
+                "{key}: no source"
+            );
             let name = key.rsplit('.').next().unwrap();
             let without: String = DEFAULT_SIM_TOML
                 .lines()

@@ -5,8 +5,8 @@ use kit::conformance as common;
 
 use drivers::protocol::Magnets;
 use drivers::{Board, Calibration, RawCommand, SimHooks};
-use sim::SimBoard;
 use model::kinematics::wrap_pi;
+use sim::SimBoard;
 
 fn nothing() {}
 
@@ -128,8 +128,8 @@ fn sim_one_magnet_walks_without_rolling() {
 #[test]
 fn sim_dropped_frames_are_counted() {
     use drivers::protocol::BoardConfig;
-    use sim::TxFaults;
     use sim::SimRobot;
+    use sim::TxFaults;
     let faults = TxFaults {
         corrupt_rate: 0.0,
         drop_rate: 0.1,
@@ -164,9 +164,9 @@ fn sim_step_ms_then_read_counts_the_samples() {
 #[test]
 fn sim_handshake_refuses_other_parameters() {
     use drivers::protocol::BoardConfig;
-    use sim::TxFaults;
     use drivers::ErrorKind;
     use sim::SimRobot;
+    use sim::TxFaults;
     let config = BoardConfig {
         sample_period_us: 500,
         ..BoardConfig::DEFAULT

@@ -167,12 +167,8 @@ pub fn run_fake(o: &FakeOptions, stop: &AtomicBool) -> Result<FakeReport, IpcErr
             deadline += period;
 
             server.poll(|req| match req.kind() {
-                Some(ControlKind::Pause) => {
-                    mode = Mode::Holding;
-                    ControlResponse::accepted(req.id, mode, kp)
-                }
-                Some(ControlKind::Resume) => {
-                    mode = Mode::Running;
+                // As in rdbd, pausing freezes playback without a mode change.
+                Some(ControlKind::Pause | ControlKind::Resume) => {
                     ControlResponse::accepted(req.id, mode, kp)
                 }
                 Some(ControlKind::Stop) => {
