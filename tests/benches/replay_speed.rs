@@ -86,7 +86,8 @@ fn replay(file: &Path, out: &Path, prefix: Option<&ServicePrefix>) -> serde_json
         .filter_map(|e| e.ok().map(|e| e.path()))
         .find(|p| p.to_string_lossy().ends_with("-replay.json"))
         .expect("replay report");
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     r["replay"].clone()
 }
 
@@ -133,7 +134,9 @@ fn main() {
         let mut log = start_logger(&logs, &prefix);
         let r = replay(&file, &dir.join("logged"), Some(&prefix));
         logged.push(r["realtime_factor"].as_f64().unwrap());
-        let new = wait::until("rdb-log's file of the replay", LIMIT, || mcap_files(&logs).pop());
+        let new = wait::until("rdb-log's file of the replay", LIMIT, || {
+            mcap_files(&logs).pop()
+        });
         interrupt(&log);
         wait_with_limit(&mut log, LIMIT);
         if !complete(&new, r["cycles_replayed"].as_u64().unwrap()) {
@@ -141,10 +144,15 @@ fn main() {
         }
     }
     let cycles = rdb_log::read::read_run(&file).unwrap().states.len();
-    println!("replay of a recorded 8mm_30dps run ({cycles} cycles), {rounds} rounds per condition:");
-    println!("  --speed max --no-ipc         {}   (target >= 1000x)", spread(&mut alone));
     println!(
-        "  --speed max, rdb-log         {}   (target >= 200x; capped at 500x with readers), {} of {rounds} new files missing a cycle",
+        "replay of a recorded 8mm_30dps run ({cycles} cycles), {rounds} rounds per condition:"
+    );
+    println!(
+        "  --speed max --no-ipc         {}   (target >= 1000x)",
+        spread(&mut alone)
+    );
+    println!(
+        "  --speed max, rdb-log         {}   (target >= 200x; capped at 250x with readers), {} of {rounds} new files missing a cycle",
         spread(&mut logged),
         lost_runs
     );

@@ -43,7 +43,11 @@ fn send(prefix: &ServicePrefix, what: &str) -> String {
         .output()
         .expect("rdb-mon --send");
     let text = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(o.status.success(), "{what}: {text} {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{what}: {text} {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     text
 }
 
@@ -138,7 +142,10 @@ fn the_recorded_run_replays_bit_for_bit() {
     let rec = recorded();
     // The run has what steers a replay: the stall, and the three requests.
     let missed = rec.report["cycles"]["missed"].as_u64().unwrap();
-    assert!(missed >= 150, "the 200 ms stall shows as missed periods: {missed}");
+    assert!(
+        missed >= 150,
+        "the 200 ms stall shows as missed periods: {missed}"
+    );
     let run = rdb_log::read::read_run(&rec.file).unwrap();
     let acks: Vec<(u32, String)> = run
         .rdbd_events
@@ -155,9 +162,17 @@ fn the_recorded_run_replays_bit_for_bit() {
     );
 
     let out = temp_dir("replay-verify");
-    let (o, json) = replay(&rec.file, &["--verify", "--speed", "max", "--no-ipc"], out.path());
+    let (o, json) = replay(
+        &rec.file,
+        &["--verify", "--speed", "max", "--no-ipc"],
+        out.path(),
+    );
     assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
-    assert!(stdout(&o).contains("verify              OK"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("verify              OK"),
+        "{}",
+        stdout(&o)
+    );
     let r = json.expect("replay report");
     assert_eq!(r["replay"]["verified"], true, "{r:#}");
     assert_eq!(r["replay"]["of_run"], rec.report["run_id"]);
@@ -189,7 +204,11 @@ fn a_gain_what_if_diverges_at_the_first_cycle_where_the_gain_matters_and_not_bef
         .map(|s| s.cycle)
         .expect("the gain matters somewhere before the run's own change");
     let out = temp_dir("replay-kp");
-    let (o, json) = replay(&rec.file, &["--kp", "0.2", "--speed", "max", "--no-ipc"], out.path());
+    let (o, json) = replay(
+        &rec.file,
+        &["--kp", "0.2", "--speed", "max", "--no-ipc"],
+        out.path(),
+    );
     assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
     let r = json.expect("replay report");
     let d = &r["replay"]["divergence"];
@@ -198,7 +217,10 @@ fn a_gain_what_if_diverges_at_the_first_cycle_where_the_gain_matters_and_not_bef
     assert_eq!(r["replay"]["what_if"], "--kp 0.2");
     // Open loop over the recorded sensors: the references do not move.
     let signals = r["replay"]["signals"].as_array().unwrap();
-    let theta = signals.iter().find(|s| s["signal"] == "theta_ref[0]").unwrap();
+    let theta = signals
+        .iter()
+        .find(|s| s["signal"] == "theta_ref[0]")
+        .unwrap();
     assert!(theta["first_cycle"].is_null(), "{theta}");
     assert!(stdout(&o).contains("what-if series"), "{}", stdout(&o));
 }
@@ -214,7 +236,10 @@ fn a_file_cut_at_half_its_size_replays_its_first_part_and_says_where_it_stopped(
     let (o, json) = replay(&cut, &["--verify", "--speed", "max", "--no-ipc"], &out);
     assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
     let text = stdout(&o);
-    assert!(text.contains("stopped early") && text.contains("damaged after cycle"), "{text}");
+    assert!(
+        text.contains("stopped early") && text.contains("damaged after cycle"),
+        "{text}"
+    );
     let r = json.expect("replay report");
     let replayed = r["replay"]["cycles_replayed"].as_u64().unwrap();
     let executed = rec.report["cycles"]["executed"].as_u64().unwrap();
@@ -261,7 +286,10 @@ fn files_that_are_not_rdbd_recordings_are_refused_by_name() {
         let (o, _) = replay(file, &["--no-ipc"], &dir.join("out"));
         assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
         let err = stderr(&o);
-        assert!(err.contains(expect) && err.contains(&*file.to_string_lossy()), "{err}");
+        assert!(
+            err.contains(expect) && err.contains(&*file.to_string_lossy()),
+            "{err}"
+        );
     }
 }
 
@@ -271,7 +299,11 @@ fn into_sim_on_a_loopback_recording_reproduces_it_exactly() {
     let out = temp_dir("replay-sim");
     let (o, json) = replay(&rec.file, &["--into-sim"], out.path());
     assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
-    assert!(stdout(&o).contains("reproduces the run exactly"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("reproduces the run exactly"),
+        "{}",
+        stdout(&o)
+    );
     let r = json.expect("into-sim report");
     assert_eq!(r["identical_samples"], r["compared"], "{r:#}");
     assert!(r["compared"].as_u64().unwrap() > 10_000);
@@ -284,7 +316,9 @@ fn a_monitor_attached_during_a_replay_sees_the_replayed_states() {
     let out = temp_dir("replay-mon");
     let prefix = ServicePrefix::unique("replaymon");
     let (mut mon, mut shown) = monitor(&prefix);
-    wait::attached(&prefix, "rdb-mon attached", LIMIT, |a| a.state_subscribers >= 1);
+    wait::attached(&prefix, "rdb-mon attached", LIMIT, |a| {
+        a.state_subscribers >= 1
+    });
     let mut child = KillOnDrop(
         Command::new(bin("rdbd"))
             .arg("--replay")
@@ -306,7 +340,11 @@ fn a_monitor_attached_during_a_replay_sees_the_replayed_states() {
     wait_with_limit(&mut mon, Duration::from_secs(20));
     let r = kit::rig::read_report(out.path());
     let run = print_value(&line, "run").unwrap();
-    assert_eq!(run, r["run_id"].to_string(), "the monitor showed the replay's run");
+    assert_eq!(
+        run,
+        r["run_id"].to_string(),
+        "the monitor showed the replay's run"
+    );
     assert_ne!(run, rec.report["run_id"].to_string());
 }
 
@@ -322,7 +360,15 @@ fn into_sim_on_a_run_through_rdb_sim_on_a_pty_matches_to_the_sensor_noise() {
     });
     let mut daemon = KillOnDrop(
         Command::new(bin("rdbd"))
-            .args(["--port", &sim.pty, "--traj", "8mm_30dps", "--duration", "5", "--out-dir"])
+            .args([
+                "--port",
+                &sim.pty,
+                "--traj",
+                "8mm_30dps",
+                "--duration",
+                "5",
+                "--out-dir",
+            ])
             .arg(dir.path())
             .env("RDB_IPC_PREFIX", prefix.as_str())
             .env("RDBD_CACHE_DIR", dir.join("cache"))
@@ -345,10 +391,16 @@ fn into_sim_on_a_run_through_rdb_sim_on_a_pty_matches_to_the_sensor_noise() {
     // count: never more than one count (0.1°), and mostly nothing.
     let compared = r["compared"].as_f64().unwrap();
     assert!(compared > 4000.0, "{r:#}");
-    assert!(r["identical_samples"].as_f64().unwrap() / compared > 0.9, "{r:#}");
+    assert!(
+        r["identical_samples"].as_f64().unwrap() / compared > 0.9,
+        "{r:#}"
+    );
     for j in 0..3 {
         let max = r["joint_error_max_deg"][j].as_f64().unwrap();
         assert!(max <= 0.1 + 1e-9, "joint {j}: {max}° {r:#}");
     }
-    assert!(r["rolling_angle_error_rms_deg"].is_null(), "no true φ over a pty");
+    assert!(
+        r["rolling_angle_error_rms_deg"].is_null(),
+        "no true φ over a pty"
+    );
 }

@@ -89,7 +89,10 @@ impl Board for ReplayBoard<'_> {
 
     fn write(&mut self, cmd: &RawCommand) -> Result<(), BoardError> {
         self.written.push(*cmd);
-        match self.current().and_then(|s| replayed_error(s.write_error, REPLAYED_WRITE)) {
+        match self
+            .current()
+            .and_then(|s| replayed_error(s.write_error, REPLAYED_WRITE))
+        {
             Some(e) => Err(e),
             None => Ok(()),
         }

@@ -92,7 +92,11 @@ impl Clock for ReplayClock {
     }
 
     fn sleep_until_ns(&mut self, deadline_ns: u64) {
-        let recorded = self.wakes_at.get(self.wakes).copied().unwrap_or(deadline_ns);
+        let recorded = self
+            .wakes_at
+            .get(self.wakes)
+            .copied()
+            .unwrap_or(deadline_ns);
         self.wakes += 1;
         self.now_ns = self.now_ns.max(recorded.max(deadline_ns));
         self.keep_pace(self.now_ns);
@@ -119,8 +123,14 @@ mod tests {
         let wakes: Vec<_> = (0..5).map(|_| pacer.wait(&mut clock)).collect();
         let got: Vec<u64> = wakes.iter().map(|w| w.deadline_ns / 1_000_000).collect();
         assert_eq!(got, deadlines);
-        assert_eq!(wakes.iter().map(|w| w.missed).collect::<Vec<_>>(), [0, 0, 0, 187, 0]);
-        assert_eq!(wakes.iter().map(|w| w.latency_ns).collect::<Vec<_>>(), latency);
+        assert_eq!(
+            wakes.iter().map(|w| w.missed).collect::<Vec<_>>(),
+            [0, 0, 0, 187, 0]
+        );
+        assert_eq!(
+            wakes.iter().map(|w| w.latency_ns).collect::<Vec<_>>(),
+            latency
+        );
         assert_eq!(pacer.missed_total(), 187);
         // Past the recording: on time.
         let w = pacer.wait(&mut clock);
@@ -138,7 +148,11 @@ mod tests {
         }
         // 20 ms of recording at 2x: at least 10 ms of real time (an upper
         // bound would fail on this VM's pauses).
-        assert!(t0.elapsed() >= std::time::Duration::from_millis(9), "{:?}", t0.elapsed());
+        assert!(
+            t0.elapsed() >= std::time::Duration::from_millis(9),
+            "{:?}",
+            t0.elapsed()
+        );
     }
 
     #[test]

@@ -87,7 +87,11 @@ pub fn replayed_fields(s: &State) -> Vec<(String, Value)> {
     } = *s;
     let mut v: Vec<(String, Value)> = Vec::with_capacity(64);
     let mut f = |name: &str, x: f64| v.push((name.to_string(), Value::Float(x)));
-    for (name, a) in [("theta_ref", theta_ref), ("theta_meas", theta_meas), ("error", error)] {
+    for (name, a) in [
+        ("theta_ref", theta_ref),
+        ("theta_meas", theta_meas),
+        ("error", error),
+    ] {
         for (j, x) in a.iter().enumerate() {
             f(&format!("{name}[{j}]"), *x);
         }
@@ -233,7 +237,9 @@ pub fn first_event_divergence(recorded: &[Event], replayed: &[Event]) -> Option<
                     cycle,
                     field: format!(
                         "event {}",
-                        a.or(b).and_then(|e| e.kind()).map_or("Unknown", |k| k.name())
+                        a.or(b)
+                            .and_then(|e| e.kind())
+                            .map_or("Unknown", |k| k.name())
                     ),
                     recorded: a.map_or("none".into(), describe),
                     replayed: b.map_or("none".into(), describe),
@@ -294,7 +300,10 @@ pub fn signal_diffs(recorded: &[State], replayed: &[State]) -> Vec<SignalDiff> {
         }));
     }
     let count = |signal: &str, differs: &dyn Fn(&State, &State) -> bool| {
-        let differing: Vec<u64> = pairs().filter(|(r, p)| differs(r, p)).map(|(r, _)| r.cycle).collect();
+        let differing: Vec<u64> = pairs()
+            .filter(|(r, p)| differs(r, p))
+            .map(|(r, _)| r.cycle)
+            .collect();
         SignalDiff {
             signal: signal.into(),
             unit: "cycles",
@@ -420,7 +429,11 @@ mod tests {
         let info = Event::new(EventKind::RunInfo, 1, 0, 0);
         let a = [info, mode(0, 1), mode(5, 2)];
         let b = [mode(0, 1), mode(5, 2)];
-        assert_eq!(first_event_divergence(&a, &b), None, "RunInfo is not compared");
+        assert_eq!(
+            first_event_divergence(&a, &b),
+            None,
+            "RunInfo is not compared"
+        );
         let c = [mode(0, 1), mode(6, 2)];
         let d = first_event_divergence(&a, &c).unwrap();
         assert_eq!((d.cycle, d.field.as_str()), (5, "event ModeChange"));
@@ -438,9 +451,15 @@ mod tests {
         b[70].magnets = 1;
         let diffs = signal_diffs(&a, &b);
         let duty0 = &diffs[0];
-        assert_eq!((duty0.signal.as_str(), duty0.first_cycle), ("duty[0]", Some(50)));
+        assert_eq!(
+            (duty0.signal.as_str(), duty0.first_cycle),
+            ("duty[0]", Some(50))
+        );
         assert!((duty0.max_abs - 20.0).abs() < 1e-5, "{duty0:?}");
-        assert!((duty0.rms - (0.5f64 * 400.0).sqrt()).abs() < 1e-4, "{duty0:?}");
+        assert!(
+            (duty0.rms - (0.5f64 * 400.0).sqrt()).abs() < 1e-4,
+            "{duty0:?}"
+        );
         assert_eq!(diffs[1].first_cycle, None);
         let magnets = diffs.iter().find(|d| d.signal == "magnets").unwrap();
         assert_eq!((magnets.first_cycle, magnets.max_abs), (Some(70), 1.0));

@@ -93,10 +93,7 @@ pub enum ReplayError {
     #[error(transparent)]
     Setup(#[from] SetupError),
     #[error("{}: {what}", path.display())]
-    Document {
-        path: PathBuf,
-        what: String,
-    },
+    Document { path: PathBuf, what: String },
     #[error("shared memory: {0}")]
     Ipc(#[from] ipc::IpcError),
 }
@@ -372,7 +369,10 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
     });
     let what_if = options.what_if.any().then(|| {
         let signals = compare::signal_diffs(&recording.states, &replayed);
-        (compare::first_command_divergence(&recording.states, &replayed, &signals), signals)
+        (
+            compare::first_command_divergence(&recording.states, &replayed, &signals),
+            signals,
+        )
     });
     let (fault, stopped) = (controller.fault(), controller.stopped());
     let distance_m = match &inputs.trajectory {
@@ -445,7 +445,8 @@ pub fn play_recording_into_sim(
 /// is replayed, so readers and recordings know.
 fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording, inputs: &Inputs) {
     let run_id = options.run_id;
-    let mut start = Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
+    let mut start =
+        Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
     start.aux = u64::from(ipc::IPC_VERSION);
     start.values[0] = DT;
     bus.publish_event(&start);
@@ -461,7 +462,11 @@ fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording,
         (RunInfoKey::Board, board.clone()),
         (RunInfoKey::Plan, inputs.plan.to_toml()),
     ];
-    let simulator = rec.documents.simulator.iter().map(|s| (RunInfoKey::Simulator, s.clone()));
+    let simulator = rec
+        .documents
+        .simulator
+        .iter()
+        .map(|s| (RunInfoKey::Simulator, s.clone()));
     for (key, doc) in docs.into_iter().chain(simulator) {
         for e in Event::run_info(run_id, 0, 0, key, &doc) {
             bus.publish_event(&e);
@@ -479,7 +484,12 @@ fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording,
 
 fn publish_end(bus: &mut CaptureBus, run_id: u64, stats: &RunStats, controller: &Controller) {
     let reason = crate::live::end_reason(controller.fault(), controller.stopped());
-    let mut end = Event::new(EventKind::RunEnd, run_id, stats.executed.saturating_sub(1), 0);
+    let mut end = Event::new(
+        EventKind::RunEnd,
+        run_id,
+        stats.executed.saturating_sub(1),
+        0,
+    );
     end.code = reason as u32;
     end.values = [
         0.0,

@@ -206,7 +206,8 @@ fn documents(events: &[Event], metadata: &std::collections::BTreeMap<String, Str
     // A finished file also has them in its metadata record.
     for key in RunInfoKey::ALL {
         if let Some(v) = metadata.get(key.name()) {
-            docs.entry(key.name().to_string()).or_insert_with(|| v.clone());
+            docs.entry(key.name().to_string())
+                .or_insert_with(|| v.clone());
         }
     }
     let take = |k: RunInfoKey| docs.get(k.name()).cloned();

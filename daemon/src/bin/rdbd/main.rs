@@ -104,7 +104,12 @@ struct Cli {
     #[arg(long, requires = "replay")]
     verify: bool,
     /// With --replay: how fast, as a factor of real time, or `max`.
-    #[arg(long, default_value = "1", value_name = "FACTOR|max", requires = "replay")]
+    #[arg(
+        long,
+        default_value = "1",
+        value_name = "FACTOR|max",
+        requires = "replay"
+    )]
     speed: daemon::replay::clock::Speed,
     /// With --replay: play the recorded commands into the simulator and
     /// compare its sensors with the recorded ones.
@@ -256,9 +261,7 @@ fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
             return Err(CliError::Flag {
                 flag: "--kp",
                 value: kp.to_string(),
-                why: format!(
-                    "must be within [{lo}, {hi}] duty per degree (control.kp_min/kp_max)"
-                ),
+                why: format!("must be within [{lo}, {hi}] duty per degree (control.kp_min/kp_max)"),
             });
         }
         config.config.control.kp_per_deg = [kp; 3];
@@ -272,9 +275,9 @@ fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
             });
         }
     }
-    let objective = objective(&cli).unwrap_or(Objective::MinArticulation);
+    let objective = objective(cli).unwrap_or(Objective::MinArticulation);
     let trajectory =
-        setup::load_trajectory(trajectory_name(&cli), &robot, objective, cli.revolutions)?;
+        setup::load_trajectory(trajectory_name(cli), &robot, objective, cli.revolutions)?;
     Ok(Inputs {
         robot,
         config,

@@ -166,8 +166,8 @@ fn what_if_files(cli: &Cli, outcome: &ReplayOutcome, run_id: u64) -> Result<(), 
 
 /// `--into-sim`: the recorded commands into the simulator.
 fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
-    let recording =
-        Recording::load(file).map_err(|e| CliError::Replay(daemon::replay::ReplayError::from(e)))?;
+    let recording = Recording::load(file)
+        .map_err(|e| CliError::Replay(daemon::replay::ReplayError::from(e)))?;
     let comparison =
         daemon::replay::play_recording_into_sim(&recording, cli.sim_config.as_deref(), cli.seed)?;
     let c = &comparison;
