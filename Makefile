@@ -38,7 +38,7 @@ bench: bench-deps
 	$(CARGO) bench --locked -p rdbd --bench loop_latency
 	$(CARGO) bench --locked -p rdb-ipc --bench publish
 	$(CARGO) bench --locked -p rdb-log --bench logging_rate
-	$(CARGO) bench --locked -p rdb-drivers --bench sim_speed
+	$(CARGO) bench --locked -p rdb-sim --bench sim_speed
 	$(CARGO) bench --locked -p rdb-e2e --bench reader_churn
 	$(CARGO) bench --locked -p rdb-e2e --bench replay_speed
 

@@ -385,7 +385,7 @@ pub enum EventKind {
     /// Followed by `RunInfo` events carrying the run's documents.
     RunStart = 1,
     /// A run ends. `code`: [`RunEndReason`]. `values`: [true distance mm (the
-    /// simulator's; 0 on hardware), motor J, magnet J, duration s].
+    /// simulator's; 0 otherwise), motor J, magnet J, duration s].
     RunEnd = 2,
     /// Mode changed. `key`: new mode, `code`: old mode.
     ModeChange = 3,
@@ -436,7 +436,8 @@ pub enum RunEndReason {
     EStop = 2,
     /// A fault.
     Fault = 3,
-    /// The daemon was told to exit (signal).
+    /// Reserved: rdbd does not send it (Ctrl-C or SIGTERM stops the run in
+    /// order: `Stopped`; a second one: `EStop`).
     Shutdown = 4,
 }
 
@@ -828,7 +829,8 @@ pub enum RejectReason {
     BadJoint = 2,
     /// `value` outside the configured range (or not finite).
     OutOfRange = 3,
-    /// The run is over (Done or Fault): nothing is accepted any more.
+    /// Not now: the run is over (Done or Fault), or it is a replay (whose
+    /// requests are the recording's).
     WrongMode = 4,
     /// rdbd could not take it: its request ring was full, or the loop did
     /// not answer within 100 ms (a run that has ended, or stalls). Try again.

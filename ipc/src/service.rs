@@ -48,7 +48,7 @@ pub const CONTROL_SUFFIX: &str = "control";
 /// QoS of `<prefix>/state`. Every process opens with these (iceoryx2 refuses
 /// an open whose QoS asks more than the service was created with).
 pub mod state_qos {
-    /// rdbd, plus one spare (a replay tool, a test).
+    /// rdbd, plus one spare (a second rdbd, `--replay` say, or a test).
     pub const MAX_PUBLISHERS: usize = 2;
     /// Loggers, monitors, bridges, tools attached at once. Each costs the
     /// publisher's shared memory a full queue: 8 × 4096 states ≈ 11 MB.

@@ -1,8 +1,9 @@
 //! The receive loop: drains state and events every millisecond on this thread
-//! (iceoryx2 ports are `!Send`) and hands them, merged in time order, to a
-//! writer thread that owns the [`Recorder`]. The receive side never touches
-//! the disk, so a slow disk delays files, not the subscription (whose queue
-//! holds 1024 cycles ≈ 1 s).
+//! (at once again after a big batch: a fast replay), iceoryx2 ports being
+//! `!Send`, and hands them, merged in time order, to a writer thread that
+//! owns the [`Recorder`]. The receive side never touches the disk, so a slow
+//! disk delays files, not the subscription (whose queue holds 4096 cycles,
+//! ≈ 4 s at 1 kHz).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;

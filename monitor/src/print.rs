@@ -9,8 +9,9 @@
 //!   e_magnet=0.567 L=12.300 missed=0 lost=0 rx_lost=0 faults=- age_ms=1 stale=0
 //! ```
 //! (one line; wrapped here). `t` run time s; angles rad (6 decimals); power W,
-//! energy J, L mm (3 decimals); `missed` the daemon's missed cycles; `lost`
-//! board samples lost on the link; `rx_lost` cycles this monitor missed;
+//! energy J, `L` distance travelled mm (`travel_mm`) (3 decimals); `missed`
+//! the daemon's missed cycles; `lost` board samples lost on the link;
+//! `rx_lost` cycles this monitor missed;
 //! `faults` names joined by `|`; `age_ms` age of the newest sample; `stale`
 //! 1 when it is older than 100 ms (or none was ever received).
 

@@ -13,7 +13,10 @@ use ipc::{LinkErrorKind, State};
 ///   Past the last recorded cycle it returns `Ok(None)` (nothing new).
 /// - `write()` keeps the command (the replay compares them) and fails as the
 ///   recorded cycle's write did.
-/// - `health()` is the recorded link counters of the cycle last read.
+/// - `health()` is the recorded link counters of the cycle last read (CRC
+///   and frame errors, resets, reconnects, samples lost); what the State does
+///   not carry (samples received, duplicates) is 0, and `commands_sent`
+///   counts the replay's own writes.
 pub struct ReplayBoard<'r> {
     states: &'r [State],
     /// Index of the next cycle to read.

@@ -285,11 +285,11 @@ impl Bus for CaptureBus {
 /// With readers attached, "as fast as the machine goes" is capped here, and
 /// at most this many states wait in the ring for the bus thread: iceoryx2
 /// gives a publisher no word of a slow reader (a full queue drops its
-/// oldest), so a replay must stay well inside what a reader drains. rdb-log
-/// takes up to 1024 states per drain and drains at once again when busy;
-/// 250 per millisecond, published in bursts of at most 256, leaves it four
-/// milliseconds of slack on a loaded two-core machine (500x lost cycles
-/// there, with rdb-log's writer saturated).
+/// oldest), so a replay must stay well inside what a reader drains. A
+/// reader's queue holds 4096 states and rdb-log drains again at once when
+/// busy; 250 per millisecond, published in bursts of at most 256, leaves it
+/// 16 ms of slack on a loaded two-core machine (500x with a 1024 queue lost
+/// cycles there, with rdb-log's writer saturated).
 const MAX_SPEED_WITH_READERS: f64 = 250.0;
 const MAX_IN_FLIGHT: usize = 256;
 

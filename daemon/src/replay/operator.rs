@@ -51,6 +51,8 @@ impl Operator for ReplayOperator<'_> {
                 take(&request, RequestSource::Signal);
             }
         }
+        // The answer's mode and gains are not the replay's (an operator does
+        // not see the controller): the rejection is what matters.
         if let Some(live) = &mut self.live {
             live.poll(&mut |r| {
                 ControlResponse::rejected(r.id, RejectReason::WrongMode, Mode::Running, [0.0; 3])

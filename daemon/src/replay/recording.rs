@@ -159,7 +159,7 @@ impl Recording {
         })
     }
 
-    /// The recorded run's length in periods, s (for real-time factors).
+    /// The recorded run's length, s: its last cycle's run time (for real-time factors).
     pub fn duration_s(&self) -> f64 {
         let last = self.states.last().map_or(0, |s| s.t_run_ns);
         last as f64 * 1e-9

@@ -25,8 +25,11 @@ use std::sync::Arc;
 /// prints a run report at the end. Ctrl-C stops in order (PWM zero, magnets
 /// by policy, report written); a second Ctrl-C stops at once.
 ///
-/// Logs go to stderr (RUST_LOG=debug for more, --log-format json for
-/// journald); the report goes to stdout and, as JSON, into --out-dir.
+/// The services' prefix is `rdb` unless RDB_IPC_PREFIX says otherwise (the
+/// readers take the same variable, or --prefix). Logs go to stderr
+/// (RUST_LOG=debug for more, --log-format json for journald); the report
+/// goes to stdout and, as JSON, into --out-dir. `--replay RUN.mcap` replays
+/// a recorded run instead (docs/operating.md, "Replaying a run").
 #[derive(Parser, Debug)]
 #[command(
     name = "rdbd",
