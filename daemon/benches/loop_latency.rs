@@ -117,6 +117,8 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
         .arg("--out-dir")
         .arg(dir)
         .env("RDB_IPC_PREFIX", format!("rdbbench{}", std::process::id()))
+        // The table is the output: rdbd says only what went wrong.
+        .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .spawn()
         .expect("run rdbd");
