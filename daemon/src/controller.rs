@@ -97,6 +97,9 @@ pub enum Rejected {
     NoSuchJoint,
     /// The run is already over.
     Finished,
+    /// Pause while paused or outside Running (nothing plays to pause),
+    /// Resume while not paused.
+    WrongMode,
 }
 
 /// One cycle's measurement, already calibrated.
@@ -222,8 +225,14 @@ impl<'t> Controller<'t> {
         }
     }
 
+    /// The mode as readers see it: Paused while an operator's pause holds
+    /// the playback.
     pub fn mode(&self) -> Mode {
-        self.s.mode
+        if self.s.paused && self.s.mode == Mode::Running {
+            Mode::Paused
+        } else {
+            self.s.mode
+        }
     }
 
     pub fn fault(&self) -> Fault {
@@ -264,8 +273,18 @@ impl<'t> Controller<'t> {
             return Err(Rejected::Finished);
         }
         match r {
-            Request::Pause => self.s.paused = true,
-            Request::Resume => self.s.paused = false,
+            Request::Pause => {
+                if self.s.paused || self.s.mode != Mode::Running {
+                    return Err(Rejected::WrongMode);
+                }
+                self.s.paused = true;
+            }
+            Request::Resume => {
+                if !self.s.paused {
+                    return Err(Rejected::WrongMode);
+                }
+                self.s.paused = false;
+            }
             Request::Stop => {
                 self.s.stopped = true;
                 self.enter(Mode::Done, cycle);
@@ -357,7 +376,9 @@ impl<'t> Controller<'t> {
                     self.enter(Mode::Done, cycle);
                 }
             }
-            Mode::Done | Mode::Fault => {
+            // Paused is how `mode()` shows a paused Running; the state machine
+            // itself stays in Running.
+            Mode::Done | Mode::Fault | Mode::Paused => {
                 reference = self.trajectory.setpoint(self.playback_time());
             }
         }
@@ -383,7 +404,7 @@ impl<'t> Controller<'t> {
             magnets: self.s.magnets,
             theta_ref: reference.theta,
             phi_ref: reference.phi_ref.unwrap_or(f64::NAN),
-            mode: self.s.mode,
+            mode: self.mode(),
             fault: self.s.fault,
             playback_s: self.playback_time(),
             link_stale: !link_ok,
@@ -621,15 +642,28 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c.kp(), [0.1, 0.2, 0.1]);
+        assert_eq!(
+            c.request(Request::Pause, 0),
+            Err(Rejected::WrongMode),
+            "nothing plays yet"
+        );
         let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
         let t = out.last().unwrap().playback_s;
+        assert_eq!(c.request(Request::Resume, 3000), Err(Rejected::WrongMode));
         c.request(Request::Pause, 3000).unwrap();
+        assert_eq!(c.mode(), Mode::Paused, "a pause shows as its own mode");
+        assert_eq!(
+            c.request(Request::Pause, 3000),
+            Err(Rejected::WrongMode),
+            "a second pause is not accepted"
+        );
         let theta = out.last().unwrap().theta_ref;
         for k in 3001..3500 {
-            c.update(&meas(theta), k);
+            assert_eq!(c.update(&meas(theta), k).mode, Mode::Paused);
         }
         assert!((c.playback_time() - t).abs() < 0.002);
         c.request(Request::Resume, 3500).unwrap();
+        assert_eq!(c.update(&meas(theta), 3500).mode, Mode::Running);
         c.request(Request::Stop, 3501).unwrap();
         let o = c.update(&meas(theta), 3502);
         assert_eq!((o.mode, o.duty), (Mode::Done, [0.0; 3]));

@@ -1,11 +1,12 @@
 //! A run's inputs, loaded and checked before anything moves: the robot
 //! description, the configuration (with the board's calibration), the
 //! trajectory, and the board. `rdbd`, `rdbd calibrate` and the tests open
-//! boards through the one [`open_board`].
+//! boards through the one [`open_board_expecting`] (or [`open_board`], its
+//! form for the shipped configuration).
 
 use crate::config::{Config, ConfigError, DEFAULT_CONFIG_TOML};
 use drivers::{Board, BoardError, Calibration, CalibrationError, Plant, SerialBoard, SerialConfig};
-use drivers::{LinkHealth, SimulatedBoard};
+use drivers::{ExpectedBoard, LinkHealth, SimulatedBoard};
 use model::{Objective, Robot, RobotError, Trajectory};
 use std::path::{Path, PathBuf};
 
@@ -36,6 +37,12 @@ pub enum SetupError {
     Trajectory {
         name: String,
         source: traj::CatalogueError,
+    },
+    /// The trajectory does not fit the robot (limits, Δθ_allow, joint speed).
+    #[error("--traj {name}: {problem}")]
+    Path {
+        name: String,
+        problem: model::PathProblem,
     },
     /// The simulator's parameters are not valid.
     #[error("--sim-config {}: {source}", path.display())]
@@ -121,7 +128,8 @@ pub fn config_from_text(text: String, name: String) -> Result<LoadedConfig, Setu
 }
 
 /// The trajectory `name` for `robot`, from the path cache (generated on
-/// first use), rolling paths played `revolutions` times.
+/// first use), rolling paths played `revolutions` times. A run checks it
+/// with [`check_trajectory`] before anything moves.
 pub fn load_trajectory(
     name: &str,
     robot: &Robot,
@@ -138,6 +146,34 @@ pub fn load_trajectory(
         Trajectory::Rolling(r) => Trajectory::Rolling(r.with_revolutions(revolutions)),
         gait => gait,
     })
+}
+
+/// Checks a trajectory against the robot before a run ([`model::check`]):
+/// joint limits, Δθ_allow, and a path the actuators can follow at its rate
+/// with the servo `config` sets. A cached or edited path file is not trusted.
+pub fn check_trajectory(
+    trajectory: &Trajectory,
+    name: &str,
+    robot: &Robot,
+    config: &Config,
+) -> Result<(), SetupError> {
+    model::check::check(trajectory, robot, saturation_error(config)).map_err(|problem| {
+        SetupError::Path {
+            name: name.to_string(),
+            problem,
+        }
+    })
+}
+
+/// The joint error at which the weakest joint's servo reaches full duty, rad
+/// (duty = Kp × error in degrees, clamped at 1).
+pub fn saturation_error(config: &Config) -> f64 {
+    let kp = config.control.kp_per_deg.iter().copied().fold(f64::INFINITY, f64::min);
+    if kp > 0.0 {
+        (1.0 / kp).to_radians()
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// Where the board is.
@@ -185,22 +221,86 @@ impl OpenBoard {
             OpenBoard::Simulated(s) => s.hello(),
         }
     }
+
+    /// What the operator must be told about the accepted HELLO (an unknown
+    /// magnet policy: the magnets may drop on a watchdog trip), if anything.
+    pub fn hello_warning(&self) -> Option<String> {
+        self.hello().and_then(|h| drivers::host::hello_warning(&h))
+    }
 }
 
-/// Opens the board at `source` and does the handshake. A simulated board
-/// measures with `hardware_calibration` (what its ADC counts mean).
+/// What the board must announce in HELLO for this configuration:
+///
+/// - `adc_bits`: the calibration's (`calibration.adc_bits`); its counts mean
+///   nothing on another converter (16 bits read against a 12-bit board puts
+///   currents 16x low and the over-current limit at 16x its value);
+/// - `pwm_full_scale` and `sample_period_us`: the loop's, 10000 and 1000 µs;
+/// - `watchdog_timeout_ms`: at least [`drivers::host::WATCHDOG_MIN_MS`]
+///   (10 ms, and more than `safety.link_stale_cycles` periods: the board must
+///   not give up on the host sooner than the host gives up on a sample), at
+///   most `safety.link_fault_ms` (the board must have stopped its motors by
+///   itself by the time the host declares the link lost and ends the run).
+pub fn expected_board(config: &Config, calibration: &Calibration) -> ExpectedBoard {
+    let period_ms = crate::run::PERIOD_NS as f64 / 1e6;
+    let stale_ms = (f64::from(config.safety.link_stale_cycles) * period_ms).ceil() as u64;
+    let clamp = |ms: u64| ms.min(u64::from(u16::MAX)) as u16;
+    ExpectedBoard {
+        adc_bits: calibration.adc_bits(),
+        pwm_full_scale: drivers::protocol::PWM_FULL_SCALE as u16,
+        sample_period_us: (crate::run::PERIOD_NS / 1000) as u16,
+        watchdog_min_ms: clamp(stale_ms + 1).max(drivers::host::WATCHDOG_MIN_MS),
+        watchdog_max_ms: clamp(u64::from(config.safety.link_fault_ms)),
+    }
+}
+
+/// Opens the board at `source` and does the handshake, against what the
+/// shipped configuration's safety settings and `hardware_calibration` imply
+/// ([`expected_board`]). A simulated board measures with
+/// `hardware_calibration` (what its ADC counts mean). A run with its own
+/// configuration opens through [`open_board_expecting`].
 pub fn open_board(
     source: &BoardSource,
     robot: &Robot,
     hardware_calibration: &Calibration,
 ) -> Result<OpenBoard, SetupError> {
+    let expected = expected_board(&Config::default_config(), hardware_calibration);
+    open_board_expecting(source, robot, hardware_calibration, &expected)
+}
+
+/// Opens the board at `source` and does the handshake; a HELLO that differs
+/// from `expected` is refused (the error names the parameter, the board's
+/// value and the expected one). A simulated board measures with
+/// `hardware_calibration` and announces its ADC resolution. A board that
+/// announces a magnet policy this build does not know is a warning (logged,
+/// and in [`OpenBoard::hello_warning`]).
+pub fn open_board_expecting(
+    source: &BoardSource,
+    robot: &Robot,
+    hardware_calibration: &Calibration,
+    expected: &ExpectedBoard,
+) -> Result<OpenBoard, SetupError> {
+    let board = open_checked(source, robot, hardware_calibration, expected)?;
+    if let Some(warning) = board.hello_warning() {
+        tracing::warn!(board = %source.describe(), "{warning}");
+    }
+    Ok(board)
+}
+
+fn open_checked(
+    source: &BoardSource,
+    robot: &Robot,
+    hardware_calibration: &Calibration,
+    expected: &ExpectedBoard,
+) -> Result<OpenBoard, SetupError> {
     match source {
         BoardSource::Serial { port } => {
-            let board = SerialBoard::open(SerialConfig::new(port.clone())).map_err(|source| {
-                SetupError::Board {
-                    what: format!("--port {port}"),
-                    source,
-                }
+            let config = SerialConfig {
+                expected: *expected,
+                ..SerialConfig::new(port.clone())
+            };
+            let board = SerialBoard::open(config).map_err(|source| SetupError::Board {
+                what: format!("--port {port}"),
+                source,
             })?;
             Ok(OpenBoard::Hardware(Box::new(board)))
         }
@@ -216,7 +316,19 @@ pub fn open_board(
                     None => sim::SimParams::default(),
                 };
             let robot = sim::SimRobot::new(params, robot, hardware_calibration.clone(), *seed);
-            let board = sim::SimBoard::new(robot).map_err(|source| SetupError::Board {
+            // The simulated ADC quantises to the calibration's resolution.
+            let announces = drivers::protocol::BoardConfig {
+                adc_bits: hardware_calibration.adc_bits(),
+                ..drivers::protocol::BoardConfig::DEFAULT
+            };
+            let board = sim::SimBoard::with_expected(
+                robot,
+                announces,
+                sim::TxFaults::default(),
+                0,
+                expected,
+            )
+            .map_err(|source| SetupError::Board {
                 what: "the simulated board".into(),
                 source,
             })?;

@@ -4,8 +4,8 @@
 
 use crate::board::{BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
 use rdb_protocol::{
-    Command, DecodeError, Decoder, Frame, Hello, HelloRequest, ProtocolVersion, SeqEvent,
-    SeqTracker, StatusFlags, MAX_WIRE_LEN,
+    Command, DecodeError, Decoder, Frame, Hello, HelloRequest, MagnetPolicy, ProtocolVersion,
+    SeqEvent, SeqTracker, StatusFlags, MAX_WIRE_LEN,
 };
 
 /// Status bits that report events (cleared by the board once sent): these are
@@ -207,7 +207,8 @@ impl HostLink {
 }
 
 /// Checks a HELLO against what the host expects: same major version, and the
-/// parameters the host's configuration assumes.
+/// parameters the host's configuration assumes. A mismatch is a Protocol
+/// error naming the parameter, the board's value and the expected one.
 pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardError> {
     if !hello.version.is_compatible_with(ProtocolVersion::CURRENT) {
         return Err(BoardError::new(
@@ -226,28 +227,69 @@ pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardE
             "adc_bits",
             u32::from(hello.adc_bits),
             u32::from(expected.adc_bits),
+            " (calibration.adc_bits: the counts would be scaled for another converter)",
         ),
         (
             "pwm_full_scale",
             u32::from(hello.pwm_full_scale),
             u32::from(expected.pwm_full_scale),
+            " (the duty that means 100 %)",
         ),
         (
             "sample_period_us",
             u32::from(hello.sample_period_us),
             u32::from(expected.sample_period_us),
+            " (the host's loop period)",
         ),
     ];
-    for (name, got, want) in checks {
+    for (name, got, want, what) in checks {
         if got != want {
             return Err(BoardError::new(
                 ErrorKind::Protocol,
-                format!("board announces {name} = {got}, the host's configuration expects {want}"),
+                format!(
+                    "board announces {name} = {got}, the host's configuration expects {want}{what}"
+                ),
             ));
         }
     }
+    let (min, max) = (expected.watchdog_min_ms, expected.watchdog_max_ms);
+    let wd = hello.watchdog_timeout_ms;
+    if !(min..=max).contains(&wd) {
+        return Err(BoardError::new(
+            ErrorKind::Protocol,
+            format!(
+                "board announces watchdog_timeout_ms = {wd}, the host's configuration accepts \
+                 {min}..={max}: a shorter watchdog trips whenever the host's loop wakes a few ms \
+                 late, a longer one drives the motors on after the host has given the link up"
+            ),
+        ));
+    }
     Ok(())
 }
+
+/// What the host must tell the operator about a HELLO it accepted, if
+/// anything: a magnet policy it does not know (a newer minor version) means
+/// the magnets may drop when the board's watchdog trips (docs/protocol.md
+/// sections 4 and 10).
+pub fn hello_warning(hello: &Hello) -> Option<String> {
+    match hello.magnet_policy {
+        MagnetPolicy::KeepLast | MagnetPolicy::Release => None,
+        MagnetPolicy::Unknown(v) => Some(format!(
+            "board announces magnet_policy {v}, which this host does not know (0 keep, 1 \
+             release): assume the magnets may drop when the board's watchdog trips"
+        )),
+    }
+}
+
+/// Shortest board watchdog timeout a host accepts by default, ms: ten periods
+/// of the 1 kHz loop, so that a host wake-up a few ms late (common in a VM)
+/// does not trip the board.
+pub const WATCHDOG_MIN_MS: u16 = 10;
+
+/// Longest board watchdog timeout a host accepts by default, ms: rdbd's
+/// shipped `safety.link_fault_ms`, so the board has stopped its motors by
+/// the time the host gives up a silent link.
+pub const WATCHDOG_MAX_MS: u16 = 500;
 
 /// The board parameters the host is configured for (checked against HELLO).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -258,14 +300,22 @@ pub struct ExpectedBoard {
     pub pwm_full_scale: u16,
     /// Sample period, µs.
     pub sample_period_us: u16,
+    /// Shortest acceptable `watchdog_timeout_ms`.
+    pub watchdog_min_ms: u16,
+    /// Longest acceptable `watchdog_timeout_ms`.
+    pub watchdog_max_ms: u16,
 }
 
 impl Default for ExpectedBoard {
+    /// The protocol's defaults (12-bit ADC, full scale 10000, 1000 µs) and
+    /// a watchdog of [`WATCHDOG_MIN_MS`]..=[`WATCHDOG_MAX_MS`].
     fn default() -> Self {
         ExpectedBoard {
             adc_bits: rdb_protocol::ADC_BITS,
             pwm_full_scale: rdb_protocol::PWM_FULL_SCALE as u16,
             sample_period_us: rdb_protocol::SAMPLE_PERIOD_US,
+            watchdog_min_ms: WATCHDOG_MIN_MS,
+            watchdog_max_ms: WATCHDOG_MAX_MS,
         }
     }
 }
@@ -299,6 +349,81 @@ mod tests {
         assert!(!h.on_bytes(&hello).1.unsolicited_hello);
         assert!(h.on_bytes(&sample(5)).0);
         assert!(h.on_bytes(&hello).1.unsolicited_hello);
+    }
+
+    /// Regression (issue 12): only three of the four parameters were
+    /// compared; a board with watchdog 0 or 65535 ms was accepted.
+    #[test]
+    fn every_announced_parameter_is_checked_and_a_mismatch_is_named() {
+        let expected = ExpectedBoard::default();
+        let ok = BoardConfig::DEFAULT.hello();
+        assert_eq!(check_hello(&ok, &expected), Ok(()));
+        let cases = [
+            (Hello { adc_bits: 16, ..ok }, "adc_bits = 16", "expects 12"),
+            (
+                Hello {
+                    pwm_full_scale: 1000,
+                    ..ok
+                },
+                "pwm_full_scale = 1000",
+                "expects 10000",
+            ),
+            (
+                Hello {
+                    sample_period_us: 500,
+                    ..ok
+                },
+                "sample_period_us = 500",
+                "expects 1000",
+            ),
+            (
+                Hello {
+                    watchdog_timeout_ms: 0,
+                    ..ok
+                },
+                "watchdog_timeout_ms = 0",
+                "accepts 10..=500",
+            ),
+            (
+                Hello {
+                    watchdog_timeout_ms: 65535,
+                    ..ok
+                },
+                "watchdog_timeout_ms = 65535",
+                "accepts 10..=500",
+            ),
+        ];
+        for (hello, board, host) in cases {
+            let e = check_hello(&hello, &expected).expect_err(board);
+            assert_eq!(e.kind(), ErrorKind::Protocol);
+            assert!(e.message().contains(board), "{e}");
+            assert!(e.message().contains(host), "{e}");
+        }
+        for ms in [10, 500] {
+            let edge = Hello {
+                watchdog_timeout_ms: ms,
+                ..ok
+            };
+            assert_eq!(check_hello(&edge, &expected), Ok(()), "{ms} ms");
+        }
+    }
+
+    #[test]
+    fn an_unknown_magnet_policy_is_warned_about_not_refused() {
+        let ok = BoardConfig::DEFAULT.hello();
+        assert_eq!(hello_warning(&ok), None);
+        let release = Hello {
+            magnet_policy: MagnetPolicy::Release,
+            ..ok
+        };
+        assert_eq!(hello_warning(&release), None);
+        let newer = Hello {
+            magnet_policy: MagnetPolicy::Unknown(7),
+            ..ok
+        };
+        assert_eq!(check_hello(&newer, &ExpectedBoard::default()), Ok(()));
+        let w = hello_warning(&newer).expect("a warning");
+        assert!(w.contains("magnet_policy 7") && w.contains("may drop"), "{w}");
     }
 
     #[test]

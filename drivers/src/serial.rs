@@ -4,7 +4,11 @@
 //!
 //! - [`SerialBoard::open`] blocks for the handshake: at most
 //!   [`SerialConfig::handshake_timeout`] (1 s by default), resending
-//!   HELLO_REQUEST every [`SerialConfig::hello_retry`] (100 ms).
+//!   HELLO_REQUEST every [`SerialConfig::hello_retry`] (100 ms). It does not
+//!   send START: the first `read()` or `write()` does, so that the board's
+//!   watchdog (armed by START) is fed by the loop's first COMMAND within the
+//!   same cycle, however long the host takes between opening the board and
+//!   starting its loop (docs/protocol.md section 6).
 //! - [`Board::read`] and [`Board::write`] never block: the port is opened
 //!   `O_NONBLOCK` and polled with a zero timeout. A `read()` drains every
 //!   pending byte (`poll` with a zero timeout and `read`, 4 KiB at a time) and
@@ -13,8 +17,8 @@
 //!   [`SerialConfig::reopen_interval`] (100 ms); one attempt is an `open()`
 //!   plus termios set-up and one write, well under 1 ms on a local tty. The
 //!   handshake then proceeds over the following `read()` calls (no waiting
-//!   inside any call), and `read()` returns `Err(Disconnected)` until START
-//!   has been sent.
+//!   inside any call), and `read()` returns `Err(Disconnected)` until it is
+//!   done; the next `read()` or `write()` sends START.
 //!
 //! # Link rules (docs/protocol.md section 6)
 //!
@@ -96,6 +100,8 @@ enum State {
         started: Instant,
         last_request: Instant,
     },
+    /// HELLO checked; START is sent by the next `read()` or `write()`.
+    Ready,
     /// START sent: SAMPLEs flow.
     Streaming,
     /// The handshake failed for a reason that retrying cannot fix (version
@@ -185,7 +191,7 @@ impl SerialBoard {
         board.try_open()?;
         loop {
             board.poll_handshake()?;
-            if matches!(board.state, State::Streaming) {
+            if matches!(board.state, State::Ready) {
                 return Ok(board);
             }
             std::thread::sleep(Duration::from_millis(1));
@@ -197,13 +203,18 @@ impl SerialBoard {
     /// `Disconnected`. Also done on drop, so a host that exits stops the
     /// board at once instead of after the watchdog timeout.
     pub fn stop(&mut self) -> Result<(), BoardError> {
-        if !matches!(self.state, State::Streaming) {
+        if matches!(self.state, State::Failed(_)) {
             return Ok(());
         }
-        let mut buf = [0u8; MAX_WIRE_LEN + 1];
-        let n = HostLink::encode_simple(Frame::Stop, (&mut buf[1..]).try_into().expect("len"));
-        // Leading 0x00: ends any partial COMMAND first.
-        let sent = self.send(&buf[..=n]);
+        let sent = if matches!(self.state, State::Streaming) {
+            let mut buf = [0u8; MAX_WIRE_LEN + 1];
+            let n =
+                HostLink::encode_simple(Frame::Stop, (&mut buf[1..]).try_into().expect("len"));
+            // Leading 0x00: ends any partial COMMAND first.
+            self.send(&buf[..=n])
+        } else {
+            Ok(()) // never started: the board is idle already
+        };
         self.port = None;
         self.host.health.connected = false;
         self.state = State::Failed(BoardError::from_static(
@@ -359,6 +370,21 @@ impl SerialBoard {
         Err(self.err(ErrorKind::Disconnected, failure))
     }
 
+    /// After the handshake: sends START and begins the session. Called by
+    /// the first `read()` or `write()`, so the loop's COMMANDs follow START
+    /// at once and the board's watchdog, armed by START, never runs out
+    /// before the first one.
+    fn start_streaming(&mut self) -> Result<(), BoardError> {
+        let mut buf = [0u8; MAX_WIRE_LEN];
+        let n = HostLink::encode_simple(Frame::Start, &mut buf);
+        self.send(&buf[..n])?;
+        self.host.discard_samples();
+        self.state = State::Streaming;
+        self.streaming_since = Some(Instant::now());
+        self.last_sample = None;
+        Ok(())
+    }
+
     /// One step of the handshake: drain, check for HELLO, resend the
     /// request, time out. Never waits.
     fn poll_handshake(&mut self) -> Result<(), BoardError> {
@@ -378,13 +404,7 @@ impl SerialBoard {
                 return Err(e);
             }
             self.hello = Some(h);
-            let mut buf = [0u8; MAX_WIRE_LEN];
-            let n = HostLink::encode_simple(Frame::Start, &mut buf);
-            self.send(&buf[..n])?;
-            self.host.discard_samples();
-            self.state = State::Streaming;
-            self.streaming_since = Some(Instant::now());
-            self.last_sample = None;
+            self.state = State::Ready;
             self.host.health.connected = true;
             if self.sessions > 0 {
                 self.host.health.reconnects += 1;
@@ -447,6 +467,7 @@ impl Board for SerialBoard {
                     &self.msg.handshaking,
                 ));
             }
+            State::Ready => self.start_streaming()?,
             State::Streaming => {}
         }
         let (got, events) = self.drain()?;
@@ -488,12 +509,14 @@ impl Board for SerialBoard {
         Ok(None)
     }
 
-    /// One `write()` of the encoded COMMAND, no waiting. Fails with
-    /// Disconnected while the link is down, with Timeout if the output
-    /// buffer is full (the COMMAND is dropped; the board's watchdog covers it).
+    /// One `write()` of the encoded COMMAND, no waiting (preceded by START
+    /// if this is the session's first call). Fails with Disconnected while
+    /// the link is down, with Timeout if the output buffer is full (the
+    /// COMMAND is dropped; the board's watchdog covers it).
     fn write(&mut self, cmd: &RawCommand) -> Result<(), BoardError> {
         match &self.state {
             State::Streaming => {}
+            State::Ready => self.start_streaming()?,
             State::Failed(e) => return Err(e.clone()),
             _ => {
                 return Err(BoardError::shared(
@@ -515,7 +538,7 @@ impl Board for SerialBoard {
 
     fn health(&self) -> LinkHealth {
         let mut h = self.host.health;
-        h.connected = h.connected && matches!(self.state, State::Streaming);
+        h.connected = h.connected && matches!(self.state, State::Ready | State::Streaming);
         h.last_sample_age = self.last_sample.map(|t| t.elapsed());
         h
     }

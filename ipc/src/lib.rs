@@ -8,7 +8,9 @@
 //!   default `rdb` ([`ServicePrefix`], env `RDB_IPC_PREFIX`). One open function
 //!   per service ([`open_state`], [`open_events`], [`open_control`]) so every
 //!   process asks the same QoS.
-//! * [`create_node`]: signals stay the process's own; dead nodes are cleaned.
+//! * [`create_node`]: signals stay the process's own; dead nodes are cleaned;
+//!   every resource in this user's private domain ([`IpcDir`], [`domain`]).
+//! * [`claim_prefix`]: one publisher (rdbd) per prefix.
 //! * Ports are `!Send`: create them on the thread that uses them.
 //!
 //! * [`logging::init`]: how every rdb process logs (tracing; iceoryx2's own
@@ -19,11 +21,15 @@
 
 #![warn(missing_docs)]
 
+mod claim;
+pub mod domain;
 mod gap;
 pub mod logging;
 mod payload;
 mod service;
 
+pub use claim::{claim_prefix, claim_prefix_in, PrefixClaim};
+pub use domain::{IpcDir, DIR_ENV};
 pub use gap::{GapTracker, Observation};
 pub use payload::*;
 pub use service::*;

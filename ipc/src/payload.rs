@@ -28,8 +28,7 @@ pub enum Mode {
     Idle = 0,
     /// Moving slowly from the measured pose to the trajectory's first sample.
     Approach = 1,
-    /// Following the trajectory. A Pause request freezes playback here: the
-    /// mode stays Running and the servo holds the frozen reference.
+    /// Following the trajectory.
     Running = 2,
     /// The trajectory has finished: the servo holds its last pose for
     /// `control.hold_s`, then the run is Done.
@@ -38,6 +37,9 @@ pub enum Mode {
     Done = 4,
     /// A fault latched (or an e-stop); outputs zero until the run ends.
     Fault = 5,
+    /// Paused by an operator during Running: playback is frozen and the
+    /// servo holds the frozen reference; Resume returns to Running.
+    Paused = 6,
 }
 
 impl Mode {

@@ -17,6 +17,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{BackpressureStrategy, NodeName, ServiceName, SignalHandlingMode};
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 
+use crate::domain::IpcDir;
 use crate::payload::{ControlRequest, ControlResponse, Event, State};
 
 /// The iceoryx2 service flavour used everywhere: inter-process, single-threaded ports.
@@ -48,7 +49,8 @@ pub const CONTROL_SUFFIX: &str = "control";
 /// QoS of `<prefix>/state`. Every process opens with these (iceoryx2 refuses
 /// an open whose QoS asks more than the service was created with).
 pub mod state_qos {
-    /// rdbd, plus one spare (a second rdbd, `--replay` say, or a test).
+    /// rdbd, plus one spare (a test's own publisher beside it; a second
+    /// rdbd on the prefix is refused by `claim_prefix`).
     pub const MAX_PUBLISHERS: usize = 2;
     /// Loggers, monitors, bridges, tools attached at once. Each costs the
     /// publisher's shared memory a full queue: 8 × 4096 states ≈ 11 MB.
@@ -107,7 +109,7 @@ pub enum IpcError {
         detail: String,
     },
     /// The node could not be created.
-    #[error("creating iceoryx2 node {node:?} failed: {detail} (is /tmp/iceoryx2 writable by this user?)")]
+    #[error("creating iceoryx2 node {node:?} failed: {detail}")]
     Node {
         /// Node name.
         node: String,
@@ -152,6 +154,53 @@ pub enum IpcError {
         service: String,
         /// iceoryx2's error.
         detail: String,
+    },
+    /// The private IPC directory ([`crate::IpcDir`]) is not safe to use.
+    #[error("IPC directory {}: {problem}; to fix: {fix}", dir.display())]
+    UnsafeDir {
+        /// The directory.
+        dir: std::path::PathBuf,
+        /// What is wrong with it.
+        problem: String,
+        /// What to do.
+        fix: String,
+    },
+    /// Files in /dev/shm with this user's prefix that another user owns.
+    #[error(
+        "shared memory files with this user's prefix {prefix:?} belong to another user: {files}; \
+         someone may be trying to reach or block rdb's services: remove them as root \
+         (rm /dev/shm/{prefix}*) and find out who made them"
+    )]
+    ForeignFiles {
+        /// This user's file prefix.
+        prefix: String,
+        /// The files and their owners.
+        files: String,
+    },
+    /// Another process publishes on the prefix ([`crate::claim_prefix`]).
+    #[error(
+        "prefix {prefix:?} is in use: another rdbd (pid {}) publishes on it (it holds {}); \
+         stop that one first, or give this one another prefix with {PREFIX_ENV}=<name>",
+        pid.map_or_else(|| "unknown".to_owned(), |p| p.to_string()),
+        lock.display()
+    )]
+    PrefixInUse {
+        /// The prefix.
+        prefix: String,
+        /// The owner's pid, as it wrote it.
+        pid: Option<u32>,
+        /// The lock file.
+        lock: std::path::PathBuf,
+    },
+    /// A file operation on the IPC directory or /dev/shm failed.
+    #[error("{what} {}: {source}", path.display())]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// On what.
+        path: std::path::PathBuf,
+        /// The error.
+        source: std::io::Error,
     },
 }
 
@@ -245,22 +294,35 @@ fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     })
 }
 
-/// Creates this process's node with `SignalHandlingMode::Disabled` (SIGINT and
-/// SIGTERM stay the process's own, e.g. ctrlc), then removes the resources of
-/// dead nodes (processes killed with -9) — up to a few ms, so call it at
-/// start-up, never in a loop. Returns the node and the number of dead nodes
-/// cleaned.
+/// [`create_node_in`] the private directory of [`IpcDir::from_env`]
+/// (`$RDB_IPC_DIR`, else `/tmp/rdb-iceoryx2-<uid>`): how every rdb process
+/// creates its node.
+pub fn create_node(name: &str) -> Result<(Node<Ipc>, u64), IpcError> {
+    create_node_in(&IpcDir::from_env()?, name)
+}
+
+/// Creates this process's node in `dir`'s domain (its root directory and
+/// shared-memory file prefix; see [`crate::domain`]) with
+/// `SignalHandlingMode::Disabled` (SIGINT and SIGTERM stay the process's
+/// own, e.g. ctrlc), then removes the resources of dead nodes (processes
+/// killed with -9) — up to a few ms, so call it at start-up, never in a
+/// loop. Refuses shared-memory files of the domain that another user owns,
+/// before and after, and takes others' access off ours. Returns the node and
+/// the number of dead nodes cleaned.
 ///
 /// Also lowers iceoryx2's own log level to `Error` unless `IOX2_LOG_LEVEL` is
-/// set (it otherwise warns on every start that no config file exists).
-pub fn create_node(name: &str) -> Result<(Node<Ipc>, u64), IpcError> {
+/// set.
+pub fn create_node_in(dir: &IpcDir, name: &str) -> Result<(Node<Ipc>, u64), IpcError> {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let node_name = NodeName::new(name).map_err(|e| IpcError::InvalidName {
         name: name.to_owned(),
         detail: format!("{e:?}"),
     })?;
+    let config = dir.config()?;
+    dir.check_shm()?;
     let node = NodeBuilder::new()
         .name(&node_name)
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(|e| IpcError::Node {
@@ -268,7 +330,15 @@ pub fn create_node(name: &str) -> Result<(Node<Ipc>, u64), IpcError> {
             detail: format!("{e:?}"),
         })?;
     let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_millis(100));
+    // The node made the domain's global_mgmt segment (0666) if it was new.
+    dir.check_shm()?;
     Ok((node, cleaned.cleanups))
+}
+
+/// Refuses the node's domain if another user has planted a shared-memory
+/// file in it since the node was made: called before every open.
+fn check_node_shm(node: &Node<Ipc>) -> Result<(), IpcError> {
+    crate::domain::check_shm(node.config().global.prefix.as_str())
 }
 
 fn service_err(service: &str, e: impl fmt::Debug) -> IpcError {
@@ -290,6 +360,7 @@ fn port_err(port: &'static str, service: &str, e: impl fmt::Debug) -> IpcError {
 /// process opens it.
 pub fn open_state(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<StateService, IpcError> {
     let name = prefix.state();
+    check_node_shm(node)?;
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<State>()
         .enable_safe_overflow(true)
@@ -306,6 +377,7 @@ pub fn open_state(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<StateServi
 /// Opens (or creates) `<prefix>/events` with [`events_qos`].
 pub fn open_events(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<EventService, IpcError> {
     let name = prefix.events();
+    check_node_shm(node)?;
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<Event>()
         .enable_safe_overflow(true)
@@ -322,6 +394,7 @@ pub fn open_events(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<EventServ
 /// Opens (or creates) `<prefix>/control` with [`control_qos`].
 pub fn open_control(node: &Node<Ipc>, prefix: &ServicePrefix) -> Result<ControlService, IpcError> {
     let name = prefix.control();
+    check_node_shm(node)?;
     node.service_builder(&service_name(&name)?)
         .request_response::<ControlRequest, ControlResponse>()
         .enable_safe_overflow_for_requests(true)

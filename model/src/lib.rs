@@ -7,6 +7,7 @@
 // Index loops over joints 0..3 read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod check;
 pub mod format;
 pub mod gait;
 pub mod kinematics;
@@ -15,6 +16,7 @@ pub mod robot;
 pub mod summary;
 pub mod trajectory;
 
+pub use check::{PathProblem, ProblemKind};
 pub use gait::{Gait, GaitKind};
 pub use kinematics::{
     grounded_link, rim_candidates, rim_span, CgOffset, Kinematics, RimArc, RimContact,

@@ -165,6 +165,21 @@ impl RollingPlayback {
         self.revolutions
     }
 
+    /// θ of each sample, uniform in φ from 0 to 2π.
+    pub fn samples(&self) -> &[[f64; 3]] {
+        &self.theta
+    }
+
+    /// φ between samples, rad.
+    pub fn step(&self) -> f64 {
+        self.step
+    }
+
+    /// The CG offset angle rate, rad/s.
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
     /// n revolutions: n·360°/rate.
     pub fn duration(&self) -> f64 {
         f64::from(self.revolutions) * TAU / self.rate

@@ -9,7 +9,8 @@
 //!   e_magnet=0.567 L=12.300 missed=0 lost=0 rx_lost=0 faults=- age_ms=1 stale=0
 //! ```
 //! (one line; wrapped here). `t` run time s; angles rad (6 decimals); power W,
-//! energy J, `L` distance travelled mm (`travel_mm`) (3 decimals); `missed`
+//! energy J, `L` distance travelled mm (`travel_mm`, 3 decimals; `-` unless
+//! simulated: a real board does not measure it); `missed`
 //! the daemon's missed cycles; `lost` board samples lost on the link;
 //! `rx_lost` cycles this monitor missed;
 //! `faults` names joined by `|`; `age_ms` age of the newest sample; `stale`
@@ -97,12 +98,16 @@ pub fn line(model: &Model, now_ns: u64) -> String {
     let faults: Vec<_> = fault::names(s.fault_flags).collect();
     let _ = write!(
         o,
-        " p_motor={:.3} p_magnet={:.3} e_motor={:.3} e_magnet={:.3} L={:.3} missed={} lost={} rx_lost={} faults={} age_ms={} stale={} run={}",
+        " p_motor={:.3} p_magnet={:.3} e_motor={:.3} e_magnet={:.3} L={} missed={} lost={} rx_lost={} faults={} age_ms={} stale={} run={}",
         s.motor_power_w,
         s.magnet_power_w,
         s.motor_energy_j,
         s.magnet_energy_j,
-        s.travel_mm,
+        // The distance is the simulator's truth: a real board has none.
+        match s.truth() {
+            Some(_) => format!("{:.3}", s.travel_mm),
+            None => "-".to_string(),
+        },
         s.missed_cycles,
         s.samples_lost,
         model.tracker.lost,
@@ -119,4 +124,49 @@ pub fn parse(line: &str) -> Vec<(&str, &str)> {
     line.split(' ')
         .filter_map(|kv| kv.split_once('='))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc::State;
+
+    fn line_of(s: State) -> String {
+        let mut m = Model::new(10.0);
+        m.push(&s);
+        line(&m, s.t_ns)
+    }
+
+    fn value<'a>(line: &'a str, key: &str) -> &'a str {
+        parse(line).into_iter().find(|(k, _)| *k == key).unwrap().1
+    }
+
+    #[test]
+    fn the_distance_is_shown_only_where_it_is_known() {
+        let hardware = State {
+            run_id: 1,
+            t_ns: 5,
+            travel_mm: 0.0,
+            has_truth: 0,
+            ..State::default()
+        };
+        assert_eq!(value(&line_of(hardware), "L"), "-", "a real board measures none");
+        let simulated = State {
+            travel_mm: 12.3456,
+            phi_true: 0.5,
+            has_truth: 1,
+            ..hardware
+        };
+        assert_eq!(value(&line_of(simulated), "L"), "12.346");
+    }
+
+    #[test]
+    fn a_paused_run_prints_its_mode() {
+        let s = State {
+            run_id: 1,
+            mode: ipc::Mode::Paused as u8,
+            ..State::default()
+        };
+        assert_eq!(value(&line_of(s), "mode"), "Paused");
+    }
 }

@@ -134,7 +134,7 @@ pub fn draw(f: &mut Frame, v: &View) {
         let mode_style = match mode {
             Some(Mode::Running) => Style::default().fg(Color::Green),
             Some(Mode::Fault) => Style::default().fg(Color::Red).add_modifier(Modifier::BOLD),
-            Some(Mode::Holding) => Style::default().fg(Color::Yellow),
+            Some(Mode::Holding | Mode::Paused) => Style::default().fg(Color::Yellow),
             _ => Style::default(),
         };
         spans.push(Span::styled(

@@ -140,16 +140,22 @@ struct Ports {
     state: StatePublisher,
     events: EventPublisher,
     control: ControlServer,
+    /// Declared last, so released after the ports are gone.
+    _claim: ipc::PrefixClaim,
 }
 
 impl Ports {
     fn open(prefix: &ServicePrefix) -> Result<Ports, IpcError> {
+        // One rdbd per prefix: a second (a run or a replay) stops here,
+        // before the run starts, naming the one that holds it.
+        let claim = ipc::claim_prefix(prefix)?;
         let (node, _cleaned) = ipc::create_node("rdbd")?;
         Ok(Ports {
             state: ipc::state_publisher(&node, prefix)?,
             events: ipc::event_publisher(&node, prefix)?,
             control: ipc::control_server(&node, prefix)?,
             _node: node,
+            _claim: claim,
         })
     }
 }

@@ -229,6 +229,8 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
             what: format!("its plan names an unknown objective {:?}", plan.objective),
         })?,
     };
+    // Not checked against the robot: the recorded run happened, and a replay
+    // moves nothing.
     let trajectory = setup::load_trajectory(name, &robot, objective, plan.revolutions)?;
     let replay_plan = PlanDoc {
         trajectory: name.to_string(),

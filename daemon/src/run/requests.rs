@@ -135,7 +135,7 @@ pub fn answer(controller: &mut Controller<'_>, r: &ControlRequest, tick: u64) ->
         controller.request(q, tick).map_err(|e| match e {
             Rejected::KpOutOfRange => RejectReason::OutOfRange,
             Rejected::NoSuchJoint => RejectReason::BadJoint,
-            Rejected::Finished => RejectReason::WrongMode,
+            Rejected::Finished | Rejected::WrongMode => RejectReason::WrongMode,
         })
     });
     match result {

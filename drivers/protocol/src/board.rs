@@ -124,10 +124,13 @@ pub struct BoardCounters {
 ///   the handshake is done; if not, the board goes (or stays) idle and
 ///   refuses START until a compatible HELLO_REQUEST arrives.
 /// - START (after a good handshake) begins *streaming*: one SAMPLE per tick,
-///   COMMANDs applied, watchdog armed. A START without a handshake is
-///   answered with a HELLO and otherwise ignored; a START while streaming
-///   does nothing.
-/// - STOP ends streaming: PWM to zero, magnets unchanged, COMMANDs ignored.
+///   COMMANDs applied, watchdog armed (fed once by START). The first SAMPLE
+///   after reset has `seq` 0; STOP and START do not reset it. A START
+///   without a handshake is answered with a HELLO and otherwise ignored; a
+///   START while streaming does nothing (it does not feed the watchdog).
+/// - STOP ends streaming: PWM to zero, magnets unchanged, COMMANDs ignored,
+///   WATCHDOG_TRIPPED cleared (an idle board has no watchdog, so the first
+///   SAMPLE after the next START has the flag clear).
 ///
 /// # Timing
 ///
@@ -139,8 +142,9 @@ pub struct BoardCounters {
 ///
 /// # Watchdog
 ///
-/// While streaming, the watchdog is fed by START and by every valid COMMAND;
-/// one that arrives between ticks counts at the next tick. At the first
+/// While streaming, the watchdog is fed by the START that began the stream
+/// and by every valid COMMAND; one that arrives between ticks counts at the
+/// next tick. At the first
 /// tick at which `watchdog_timeout_ms` or more have passed since the last
 /// feed, it trips: PWM to zero, magnets per [`MagnetPolicy`], flag
 /// `WATCHDOG_TRIPPED` set in every SAMPLE until the next valid COMMAND, which

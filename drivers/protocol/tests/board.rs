@@ -458,6 +458,76 @@ fn stop_zeroes_pwm_keeps_magnets_and_ends_stream() {
     assert_eq!(rig.tick_sample().seq, next);
 }
 
+/// docs/protocol.md section 9: the first SAMPLE after reset has seq 0.
+#[test]
+fn the_first_sample_after_reset_has_seq_0() {
+    let mut rig = Rig::new(BoardConfig::DEFAULT);
+    // Idle ticks do not advance seq.
+    for _ in 0..5 {
+        rig.tick();
+    }
+    rig.send(&Frame::HelloRequest(HelloRequest {
+        version: ProtocolVersion::CURRENT,
+    }));
+    rig.send(&Frame::Start);
+    let out = rig.tick();
+    assert!(
+        matches!(out[..], [Frame::Hello(_), Frame::Sample(Sample { seq: 0, .. })]),
+        "{out:?}"
+    );
+    assert_eq!(rig.tick_sample().seq, 1);
+}
+
+/// docs/protocol.md section 6: STOP clears WATCHDOG_TRIPPED (an idle board
+/// has no watchdog), and START after it arms the watchdog afresh.
+#[test]
+fn stop_clears_watchdog_tripped_and_start_rearms_it() {
+    let mut rig = Rig::streaming(BoardConfig::DEFAULT);
+    rig.command([3000, 0, 0], Magnets::MAGNET_0);
+    for _ in 0..51 {
+        rig.tick();
+    }
+    assert!(rig.board.watchdog_tripped());
+    rig.send(&Frame::Stop);
+    assert!(!rig.board.watchdog_tripped(), "STOP clears the flag");
+    rig.tick();
+    rig.send(&Frame::Start);
+    let s = rig.tick_sample();
+    assert!(!s.status.contains(StatusFlags::WATCHDOG_TRIPPED), "{s:?}");
+    // Armed by START: trips 50 ms after it without a COMMAND.
+    for _ in 1..50 {
+        assert!(!rig
+            .tick_sample()
+            .status
+            .contains(StatusFlags::WATCHDOG_TRIPPED));
+    }
+    assert!(rig
+        .tick_sample()
+        .status
+        .contains(StatusFlags::WATCHDOG_TRIPPED));
+}
+
+/// docs/protocol.md sections 6 and 7: START while streaming does nothing;
+/// in particular it does not feed the watchdog (only COMMANDs do).
+#[test]
+fn start_while_streaming_does_not_feed_the_watchdog() {
+    let mut rig = Rig::streaming(BoardConfig::DEFAULT);
+    rig.command([3000, 0, 0], Magnets::NONE);
+    let fed_at = rig.now_us;
+    let seq = rig.board.next_sample_seq();
+    let tripped_at = loop {
+        rig.send(&Frame::Start);
+        let t = rig.now_us;
+        if rig.tick_sample().status.contains(StatusFlags::WATCHDOG_TRIPPED) {
+            break t;
+        }
+        assert!(t - fed_at <= 50 * MS, "not tripped 50 ms after the COMMAND");
+    };
+    assert_eq!(tripped_at - fed_at, 50 * MS);
+    assert_eq!(rig.hw().pwm, [0; 3]);
+    assert_eq!(rig.board.next_sample_seq(), seq + 51, "seq went on");
+}
+
 #[test]
 fn rx_errors_are_flagged_in_the_next_sample_only() {
     let mut rig = Rig::streaming(BoardConfig::DEFAULT);

@@ -154,12 +154,26 @@ impl SimBoard {
         SimBoard::new(SimRobot::default_rdb(seed)).expect("the default simulated board handshakes")
     }
 
-    /// A board with an explicit configuration and injected faults.
+    /// A board with an explicit configuration and injected faults, checked
+    /// against the protocol's default expectations.
     pub fn with_config(
         robot: SimRobot,
         config: BoardConfig,
         faults: TxFaults,
         seed: u64,
+    ) -> Result<SimBoard, BoardError> {
+        SimBoard::with_expected(robot, config, faults, seed, &ExpectedBoard::default())
+    }
+
+    /// A board with an explicit configuration and injected faults, whose
+    /// HELLO the host checks against `expected` (the host's configuration):
+    /// a mismatch is refused as SerialBoard refuses it.
+    pub fn with_expected(
+        robot: SimRobot,
+        config: BoardConfig,
+        faults: TxFaults,
+        seed: u64,
+        expected: &ExpectedBoard,
     ) -> Result<SimBoard, BoardError> {
         let mut board = SimBoard {
             endpoint: BoardEndpoint::new(SimHardware::new(robot, faults, seed), config),
@@ -170,18 +184,18 @@ impl SimBoard {
             rx: Vec::with_capacity(TX_BUFFER_LEN),
             lost: false,
         };
-        board.handshake()?;
+        board.handshake(expected)?;
         Ok(board)
     }
 
-    fn handshake(&mut self) -> Result<(), BoardError> {
+    fn handshake(&mut self, expected: &ExpectedBoard) -> Result<(), BoardError> {
         let mut out = [0u8; MAX_WIRE_LEN + 1];
         let n = HostLink::encode_hello_request(&mut out);
         self.endpoint.on_rx_bytes(&out[..n]);
         for _ in 0..100 {
             self.tick();
             if let Some(h) = self.host.last_hello() {
-                check_hello(&h, &ExpectedBoard::default())?;
+                check_hello(&h, expected)?;
                 self.hello = Some(h);
                 let mut buf = [0u8; MAX_WIRE_LEN];
                 let n = HostLink::encode_simple(Frame::Start, &mut buf);

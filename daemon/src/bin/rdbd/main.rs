@@ -123,6 +123,15 @@ struct Cli {
     log_format: LogFormat,
 }
 
+/// `println!` that does not panic when stdout is gone (`rdbd … | head`): the
+/// run's report is also in its JSON file, written first.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 mod replay;
 
 #[derive(Subcommand, Debug)]
@@ -203,7 +212,7 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         "loaded"
     );
     if cli.dry_run {
-        println!("dry run: configuration, robot, trajectory and board are fine");
+        say!("dry run: configuration, robot, trajectory and board are fine");
         return Ok(ExitCode::SUCCESS);
     }
     let stop = install_stop_handler()?;
@@ -238,13 +247,23 @@ fn objective(cli: &Cli) -> Option<Objective> {
     })
 }
 
+/// The catalogue on stdout. A reader that stops reading (`| head`) ends the
+/// listing quietly: a broken pipe is not an error here.
 fn list_trajectories() {
-    for name in TrajectoryName::catalogue() {
-        println!("{name}");
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let lines = TrajectoryName::catalogue()
+        .into_iter()
+        .map(|n| n.to_string())
+        .chain(std::iter::once(
+            "(any <L>mm_<rate>dps with L in (0, 20] mm and rate in (0, 90] °/s; flip_<N>, inchworm_<N>)"
+                .to_string(),
+        ));
+    for line in lines {
+        if writeln!(out, "{line}").is_err() {
+            return;
+        }
     }
-    println!(
-        "(any <L>mm_<rate>dps with L in (0, 20] mm and rate in (0, 90] °/s; flip_<N>, inchworm_<N>)"
-    );
 }
 
 /// The robot, configuration (with --kp) and trajectory, checked.
@@ -279,8 +298,24 @@ fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
         }
     }
     let objective = objective(cli).unwrap_or(Objective::MinArticulation);
+    if cli.revolutions != 1
+        && matches!(
+            TrajectoryName::parse(trajectory_name(cli)),
+            Ok(TrajectoryName::Gait { .. })
+        )
+    {
+        return Err(CliError::Flag {
+            flag: "--revolutions",
+            value: cli.revolutions.to_string(),
+            why: format!(
+                "applies to rolling paths; a gait's steps are in its name (e.g. {}_3)",
+                trajectory_name(cli).split('_').next().unwrap_or("flip")
+            ),
+        });
+    }
     let trajectory =
         setup::load_trajectory(trajectory_name(cli), &robot, objective, cli.revolutions)?;
+    setup::check_trajectory(&trajectory, trajectory_name(cli), &robot, &config.config)?;
     Ok(Inputs {
         robot,
         config,
@@ -418,12 +453,12 @@ fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> Result<(), CliErr
         realtime: outcome.realtime.clone(),
     };
     let report = RunReport::new(&outcome.stats, context);
-    println!("{report}");
     let file = write_json(
         &cli.out_dir,
         &format!("rdbd-{}-report.json", report.run_id),
         &report.to_json(),
     )?;
-    println!("  report              {}", file.display());
+    say!("{report}");
+    say!("  report              {}", file.display());
     Ok(())
 }

@@ -54,17 +54,17 @@ pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         },
     );
     report.replay = Some(summary);
-    println!("{}", replay_lines(&outcome, &options));
-    println!("{report}");
-    if options.what_if.any() {
-        what_if_files(cli, &outcome, options.run_id)?;
-    }
     let json = write_json(
         &cli.out_dir,
         &format!("rdbd-{}-replay.json", options.run_id),
         &report.to_json(),
     )?;
-    println!("  report              {}", json.display());
+    say!("{}", replay_lines(&outcome, &options));
+    say!("{report}");
+    if options.what_if.any() {
+        what_if_files(cli, &outcome, options.run_id)?;
+    }
+    say!("  report              {}", json.display());
     Ok(match outcome.verification {
         Some(Some(_)) => ExitCode::from(1),
         _ => ExitCode::SUCCESS,
@@ -139,7 +139,7 @@ fn what_if_files(cli: &Cli, outcome: &ReplayOutcome, run_id: u64) -> Result<(), 
         &format!("{stem}.csv"),
         &comparison_csv(&outcome.recording.states, &outcome.replayed),
     )?;
-    println!("  what-if series      {}", csv.display());
+    say!("  what-if series      {}", csv.display());
     let png = cli.out_dir.join(format!("{stem}.png"));
     let plotter = std::env::current_exe()
         .ok()
@@ -154,7 +154,7 @@ fn what_if_files(cli: &Cli, outcome: &ReplayOutcome, run_id: u64) -> Result<(), 
         .stdout(std::process::Stdio::null())
         .status();
     match plotted {
-        Ok(s) if s.success() => println!("  what-if plot        {}", png.display()),
+        Ok(s) if s.success() => say!("  what-if plot        {}", png.display()),
         _ => tracing::warn!(
             "no plot of the what-if: `rdb-traj plot-replay {} --out {}` did not run (build rdb-traj-cli)",
             csv.display(),
@@ -172,7 +172,7 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         daemon::replay::play_recording_into_sim(&recording, cli.sim_config.as_deref(), cli.seed)?;
     let c = &comparison;
     let deg = |a: [f64; 3]| format!("{:.3}°, {:.3}°, {:.3}°", a[0], a[1], a[2]);
-    println!(
+    say!(
         "rdbd replay into the simulator of run {} ({})\n  cycles              {} played, {} samples compared, {} identical{}\n  joint error         RMS {}  max {}\n  current error RMS   motor {:.4} A, magnets {:.4} A\n  rolling angle error {}",
         recording.run_id,
         recording.path.display(),
@@ -190,7 +190,7 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         }
     );
     if let Some(cut) = &recording.cut {
-        println!("  stopped early       {cut}");
+        say!("  stopped early       {cut}");
     }
     let json = serde_json::to_string_pretty(&comparison).expect("serialises");
     let path = write_json(
@@ -198,6 +198,6 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         &format!("rdbd-{}-into-sim.json", recording.run_id),
         &json,
     )?;
-    println!("  report              {}", path.display());
+    say!("  report              {}", path.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -18,7 +18,7 @@
 //! closes (tests use that so that a dead test never leaves a simulator behind).
 
 use clap::Parser;
-use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint};
+use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint, MagnetPolicy};
 use drivers::{Calibration, SimTruth};
 use ipc::logging::LogFormat;
 use nix::sys::time::TimeSpec;
@@ -80,6 +80,18 @@ struct Args {
     /// Stop after S seconds.
     #[arg(long, value_name = "S")]
     duration_s: Option<f64>,
+    /// Announce an N-bit ADC in HELLO (default 12). Only the announcement:
+    /// the counts stay those of the shipped 12-bit calibration. For testing
+    /// a host's handshake check.
+    #[arg(long, value_name = "N", default_value_t = drivers::protocol::ADC_BITS)]
+    adc_bits: u8,
+    /// The board's watchdog timeout, ms, announced in HELLO (default 50).
+    #[arg(long, value_name = "N", default_value_t = drivers::protocol::DEFAULT_WATCHDOG_TIMEOUT_MS)]
+    watchdog_ms: u16,
+    /// The magnet policy announced in HELLO: 0 keep (default), 1 release;
+    /// other values are what a newer board might send (they behave as 0).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    magnet_policy: u8,
     /// Exit when stdin reaches end of file.
     #[arg(long)]
     exit_on_stdin_eof: bool,
@@ -157,6 +169,9 @@ fn open_pty(link: Option<&PathBuf>, board: &BoardConfig) -> Result<Pty, String> 
         pty = %pty.path().display(),
         link = link.map(|l| tracing::field::display(l.display())),
         board_id = format_args!("{:#010x}", board.board_id),
+        adc_bits = board.adc_bits,
+        watchdog_ms = board.watchdog_timeout_ms,
+        magnet_policy = board.magnet_policy.as_u8(),
         "serving the board"
     );
     Ok(pty)
@@ -375,6 +390,9 @@ fn run(args: &Args) -> Result<(), String> {
         let sim = SimRobot::new(params, &robot, Calibration::default(), seed);
         let config = BoardConfig {
             board_id: 0x5151_0000 | (seed as u32 & 0xFFFF),
+            adc_bits: args.adc_bits,
+            watchdog_timeout_ms: args.watchdog_ms,
+            magnet_policy: MagnetPolicy::from_u8(args.magnet_policy),
             ..BoardConfig::DEFAULT
         };
         BoardEndpoint::new(SimHardware::new(sim, faults, seed), config)
