@@ -4,7 +4,7 @@
 CARGO ?= cargo
 OUT   ?= out
 
-.PHONY: all build run paths test bench bench-deps log mon lint fmt clean
+.PHONY: all build run paths test fuzz bench bench-deps log mon lint fmt clean
 
 all: build
 
@@ -26,6 +26,18 @@ paths:
 test:
 	$(CARGO) build --workspace --bins --locked
 	$(CARGO) test --workspace --locked
+
+# Fuzzes rdb-protocol's decoder (drivers/protocol/fuzz, target `decode`) for
+# FUZZ_SECONDS (default 300). Needs a nightly toolchain and cargo-fuzz
+# (`cargo install cargo-fuzz --locked`). The corpus grows in
+# drivers/protocol/fuzz/corpus/ from run to run; a crashing input is saved in
+# fuzz/artifacts/decode/ and fails the target. No AddressSanitizer: the crate
+# has no unsafe code and no dependencies, and without it the fuzzer runs
+# more than twice as many inputs per second.
+FUZZ_SECONDS ?= 300
+fuzz:
+	@command -v cargo-fuzz >/dev/null || { echo "make fuzz needs cargo-fuzz: cargo install cargo-fuzz --locked" >&2; exit 1; }
+	cd drivers/protocol && $(CARGO) +nightly fuzz run --sanitizer none decode -- -max_total_time=$(FUZZ_SECONDS)
 
 # Benchmarks report distributions and ratios against a reference measured in
 # the same run (cyclictest for the loop): these VMs pause for 100+ ms.

@@ -59,7 +59,6 @@ pub struct Cycles {
     /// a period): the ones to look into (a slow board, other work on the
     /// loop's CPU).
     pub missed_beyond_stolen: Option<u64>,
-    pub board_errors: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -76,13 +75,38 @@ pub struct Timing {
     pub publish: Percentiles,
 }
 
+/// What the link did, each kind of trouble by name.
 #[derive(Debug, Clone, Serialize)]
 pub struct Link {
     pub samples_received: u64,
     pub samples_lost: u64,
+    /// The board reset (seq went backwards, or an unsolicited HELLO): its
+    /// outputs went off, its magnets released.
+    pub board_resets: u64,
+    /// Frames from the board that failed their CRC.
     pub crc_errors: u64,
+    /// Other receive errors (COBS, length, type).
     pub frame_errors: u64,
+    /// Re-handshakes after a lost link.
     pub reconnects: u64,
+    /// Stretches without a sample long enough for the loop to zero PWM
+    /// (`safety.link_stale_cycles`), and the longest, ms.
+    pub stalls: u64,
+    pub longest_stall_ms: f64,
+    pub read_failures: ReadFailures,
+    pub write_failures: u64,
+}
+
+/// Cycles whose `board.read()` failed, by kind.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReadFailures {
+    /// No sample for the driver's lost-link timeout (20 ms).
+    pub timeout: u64,
+    /// The port is gone.
+    pub disconnected: u64,
+    /// The board reset or broke the protocol.
+    pub protocol: u64,
+    pub other: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -170,12 +194,13 @@ impl RunReport {
         let per_m = |j: f64| (distance_m > 0.0).then(|| j / distance_m);
         let total = stats.motor_energy_j + stats.magnet_energy_j;
         let deg = f64::to_degrees;
+        let link = &stats.link;
         RunReport {
             rdbd_version: env!("CARGO_PKG_VERSION"),
             trajectory: ctx.trajectory.to_string(),
             board: ctx.board,
             run_id: ctx.run_id,
-            end: ctx.end,
+            end: with_cause(ctx.end, stats),
             final_mode: stats.final_mode.map_or("Idle", |m| m.name()).to_string(),
             duration_s: (stats.executed + stats.missed) as f64 * period_s,
             playback_s,
@@ -206,7 +231,6 @@ impl RunReport {
                 missed_beyond_stolen: stats
                     .stolen_ns
                     .map(|ns| stats.missed.saturating_sub(ns / stats.period_ns.max(1))),
-                board_errors: stats.board_errors,
             },
             timing: Timing {
                 wake_latency: Percentiles::of(&stats.wake_latency),
@@ -225,9 +249,19 @@ impl RunReport {
             link: Link {
                 samples_received: ctx.health.samples_received,
                 samples_lost: ctx.health.samples_lost,
-                crc_errors: ctx.health.crc_errors,
-                frame_errors: ctx.health.frame_errors,
-                reconnects: ctx.health.reconnects,
+                board_resets: link.board_resets,
+                crc_errors: link.crc_errors,
+                frame_errors: link.frame_errors,
+                reconnects: link.reconnects,
+                stalls: link.stalls,
+                longest_stall_ms: link.longest_stall_periods as f64 * period_s * 1e3,
+                read_failures: ReadFailures {
+                    timeout: link.read_timeouts,
+                    disconnected: link.read_disconnected,
+                    protocol: link.read_protocol,
+                    other: link.read_other,
+                },
+                write_failures: link.write_failures,
             },
             realtime: ctx.realtime,
             peak_rss_mib: peak_rss_mib(),
@@ -237,6 +271,27 @@ impl RunReport {
 
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a report always serialises")
+    }
+}
+
+/// A lost link's end text with what started the stall that lost it: a
+/// board reset is not "no sample" alone.
+fn with_cause(end: String, stats: &RunStats) -> String {
+    use crate::controller::Fault;
+    use ipc::LinkErrorKind;
+    let lost = stats.final_output.is_some_and(|o| o.fault == Fault::LinkLost);
+    let cause = match stats.link.stall_cause {
+        Some(LinkErrorKind::Protocol) if stats.link.board_resets > 0 => {
+            "after a board reset (its outputs went off)"
+        }
+        Some(LinkErrorKind::Protocol) => "after a protocol error",
+        Some(LinkErrorKind::Disconnected) => "after the port disconnected",
+        _ => return end,
+    };
+    if lost {
+        format!("{end}, {cause}")
+    } else {
+        end
     }
 }
 
@@ -313,12 +368,11 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "  cycles              {} executed + {} missed = {} periods ({} by the clock), {} board errors",
+            "  cycles              {} executed + {} missed = {} periods ({} by the clock)",
             self.cycles.executed,
             self.cycles.missed,
             self.cycles.elapsed_periods,
             self.cycles.wall_periods,
-            self.cycles.board_errors
         )?;
         writeln!(
             f,
@@ -343,13 +397,28 @@ impl fmt::Display for RunReport {
             "  cycle work          p50 {:.1} µs, p99 {:.1} µs, max {:.0} µs (read p99 {:.1}, update {:.1}, write {:.1}, publish {:.1})",
             t.work.p50_us, t.work.p99_us, t.work.max_us, t.read.p99_us, t.update.p99_us, t.write.p99_us, t.publish.p99_us
         )?;
+        let l = &self.link;
         writeln!(
             f,
-            "  link                {} samples, {} lost, {} CRC errors, {} reconnects",
-            self.link.samples_received,
-            self.link.samples_lost,
-            self.link.crc_errors,
-            self.link.reconnects
+            "  link                {} samples, {} lost; board resets {}, CRC errors {}, frame errors {}, reconnects {}",
+            l.samples_received,
+            l.samples_lost,
+            l.board_resets,
+            l.crc_errors,
+            l.frame_errors,
+            l.reconnects
+        )?;
+        let r = &l.read_failures;
+        writeln!(
+            f,
+            "                      stalls {} (longest {:.0} ms without a sample); failed reads: timeout {}, disconnected {}, protocol {}, other {}; failed writes {}",
+            l.stalls,
+            l.longest_stall_ms,
+            r.timeout,
+            r.disconnected,
+            r.protocol,
+            r.other,
+            l.write_failures
         )?;
         writeln!(f, "  real time           {}", self.realtime.summary())?;
         write!(
@@ -398,6 +467,41 @@ mod tests {
         stats.stolen_ns = None;
         let c = &report_of(&stats)["cycles"];
         assert!(c["stolen_ms"].is_null() && c["missed_beyond_stolen"].is_null());
+    }
+
+    /// Issue 12: every kind of link trouble is named, in the text too.
+    #[test]
+    fn the_text_report_names_each_kind_of_link_trouble() {
+        let mut stats = RunStats::new(1_000_000);
+        let l = &mut stats.link;
+        (l.board_resets, l.crc_errors, l.frame_errors, l.reconnects) = (1, 4, 3, 2);
+        (l.read_timeouts, l.read_disconnected, l.read_protocol) = (480, 7, 1);
+        (l.stalls, l.longest_stall_periods, l.write_failures) = (5, 512, 9);
+        let report = RunReport::new(
+            &stats,
+            ReportContext {
+                trajectory: "8mm_30dps",
+                board: "test".into(),
+                run_id: 1,
+                end: "Completed".into(),
+                full_distance_m: 0.6,
+                full_duration_s: 12.0,
+                health: LinkHealth::default(),
+                realtime: RtStatus::default(),
+            },
+        );
+        let text = report.to_string();
+        for part in [
+            "board resets 1",
+            "CRC errors 4",
+            "frame errors 3",
+            "reconnects 2",
+            "stalls 5 (longest 512 ms",
+            "timeout 480, disconnected 7, protocol 1",
+            "failed writes 9",
+        ] {
+            assert!(text.contains(part), "{part:?} not in\n{text}");
+        }
     }
 
     #[test]

@@ -53,6 +53,9 @@ pub enum SetupError {
     /// The board could not be opened or did not handshake.
     #[error("{what}: {source}")]
     Board { what: String, source: BoardError },
+    /// `--out-dir` cannot take the run's files.
+    #[error("--out-dir {}: {problem}", path.display())]
+    OutDir { path: PathBuf, problem: String },
 }
 
 fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
@@ -61,6 +64,23 @@ fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
         path: path.to_owned(),
         source,
     })
+}
+
+/// Checks `--out-dir` before a run: created if missing, then written once
+/// (an empty probe file, removed again), so a directory the report cannot go
+/// into is refused before the board is opened, not after the run.
+pub fn check_out_dir(dir: &Path) -> Result<(), SetupError> {
+    let bad = |problem: String| SetupError::OutDir {
+        path: dir.to_owned(),
+        problem,
+    };
+    if dir.exists() && !dir.is_dir() {
+        return Err(bad("is not a directory".into()));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| bad(format!("cannot be created: {e}")))?;
+    let probe = dir.join(format!(".rdbd-write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| bad(format!("cannot be written: {e}")))?;
+    std::fs::remove_file(&probe).map_err(|e| bad(format!("cannot be written: {e}")))
 }
 
 /// The robot description of `--robot FILE`, or the shipped one.
@@ -420,5 +440,28 @@ mod tests {
             config.supply.voltage_v,
             sim::SimParams::default().supply.voltage_v
         );
+    }
+
+    /// Issue 12: what the board must announce follows the configuration:
+    /// the calibration's ADC resolution, and a watchdog between more than
+    /// the stale limit (at least 10 ms) and the link-fault time.
+    #[test]
+    fn the_board_is_expected_to_announce_what_the_configuration_assumes() {
+        let shipped = load_config(None).unwrap();
+        let e = expected_board(&shipped.config, &shipped.calibration);
+        assert_eq!(
+            (e.adc_bits, e.pwm_full_scale, e.sample_period_us),
+            (12, 10_000, 1000)
+        );
+        assert_eq!((e.watchdog_min_ms, e.watchdog_max_ms), (10, 500));
+        let text = shipped
+            .text
+            .replace("adc_bits = 12", "adc_bits = 16")
+            .replace("link_stale_cycles = 2", "link_stale_cycles = 20")
+            .replace("link_fault_ms = 500", "link_fault_ms = 300");
+        let other = config_from_text(text, "test".into()).unwrap();
+        let e = expected_board(&other.config, &other.calibration);
+        assert_eq!(e.adc_bits, 16);
+        assert_eq!((e.watchdog_min_ms, e.watchdog_max_ms), (21, 300));
     }
 }

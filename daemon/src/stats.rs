@@ -4,13 +4,91 @@
 use crate::controller::Output;
 use crate::timing::{Histogram, Wake};
 use drivers::SimTruth;
-use ipc::{CycleTiming, Mode, State};
+use ipc::{CycleTiming, LinkErrorKind, Mode, ReadOutcome, State};
+
+/// What the link did, by kind, from the States the loop published (so a
+/// replay of the run counts the same).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct LinkStats {
+    /// The driver's counters as of the last cycle: board resets (seq went
+    /// backwards or an unsolicited HELLO: the board's outputs went off),
+    /// frames from the board that failed their CRC, other receive errors,
+    /// and re-handshakes after a lost link.
+    pub board_resets: u64,
+    pub crc_errors: u64,
+    pub frame_errors: u64,
+    pub reconnects: u64,
+    /// Reads that failed, by kind: no sample for the driver's lost-link
+    /// timeout, the port gone, the board reset or broke the protocol, and
+    /// any other kind.
+    pub read_timeouts: u64,
+    pub read_disconnected: u64,
+    pub read_protocol: u64,
+    pub read_other: u64,
+    /// Writes that failed (any kind).
+    pub write_failures: u64,
+    /// Stalls: stretches without a sample long enough for the controller to
+    /// call the link stale (`safety.link_stale_cycles`) and zero PWM, after
+    /// the run's first sample.
+    pub stalls: u64,
+    /// The longest stall, in periods without a sample (from the last sample
+    /// before it to the first after it, or to the run's end).
+    pub longest_stall_periods: u64,
+    /// What the first failed read of the stall going on said, if a read
+    /// failed in it: the cause to name if the link is then given up.
+    pub stall_cause: Option<LinkErrorKind>,
+    /// Deadline tick of the newest sample.
+    last_sample_tick: Option<u64>,
+    in_stall: bool,
+}
+
+impl LinkStats {
+    /// One cycle's State; `link_stale` is the controller's judgement.
+    fn record(&mut self, state: &State, tick: u64, link_stale: bool) {
+        let (read, error) = (
+            ReadOutcome::from_u8(state.read_outcome),
+            LinkErrorKind::from_u8(state.read_error),
+        );
+        if read == Some(ReadOutcome::Failed) {
+            match error {
+                Some(LinkErrorKind::Timeout) => self.read_timeouts += 1,
+                Some(LinkErrorKind::Disconnected) => self.read_disconnected += 1,
+                Some(LinkErrorKind::Protocol) => self.read_protocol += 1,
+                _ => self.read_other += 1,
+            }
+        }
+        if state.write_error != LinkErrorKind::None as u8 {
+            self.write_failures += 1;
+        }
+        if read == Some(ReadOutcome::Fresh) {
+            self.last_sample_tick = Some(tick);
+            self.in_stall = false;
+            self.stall_cause = None;
+        } else if let Some(last) = self.last_sample_tick {
+            if read == Some(ReadOutcome::Failed) && self.stall_cause.is_none() {
+                self.stall_cause = error;
+            }
+            if link_stale && !self.in_stall {
+                self.in_stall = true;
+                self.stalls += 1;
+            }
+            if self.in_stall {
+                self.longest_stall_periods = self.longest_stall_periods.max(tick - last);
+            }
+        }
+        self.board_resets = u64::from(state.link_board_resets);
+        self.crc_errors = u64::from(state.link_crc_errors);
+        self.frame_errors = u64::from(state.link_frame_errors);
+        self.reconnects = u64::from(state.link_reconnects);
+    }
+}
 
 #[derive(Debug, Default, Clone)]
 pub struct RunStats {
     pub executed: u64,
     pub missed: u64,
-    pub board_errors: u64,
+    /// The link, by kind of trouble.
+    pub link: LinkStats,
     pub wake_latency: Histogram,
     /// read + update + write + publish of one cycle.
     pub work: Histogram,
@@ -81,6 +159,8 @@ impl RunStats {
         self.publish.record(timing.publish_ns);
         self.final_mode = Some(out.mode);
         self.final_output = Some(*out);
+        let tick = state.t_run_ns / self.period_ns.max(1);
+        self.link.record(state, tick, out.link_stale);
         if let Some(t) = truth {
             let start = *self.phi_start.get_or_insert(t.phi);
             self.phi_max = self.phi_max.max(t.phi - start);
@@ -88,7 +168,6 @@ impl RunStats {
             self.truth_distance_mm = Some(t.distance_mm);
         }
         if out.mode == Mode::Running {
-            let tick = state.t_run_ns / self.period_ns.max(1);
             self.running_ticks = Some(match self.running_ticks {
                 None => (tick, tick),
                 Some((first, _)) => (first, tick),

@@ -1,28 +1,11 @@
 //! `rdbd --out-dir`: checked before the board is opened, so a run whose
 //! report cannot be written is refused instead of lost at its end.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use daemon::setup::check_out_dir;
-
-/// A fresh directory under the system's temp dir, removed at the end.
-struct Dir(PathBuf);
-
-impl Dir {
-    fn new(tag: &str) -> Dir {
-        let d = std::env::temp_dir().join(format!("rdbd-outdir-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Dir(d)
-    }
-}
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use kit::dir::temp_dir;
 
 #[track_caller]
 fn refused(path: &Path, why: &str) {
@@ -35,8 +18,8 @@ fn refused(path: &Path, why: &str) {
 
 #[test]
 fn a_missing_out_dir_is_created_and_nothing_is_left_in_it() {
-    let d = Dir::new("ok");
-    let out = d.0.join("a/b/runs");
+    let d = temp_dir("rdbd-outdir-ok");
+    let out = d.join("a/b/runs");
     check_out_dir(&out).unwrap();
     assert!(out.is_dir());
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0, "no probe left");
@@ -45,8 +28,8 @@ fn a_missing_out_dir_is_created_and_nothing_is_left_in_it() {
 
 #[test]
 fn a_file_or_a_path_under_a_file_is_refused() {
-    let d = Dir::new("file");
-    let file = d.0.join("report.json");
+    let d = temp_dir("rdbd-outdir-file");
+    let file = d.join("report.json");
     std::fs::write(&file, "{}").unwrap();
     refused(&file, "is not a directory");
     refused(&file.join("runs"), "cannot be created");
@@ -54,15 +37,11 @@ fn a_file_or_a_path_under_a_file_is_refused() {
 
 #[test]
 fn a_directory_that_cannot_be_written_is_refused() {
-    let d = Dir::new("ro");
-    let ro = d.0.join("ro");
+    let d = temp_dir("rdbd-outdir-ro");
+    let ro = d.join("ro");
     std::fs::create_dir(&ro).unwrap();
     // Root writes through permission bits: a read-only mount stops it.
-    let is_root = Command::new("id")
-        .arg("-u")
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
-        .unwrap_or(false);
+    let is_root = nix::unistd::geteuid().is_root();
     if is_root {
         let mounted = Command::new("mount")
             .args(["-t", "tmpfs", "-o", "ro", "tmpfs"])
@@ -74,8 +53,7 @@ fn a_directory_that_cannot_be_written_is_refused() {
             return;
         }
     } else {
-        std::fs::set_permissions(&ro, std::os::unix::fs::PermissionsExt::from_mode(0o555))
-            .unwrap();
+        std::fs::set_permissions(&ro, std::os::unix::fs::PermissionsExt::from_mode(0o555)).unwrap();
     }
     let r = std::panic::catch_unwind(|| {
         refused(&ro, "cannot be written");

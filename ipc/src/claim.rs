@@ -95,11 +95,7 @@ pub fn claim_prefix_in(dir: &IpcDir, prefix: &ServicePrefix) -> Result<PrefixCla
                     lock: path,
                 })
             }
-            Err((_, e)) => {
-                return Err(io("locking the publisher lock")(std::io::Error::from(
-                    e,
-                )))
-            }
+            Err((_, e)) => return Err(io("locking the publisher lock")(std::io::Error::from(e))),
         };
         let locked = lock.metadata().map_err(io("reading the publisher lock"))?;
         match std::fs::metadata(&path) {

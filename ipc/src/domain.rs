@@ -135,7 +135,10 @@ impl IpcDir {
                      perhaps to reach or block rdb's shared memory",
                     meta.uid()
                 ),
-                format!("have it removed (by its owner or root: rm -r {}), {elsewhere}", path.display()),
+                format!(
+                    "have it removed (by its owner or root: rm -r {}), {elsewhere}",
+                    path.display()
+                ),
             ));
         }
         let mode = meta.mode() & 0o7777;
@@ -146,8 +149,8 @@ impl IpcDir {
                 format!("chmod 700 {}", path.display()),
             ));
         }
-        let canonical = fs::canonicalize(path)
-            .map_err(|e| io_err("resolving the IPC directory", path, e))?;
+        let canonical =
+            fs::canonicalize(path).map_err(|e| io_err("resolving the IPC directory", path, e))?;
         for parent in canonical.ancestors().skip(1) {
             let m = fs::metadata(parent)
                 .map_err(|e| io_err("reading a parent of the IPC directory", parent, e))?;
@@ -161,14 +164,13 @@ impl IpcDir {
                         m.uid(),
                         m.mode() & 0o7777
                     ),
-                    format!("use a directory whose parents only you or root can change: {elsewhere}"),
+                    format!(
+                        "use a directory whose parents only you or root can change: {elsewhere}"
+                    ),
                 ));
             }
         }
-        let file_prefix = format!(
-            "rdb{me}_{:08x}_",
-            fnv32(canonical.as_os_str().as_bytes())
-        );
+        let file_prefix = format!("rdb{me}_{:08x}_", fnv32(canonical.as_os_str().as_bytes()));
         Ok(IpcDir {
             path: canonical,
             file_prefix,
@@ -195,7 +197,8 @@ impl IpcDir {
         let mut root = self.path.as_os_str().as_bytes().to_vec();
         root.push(b'/');
         let root = iceoryx2::prelude::Path::new(&root).map_err(|e| bad(format!("{e:?}")))?;
-        let prefix = FileName::new(self.file_prefix.as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
+        let prefix =
+            FileName::new(self.file_prefix.as_bytes()).map_err(|e| bad(format!("{e:?}")))?;
         let mut cfg = Config::default();
         cfg.global.set_root_path(&root);
         cfg.global.prefix = prefix;
@@ -222,7 +225,11 @@ pub fn check_shm(file_prefix: &str) -> Result<(), IpcError> {
     let me = euid();
     let mut foreign = Vec::new();
     for entry in entries.flatten() {
-        if !entry.file_name().as_bytes().starts_with(file_prefix.as_bytes()) {
+        if !entry
+            .file_name()
+            .as_bytes()
+            .starts_with(file_prefix.as_bytes())
+        {
             continue;
         }
         let path = entry.path();
@@ -304,9 +311,14 @@ mod tests {
         let link = base.join("link");
         std::os::unix::fs::symlink(&open, &link).unwrap();
         let e = IpcDir::at(&link).unwrap_err().to_string();
-        assert!(e.contains("is not a directory (a symlink or a file)"), "{e}");
+        assert!(
+            e.contains("is not a directory (a symlink or a file)"),
+            "{e}"
+        );
 
-        let e = IpcDir::at(Path::new("relative/dir")).unwrap_err().to_string();
+        let e = IpcDir::at(Path::new("relative/dir"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("absolute path"), "{e}");
         fs::remove_dir_all(&base).unwrap();
     }

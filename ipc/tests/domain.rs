@@ -21,6 +21,20 @@ fn scratch(tag: &str) -> PathBuf {
     p
 }
 
+/// Removes a scratch domain: its directory, and its files in /dev/shm
+/// (`global_mgmt` outlives every node).
+fn remove_domain(base: &Path, dir: &IpcDir) {
+    for e in fs::read_dir(ipc::domain::SHM_DIR).unwrap().flatten() {
+        if e.file_name()
+            .to_string_lossy()
+            .starts_with(dir.file_prefix())
+        {
+            let _ = fs::remove_file(e.path());
+        }
+    }
+    fs::remove_dir_all(base).unwrap();
+}
+
 fn is_root() -> bool {
     nix::unistd::geteuid().is_root()
 }
@@ -35,7 +49,10 @@ fn a_node_keeps_its_files_in_the_private_directory_and_its_shared_memory_private
     let _events = ipc::event_subscriber(&node, &prefix, ipc::SubscribeOptions::EVENTS).unwrap();
 
     assert!(dir.path().join("nodes").is_dir(), "iceoryx2's node files");
-    assert!(dir.path().join("services").is_dir(), "iceoryx2's service files");
+    assert!(
+        dir.path().join("services").is_dir(),
+        "iceoryx2's service files"
+    );
     let ours: Vec<_> = fs::read_dir(ipc::domain::SHM_DIR)
         .unwrap()
         .flatten()
@@ -51,7 +68,10 @@ fn a_node_keeps_its_files_in_the_private_directory_and_its_shared_memory_private
             .any(|(p, _)| p.to_string_lossy().ends_with(".global_mgmt")),
         "{ours:?}"
     );
-    assert!(ours.len() >= 3, "global_mgmt, the services' segments: {ours:?}");
+    assert!(
+        ours.len() >= 3,
+        "global_mgmt, the services' segments: {ours:?}"
+    );
     for (path, meta) in &ours {
         assert_eq!(meta.uid(), nix::unistd::geteuid().as_raw());
         assert_eq!(
@@ -63,7 +83,7 @@ fn a_node_keeps_its_files_in_the_private_directory_and_its_shared_memory_private
         );
     }
     drop((_state, _events, node));
-    fs::remove_dir_all(&base).unwrap();
+    remove_domain(&base, &dir);
 }
 
 #[test]
@@ -82,13 +102,13 @@ fn a_shared_memory_file_of_our_prefix_that_another_user_owns_is_refused() {
     std::os::unix::fs::chown(&planted, Some(OTHER_UID), Some(OTHER_UID)).unwrap();
     let result = create_node_in(&dir, "domain-test");
     fs::remove_file(&planted).unwrap();
-    let e = result.err().expect("a planted file is refused").to_string();
+    let e = result.expect_err("a planted file is refused").to_string();
     assert!(e.contains(&planted.display().to_string()), "{e}");
     assert!(e.contains(&format!("(uid {OTHER_UID})")), "{e}");
     assert!(e.contains("remove them as root"), "{e}");
     // With it gone, the domain works.
-    create_node_in(&dir, "domain-test").unwrap();
-    fs::remove_dir_all(&base).unwrap();
+    drop(create_node_in(&dir, "domain-test").unwrap());
+    remove_domain(&base, &dir);
 }
 
 #[test]

@@ -2,20 +2,31 @@
 //! IPC: how many cycles per second one core can record, and bytes per cycle.
 //! rdbd produces 1000 cycles/s; the margin is the ratio.
 //!
-//! `cargo bench -p rdb-log --bench logging_rate` (BENCH_CYCLES, default 200000).
+//! `cargo bench -p rdb-log --bench logging_rate` (BENCH_CYCLES, default
+//! 200000; BENCH_CHUNK_KIB, default the writer's chunk size, to compare
+//! chunk sizes).
 
 use std::time::Instant;
 
 use ipc::State;
-use rdb_log::writer::RunFile;
+use rdb_log::schema::{write_json, StateMessage, TimingMessage};
+use rdb_log::writer::{FileOptions, RunFile, CHUNK_SIZE};
 
 fn main() {
     let n: u64 = std::env::var("BENCH_CYCLES")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(200_000);
+    let chunk_size = std::env::var("BENCH_CHUNK_KIB")
+        .ok()
+        .and_then(|s| s.parse::<u64>().ok())
+        .map_or(CHUNK_SIZE, |k| k * 1024);
     let dir = std::env::temp_dir().join(format!("rdb-log-bench-{}", std::process::id()));
-    let mut f = RunFile::create(&dir, "bench").unwrap();
+    let opts = FileOptions {
+        chunk_size,
+        ..FileOptions::default()
+    };
+    let mut f = RunFile::create_with(&dir, "bench", opts).unwrap();
     let mut s = State {
         run_id: 1,
         mode: 2,
@@ -48,6 +59,18 @@ fn main() {
     let path = f.finish(Default::default(), "bench").unwrap();
     let dt = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).unwrap().len();
+    // A state and a timing message per cycle, each with a 31-byte record header.
+    let mut json = Vec::new();
+    write_json(&StateMessage::from(&s), &mut json).unwrap();
+    let mut raw = json.len() + 31;
+    write_json(&TimingMessage::from(&s), &mut json).unwrap();
+    raw += json.len() + 31;
+    println!(
+        "chunks of {} KiB: {raw} bytes per cycle uncompressed, {:.0} cycles per chunk \
+         (what a kill -9 loses at most)",
+        chunk_size / 1024,
+        chunk_size as f64 / raw as f64
+    );
     println!(
         "rdb-log writer: {n} cycles in {dt:.2} s = {:.0} cycles/s ({:.1}x the 1 kHz stream), \
          {:.0} bytes/cycle on disk ({:.1} MB per 10 min at 1 kHz), worst single write {:.1} ms (a chunk's compression)",

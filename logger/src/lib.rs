@@ -4,8 +4,10 @@
 //!   `/rdb/events`), one serde struct each, and their schemars JSON Schemas.
 //! * [`recorder::Recorder`]: run splitting (RunStart/RunEnd, gaps, cycle
 //!   resets, stale daemon) and loss counting; pure given its inputs and time.
-//! * [`writer::RunFile`]: one MCAP file, zstd chunks, metadata record.
+//! * [`writer::RunFile`]: one MCAP file, zstd chunks flushed as they fill,
+//!   metadata record; [`writer::SpaceReserve`] for closing it on a full disk.
 //! * [`read`]: reading a run back (replay, tests) and CSV export.
+//! * [`recover`]: finishing the `.part` files a killed rdb-log left.
 //! * [`receive`]: the receive loop the binary runs.
 //!
 //! Diagnostics go through `tracing` (once per run, per error, per gap; never
@@ -16,5 +18,6 @@
 pub mod read;
 pub mod receive;
 pub mod recorder;
+pub mod recover;
 pub mod schema;
 pub mod writer;

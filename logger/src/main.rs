@@ -1,6 +1,7 @@
 //! rdb-log: `rdb-log [--out-dir runs/]` records every run into one MCAP file
 //! and prints its path alone on stdout when the run ends (the log, through
-//! tracing, goes to stderr); `rdb-log export RUN.mcap --csv OUT.csv`.
+//! tracing, goes to stderr); `rdb-log export RUN.mcap --csv OUT.csv`;
+//! `rdb-log recover FILE.part [--out FILE.mcap]`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,11 +13,14 @@ use clap::{Parser, Subcommand};
 use ipc::logging::LogFormat;
 use rdb_log::receive::{run_logger, LogOptions};
 use rdb_log::recorder::RecorderConfig;
+use rdb_log::recover::{parse_part_name, process_alive, RecoverError, RecoverOptions};
 
 #[derive(Parser, Debug)]
 #[command(version, about = "Record rdbd's runs into MCAP files (one per run)")]
 struct Cli {
-    /// Directory of the run files.
+    /// Directory of the run files (created if missing; refused at start if
+    /// it cannot be written). The unfinished files of rdb-log processes that
+    /// are gone are recovered in it at start.
     #[arg(long, default_value = "runs")]
     out_dir: PathBuf,
     /// Service prefix (default: $RDB_IPC_PREFIX or "rdb").
@@ -45,6 +49,19 @@ enum Cmd {
         #[arg(long)]
         csv: PathBuf,
     },
+    /// Finish a `.part` run file left by a killed rdb-log (or a full disk):
+    /// every complete message, the run's documents, and where it stopped.
+    /// Prints the finished file's path.
+    Recover {
+        /// The unfinished file (`.run_<id>_<pid>.mcap.part`).
+        part: PathBuf,
+        /// Output [default: the finished run's name, beside the file].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Keep the `.part` (it is removed once the output is written).
+        #[arg(long)]
+        keep: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -64,6 +81,9 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         let rows = rdb_log::read::export_csv(run, csv)?;
         tracing::info!(rows, run = %run.display(), path = %csv.display(), "CSV written");
         return Ok(());
+    }
+    if let Some(Cmd::Recover { part, out, keep }) = &cli.cmd {
+        return Ok(recover(part, out.clone(), *keep)?);
     }
     let prefix = match &cli.prefix {
         Some(p) => ipc::ServicePrefix::new(p)?,
@@ -99,5 +119,43 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         max_batch = stats.max_batch,
         "stopped"
     );
+    Ok(())
+}
+
+/// `rdb-log recover`: refuses the file of a living process (it may still be
+/// written), prints the finished file's path.
+fn recover(part: &std::path::Path, out: Option<PathBuf>, keep: bool) -> Result<(), RecoverError> {
+    let name = part.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    if let Some(p) = parse_part_name(name) {
+        if p.pid != std::process::id() && process_alive(p.pid) {
+            return Err(RecoverError::InUse {
+                path: part.to_owned(),
+                pid: p.pid,
+            });
+        }
+    }
+    let opts = RecoverOptions {
+        out,
+        keep_part: keep,
+    };
+    let r = rdb_log::recover::recover(part, &opts)?;
+    match &r.out {
+        Some(path) => {
+            tracing::info!(
+                from = %part.display(),
+                path = %path.display(),
+                states = r.states,
+                last_cycle = ?r.last_cycle,
+                stopped_at = %r.stopped_at,
+                "recovered"
+            );
+            println!("{}", path.display());
+        }
+        None => tracing::warn!(
+            from = %part.display(),
+            stopped_at = %r.stopped_at,
+            "nothing to recover: no complete message"
+        ),
+    }
     Ok(())
 }

@@ -4,6 +4,12 @@
 //! owns the [`Recorder`]. The receive side never touches the disk, so a slow
 //! disk delays files, not the subscription (whose queue holds 4096 cycles,
 //! ≈ 4 s at 1 kHz).
+//!
+//! Before subscribing, the output directory is checked by reserving space in
+//! it ([`SpaceReserve`]), and a thread recovers the `.part` files of rdb-log
+//! processes that are gone ([`crate::recover::recover_dead_parts`]). A full
+//! disk ends the logger: the file is closed with what fit and
+//! [`run_logger`] returns the error.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
@@ -13,6 +19,7 @@ use std::time::Duration;
 use ipc::{Event, ServicePrefix, State, SubscribeOptions};
 
 use crate::recorder::{Recorder, RecorderConfig, RunSummary};
+use crate::writer::SpaceReserve;
 
 /// More states than this in one drain: poll again without sleeping (a 1 kHz
 /// run brings one or two per 1 ms poll; a replay hundreds).
@@ -60,6 +67,18 @@ pub enum LogError {
     WriterPanicked,
 }
 
+/// Lowers the calling thread's priority (nice +9): the receive side must
+/// never fall behind (its queue overflows and cycles are lost); the writer
+/// and the recovery may (the writer's channel only grows).
+fn lower_priority() {
+    let low = thread_priority::ThreadPriorityValue::try_from(25u8).expect("25 is a valid priority");
+    if let Err(e) = thread_priority::set_current_thread_priority(
+        thread_priority::ThreadPriority::Crossplatform(low),
+    ) {
+        tracing::debug!(error = ?e, "this thread keeps its priority");
+    }
+}
+
 // States are the common message: boxing them would allocate per cycle.
 #[allow(clippy::large_enum_variant)]
 enum Input {
@@ -69,11 +88,35 @@ enum Input {
     Shutdown(&'static str),
 }
 
-/// Runs until `stop` is set (or, with `once`, a run finished). Calls
-/// `finished` on the writer thread for every run file completed.
+/// Runs until `stop` is set (or, with `once`, a run finished; or the disk
+/// is full). Calls `finished` on the writer thread for every run file
+/// completed. An output directory that cannot take files is an error at once.
 pub fn run_logger(
     opts: LogOptions,
     stop: Arc<AtomicBool>,
+    finished: impl FnMut(&RunSummary) + Send + 'static,
+) -> Result<LogStats, LogError> {
+    let reserve = SpaceReserve::create(&opts.recorder.out_dir)?;
+    let recovery = {
+        let dir = opts.recorder.out_dir.clone();
+        std::thread::Builder::new()
+            .name("rdb-log-recover".into())
+            .spawn(move || {
+                lower_priority();
+                crate::recover::recover_dead_parts(&dir);
+            })
+            .expect("spawning the recovery thread")
+    };
+    let r = receive(opts, stop, reserve, finished);
+    // Joined before the process exits, so no recovery is cut short.
+    let _ = recovery.join();
+    r
+}
+
+fn receive(
+    opts: LogOptions,
+    stop: Arc<AtomicBool>,
+    reserve: SpaceReserve,
     finished: impl FnMut(&RunSummary) + Send + 'static,
 ) -> Result<LogStats, LogError> {
     let (node, _) = ipc::create_node("rdb-log")?;
@@ -89,18 +132,16 @@ pub fn run_logger(
         std::thread::Builder::new()
             .name("rdb-log-writer".into())
             .spawn(move || {
-                // The receive side must never fall behind (its queue overflows
-                // and cycles are lost); the writer may (its channel only
-                // grows). Nice +9 makes the scheduler prefer receiving when a
-                // fast replay keeps both busy on a small machine.
-                let low = thread_priority::ThreadPriorityValue::try_from(25u8)
-                    .expect("25 is a valid priority");
-                if let Err(e) = thread_priority::set_current_thread_priority(
-                    thread_priority::ThreadPriority::Crossplatform(low),
-                ) {
-                    tracing::debug!(error = ?e, "the writer thread keeps its priority");
-                }
-                writer_thread(cfg, rx, done, once, finished)
+                // The scheduler prefers receiving when a fast replay keeps
+                // both busy on a small machine.
+                lower_priority();
+                writer_thread(
+                    Recorder::with_reserve(cfg, reserve),
+                    rx,
+                    done,
+                    once,
+                    finished,
+                )
             })
             .expect("spawning the writer thread")
     };
@@ -173,13 +214,12 @@ pub fn run_logger(
 }
 
 fn writer_thread(
-    cfg: RecorderConfig,
+    mut rec: Recorder,
     rx: mpsc::Receiver<Input>,
     done: Arc<AtomicBool>,
     once: bool,
     mut finished: impl FnMut(&RunSummary),
 ) -> (u64, u64, Option<crate::writer::WriteError>) {
-    let mut rec = Recorder::new(cfg);
     let mut runs = 0;
     let mut error = None;
     for input in rx {
@@ -208,7 +248,13 @@ fn writer_thread(
             }
         }
         if let Err(e) = r {
-            // A failed file is reported; the logger goes on with the next run.
+            if e.is_disk_full() {
+                // The caller reports it, once; nothing more can be written.
+                error = Some(e);
+                done.store(true, Ordering::SeqCst);
+                break;
+            }
+            // Once per run (the recorder drops the run): the logger goes on with the next.
             tracing::error!(error = %e, "run file failed; recording goes on with the next run");
             error.get_or_insert(e);
         }

@@ -9,6 +9,11 @@
 //!   `end_grace`); later states of that run are ignored.
 //! * No state for `stale` closes the file (daemon gone).
 //! * Each cycle-index gap is counted and written as a `Gap` event.
+//! * A chunk not full after [`CHUNK_MAX_AGE_NS`] is flushed on a tick.
+//! * A failed write abandons the file (it stays a `.part`, readable up to
+//!   its last chunk) and the rest of its run: one error, not one per cycle.
+//!   A full disk closes the file with what fit (end reason `disk full`),
+//!   and the recorder records nothing more.
 //!
 //! Time comes in from the caller (`now_ns`, host CLOCK_MONOTONIC), so tests
 //! step it.
@@ -21,7 +26,9 @@ use ipc::{
 };
 
 use crate::schema::Source;
-use crate::writer::{sanitize, utc_stamp, wall_ns, RunFile, WriteError};
+use crate::writer::{
+    sanitize, utc_stamp, wall_ns, FileOptions, RunFile, SpaceReserve, WriteError, CHUNK_MAX_AGE_NS,
+};
 
 /// Thresholds of the run rules.
 #[derive(Debug, Clone)]
@@ -82,11 +89,26 @@ struct Current {
     pending_end: Option<(u64, u64, Event)>, // (end cycle, deadline ns, event)
     events_seen: Option<u32>,
     events_lost: u64,
+    /// When the first bytes of the chunk being filled came, ns.
+    chunk_since: Option<u64>,
+}
+
+impl Current {
+    /// Notes when the chunk being filled got its first bytes.
+    fn track_chunk(&mut self, now_ns: u64) {
+        self.chunk_since = match self.file.pending_bytes() {
+            0 => None,
+            _ => self.chunk_since.or(Some(now_ns)),
+        };
+    }
 }
 
 /// The run splitter and writer. Feed it states, events and ticks.
 pub struct Recorder {
     cfg: RecorderConfig,
+    reserve: Option<SpaceReserve>,
+    /// The disk filled up: nothing more is recorded.
+    halted: bool,
     cur: Option<Current>,
     ended_run: Option<u64>,
     /// Info of runs seen from event history but not (yet) recording.
@@ -97,10 +119,23 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// A recorder writing into `cfg.out_dir`.
+    /// A recorder writing into `cfg.out_dir`, without a space reserve (a
+    /// full disk leaves the file a `.part`).
     pub fn new(cfg: RecorderConfig) -> Self {
+        Self::build(cfg, None)
+    }
+
+    /// A recorder that closes its file on a full disk into the space
+    /// `reserve` holds.
+    pub fn with_reserve(cfg: RecorderConfig, reserve: SpaceReserve) -> Self {
+        Self::build(cfg, Some(reserve))
+    }
+
+    fn build(cfg: RecorderConfig, reserve: Option<SpaceReserve>) -> Self {
         Recorder {
             cfg,
+            reserve,
+            halted: false,
             cur: None,
             ended_run: None,
             pending_info: BTreeMap::new(),
@@ -121,7 +156,11 @@ impl Recorder {
 
     fn open(&mut self, run_id: u64, reason: &'static str, now_ns: u64) -> Result<(), WriteError> {
         let stem = format!(".run_{run_id}_{}", std::process::id());
-        let file = RunFile::create(&self.cfg.out_dir, &stem)?;
+        let opts = FileOptions {
+            reserve: self.reserve.clone(),
+            ..FileOptions::default()
+        };
+        let file = RunFile::create_with(&self.cfg.out_dir, &stem, opts)?;
         let (trajectory, info) = self.pending_info.remove(&run_id).unwrap_or_default();
         tracing::info!(run_id, reason, "recording run");
         self.pending_info.clear();
@@ -140,8 +179,48 @@ impl Recorder {
             pending_end: None,
             events_seen: None,
             events_lost: 0,
+            chunk_since: None,
         });
         Ok(())
+    }
+
+    /// After a failed write: a full disk closes the file with what fit and
+    /// halts the recorder; any other error abandons the file (a `.part` for
+    /// the next start to recover) and ignores the rest of its run. Returns
+    /// the error to report, once.
+    fn failed(&mut self, e: WriteError) -> WriteError {
+        if !e.is_disk_full() {
+            if let Some(c) = self.cur.take() {
+                self.ended_run = Some(c.run_id);
+                // Dropped without finishing: its writer may be broken.
+                drop(c);
+            }
+            return e;
+        }
+        self.halted = true;
+        let dir = self.cfg.out_dir.clone();
+        let Some(part) = self.cur.as_ref().map(|c| c.file.part_path().to_owned()) else {
+            return match e {
+                WriteError::DiskFull { .. } => e,
+                _ => WriteError::DiskFull {
+                    dir,
+                    path: None,
+                    finished: false,
+                },
+            };
+        };
+        match self.close("disk full") {
+            Ok(()) => WriteError::DiskFull {
+                dir,
+                path: self.finished.last().map(|s| s.path.clone()),
+                finished: true,
+            },
+            Err(_) => WriteError::DiskFull {
+                dir,
+                path: Some(part),
+                finished: false,
+            },
+        }
     }
 
     fn close(&mut self, reason: &'static str) -> Result<(), WriteError> {
@@ -214,6 +293,14 @@ impl Recorder {
 
     /// One state sample, received at `now_ns`.
     pub fn on_state(&mut self, s: &State, now_ns: u64) -> Result<(), WriteError> {
+        if self.halted {
+            return Ok(());
+        }
+        let r = self.state(s, now_ns);
+        r.map_err(|e| self.failed(e))
+    }
+
+    fn state(&mut self, s: &State, now_ns: u64) -> Result<(), WriteError> {
         if s.run_id == 0 || self.ended_run == Some(s.run_id) {
             return Ok(());
         }
@@ -256,6 +343,7 @@ impl Recorder {
         c.first_cycle.get_or_insert(s.cycle);
         c.last_t_ns = Some(s.t_ns);
         c.file.write_state(s)?;
+        c.track_chunk(now_ns);
         c.last_state = Some(*s);
         if let Some((end_cycle, _, _)) = c.pending_end {
             if s.cycle >= end_cycle {
@@ -274,6 +362,14 @@ impl Recorder {
 
     /// One event, received at `now_ns`.
     pub fn on_event(&mut self, e: &Event, now_ns: u64) -> Result<(), WriteError> {
+        if self.halted {
+            return Ok(());
+        }
+        let r = self.event(e, now_ns);
+        r.map_err(|e| self.failed(e))
+    }
+
+    fn event(&mut self, e: &Event, now_ns: u64) -> Result<(), WriteError> {
         let fresh = now_ns.saturating_sub(e.t_ns) < self.cfg.stale_ns;
         let kind = e.kind();
         let current = self.cur.as_ref().map(|c| c.run_id);
@@ -326,6 +422,7 @@ impl Recorder {
             _ => {}
         }
         c.file.write_event(e, Source::Rdbd)?;
+        c.track_chunk(now_ns);
         if kind == Some(EventKind::RunEnd) {
             let done = c.last_state.map(|s| s.cycle >= e.cycle).unwrap_or(false);
             c.pending_end = Some((e.cycle, now_ns + self.cfg.end_grace_ns, *e));
@@ -336,11 +433,26 @@ impl Recorder {
         Ok(())
     }
 
-    /// Time passes: closes a run whose RunEnd grace expired or whose daemon went quiet.
+    /// Time passes: flushes a chunk older than [`CHUNK_MAX_AGE_NS`]; closes
+    /// a run whose RunEnd grace expired or whose daemon went quiet.
     pub fn on_tick(&mut self, now_ns: u64) -> Result<(), WriteError> {
-        let Some(c) = &self.cur else {
+        if self.halted {
+            return Ok(());
+        }
+        let r = self.tick(now_ns);
+        r.map_err(|e| self.failed(e))
+    }
+
+    fn tick(&mut self, now_ns: u64) -> Result<(), WriteError> {
+        let Some(c) = &mut self.cur else {
             return Ok(());
         };
+        if c.chunk_since
+            .is_some_and(|t| now_ns.saturating_sub(t) >= CHUNK_MAX_AGE_NS)
+        {
+            c.file.flush()?;
+            c.track_chunk(now_ns);
+        }
         if let Some((_, deadline, _)) = c.pending_end {
             if now_ns >= deadline {
                 return self.end_run("RunEnd");
@@ -354,6 +466,10 @@ impl Recorder {
 
     /// Closes the current run (Ctrl-C, SIGTERM, end of input).
     pub fn shutdown(&mut self, reason: &'static str) -> Result<(), WriteError> {
-        self.close(reason)
+        if self.halted {
+            return Ok(());
+        }
+        let r = self.close(reason);
+        r.map_err(|e| self.failed(e))
     }
 }

@@ -291,7 +291,10 @@ print(json.dumps({"states": len(cycles), "last": cycles[-1] if cycles else None,
 "#;
     match Command::new("python3").args(["-c", "import mcap"]).output() {
         Err(e) => {
-            eprintln!("SKIPPED the Python mcap check of {}: python3 cannot be run ({e})", path.display());
+            eprintln!(
+                "SKIPPED the Python mcap check of {}: python3 cannot be run ({e})",
+                path.display()
+            );
             return None;
         }
         Ok(o) if !o.status.success() => {
@@ -345,7 +348,7 @@ fn kill9_mid_run_is_recovered_by_the_next_start() {
     let (node, _) = ipc::create_node("log-crash-test").unwrap();
     let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR).unwrap();
     let mut last_published = 0;
-    let mut drain = |last: &mut u64| {
+    let drain = |last: &mut u64| {
         states.drain(|s| *last = (*last).max(s.cycle)).unwrap();
     };
     let fake = spawn_child(&FakeOptions::new(prefix.clone(), 6.0)).unwrap();
@@ -358,10 +361,13 @@ fn kill9_mid_run_is_recovered_by_the_next_start() {
     signal(&fake, Signal::SIGSTOP);
     std::thread::sleep(Duration::from_millis(500));
     drain(&mut last_published);
-    drop(drain);
     drop(states);
     drop(node);
-    assert_eq!(part_files(&dir).len(), 1, "the first rdb-log's open run file");
+    assert_eq!(
+        part_files(&dir).len(),
+        1,
+        "the first rdb-log's open run file"
+    );
     first.kill().unwrap(); // SIGKILL
     first.wait().unwrap();
     let second = logger(&prefix, &dir, true);
@@ -419,7 +425,10 @@ fn kill9_mid_run_is_recovered_by_the_next_start() {
         assert_eq!(py["last"], last);
         assert_eq!(py["metadata"]["rdb_run"]["recovered_from"], part_name);
     }
-    assert_eq!(export_rows(file, &dir.join("recovered.csv")), run.states.len());
+    assert_eq!(
+        export_rows(file, &dir.join("recovered.csv")),
+        run.states.len()
+    );
 }
 
 /// A tmpfs mounted for one test, unmounted when the test ends.
@@ -465,7 +474,10 @@ fn a_full_disk_is_reported_once_and_closes_a_valid_file() {
     settle(&prefix, 1);
     let _fake = KillOnDrop(spawn_child(&FakeOptions::new(prefix.clone(), 30.0)).unwrap());
     let (status, paths, err) = logger_outcome(log, LIMIT);
-    assert!(!status.success(), "rdb-log stops on a full disk: {status}\n{err}");
+    assert!(
+        !status.success(),
+        "rdb-log stops on a full disk: {status}\n{err}"
+    );
     let errors: Vec<Value> = err
         .lines()
         .filter_map(|l| serde_json::from_str::<Value>(l).ok())
@@ -475,7 +487,11 @@ fn a_full_disk_is_reported_once_and_closes_a_valid_file() {
     let text = errors[0]["fields"].to_string();
     assert_eq!(paths.len(), 1, "the file it closed: {paths:?}\n{err}");
     let file = &paths[0];
-    for what in ["no space left", out.to_str().unwrap(), file.to_str().unwrap()] {
+    for what in [
+        "no space left",
+        out.to_str().unwrap(),
+        file.to_str().unwrap(),
+    ] {
         assert!(text.contains(what), "the error names {what}: {text}");
     }
     let mut left: Vec<String> = std::fs::read_dir(&out)
@@ -483,8 +499,12 @@ fn a_full_disk_is_reported_once_and_closes_a_valid_file() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     left.sort();
-    let name = file.file_name().unwrap().to_string_lossy().into_owned();
-    assert_eq!(left, ["filler".to_owned(), name], "nothing else left behind");
+    let mut expected = vec![
+        "filler".to_owned(),
+        file.file_name().unwrap().to_string_lossy().into_owned(),
+    ];
+    expected.sort();
+    assert_eq!(left, expected, "nothing else left behind");
 
     let run = read_run(file).unwrap();
     assert!(run.states.len() > 100, "{} states", run.states.len());
@@ -538,7 +558,11 @@ fn an_out_dir_that_cannot_be_written_is_refused_at_start() {
         let status = wait_with_limit(&mut log, Duration::from_secs(10));
         let mut err = String::new();
         std::io::Read::read_to_string(&mut log.stderr.take().unwrap(), &mut err).unwrap();
-        assert!(!status.success(), "--out-dir {}: {status}\n{err}", out.display());
+        assert!(
+            !status.success(),
+            "--out-dir {}: {status}\n{err}",
+            out.display()
+        );
         assert!(
             err.contains(&out.display().to_string()) && err.contains(why),
             "--out-dir {}: the error says {why:?}:\n{err}",

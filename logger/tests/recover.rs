@@ -113,6 +113,7 @@ fn a_file_is_readable_up_to_its_last_chunk_while_it_is_written() {
     for (i, s) in run.states.iter().enumerate() {
         assert_eq!(s.cycle, i as u64);
     }
+    assert_eq!(rdb_log::writer::CHUNK_SIZE, CHUNK_BYTES as u64, "as docs/ipc.md says");
     let chunk = cycles_per_chunk(&state(1, n - 1));
     assert!(
         run.states.len() + chunk >= n as usize,
@@ -156,7 +157,10 @@ fn recover_finishes_a_part_up_to_the_damage() {
     assert!(!part.exists(), "the .part is removed once recovered");
 
     let run = read_run(&out).unwrap();
-    assert_eq!(run.states, before.states, "every complete message, bit for bit");
+    assert_eq!(
+        run.states, before.states,
+        "every complete message, bit for bit"
+    );
     assert_eq!(run.state_sequences, before.state_sequences);
     assert_eq!(run.events, before.events);
     let last = before.states.last().unwrap().cycle;
@@ -245,9 +249,11 @@ fn a_start_recovers_the_parts_of_dead_processes_and_leaves_the_living_alone() {
             .spawn()
             .unwrap(),
     );
-    wait::until("the dead process's .part recovered", Duration::from_secs(30), || {
-        (!dead.exists()).then_some(())
-    });
+    wait::until(
+        "the dead process's .part recovered",
+        Duration::from_secs(30),
+        || (!dead.exists()).then_some(()),
+    );
     interrupt(&log);
     let status = wait_with_limit(&mut log, Duration::from_secs(30));
     let mut err = String::new();

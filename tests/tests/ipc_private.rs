@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 use ipc::{IpcDir, Mode, ServicePrefix};
 use kit::dir::temp_dir;
 use kit::process::{bin, wait_with_limit, Lines};
-use kit::rig::{logger_command, monitor_command, rdbd_loopback, rdbd_loopback_command, read_report};
+use kit::rig::{
+    logger_command, monitor_command, rdbd_loopback, rdbd_loopback_command, read_report,
+};
 use kit::wait;
 
 const TRAJ: &str = "8mm_30dps";
@@ -90,16 +92,34 @@ fn rdbd_and_a_reader_refuse_a_directory_another_user_made_or_left_open_at_once()
         let o = output(&mut cmd);
         let took = started.elapsed();
         let log = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "rdbd ran in {}: {}\n{log}", dir.display(), o.status);
-        assert!(took < Duration::from_secs(20), "refused only after {took:?}\n{log}");
-        assert!(log.contains(&format!("IPC directory {}", dir.display())), "{log}");
+        assert!(
+            !o.status.success(),
+            "rdbd ran in {}: {}\n{log}",
+            dir.display(),
+            o.status
+        );
+        assert!(
+            took < Duration::from_secs(20),
+            "refused only after {took:?}\n{log}"
+        );
+        assert!(
+            log.contains(&format!("IPC directory {}", dir.display())),
+            "{log}"
+        );
         assert!(log.contains(&problem), "{log}");
         assert!(log.contains(fix), "{log}");
-        assert!(read_dir_names(&out).iter().all(|n| !n.ends_with(".json")), "a report");
+        assert!(
+            read_dir_names(&out).iter().all(|n| !n.ends_with(".json")),
+            "a report"
+        );
 
         let o = output(logger_command(&out.join("logs"), &prefix).env("RDB_IPC_DIR", dir));
         let log = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "rdb-log ran in {}\n{log}", dir.display());
+        assert!(
+            !o.status.success(),
+            "rdb-log ran in {}\n{log}",
+            dir.display()
+        );
         assert!(log.contains(&problem), "{log}");
     }
     // Refused, not taken over or repaired.
@@ -177,9 +197,15 @@ fn another_user_can_neither_open_our_shared_memory_nor_stop_our_run() {
 
     // Its services: rdb-mon as nobody, on our prefix, is in its own domain:
     // it sees no state, and its e-stop reaches no one.
-    let o = output(as_nobody(monitor_command(&prefix).args(["--duration", "1"])));
+    let o = output(as_nobody(
+        monitor_command(&prefix).args(["--duration", "1"]),
+    ));
     let shown = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{shown}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{shown}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(shown.lines().count() >= 5, "{shown}");
     assert!(shown.lines().all(|l| l.contains(" stale=1 ")), "{shown}");
     let estop = || {
@@ -199,7 +225,12 @@ fn another_user_can_neither_open_our_shared_memory_nor_stop_our_run() {
     let o = output(as_nobody(&mut estop()).env("RDB_IPC_DIR", ours.path()));
     let log = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{log}");
-    assert!(log.contains(&format!("belongs to uid 0, not to this user (uid {NOBODY})")), "{log}");
+    assert!(
+        log.contains(&format!(
+            "belongs to uid 0, not to this user (uid {NOBODY})"
+        )),
+        "{log}"
+    );
 
     // The run went on as if alone.
     let status = wait_with_limit(&mut rdbd, Duration::from_secs(90));

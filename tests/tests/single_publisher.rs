@@ -139,16 +139,22 @@ fn a_replay_on_a_prefix_in_use_is_refused_before_it_plays() {
     let mut recorded = KillOnDrop(recorded.spawn().expect("spawn rdbd"));
     wait_with_limit(&mut recorded, Duration::from_secs(90));
     wait_with_limit(&mut log, Duration::from_secs(30));
-    let file = written.all(Duration::from_secs(5)).pop().expect("rdb-log's file");
+    let file = written
+        .all(Duration::from_secs(5))
+        .pop()
+        .expect("rdb-log's file");
 
     let prefix = ServicePrefix::unique("onereplay");
     let live_out = temp_dir("one-live");
     let mut cmd = rdbd_loopback_command(TRAJ, &live_out, &prefix);
     cmd.env("RDBD_CACHE_DIR", rec_dir.join("cache"));
     let live = KillOnDrop(cmd.spawn().expect("spawn rdbd"));
-    wait::state(&prefix, "the live rdbd publishing", Duration::from_secs(60), |s| {
-        s.run_id != 0
-    });
+    wait::state(
+        &prefix,
+        "the live rdbd publishing",
+        Duration::from_secs(60),
+        |s| s.run_id != 0,
+    );
 
     let replay_out = temp_dir("one-replay");
     let o = std::process::Command::new(bin("rdbd"))

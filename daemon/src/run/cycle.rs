@@ -109,11 +109,20 @@ pub struct Totals {
 }
 
 impl Totals {
-    /// Adds one cycle: the powers over `span_s` (this period and the ones
-    /// it skipped), the periods it skipped, and the samples the link lost.
-    pub fn add(&mut self, power: Power, span_s: f64, missed: u64, lost: u32) {
-        self.motor_energy_j += power.motor_w * span_s;
-        self.magnet_energy_j += power.magnet_w * span_s;
+    /// Adds one cycle: the periods it skipped, the samples the link lost,
+    /// and energy by the rule of docs/operating.md ("The run report"): the
+    /// newest sample's `power` over `span_s` (this period and the ones its
+    /// wake-up skipped), unless the link is stale (the controller has gone
+    /// `safety.link_stale_cycles` without a new sample and zeroed PWM). So a
+    /// sample counts for the periods it stands for: those skipped before it
+    /// (whose samples it superseded), its own, and the following ones until
+    /// the link goes stale; a stale reading counts for nothing, since no
+    /// current is known for that time.
+    pub fn add(&mut self, power: Power, span_s: f64, link_stale: bool, missed: u64, lost: u32) {
+        if !link_stale {
+            self.motor_energy_j += power.motor_w * span_s;
+            self.magnet_energy_j += power.magnet_w * span_s;
+        }
         self.missed_cycles += missed;
         self.samples_lost += u64::from(lost);
     }
@@ -442,11 +451,39 @@ mod tests {
             motor_w: 10.0,
             magnet_w: 2.0,
         };
-        t.add(p, 0.001, 0, 0);
-        t.add(p, 0.001 * 188.0, 187, 3);
+        t.add(p, 0.001, false, 0, 0);
+        t.add(p, 0.001 * 188.0, false, 187, 3);
         assert!((t.motor_energy_j - 10.0 * 0.189).abs() < 1e-12);
         assert!((t.magnet_energy_j - 2.0 * 0.189).abs() < 1e-12);
         assert_eq!((t.missed_cycles, t.samples_lost), (187, 3));
+    }
+
+    /// Regression (issue 12): the last current was integrated every cycle,
+    /// also through a lost link, so a run that lost its board kept drawing
+    /// its last current in the report until the fault.
+    #[test]
+    fn energy_counts_a_reading_until_the_link_is_stale_and_never_after() {
+        let mut t = Totals::default();
+        let reading = Power {
+            motor_w: 48.0,
+            magnet_w: 12.0,
+        };
+        let period = 0.001;
+        // The sample's own cycle and one more without a newer one: both count.
+        t.add(reading, period, false, 0, 0);
+        t.add(reading, period, false, 0, 0);
+        // Then the link is stale: 500 cycles of the same reading add nothing,
+        // though the periods they skip are still counted as missed.
+        for _ in 0..500 {
+            t.add(reading, period * 3.0, true, 2, 0);
+        }
+        assert!((t.motor_energy_j - 48.0 * 0.002).abs() < 1e-12, "{t:?}");
+        assert!((t.magnet_energy_j - 12.0 * 0.002).abs() < 1e-12, "{t:?}");
+        assert_eq!(t.missed_cycles, 1000);
+        // A fresh sample after the gap counts for its own cycle again.
+        t.add(reading, period, false, 0, 4);
+        assert!((t.motor_energy_j - 48.0 * 0.003).abs() < 1e-12, "{t:?}");
+        assert_eq!(t.samples_lost, 4);
     }
 
     #[test]

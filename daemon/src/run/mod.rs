@@ -159,9 +159,6 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
         // sense
         let t_sense = clock.now_ns();
         let read = sense(plant.board(), &params.calibration, &mut carry.sensed);
-        if let ReadOutcome::Failed(_) = read {
-            stats.board_errors += 1;
-        }
 
         // decide
         let t_decide = clock.now_ns();
@@ -184,9 +181,6 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             magnets: Magnets::new(out.magnets[0], out.magnets[1]),
         };
         let write_error = plant.board().write(&command).err().map(|e| e.kind());
-        if write_error.is_some() {
-            stats.board_errors += 1;
-        }
 
         // report
         let t_report = clock.now_ns();
@@ -197,7 +191,8 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
         };
         let power = Power::of(&carry.sensed, params.supply_v);
         let span_s = (params.period_ns * (wake.missed + 1)) as f64 * 1e-9;
-        carry.totals.add(power, span_s, wake.missed, fresh_lost);
+        carry.totals
+            .add(power, span_s, out.link_stale, wake.missed, fresh_lost);
         let truth = plant.truth();
         let link = plant.board_ref().health();
         let state = state_for_cycle(&CycleRecord {

@@ -1,0 +1,589 @@
+//! Finishing the `.run_<id>_<pid>.mcap.part` files that rdb-log leaves when
+//! it is killed, crashes, or cannot close a file on a full disk.
+//!
+//! A `.part` holds complete chunks up to the one being filled (the writer
+//! flushes at chunk boundaries), then nothing or a cut chunk. [`recover`]
+//! copies every complete message, byte for byte, into a finished MCAP file
+//! and writes the `rdb_run` metadata record from what the messages say: the
+//! run's documents (RunInfo events), the counts, and where the `.part`
+//! stopped (`recovered_from`, `recovered_stopped_at`). [`recover_dead_parts`]
+//! does that at every start for the files of processes that are gone.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use ipc::{EventKind, RunEndReason, RunInfoAssembler, State};
+
+use crate::read::{Damage, ReadError};
+use crate::schema::{self, EventMessage, Message, Source, StateMessage};
+use crate::writer::{free_name, reserve_name, sanitize, utc_stamp, RUN_METADATA};
+
+/// The run id and the writer's pid in a `.part` file's name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PartName {
+    /// Run id.
+    pub run_id: u64,
+    /// The rdb-log process that wrote it.
+    pub pid: u32,
+}
+
+/// Parses `.run_<run_id>_<pid>.mcap.part`.
+pub fn parse_part_name(file_name: &str) -> Option<PartName> {
+    let rest = file_name
+        .strip_prefix(".run_")?
+        .strip_suffix(".mcap.part")?;
+    let (run_id, pid) = rest.rsplit_once('_')?;
+    Some(PartName {
+        run_id: run_id.parse().ok()?,
+        pid: pid.parse().ok()?,
+    })
+}
+
+/// Whether process `pid` exists (in this PID namespace). Without `/proc`
+/// nothing can be told: every process counts as alive, so no file of a
+/// running rdb-log is touched.
+pub fn process_alive(pid: u32) -> bool {
+    let proc = Path::new("/proc");
+    !proc.join("self").exists() || proc.join(pid.to_string()).exists()
+}
+
+/// Errors recovering a file; each names it.
+#[derive(Debug, thiserror::Error)]
+pub enum RecoverError {
+    /// The file cannot be read, or is not MCAP.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The process that writes it is alive.
+    #[error(
+        "{}: process {pid} is alive: it may still be writing this file (recover it once that \
+         process has stopped; if {pid} is not an rdb-log, recover a copy under another name)",
+        path.display()
+    )]
+    InUse {
+        /// File.
+        path: PathBuf,
+        /// The pid in its name.
+        pid: u32,
+    },
+    /// The output exists already.
+    #[error("--out {}: exists; not overwritten", path.display())]
+    Exists {
+        /// The output.
+        path: PathBuf,
+    },
+    /// Writing the output failed (or removing the `.part`).
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("{}: MCAP: {source}", path.display())]
+    Mcap {
+        /// The output.
+        path: PathBuf,
+        /// mcap's error.
+        source: mcap::McapError,
+    },
+}
+
+/// What [`recover`] did.
+#[derive(Debug, Clone)]
+pub struct Recovered {
+    /// The finished file; None when the `.part` held no complete message.
+    pub out: Option<PathBuf>,
+    /// Messages copied.
+    pub messages: usize,
+    /// State messages (cycles) among them.
+    pub states: u64,
+    /// The last cycle copied.
+    pub last_cycle: Option<u64>,
+    /// Where the `.part` stopped being readable (the `recovered_stopped_at` text).
+    pub stopped_at: String,
+}
+
+/// How to recover.
+#[derive(Debug, Clone, Default)]
+pub struct RecoverOptions {
+    /// The output; default: `<stamp>_<trajectory>_<run_id>.mcap` beside the
+    /// `.part` (the name a finished run gets).
+    pub out: Option<PathBuf>,
+    /// Keep the `.part` (default: removed once the output is on disk).
+    pub keep_part: bool,
+}
+
+/// What the messages say about the run, gathered while copying.
+#[derive(Default)]
+struct RunFacts {
+    info: RunInfoAssembler,
+    trajectory: Option<String>,
+    ipc_version: Option<u64>,
+    run_id: Option<u64>,
+    run_end: Option<u32>,
+    first_state: Option<State>,
+    last_state_json: Vec<u8>,
+    states: u64,
+    gaps: u64,
+    lost: u64,
+    first_log_time: Option<u64>,
+}
+
+impl RunFacts {
+    fn state(&mut self, data: &[u8], log_time: u64) {
+        self.states += 1;
+        if self.first_state.is_none() {
+            if let Ok(m) = schema::from_json::<StateMessage>(data) {
+                self.first_state = Some(State::from(&m));
+                self.first_log_time = Some(log_time);
+            }
+        }
+        self.last_state_json.clear();
+        self.last_state_json.extend_from_slice(data);
+    }
+
+    fn event(&mut self, data: &[u8]) {
+        // Another build's event that does not decode only costs its facts.
+        let Ok(m) = schema::from_json::<EventMessage>(data) else {
+            return;
+        };
+        let e = ipc::Event::from(&m);
+        self.run_id.get_or_insert(e.run_id);
+        match (m.source, e.kind()) {
+            (Source::RdbLog, Some(EventKind::Gap)) => {
+                self.gaps += 1;
+                self.lost += u64::from(e.code);
+            }
+            (Source::Rdbd, Some(EventKind::RunStart)) => {
+                self.trajectory = Some(e.text().to_owned());
+                self.ipc_version = Some(e.aux);
+            }
+            (Source::Rdbd, Some(EventKind::RunInfo)) => self.info.push(&e),
+            (Source::Rdbd, Some(EventKind::RunEnd)) => self.run_end = Some(e.code),
+            _ => {}
+        }
+    }
+
+    fn last_state(&self) -> Option<State> {
+        let m = schema::from_json::<StateMessage>(&self.last_state_json).ok()?;
+        Some(State::from(&m))
+    }
+}
+
+/// Writes a finished MCAP file from the readable part of `part`: every
+/// complete message, byte for byte, and the `rdb_run` metadata record.
+/// Does not check who wrote `part` (see [`process_alive`]).
+pub fn recover(part: &Path, opts: &RecoverOptions) -> Result<Recovered, RecoverError> {
+    let name = part.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    recover_as(part, name, opts)
+}
+
+/// [`recover`], the metadata naming the `.part` `name`.
+fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovered, RecoverError> {
+    let buf = std::fs::read(part).map_err(|source| ReadError::Io {
+        path: part.to_owned(),
+        source,
+    })?;
+    if !buf.starts_with(mcap::MAGIC) {
+        return Err(ReadError::NotMcap {
+            path: part.to_owned(),
+        }
+        .into());
+    }
+    if let Some(out) = &opts.out {
+        if out.exists() {
+            return Err(RecoverError::Exists { path: out.clone() });
+        }
+    }
+    let dir = match &opts.out {
+        Some(out) => out.parent().unwrap_or(Path::new(".")).to_owned(),
+        None => part.parent().unwrap_or(Path::new(".")).to_owned(),
+    };
+    let tmp = dir.join(temp_name(std::process::id(), part));
+    let copied = copy_messages(&buf, part, &tmp);
+    let (w, facts, messages, damage) = match copied {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
+    };
+    let stopped_at = damage
+        .as_ref()
+        .map(|d| d.to_string())
+        .unwrap_or_else(|| "the end of the file (nothing was cut)".into());
+    let last = facts.last_state();
+    let mut result = Recovered {
+        out: None,
+        messages,
+        states: facts.states,
+        last_cycle: last.map(|s| s.cycle),
+        stopped_at,
+    };
+    if messages == 0 {
+        drop(w);
+        let _ = std::fs::remove_file(&tmp);
+        if !opts.keep_part {
+            remove(part)?;
+        }
+        return Ok(result);
+    }
+    let md = metadata(&buf, name, &facts, last.as_ref(), &result.stopped_at);
+    let stem = format!(
+        "{}_{}_{}",
+        utc_stamp(facts.first_log_time.unwrap_or(0)),
+        md.get("trajectory")
+            .map(|t| sanitize(t))
+            .unwrap_or_else(|| "run".into()),
+        md.get("run_id").map(String::as_str).unwrap_or("0")
+    );
+    let finished = finish(w, &tmp, md).and_then(|()| {
+        let out = opts.out.clone().unwrap_or_else(|| free_name(&dir, &stem));
+        std::fs::rename(&tmp, &out)
+            .map(|()| out.clone())
+            .map_err(|source| RecoverError::Io { path: out, source })
+    });
+    let out = match finished {
+        Ok(out) => out,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
+    };
+    if !opts.keep_part {
+        remove(part)?;
+    }
+    result.out = Some(out);
+    Ok(result)
+}
+
+fn remove(part: &Path) -> Result<(), RecoverError> {
+    std::fs::remove_file(part).map_err(|source| RecoverError::Io {
+        path: part.to_owned(),
+        source,
+    })
+}
+
+/// The hidden file a recovery by process `pid` writes before renaming it.
+fn temp_name(pid: u32, part: &Path) -> String {
+    let name = part.file_name().and_then(|n| n.to_str()).unwrap_or("part");
+    format!(".recovering_{pid}_{}.tmp", name.trim_start_matches('.'))
+}
+
+type TmpWriter = mcap::Writer<BufWriter<File>>;
+
+type Copied = (TmpWriter, RunFacts, usize, Option<Damage>);
+
+/// Copies the readable messages of `buf` into a new MCAP writer on `tmp`,
+/// returned unfinished (see [`finish`]).
+fn copy_messages(buf: &[u8], part: &Path, tmp: &Path) -> Result<Copied, RecoverError> {
+    let read_err = |source| ReadError::Mcap {
+        path: part.to_owned(),
+        source,
+    };
+    let mc = |source| RecoverError::Mcap {
+        path: tmp.to_owned(),
+        source,
+    };
+    let file = File::create(tmp).map_err(|source| RecoverError::Io {
+        path: tmp.to_owned(),
+        source,
+    })?;
+    let library = header_library(buf);
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .chunk_size(Some(crate::writer::CHUNK_SIZE))
+        .profile("")
+        .library(library.unwrap_or_else(|| concat!("rdb-log ", env!("CARGO_PKG_VERSION")).into()))
+        .create(BufWriter::with_capacity(1 << 16, file))
+        .map_err(mc)?;
+    let mut channels: HashMap<u16, u16> = HashMap::new();
+    let mut facts = RunFacts::default();
+    let mut messages = 0;
+    let mut damage = None;
+    for msg in mcap::MessageStream::new(buf).map_err(read_err)? {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(source) => {
+                damage = Some(Damage {
+                    messages_read: messages,
+                    last_cycle: facts.last_state().map(|s| s.cycle),
+                    source,
+                });
+                break;
+            }
+        };
+        let id = match channels.get(&msg.channel.id) {
+            Some(&id) => id,
+            None => {
+                let schema_id = match &msg.channel.schema {
+                    Some(s) => w.add_schema(&s.name, &s.encoding, &s.data).map_err(mc)?,
+                    None => 0,
+                };
+                let ch = &msg.channel;
+                let id = w
+                    .add_channel(schema_id, &ch.topic, &ch.message_encoding, &ch.metadata)
+                    .map_err(mc)?;
+                channels.insert(ch.id, id);
+                id
+            }
+        };
+        let h = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: msg.sequence,
+            log_time: msg.log_time,
+            publish_time: msg.publish_time,
+        };
+        w.write_to_known_channel(&h, &msg.data).map_err(mc)?;
+        messages += 1;
+        match msg.channel.topic.as_str() {
+            StateMessage::TOPIC => facts.state(&msg.data, msg.log_time),
+            EventMessage::TOPIC => facts.event(&msg.data),
+            _ => {}
+        }
+    }
+    Ok((w, facts, messages, damage))
+}
+
+/// Writes the metadata record and the summary into the file
+/// [`copy_messages`] wrote, and syncs it.
+fn finish(
+    mut w: TmpWriter,
+    tmp: &Path,
+    metadata: BTreeMap<String, String>,
+) -> Result<(), RecoverError> {
+    let mc = |source| RecoverError::Mcap {
+        path: tmp.to_owned(),
+        source,
+    };
+    let io = |source| RecoverError::Io {
+        path: tmp.to_owned(),
+        source,
+    };
+    w.write_metadata(&mcap::records::Metadata {
+        name: RUN_METADATA.to_owned(),
+        metadata,
+    })
+    .map_err(mc)?;
+    w.finish().map_err(mc)?;
+    let file = w
+        .into_inner()
+        .into_inner()
+        .map_err(|e| io(e.into_error()))?;
+    file.sync_all().map_err(io)
+}
+
+/// The `library` of the file's header record (`rdb-log 0.1.0`).
+fn header_library(buf: &[u8]) -> Option<String> {
+    let opts = mcap::read::Options::IgnoreEndMagic.into();
+    let mut records = mcap::read::LinearReader::new_with_options(buf, opts).ok()?;
+    match records.next()? {
+        Ok(mcap::records::Record::Header(h)) => Some(h.library),
+        _ => None,
+    }
+}
+
+/// The `rdb_run` record of a recovered file: the `.part`'s own if it got
+/// one (killed between finishing and renaming), else what its messages say.
+fn metadata(
+    buf: &[u8],
+    name: &str,
+    facts: &RunFacts,
+    last: Option<&State>,
+    stopped_at: &str,
+) -> BTreeMap<String, String> {
+    let mut md = BTreeMap::new();
+    if let Ok(Some(summary)) = mcap::read::Summary::read(buf) {
+        for idx in summary
+            .metadata_indexes
+            .iter()
+            .filter(|i| i.name == RUN_METADATA)
+        {
+            if let Ok(m) = mcap::read::metadata(buf, idx) {
+                md = m.metadata;
+            }
+        }
+    }
+    if md.is_empty() {
+        md.extend(facts.info.documents());
+        if let Some(t) = &facts.trajectory {
+            md.entry("trajectory".to_owned())
+                .or_insert_with(|| t.clone());
+        }
+        let run_id = parse_part_name(name)
+            .map(|p| p.run_id)
+            .or(facts.first_state.map(|s| s.run_id))
+            .or(facts.run_id);
+        if let Some(id) = run_id {
+            md.insert("run_id".into(), id.to_string());
+        }
+        let library = header_library(buf);
+        let writer_version = library
+            .as_deref()
+            .and_then(|l| l.strip_prefix("rdb-log "))
+            .map(str::to_owned);
+        // Without a RunStart, the version is known only if this build wrote the file.
+        let ipc_version = facts.ipc_version.or_else(|| {
+            (writer_version.as_deref() == Some(env!("CARGO_PKG_VERSION")))
+                .then_some(u64::from(ipc::IPC_VERSION))
+        });
+        if let Some(v) = ipc_version {
+            md.insert("ipc_version".into(), v.to_string());
+        }
+        if let Some(v) = writer_version {
+            md.insert("rdb_log_version".into(), v);
+        }
+        md.insert("end_reason".into(), "recovered".into());
+        md.insert("states".into(), facts.states.to_string());
+        md.insert("lost_cycles".into(), facts.lost.to_string());
+        md.insert("gaps".into(), facts.gaps.to_string());
+        if let Some(f) = &facts.first_state {
+            md.insert("first_cycle".into(), f.cycle.to_string());
+        }
+        if let Some(s) = last {
+            md.insert("last_cycle".into(), s.cycle.to_string());
+            md.insert("daemon_missed_cycles".into(), s.missed_cycles.to_string());
+            md.insert("board_samples_lost".into(), s.samples_lost.to_string());
+        }
+        if let Some(code) = facts.run_end {
+            let r = RunEndReason::from_u32(code)
+                .map(|r| format!("{r:?}"))
+                .unwrap_or(code.to_string());
+            md.insert("run_end_reason".into(), r);
+        }
+    }
+    md.insert("recovered_from".into(), name.to_owned());
+    md.insert("recovered_stopped_at".into(), stopped_at.to_owned());
+    md
+}
+
+/// Recovers every `.part` in `dir` whose writer is gone (its pid is not
+/// alive), and removes the space reserves and recovery leftovers of
+/// processes that are gone. A file of a living process is left alone. Each
+/// file is claimed first (renamed `.claimed_<this pid>_<name>`), so two
+/// rdb-log starting together do not both recover it; a claim whose process
+/// is gone is taken over. Logs every file; returns what was recovered.
+pub fn recover_dead_parts(dir: &Path) -> Vec<Recovered> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let me = std::process::id();
+    let mut names: Vec<String> = entries
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .collect();
+    names.sort();
+    let mut done = Vec::new();
+    for name in names {
+        let path = dir.join(&name);
+        if let Some(pid) = leftover_pid(&name) {
+            if pid != me && !process_alive(pid) {
+                let _ = std::fs::remove_file(&path);
+            }
+            continue;
+        }
+        let (pid, original) = match parse_claim(&name) {
+            Some((pid, original)) => (pid, original.to_owned()),
+            None => match parse_part_name(&name) {
+                Some(p) => (p.pid, name.clone()),
+                None => continue,
+            },
+        };
+        if pid == me || process_alive(pid) {
+            tracing::debug!(path = %path.display(), pid, "left alone: its process is alive");
+            continue;
+        }
+        let claimed = dir.join(claim_name(me, &original));
+        if std::fs::rename(&path, &claimed).is_err() {
+            continue; // Another rdb-log claimed it first.
+        }
+        let path = dir.join(&original);
+        match recover_as(&claimed, &original, &RecoverOptions::default()) {
+            Ok(r) => {
+                match &r.out {
+                    Some(out) => tracing::info!(
+                        from = %path.display(),
+                        path = %out.display(),
+                        states = r.states,
+                        last_cycle = ?r.last_cycle,
+                        stopped_at = %r.stopped_at,
+                        "recovered a run file a stopped rdb-log left unfinished"
+                    ),
+                    None => tracing::warn!(
+                        from = %path.display(),
+                        stopped_at = %r.stopped_at,
+                        "removed an unfinished run file that held no complete message"
+                    ),
+                }
+                done.push(r);
+            }
+            Err(e) => {
+                // Back under its own name, for a later start or `rdb-log recover`.
+                let _ = std::fs::rename(&claimed, &path);
+                tracing::warn!(error = %e, "cannot recover an unfinished run file; left as it is");
+            }
+        }
+    }
+    done
+}
+
+/// The name under which process `pid` recovers the `.part` `original`.
+fn claim_name(pid: u32, original: &str) -> String {
+    format!(".claimed_{pid}_{original}")
+}
+
+/// The pid and the original name in a [`claim_name`].
+fn parse_claim(name: &str) -> Option<(u32, &str)> {
+    let (pid, original) = name.strip_prefix(".claimed_")?.split_once('_')?;
+    parse_part_name(original)?;
+    Some((pid.parse().ok()?, original))
+}
+
+/// The pid in the name of a space reserve or a recovery's temporary file.
+fn leftover_pid(name: &str) -> Option<u32> {
+    let reserve = name
+        .strip_prefix(".rdb-log-")
+        .and_then(|r| r.strip_suffix(".reserve"));
+    let temp = name
+        .strip_prefix(".recovering_")
+        .filter(|_| name.ends_with(".tmp"))
+        .and_then(|r| r.split('_').next());
+    let pid: u32 = reserve.or(temp)?.parse().ok()?;
+    // Only names this crate makes.
+    (reserve.is_none() || name == reserve_name(pid)).then_some(pid)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn part_and_leftover_names() {
+        assert_eq!(
+            parse_part_name(".run_123_45.mcap.part"),
+            Some(PartName {
+                run_id: 123,
+                pid: 45
+            })
+        );
+        assert_eq!(parse_part_name("run_123_45.mcap.part"), None);
+        assert_eq!(parse_part_name(".run_123.mcap.part"), None);
+        assert_eq!(parse_part_name(".run_x_45.mcap.part"), None);
+        assert_eq!(leftover_pid(".rdb-log-77.reserve"), Some(77));
+        assert_eq!(
+            leftover_pid(&temp_name(78, Path::new("d/.run_1_2.mcap.part"))),
+            Some(78)
+        );
+        assert_eq!(leftover_pid(".rdb-log-x.reserve"), None);
+        assert_eq!(
+            parse_claim(&claim_name(9, ".run_1_2.mcap.part")),
+            Some((9, ".run_1_2.mcap.part"))
+        );
+        assert_eq!(parse_claim(".claimed_9_junk"), None);
+        assert_eq!(leftover_pid("20260101-000000_a_1.mcap"), None);
+        assert!(process_alive(std::process::id()));
+    }
+}

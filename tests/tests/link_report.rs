@@ -1,0 +1,106 @@
+//! Issue 12, the run report: rdbd over a real pty to a real `rdb-sim --pty`
+//! that resets, corrupts bytes and stalls. The printed report (and its JSON)
+//! names each kind of link trouble instead of one "link lost" and a count of
+//! "board errors".
+
+use ipc::ServicePrefix;
+use kit::dir::temp_dir;
+use kit::process::{bin, wait_with_limit};
+use kit::rig::{read_report, Sim};
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+/// `rdbd --port <sim> --traj 8mm_30dps <extra>`, run to its end.
+fn rdbd(out: &Path, sim: &Sim, extra: &[&str]) -> Output {
+    let mut child = Command::new(bin("rdbd"))
+        .args(["--port", &sim.pty, "--traj", "8mm_30dps", "--no-ipc"])
+        .args(extra)
+        .arg("--out-dir")
+        .arg(out)
+        .env("RDB_IPC_PREFIX", ServicePrefix::unique("lnk").as_str())
+        .env("RDBD_CACHE_DIR", out.join("cache"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn rdbd");
+    wait_with_limit(&mut child, Duration::from_secs(90));
+    child.wait_with_output().expect("rdbd output")
+}
+
+/// The number after `label` in the text report.
+fn count_after(text: &str, label: &str) -> u64 {
+    let at = text
+        .find(label)
+        .unwrap_or_else(|| panic!("{label:?} not in the report:\n{text}"));
+    text[at + label.len()..]
+        .trim_start()
+        .split(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no number after {label:?}:\n{text}"))
+}
+
+/// Regression (issue 12): a board that reset mid-run was reported as
+/// "link lost", the reset only a "board error".
+#[test]
+fn a_board_reset_mid_run_is_named_in_the_report() {
+    let out = temp_dir("reset-report");
+    let sim = Sim::start(&["--reset-after-s", "2"]);
+    let o = rdbd(&out, &sim, &[]);
+    drop(sim);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "a reset board ends the run in a fault\n{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains("board resets 1"), "{text}");
+    let r = read_report(&out);
+    let end = r["end"].as_str().unwrap();
+    assert!(
+        end.contains("link lost") && end.contains("board reset"),
+        "{end}"
+    );
+    assert_eq!(r["link"]["board_resets"], 1, "{:#}", r["link"]);
+    assert!(r["link"]["read_failures"]["protocol"].as_u64().unwrap() >= 1);
+    assert!(r["link"]["longest_stall_ms"].as_f64().unwrap() >= 500.0);
+}
+
+/// Regression (issue 12): the text report gave CRC errors but not frame
+/// errors, and stalls not at all.
+#[test]
+fn crc_and_frame_errors_and_stalls_are_counted_by_kind_in_the_text_report() {
+    let out = temp_dir("errors-report");
+    let sim = Sim::start(&[
+        "--corrupt-rate",
+        "0.002",
+        "--stall-ms",
+        "100",
+        "--stall-every-s",
+        "1",
+        "--seed",
+        "5",
+    ]);
+    let o = rdbd(&out, &sim, &["--duration", "3.5"]);
+    drop(sim);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let crc = count_after(&text, "CRC errors");
+    let frame = count_after(&text, "frame errors");
+    assert!(crc > 0 && frame > 0, "{text}");
+    let r = read_report(&out);
+    assert_eq!(r["link"]["crc_errors"], crc);
+    assert_eq!(r["link"]["frame_errors"], frame);
+    // A frozen board (100 ms each second) is a stall the loop waits out.
+    let stalls = count_after(&text, "stalls");
+    assert!(stalls >= 2, "{text}");
+    let longest = r["link"]["longest_stall_ms"].as_f64().unwrap();
+    assert!((90.0..400.0).contains(&longest), "{longest} ms\n{text}");
+}
