@@ -131,7 +131,11 @@ pub fn config_from_text(text: String, name: String) -> Result<LoadedConfig, Setu
         name: name.clone(),
         source,
     })?;
-    let calibration = if text.contains("[calibration]") {
+    // The table, not the text "[calibration]": a comment may name it, and
+    // `[calibration.pots]` or `calibration.adc_bits = …` define it too.
+    let has_calibration = toml::from_str::<toml::Table>(&text)
+        .is_ok_and(|doc| doc.contains_key("calibration"));
+    let calibration = if has_calibration {
         Calibration::from_toml_str(&text).map_err(|source| SetupError::Calibration {
             name: name.clone(),
             source,
@@ -440,6 +444,27 @@ mod tests {
             config.supply.voltage_v,
             sim::SimParams::default().supply.voltage_v
         );
+    }
+
+    /// Regression: whether a file had a calibration was decided by the text
+    /// "[calibration]", so the shipped daemon/config/rdbd.toml (whose
+    /// comments name the section) failed to load as `--config`, and a
+    /// calibration written as dotted keys was silently replaced by the
+    /// shipped one.
+    #[test]
+    fn a_calibration_is_found_by_its_table_not_by_its_name_in_a_comment() {
+        let alone = config_from_text(DEFAULT_CONFIG_TOML.to_string(), "rdbd.toml".into())
+            .expect("the shipped rdbd.toml loads as --config");
+        assert_eq!(alone.calibration, Calibration::default());
+        let dotted = format!(
+            "calibration.adc_bits = 16\ncalibration.adc_ref_v = 3.3\n{DEFAULT_CONFIG_TOML}\n{}",
+            drivers::DEFAULT_CALIBRATION_TOML
+                .replace("[calibration]\n", "")
+                .replace("adc_bits = 12\n", "")
+                .replace("adc_ref_v = 3.3\n", "")
+        );
+        let loaded = config_from_text(dotted, "dotted.toml".into()).unwrap();
+        assert_eq!(loaded.calibration.adc_bits(), 16);
     }
 
     /// Issue 12: what the board must announce follows the configuration:

@@ -160,7 +160,14 @@ impl Recorder {
             reserve: self.reserve.clone(),
             ..FileOptions::default()
         };
-        let file = RunFile::create_with(&self.cfg.out_dir, &stem, opts)?;
+        let file = match RunFile::create_with(&self.cfg.out_dir, &stem, opts) {
+            Ok(f) => f,
+            Err(e) => {
+                // One error for the run, not one per state.
+                self.ended_run = Some(run_id);
+                return Err(e);
+            }
+        };
         let (trajectory, info) = self.pending_info.remove(&run_id).unwrap_or_default();
         tracing::info!(run_id, reason, "recording run");
         self.pending_info.clear();
@@ -190,10 +197,9 @@ impl Recorder {
     /// the error to report, once.
     fn failed(&mut self, e: WriteError) -> WriteError {
         if !e.is_disk_full() {
+            // Not finished (its writer may be broken): the `.part` stays.
             if let Some(c) = self.cur.take() {
                 self.ended_run = Some(c.run_id);
-                // Dropped without finishing: its writer may be broken.
-                drop(c);
             }
             return e;
         }

@@ -18,7 +18,7 @@ use ipc::{EventKind, RunEndReason, RunInfoAssembler, State};
 
 use crate::read::{Damage, ReadError};
 use crate::schema::{self, EventMessage, Message, Source, StateMessage};
-use crate::writer::{free_name, reserve_name, sanitize, utc_stamp, RUN_METADATA};
+use crate::writer::{move_to_free_name, reserve_name, sanitize, utc_stamp, RUN_METADATA};
 
 /// The run id and the writer's pid in a `.part` file's name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,6 +138,7 @@ impl RunFacts {
         if self.first_state.is_none() {
             if let Ok(m) = schema::from_json::<StateMessage>(data) {
                 self.first_state = Some(State::from(&m));
+                // When the run file was opened, near enough (events may come from history).
                 self.first_log_time = Some(log_time);
             }
         }
@@ -240,11 +241,12 @@ fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovere
             .unwrap_or_else(|| "run".into()),
         md.get("run_id").map(String::as_str).unwrap_or("0")
     );
-    let finished = finish(w, &tmp, md).and_then(|()| {
-        let out = opts.out.clone().unwrap_or_else(|| free_name(&dir, &stem));
-        std::fs::rename(&tmp, &out)
-            .map(|()| out.clone())
-            .map_err(|source| RecoverError::Io { path: out, source })
+    let finished = finish(w, &tmp, md).and_then(|()| match &opts.out {
+        Some(out) => move_to(&tmp, out).map(|()| out.clone()),
+        None => move_to_free_name(&tmp, &dir, &stem).map_err(|source| RecoverError::Io {
+            path: dir.join(format!("{stem}.mcap")),
+            source,
+        }),
     });
     let out = match finished {
         Ok(out) => out,
@@ -258,6 +260,25 @@ fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovere
     }
     result.out = Some(out);
     Ok(result)
+}
+
+/// Moves `from` to `out` unless `out` exists (no file is replaced).
+fn move_to(from: &Path, out: &Path) -> Result<(), RecoverError> {
+    let io = |source| RecoverError::Io {
+        path: out.to_owned(),
+        source,
+    };
+    match std::fs::hard_link(from, out) {
+        Ok(()) => std::fs::remove_file(from).map_err(io),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(RecoverError::Exists {
+            path: out.to_owned(),
+        }),
+        Err(_) if out.exists() => Err(RecoverError::Exists {
+            path: out.to_owned(),
+        }),
+        // No hard links on this file system.
+        Err(_) => std::fs::rename(from, out).map_err(io),
+    }
 }
 
 fn remove(part: &Path) -> Result<(), RecoverError> {
@@ -304,6 +325,7 @@ fn copy_messages(buf: &[u8], part: &Path, tmp: &Path) -> Result<Copied, RecoverE
     let mut channels: HashMap<u16, u16> = HashMap::new();
     let mut facts = RunFacts::default();
     let mut messages = 0;
+    let mut first_log_time = None;
     let mut damage = None;
     for msg in mcap::MessageStream::new(buf).map_err(read_err)? {
         let msg = match msg {
@@ -340,12 +362,14 @@ fn copy_messages(buf: &[u8], part: &Path, tmp: &Path) -> Result<Copied, RecoverE
         };
         w.write_to_known_channel(&h, &msg.data).map_err(mc)?;
         messages += 1;
+        first_log_time.get_or_insert(msg.log_time);
         match msg.channel.topic.as_str() {
             StateMessage::TOPIC => facts.state(&msg.data, msg.log_time),
             EventMessage::TOPIC => facts.event(&msg.data),
             _ => {}
         }
     }
+    facts.first_log_time = facts.first_log_time.or(first_log_time);
     Ok((w, facts, messages, damage))
 }
 

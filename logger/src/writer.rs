@@ -35,7 +35,7 @@ pub const CHUNK_MAX_AGE_NS: u64 = 1_000_000_000;
 
 /// Space a [`SpaceReserve`] starts with: what closing a file needs besides
 /// its chunk indexes and documents (the buffered and the unfinished chunk,
-/// at most 64 KiB + [`CHUNK_SIZE`]; the summary's schemas, ~20 KiB).
+/// at most 64 KiB + [`CHUNK_SIZE`]; the summary's schemas, ~11 KiB).
 pub const RESERVE_BYTES: u64 = 512 * 1024;
 
 /// Summary bytes per chunk (its chunk index, ~110 bytes), kept in reserve.
@@ -581,25 +581,44 @@ impl RunFile {
         let disk = inner.into_inner().map_err(|e| io(e.into_error()))?;
         disk.file.sync_all().map_err(io)?;
         let dir = part.parent().unwrap_or(Path::new("."));
-        let path = free_name(dir, final_stem);
-        std::fs::rename(&part, &path).map_err(|source| WriteError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        let path = move_to_free_name(&part, dir, final_stem).map_err(io)?;
         tracing::debug!(path = %path.display(), "run file complete");
         Ok(path)
     }
 }
 
-/// `<dir>/<stem>.mcap`, or `<stem>-1.mcap`, `-2`… if that exists.
-pub fn free_name(dir: &Path, stem: &str) -> PathBuf {
-    let mut path = dir.join(format!("{stem}.mcap"));
-    let mut n = 1;
-    while path.exists() {
-        path = dir.join(format!("{stem}-{n}.mcap"));
-        n += 1;
+/// Moves `from` to `<dir>/<stem>.mcap`, or `<stem>-1.mcap`, `-2`… when that
+/// is taken, never replacing a file (a recovery and a live run may finish
+/// under the same name): a hard link, which fails if the name exists, then
+/// the old name removed. A plain rename where hard links are not supported.
+pub fn move_to_free_name(from: &Path, dir: &Path, stem: &str) -> std::io::Result<PathBuf> {
+    for n in 0u32.. {
+        let path = match n {
+            0 => dir.join(format!("{stem}.mcap")),
+            n => dir.join(format!("{stem}-{n}.mcap")),
+        };
+        match std::fs::hard_link(from, &path) {
+            Ok(()) => {
+                std::fs::remove_file(from)?;
+                return Ok(path);
+            }
+            Err(e) if e.kind() == ErrorKind::AlreadyExists => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::Unsupported | ErrorKind::PermissionDenied
+                ) =>
+            {
+                if path.exists() {
+                    continue;
+                }
+                std::fs::rename(from, &path)?;
+                return Ok(path);
+            }
+            Err(e) => return Err(e),
+        }
     }
-    path
+    unreachable!("u32 names run out only after 4 billion files")
 }
 
 /// Adds `M`'s schema (JSON Schema) and its channel (JSON messages on `M::TOPIC`).

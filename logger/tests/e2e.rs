@@ -392,6 +392,9 @@ fn kill9_mid_run_is_recovered_by_the_next_start() {
     }
     let last = run.states.last().expect("states recovered").cycle;
     let chunk = cycles_per_chunk(run.states.last().unwrap());
+    eprintln!(
+        "kill -9 recovery: cycles 0..={last} of 0..={last_published} received; one chunk holds {chunk}"
+    );
     assert!(last <= last_published);
     assert!(
         last + chunk >= last_published,

@@ -115,3 +115,25 @@ fn run_end_waits_for_the_last_cycle_and_ignores_the_rest() {
     assert_eq!(run.metadata["end_reason"], "RunEnd");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_run_whose_file_cannot_be_written_fails_once_not_per_cycle() {
+    let d = dir("unwritable");
+    std::fs::create_dir_all(&d).unwrap();
+    // A file where the run files should go: every create fails.
+    let out = d.join("not-a-dir");
+    std::fs::write(&out, "x").unwrap();
+    let mut r = Recorder::new(RecorderConfig::new(out));
+    let t0 = 10_000 * MS;
+    let errors = (0..100)
+        .filter(|&c| r.on_state(&st(4, c, t0 + c * MS), t0 + c * MS).is_err())
+        .count();
+    assert_eq!(
+        errors, 1,
+        "the run's first state reports it; the rest are dropped"
+    );
+    assert!(!r.recording());
+    // The next run tries again.
+    assert!(r.on_state(&st(5, 0, t0 + 200 * MS), t0 + 200 * MS).is_err());
+    let _ = std::fs::remove_dir_all(&d);
+}

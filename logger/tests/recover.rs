@@ -113,7 +113,11 @@ fn a_file_is_readable_up_to_its_last_chunk_while_it_is_written() {
     for (i, s) in run.states.iter().enumerate() {
         assert_eq!(s.cycle, i as u64);
     }
-    assert_eq!(rdb_log::writer::CHUNK_SIZE, CHUNK_BYTES as u64, "as docs/ipc.md says");
+    assert_eq!(
+        rdb_log::writer::CHUNK_SIZE,
+        CHUNK_BYTES as u64,
+        "as docs/ipc.md says"
+    );
     let chunk = cycles_per_chunk(&state(1, n - 1));
     assert!(
         run.states.len() + chunk >= n as usize,

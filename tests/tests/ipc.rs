@@ -104,7 +104,13 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
     let mut log_b2 = logger(&logs_b, &prefix_b);
     let (mut mon_b2, mut shown_b2) = monitor(&prefix_b);
     assert!(wait_with_limit(&mut daemon_b, Duration::from_secs(90)).success());
-    finished_file(&logs_b);
+    // The restarted logger recovers the killed one's `.part` into a finished
+    // file, and finishes its own.
+    wait::until(
+        "the recovered file and the restarted logger's own",
+        LIMIT,
+        || (mcap_files(&logs_b).len() == 2).then_some(()),
+    );
     interrupt(&log_b2);
     wait_with_limit(&mut log_b2, Duration::from_secs(20));
     // The restarted monitor saw the run.
@@ -134,12 +140,18 @@ fn readers_come_and_go_without_disturbing_rdbd_and_the_log_holds_every_cycle() {
         own_b <= own_a + 150,
         "missed periods beyond the machine's: {own_b} with readers killed vs {own_a} undisturbed\n{report_b:#}"
     );
-    // The restarted logger picked the run up mid-way and recorded the rest of
-    // it without a gap, in a finished file of its own (the killed logger's file
-    // stays a `.part`).
+    // The restarted logger recovered the killed logger's `.part` (metadata
+    // `recovered_from`) and recorded the rest of the run, from where it
+    // joined, without a gap in a file of its own.
     let files = mcap_files(&logs_b);
-    assert_eq!(files.len(), 1, "{files:?}");
-    let seq = state_sequences(&files[0]);
+    let (recovered, own): (Vec<_>, Vec<_>) = files.iter().partition(|f| {
+        rdb_log::read::read_run(f)
+            .unwrap()
+            .metadata
+            .contains_key("recovered_from")
+    });
+    assert_eq!((recovered.len(), own.len()), (1, 1), "{files:?}");
+    let seq = state_sequences(own[0]);
     let executed_b = report_b["cycles"]["executed"].as_u64().unwrap();
     assert!(seq[0] > 0, "the second logger joined mid-run");
     assert_eq!(u64::from(*seq.last().unwrap()), executed_b - 1);

@@ -22,8 +22,8 @@ use kit::rig::read_report;
 const NOBODY: u32 = 65534;
 const CAPS: &str = "cap_sys_nice,cap_ipc_lock+ep";
 
-/// A copy of rdbd that nobody can run, in a directory nobody can enter, with
-/// a path cache nobody can write.
+/// A copy of rdbd that user `nobody` may run, in a directory `nobody` may
+/// enter, with a path cache `nobody` may write.
 struct Rig {
     dir: TestDir,
     rdbd: PathBuf,

@@ -148,7 +148,7 @@ fn a_replay_on_a_prefix_in_use_is_refused_before_it_plays() {
     let live_out = temp_dir("one-live");
     let mut cmd = rdbd_loopback_command(TRAJ, &live_out, &prefix);
     cmd.env("RDBD_CACHE_DIR", rec_dir.join("cache"));
-    let live = KillOnDrop(cmd.spawn().expect("spawn rdbd"));
+    let mut live = KillOnDrop(cmd.spawn().expect("spawn rdbd"));
     wait::state(
         &prefix,
         "the live rdbd publishing",
@@ -177,4 +177,7 @@ fn a_replay_on_a_prefix_in_use_is_refused_before_it_plays() {
         log.contains(&format!("another rdbd (pid {})", live.id())),
         "{log}"
     );
+    // Ended in order, so that it takes its lock file with it.
+    interrupt(&live);
+    wait_with_limit(&mut live, Duration::from_secs(30));
 }

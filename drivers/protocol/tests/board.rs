@@ -472,7 +472,10 @@ fn the_first_sample_after_reset_has_seq_0() {
     rig.send(&Frame::Start);
     let out = rig.tick();
     assert!(
-        matches!(out[..], [Frame::Hello(_), Frame::Sample(Sample { seq: 0, .. })]),
+        matches!(
+            out[..],
+            [Frame::Hello(_), Frame::Sample(Sample { seq: 0, .. })]
+        ),
         "{out:?}"
     );
     assert_eq!(rig.tick_sample().seq, 1);
@@ -518,7 +521,11 @@ fn start_while_streaming_does_not_feed_the_watchdog() {
     let tripped_at = loop {
         rig.send(&Frame::Start);
         let t = rig.now_us;
-        if rig.tick_sample().status.contains(StatusFlags::WATCHDOG_TRIPPED) {
+        if rig
+            .tick_sample()
+            .status
+            .contains(StatusFlags::WATCHDOG_TRIPPED)
+        {
             break t;
         }
         assert!(t - fed_at <= 50 * MS, "not tripped 50 ms after the COMMAND");

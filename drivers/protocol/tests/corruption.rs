@@ -19,7 +19,7 @@ use rdb_protocol::{
 
 /// Frames generated; each gets one kind of damage (or none) in turn.
 const CASES: usize = 3_000_000;
-const SEED: u64 = 0x5EED_0F_12;
+const SEED: u64 = 0x5EED_0F12;
 
 /// SplitMix64: tiny, fast, and good enough to pick bytes and positions.
 struct Rng(u64);

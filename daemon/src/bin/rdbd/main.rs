@@ -190,6 +190,9 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         list_trajectories();
         return Ok(ExitCode::SUCCESS);
     }
+    // Before anything runs: a report that cannot be written is refused now,
+    // not lost at the end of the run.
+    setup::check_out_dir(&cli.out_dir)?;
     if let Some(file) = &cli.replay {
         return replay::run(&cli, file);
     }
