@@ -161,10 +161,10 @@ impl Config {
             "must be >= 1",
         )?;
         check(
-            s.link_fault_ms >= 1,
+            s.link_fault_ms >= 10,
             "safety.link_fault_ms",
             s.link_fault_ms,
-            "must be >= 1",
+            "must be >= 10 (the board's watchdog must fit below it: docs/protocol.md)",
         )?;
         check(
             s.motor_current_limit_a > 0.0,

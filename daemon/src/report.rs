@@ -279,7 +279,9 @@ impl RunReport {
 fn with_cause(end: String, stats: &RunStats) -> String {
     use crate::controller::Fault;
     use ipc::LinkErrorKind;
-    let lost = stats.final_output.is_some_and(|o| o.fault == Fault::LinkLost);
+    let lost = stats
+        .final_output
+        .is_some_and(|o| o.fault == Fault::LinkLost);
     let cause = match stats.link.stall_cause {
         Some(LinkErrorKind::Protocol) if stats.link.board_resets > 0 => {
             "after a board reset (its outputs went off)"

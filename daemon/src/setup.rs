@@ -133,8 +133,8 @@ pub fn config_from_text(text: String, name: String) -> Result<LoadedConfig, Setu
     })?;
     // The table, not the text "[calibration]": a comment may name it, and
     // `[calibration.pots]` or `calibration.adc_bits = …` define it too.
-    let has_calibration = toml::from_str::<toml::Table>(&text)
-        .is_ok_and(|doc| doc.contains_key("calibration"));
+    let has_calibration =
+        toml::from_str::<toml::Table>(&text).is_ok_and(|doc| doc.contains_key("calibration"));
     let calibration = if has_calibration {
         Calibration::from_toml_str(&text).map_err(|source| SetupError::Calibration {
             name: name.clone(),
@@ -192,7 +192,12 @@ pub fn check_trajectory(
 /// The joint error at which the weakest joint's servo reaches full duty, rad
 /// (duty = Kp × error in degrees, clamped at 1).
 pub fn saturation_error(config: &Config) -> f64 {
-    let kp = config.control.kp_per_deg.iter().copied().fold(f64::INFINITY, f64::min);
+    let kp = config
+        .control
+        .kp_per_deg
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     if kp > 0.0 {
         (1.0 / kp).to_radians()
     } else {

@@ -112,7 +112,12 @@ fn run(fail_after: u64, reset: bool) -> (RunStats, Failing, Fault, ipc::State) {
         &mut stats,
     );
     let fault = controller.fault();
-    (stats, board, fault, bus.state.expect("the run got that far"))
+    (
+        stats,
+        board,
+        fault,
+        bus.state.expect("the run got that far"),
+    )
 }
 
 /// Keeps the State of one cycle.

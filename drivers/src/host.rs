@@ -423,7 +423,10 @@ mod tests {
         };
         assert_eq!(check_hello(&newer, &ExpectedBoard::default()), Ok(()));
         let w = hello_warning(&newer).expect("a warning");
-        assert!(w.contains("magnet_policy 7") && w.contains("may drop"), "{w}");
+        assert!(
+            w.contains("magnet_policy 7") && w.contains("may drop"),
+            "{w}"
+        );
     }
 
     #[test]

@@ -208,8 +208,7 @@ impl SerialBoard {
         }
         let sent = if matches!(self.state, State::Streaming) {
             let mut buf = [0u8; MAX_WIRE_LEN + 1];
-            let n =
-                HostLink::encode_simple(Frame::Stop, (&mut buf[1..]).try_into().expect("len"));
+            let n = HostLink::encode_simple(Frame::Stop, (&mut buf[1..]).try_into().expect("len"));
             // Leading 0x00: ends any partial COMMAND first.
             self.send(&buf[..=n])
         } else {

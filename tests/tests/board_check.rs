@@ -75,9 +75,15 @@ fn a_board_announcing_other_parameters_than_the_configuration_is_refused_by_name
         let sim = Sim::start(sim_args);
         let o = dry_run(&out, &sim, config);
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "{sim_args:?} {config:?} accepted: {err}");
+        assert!(
+            !o.status.success(),
+            "{sim_args:?} {config:?} accepted: {err}"
+        );
         for e in expect {
-            assert!(err.contains(e), "{sim_args:?} {config:?}: {e:?} not in {err}");
+            assert!(
+                err.contains(e),
+                "{sim_args:?} {config:?}: {e:?} not in {err}"
+            );
         }
     }
     // The board as the configuration expects it is fine, and so are the

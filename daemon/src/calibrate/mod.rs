@@ -148,10 +148,13 @@ pub fn run_cli(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     };
     // The simulated hardware has the shipped calibration (as rdb-sim): the
     // file's values are what is measured.
-    let board = crate::setup::open_board(
+    // The board must announce what the file's configuration expects.
+    let expected = crate::setup::expected_board(&file.config, &file.calibration);
+    let board = crate::setup::open_board_expecting(
         &source,
         &model::Robot::default_rdb(),
         &Calibration::default(),
+        &expected,
     )?;
     println!("{}", banner(&source, &board, &file));
     let stdin = std::io::stdin().lock();

@@ -191,7 +191,8 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
         };
         let power = Power::of(&carry.sensed, params.supply_v);
         let span_s = (params.period_ns * (wake.missed + 1)) as f64 * 1e-9;
-        carry.totals
+        carry
+            .totals
             .add(power, span_s, out.link_stale, wake.missed, fresh_lost);
         let truth = plant.truth();
         let link = plant.board_ref().health();

@@ -206,7 +206,13 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
             seed: cli.seed.unwrap_or(1),
         },
     };
-    let board = setup::open_board(&source, &inputs.robot, &inputs.config.calibration)?;
+    let expected = setup::expected_board(&inputs.config.config, &inputs.config.calibration);
+    let board = setup::open_board_expecting(
+        &source,
+        &inputs.robot,
+        &inputs.config.calibration,
+        &expected,
+    )?;
     tracing::info!(
         trajectory = %trajectory_name(&cli),
         duration_s = inputs.trajectory.duration(),
@@ -215,6 +221,9 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         "loaded"
     );
     if cli.dry_run {
+        if let Some(warning) = board.hello_warning() {
+            say!("dry run: warning: {warning}");
+        }
         say!("dry run: configuration, robot, trajectory and board are fine");
         return Ok(ExitCode::SUCCESS);
     }
