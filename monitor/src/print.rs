@@ -150,7 +150,11 @@ mod tests {
             has_truth: 0,
             ..State::default()
         };
-        assert_eq!(value(&line_of(hardware), "L"), "-", "a real board measures none");
+        assert_eq!(
+            value(&line_of(hardware), "L"),
+            "-",
+            "a real board measures none"
+        );
         let simulated = State {
             travel_mm: 12.3456,
             phi_true: 0.5,

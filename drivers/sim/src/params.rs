@@ -1,0 +1,276 @@
+//! The simulator's parameters (`drivers/sim/config/sim.toml`): every key
+//! required, unknown keys rejected, each value checked with an error that
+//! names its key. docs/simulator.md gives each value's source.
+
+use serde::Deserialize;
+use thiserror::Error;
+
+/// The simulator parameters shipped with rdbd (`drivers/sim/config/sim.toml`).
+pub const DEFAULT_SIM_TOML: &str = include_str!("../config/sim.toml");
+
+/// Why simulator parameters were rejected; the message names the key.
+#[derive(Debug, Error)]
+pub enum SimError {
+    /// Not TOML, a key missing or unknown.
+    #[error("simulator parameters are not valid TOML or have missing/unknown keys: {0}")]
+    Parse(#[from] toml::de::Error),
+    /// A value out of range.
+    #[error("simulator parameter {key} must be {requirement}, got {value}")]
+    Invalid {
+        /// Table and key, e.g. `motor.gear_ratio`.
+        key: &'static str,
+        /// What the value must be.
+        requirement: &'static str,
+        /// What it was.
+        value: f64,
+    },
+}
+
+/// `[supply]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supply {
+    /// Supply voltage of H-bridges and magnets, V.
+    pub voltage_v: f64,
+}
+
+/// `[motor]`, the same for all three joints.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Motor {
+    /// Armature resistance R_a, Ω.
+    pub resistance_ohm: f64,
+    /// k_t = k_e, N·m/A.
+    pub torque_constant_nm_per_a: f64,
+    /// J_m at the motor shaft, kg·m².
+    pub rotor_inertia_kgm2: f64,
+    /// Worm gear ratio N (motor turns per joint turn).
+    pub gear_ratio: f64,
+    /// Load-independent Coulomb friction of the gear at the motor shaft, N·m.
+    pub gear_coulomb_nm: f64,
+    /// Load-dependent friction of the worm mesh: μ·|τ_joint|/N at the motor
+    /// shaft. μ ≥ 1 is what makes the worm self-locking.
+    pub gear_load_friction: f64,
+    /// Viscous friction at the motor shaft, N·m·s/rad.
+    pub gear_viscous_nm_s: f64,
+    /// Quiescent supply current of one H-bridge, A.
+    pub bridge_quiescent_a: f64,
+}
+
+/// `[magnet]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Magnet {
+    /// Coil current of one energised magnet, A.
+    pub current_a: f64,
+}
+
+/// `[rolling]`: the carpet under the rim.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rolling {
+    /// Static rolling-resistance threshold, N·m.
+    pub static_torque_nm: f64,
+    /// Kinetic rolling resistance, N·m.
+    pub kinetic_torque_nm: f64,
+    /// Viscous rolling resistance b, N·m·s/rad.
+    pub viscous_nm_s: f64,
+    /// g, m/s².
+    pub gravity_m_s2: f64,
+}
+
+/// `[sensors]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensors {
+    /// Pot noise, standard deviation in counts.
+    pub pot_noise_counts: f64,
+    /// Shunt noise, standard deviation in counts.
+    pub shunt_noise_counts: f64,
+}
+
+/// `[integration]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Integration {
+    /// Physics substeps per 1 ms tick.
+    pub substeps_per_ms: u32,
+}
+
+/// `[initial]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Initial {
+    /// Rolling angle at start, degrees.
+    pub phi_deg: f64,
+    /// Joint angles at start, degrees.
+    pub theta_deg: [f64; 3],
+}
+
+/// `[perturbation]`: what differs from one run of an experiment to the next.
+/// [`crate::SimRobot::new`] draws each once from its seed (a stream of its
+/// own, so the sensor noise of a seed does not depend on these). All zero is
+/// the nominal robot on the nominal carpet.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Perturbation {
+    /// Start rolling angle: Gaussian with this standard deviation about
+    /// `initial.phi_deg` (cut at 3σ), degrees.
+    pub start_phi_sd_deg: f64,
+    /// Start joint angles: uniform within ± this of `initial.theta_deg`, per
+    /// joint, degrees.
+    pub start_theta_halfwidth_deg: f64,
+    /// Coulomb rolling resistance (static and kinetic together) times
+    /// exp(σ·z), z standard normal cut at ±2.5: σ.
+    pub rolling_coulomb_log_sd: f64,
+    /// Viscous rolling resistance times exp(σ·z), z as above: σ.
+    pub rolling_viscous_log_sd: f64,
+}
+
+impl Perturbation {
+    /// No perturbation: the nominal robot.
+    pub const NONE: Perturbation = Perturbation {
+        start_phi_sd_deg: 0.0,
+        start_theta_halfwidth_deg: 0.0,
+        rolling_coulomb_log_sd: 0.0,
+        rolling_viscous_log_sd: 0.0,
+    };
+}
+
+/// All simulator parameters (`drivers/sim/config/sim.toml`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimParams {
+    /// Power supply.
+    pub supply: Supply,
+    /// Joint actuators.
+    pub motor: Motor,
+    /// Electromagnets.
+    pub magnet: Magnet,
+    /// Rolling resistance and gravity.
+    pub rolling: Rolling,
+    /// ADC noise.
+    pub sensors: Sensors,
+    /// Integrator.
+    pub integration: Integration,
+    /// Start state.
+    pub initial: Initial,
+    /// Per-run spread of the start state and the carpet.
+    pub perturbation: Perturbation,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        SimParams::from_toml_str(DEFAULT_SIM_TOML)
+            .expect("the shipped drivers/sim/config/sim.toml is valid")
+    }
+}
+
+impl SimParams {
+    /// Parses and validates parameters.
+    pub fn from_toml_str(text: &str) -> Result<SimParams, SimError> {
+        let p: SimParams = toml::from_str(text)?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// The same parameters without any per-run perturbation: every seed
+    /// starts the nominal robot on the nominal carpet (sensor noise remains).
+    pub fn nominal(mut self) -> SimParams {
+        self.perturbation = Perturbation::NONE;
+        self
+    }
+
+    fn validate(&self) -> Result<(), SimError> {
+        let positive = [
+            ("supply.voltage_v", self.supply.voltage_v),
+            ("motor.resistance_ohm", self.motor.resistance_ohm),
+            (
+                "motor.torque_constant_nm_per_a",
+                self.motor.torque_constant_nm_per_a,
+            ),
+            ("motor.rotor_inertia_kgm2", self.motor.rotor_inertia_kgm2),
+            ("motor.gear_ratio", self.motor.gear_ratio),
+            ("rolling.gravity_m_s2", self.rolling.gravity_m_s2),
+        ];
+        for (key, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(SimError::Invalid {
+                    key,
+                    requirement: "finite and > 0",
+                    value,
+                });
+            }
+        }
+        let pert = &self.perturbation;
+        let non_negative = [
+            ("motor.gear_coulomb_nm", self.motor.gear_coulomb_nm),
+            ("motor.gear_viscous_nm_s", self.motor.gear_viscous_nm_s),
+            ("motor.bridge_quiescent_a", self.motor.bridge_quiescent_a),
+            ("magnet.current_a", self.magnet.current_a),
+            ("rolling.static_torque_nm", self.rolling.static_torque_nm),
+            ("rolling.kinetic_torque_nm", self.rolling.kinetic_torque_nm),
+            ("rolling.viscous_nm_s", self.rolling.viscous_nm_s),
+            ("sensors.pot_noise_counts", self.sensors.pot_noise_counts),
+            (
+                "sensors.shunt_noise_counts",
+                self.sensors.shunt_noise_counts,
+            ),
+            ("initial.phi_deg", self.initial.phi_deg.abs()),
+            ("perturbation.start_phi_sd_deg", pert.start_phi_sd_deg),
+            (
+                "perturbation.start_theta_halfwidth_deg",
+                pert.start_theta_halfwidth_deg,
+            ),
+            (
+                "perturbation.rolling_coulomb_log_sd",
+                pert.rolling_coulomb_log_sd,
+            ),
+            (
+                "perturbation.rolling_viscous_log_sd",
+                pert.rolling_viscous_log_sd,
+            ),
+        ];
+        for (key, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(SimError::Invalid {
+                    key,
+                    requirement: "finite and >= 0",
+                    value,
+                });
+            }
+        }
+        // μ < 1 would let a link load back-drive the worm (docs/simulator.md).
+        let mu = self.motor.gear_load_friction;
+        if !(mu.is_finite() && mu >= 1.0) {
+            return Err(SimError::Invalid {
+                key: "motor.gear_load_friction",
+                requirement: "finite and >= 1 (a self-locking worm)",
+                value: mu,
+            });
+        }
+        if self.rolling.kinetic_torque_nm > self.rolling.static_torque_nm {
+            return Err(SimError::Invalid {
+                key: "rolling.kinetic_torque_nm",
+                requirement: "<= rolling.static_torque_nm",
+                value: self.rolling.kinetic_torque_nm,
+            });
+        }
+        let n = self.integration.substeps_per_ms;
+        if !(1..=1000).contains(&n) {
+            return Err(SimError::Invalid {
+                key: "integration.substeps_per_ms",
+                requirement: "1..=1000",
+                value: f64::from(n),
+            });
+        }
+        if self.initial.theta_deg.iter().any(|t| !t.is_finite()) {
+            return Err(SimError::Invalid {
+                key: "initial.theta_deg",
+                requirement: "finite",
+                value: f64::NAN,
+            });
+        }
+        Ok(())
+    }
+}
