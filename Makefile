@@ -4,7 +4,7 @@
 CARGO ?= cargo
 OUT   ?= out
 
-.PHONY: all build run paths test fuzz bench bench-deps log mon lint fmt clean
+.PHONY: all build run paths experiments test fuzz bench bench-deps soak log mon lint fmt clean
 
 all: build
 
@@ -20,6 +20,18 @@ run: build
 # The paper's four joint paths as CSV and a Fig. 4-style plot.
 paths:
 	$(CARGO) run --release --locked -p rdb-traj-cli --bin rdb-traj -- gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
+
+# The paper's experiments on the simulated robot: `rdbd experiment --grid
+# paper` runs the rolling grid (2, 4, 6, 8 mm x 10, 20, 30 °/s, five runs each)
+# and the flipping and inchworm gaits (ten runs each) in batch, writes Tables
+# 2-5 beside the paper's values, every run's report and an index into
+# $(OUT)/experiments and prints the scorecard; rdb-traj then draws Figs. 4 and
+# 6 and Table 5's energy (README.md, "Reproducing the paper's tables").
+# EXPERIMENT_ARGS adds flags, e.g. EXPERIMENT_ARGS="--runs 2 --seed 7".
+EXPERIMENT_ARGS ?=
+experiments:
+	$(CARGO) run --release --locked -p rdbd --bin rdbd -- experiment --grid paper --out $(OUT)/experiments --no-plots $(EXPERIMENT_ARGS)
+	$(CARGO) run --release --locked -p rdb-traj-cli --bin rdb-traj -- plot-experiments $(OUT)/experiments
 
 # The end-to-end tests (tests/) run the workspace's binaries as separate
 # processes, so build those first.
@@ -53,6 +65,18 @@ bench: bench-deps
 	$(CARGO) bench --locked -p rdb-sim --bench sim_speed
 	$(CARGO) bench --locked -p rdb-e2e --bench reader_churn
 	$(CARGO) bench --locked -p rdb-e2e --bench replay_speed
+
+# The soak (not in `make test`): rdbd against `rdb-sim --pty` for SOAK_MINUTES
+# (default 10) with every fault kind in turn and mixed, rdb-log and rdb-mon
+# killed at random, rdbd killed -9 and restarted; prints a table per fault kind
+# and fails if a run ends other than its fault should end it, PWM is not zero
+# within 3 cycles of a link fault, or a recording does not read back
+# (docs/operating.md, "Soak"). SOAK_SEED=N replays a plan, SOAK_KEEP=1 keeps
+# its directory.
+SOAK_MINUTES ?= 10
+soak:
+	$(CARGO) build --release --locked --bins -p rdbd -p rdb-sim -p rdb-log -p rdb-mon
+	SOAK_MINUTES=$(SOAK_MINUTES) $(CARGO) bench --locked -p rdb-e2e --bench soak
 
 # Live tools for a run started elsewhere (e.g. `make run` in another terminal).
 log:

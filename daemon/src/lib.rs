@@ -11,6 +11,7 @@ pub mod bus;
 pub mod calibrate;
 pub mod config;
 pub mod controller;
+pub mod experiment;
 pub mod live;
 pub mod plan;
 pub mod replay;

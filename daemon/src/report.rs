@@ -1,7 +1,8 @@
 //! The run report: printed at the end of every run and written as JSON. The
 //! quantities are the paper's (Tables 2-5): energy per metre with one
 //! revolution counted as 2πR of travel, rolling angle error RMS and success
-//! (max φ > 330°) where φ is known (simulation).
+//! (max φ > 330°) where φ is known (simulation); for a walking gait, the
+//! steps completed and the distance walked instead.
 
 use crate::rt::RtStatus;
 use crate::stats::RunStats;
@@ -109,6 +110,45 @@ pub struct ReadFailures {
     pub other: u64,
 }
 
+/// How far a walking gait got.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Walking {
+    /// Steps in the gait.
+    pub steps: u32,
+    /// Steps whose grip at the end (the last keyframe of the step) was
+    /// played.
+    pub steps_completed: u32,
+}
+
+/// Steps of a gait of `steps` steps and `full_duration_s` played by
+/// `playback_s`. Every step of both gaits lasts the same (release, move,
+/// grip; the move is between the same two poses either way), after the
+/// first keyframe's magnet settle (`model::gait::MAGNET_SETTLE`); a test
+/// holds this against `model::Gait`'s keyframes.
+pub fn gait_steps_completed(steps: u32, playback_s: f64, full_duration_s: f64) -> u32 {
+    let lead = model::gait::MAGNET_SETTLE;
+    if steps == 0 || full_duration_s <= lead {
+        return 0;
+    }
+    let step_s = (full_duration_s - lead) / f64::from(steps);
+    // A hair of slack: the last step ends exactly at the full duration.
+    let done = ((playback_s - lead) / step_s + 1e-9).floor();
+    done.clamp(0.0, f64::from(steps)) as u32
+}
+
+/// The energy drawn while the trajectory played (mode Running), without
+/// rdbd's approach to the first pose and its final hold: what the paper's
+/// tables count ("the longer the motors are run", over the trajectory).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlaybackEnergy {
+    pub motor_j: f64,
+    pub magnet_j: f64,
+    pub total_j: f64,
+    pub motor_j_per_m: Option<f64>,
+    pub magnet_j_per_m: Option<f64>,
+    pub total_j_per_m: Option<f64>,
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
     pub rdbd_version: &'static str,
@@ -128,13 +168,21 @@ pub struct RunReport {
     /// Distance the simulated robot really travelled.
     pub distance_true_m: Option<f64>,
     pub energy: Energy,
+    /// The energy drawn while the trajectory played, where the loop's bus
+    /// measured it (`rdbd experiment` on the simulator).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub playback_energy: Option<PlaybackEnergy>,
     pub average_speed_m_s: Option<f64>,
     pub joint_error_rms_deg: [f64; 3],
     pub rolling_angle_error_rms_deg: Option<f64>,
     pub max_rolling_angle_deg: Option<f64>,
     pub final_rolling_angle_deg: Option<f64>,
-    /// max φ > 330° (Table 3's criterion), where φ is known.
+    /// max φ > 330° (Table 3's criterion), where φ is known; `None` for a
+    /// walking gait, which does not roll.
     pub success: Option<bool>,
+    /// A walking gait's steps (`None` for a rolling path).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub walking: Option<Walking>,
     pub cycles: Cycles,
     pub timing: Timing,
     pub link: Link,
@@ -179,6 +227,22 @@ pub struct ReportContext<'a> {
 }
 
 impl RunReport {
+    /// Adds the energy drawn during playback (J, motors and magnets), per
+    /// metre of this report's distance.
+    pub fn with_playback_energy(mut self, motor_j: f64, magnet_j: f64) -> RunReport {
+        let d = self.distance_m;
+        let per_m = |j: f64| (d > 0.0).then(|| j / d);
+        self.playback_energy = Some(PlaybackEnergy {
+            motor_j,
+            magnet_j,
+            total_j: motor_j + magnet_j,
+            motor_j_per_m: per_m(motor_j),
+            magnet_j_per_m: per_m(magnet_j),
+            total_j_per_m: per_m(motor_j + magnet_j),
+        });
+        self
+    }
+
     pub fn new(stats: &RunStats, ctx: ReportContext<'_>) -> RunReport {
         let period_s = stats.period_ns as f64 * 1e-9;
         let playback_s = stats
@@ -195,6 +259,15 @@ impl RunReport {
         let total = stats.motor_energy_j + stats.magnet_energy_j;
         let deg = f64::to_degrees;
         let link = &stats.link;
+        let walking = match model::TrajectoryName::parse(ctx.trajectory) {
+            Ok(model::TrajectoryName::Gait { steps, .. }) => Some(Walking {
+                steps,
+                steps_completed: gait_steps_completed(steps, playback_s, ctx.full_duration_s),
+            }),
+            _ => None,
+        };
+        // φ is frozen while walking: a rolling angle says nothing about a gait.
+        let rolling = stats.phi_start.filter(|_| walking.is_none());
         RunReport {
             rdbd_version: env!("CARGO_PKG_VERSION"),
             trajectory: ctx.trajectory.to_string(),
@@ -214,12 +287,14 @@ impl RunReport {
                 magnet_j_per_m: per_m(stats.magnet_energy_j),
                 total_j_per_m: per_m(total),
             },
+            playback_energy: None,
             average_speed_m_s: (playback_s > 0.0).then(|| distance_m / playback_s),
             joint_error_rms_deg: stats.joint_error_rms().map(deg),
             rolling_angle_error_rms_deg: stats.phi_error_rms().map(deg),
-            max_rolling_angle_deg: stats.phi_start.map(|_| deg(stats.phi_max)),
-            final_rolling_angle_deg: stats.phi_start.map(|_| deg(stats.phi_final)),
-            success: stats.phi_start.map(|_| deg(stats.phi_max) > 330.0),
+            max_rolling_angle_deg: rolling.map(|_| deg(stats.phi_max)),
+            final_rolling_angle_deg: rolling.map(|_| deg(stats.phi_final)),
+            success: rolling.map(|_| deg(stats.phi_max) > 330.0),
+            walking,
             cycles: Cycles {
                 executed: stats.executed,
                 missed: stats.missed,
@@ -316,8 +391,13 @@ impl fmt::Display for RunReport {
         )?;
         writeln!(
             f,
-            "  distance            {:.3} m (one revolution = 2πR){}",
+            "  distance            {:.3} m ({}){}",
             self.distance_m,
+            if self.walking.is_some() {
+                "the gait's steps played"
+            } else {
+                "one revolution = 2πR"
+            },
             self.distance_true_m.map_or(String::new(), |d| format!(
                 ", simulated robot travelled {d:.3} m"
             ))
@@ -340,6 +420,17 @@ impl fmt::Display for RunReport {
             self.energy.total_j,
             opt(self.energy.total_j_per_m, "J/m", 1)
         )?;
+        if let Some(p) = &self.playback_energy {
+            writeln!(
+                f,
+                "  energy in playback  motors {:.2} J ({}), magnets {:.2} J ({}), total {}",
+                p.motor_j,
+                opt(p.motor_j_per_m, "J/m", 1),
+                p.magnet_j,
+                opt(p.magnet_j_per_m, "J/m", 1),
+                opt(p.total_j_per_m, "J/m", 1)
+            )?;
+        }
         writeln!(
             f,
             "  average speed       {}",
@@ -351,23 +442,31 @@ impl fmt::Display for RunReport {
             "  joint error RMS     {:.2}°, {:.2}°, {:.2}°",
             e[0], e[1], e[2]
         )?;
-        writeln!(
-            f,
-            "  rolling angle error {} RMS",
-            opt(self.rolling_angle_error_rms_deg, "°", 1)
-        )?;
-        writeln!(
-            f,
-            "  rolling angle       max {}, final {}, success (max > 330°): {}",
-            opt(self.max_rolling_angle_deg, "°", 1),
-            opt(self.final_rolling_angle_deg, "°", 1),
-            self.success
-                .map_or("n/a (no true φ on hardware)", |s| if s {
-                    "yes"
-                } else {
-                    "NO"
-                })
-        )?;
+        if let Some(w) = &self.walking {
+            writeln!(
+                f,
+                "  steps completed     {} of {}",
+                w.steps_completed, w.steps
+            )?;
+        } else {
+            writeln!(
+                f,
+                "  rolling angle error {} RMS",
+                opt(self.rolling_angle_error_rms_deg, "°", 1)
+            )?;
+            writeln!(
+                f,
+                "  rolling angle       max {}, final {}, success (max > 330°): {}",
+                opt(self.max_rolling_angle_deg, "°", 1),
+                opt(self.final_rolling_angle_deg, "°", 1),
+                self.success
+                    .map_or("n/a (no true φ on hardware)", |s| if s {
+                        "yes"
+                    } else {
+                        "NO"
+                    })
+            )?;
+        }
         writeln!(
             f,
             "  cycles              {} executed + {} missed = {} periods ({} by the clock)",
@@ -504,6 +603,131 @@ mod tests {
         ] {
             assert!(text.contains(part), "{part:?} not in\n{text}");
         }
+    }
+
+    fn report_for(trajectory: &str, stats: &RunStats, full_duration_s: f64) -> RunReport {
+        RunReport::new(
+            stats,
+            ReportContext {
+                trajectory,
+                board: "test".into(),
+                run_id: 1,
+                end: "Completed".into(),
+                full_distance_m: 1.0,
+                full_duration_s,
+                health: LinkHealth::default(),
+                realtime: RtStatus::default(),
+            },
+        )
+    }
+
+    /// A simulated run with truth, φ never moving, playback at `playback_s`.
+    fn stats_with_truth(playback_s: f64) -> RunStats {
+        let mut stats = RunStats::new(1_000_000);
+        stats.phi_start = Some(0.0);
+        stats.final_output = Some(crate::controller::Output {
+            duty: [0.0; 3],
+            magnets: [true; 2],
+            theta_ref: [0.0; 3],
+            phi_ref: f64::NAN,
+            mode: ipc::Mode::Done,
+            fault: crate::controller::Fault::None,
+            playback_s,
+            link_stale: false,
+        });
+        stats
+    }
+
+    /// Regression (issue 10): a gait's report said "success: NO", Table 3's
+    /// rolling criterion, for a walk that went fine; it gives the steps.
+    #[test]
+    fn a_gait_reports_its_steps_not_a_rolling_success() {
+        let robot = model::Robot::default_rdb();
+        let gait = model::Gait::new(&robot, model::GaitKind::Flip, 6);
+        let full = gait.duration();
+        let done = report_for("flip", &stats_with_truth(full), full);
+        assert_eq!(
+            done.walking,
+            Some(Walking {
+                steps: 6,
+                steps_completed: 6
+            })
+        );
+        assert_eq!(done.success, None);
+        assert_eq!(done.max_rolling_angle_deg, None);
+        let text = done.to_string();
+        assert!(text.contains("steps completed     6 of 6"), "{text}");
+        assert!(!text.contains("success"), "{text}");
+        let json: serde_json::Value = serde_json::from_str(&done.to_json()).unwrap();
+        assert_eq!(json["walking"]["steps_completed"], 6);
+        assert!(json["success"].is_null());
+
+        let half = report_for("flip_4", &stats_with_truth(0.0), full);
+        assert_eq!(half.walking.unwrap().steps, 4);
+        assert_eq!(half.walking.unwrap().steps_completed, 0);
+
+        // A rolling path keeps its rolling lines and no walking section.
+        let rolling = report_for("8mm_30dps", &stats_with_truth(12.0), 12.0);
+        assert_eq!(rolling.walking, None);
+        assert_eq!(rolling.success, Some(false));
+        let text = rolling.to_string();
+        assert!(text.contains("success (max > 330°): NO"), "{text}");
+        let json: serde_json::Value = serde_json::from_str(&rolling.to_json()).unwrap();
+        assert!(json.get("walking").is_none());
+    }
+
+    #[test]
+    fn playback_energy_is_per_metre_of_the_reports_distance_and_printed() {
+        let plain = report_for("8mm_30dps", &stats_with_truth(6.0), 12.0);
+        assert_eq!(plain.playback_energy, None);
+        assert!(!plain.to_string().contains("energy in playback"));
+        let json: serde_json::Value = serde_json::from_str(&plain.to_json()).unwrap();
+        assert!(json.get("playback_energy").is_none());
+        // Half the path played: half the 1 m of the whole trajectory.
+        let r = plain.with_playback_energy(10.0, 0.5);
+        let p = r.playback_energy.unwrap();
+        assert_eq!((p.total_j, p.motor_j_per_m), (10.5, Some(20.0)));
+        assert_eq!((p.magnet_j_per_m, p.total_j_per_m), (Some(1.0), Some(21.0)));
+        let text = r.to_string();
+        assert!(
+            text.contains("energy in playback  motors 10.00 J (20.0 J/m), magnets 0.50 J (1.0 J/m), total 21.0 J/m"),
+            "{text}"
+        );
+        let json: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
+        assert_eq!(json["playback_energy"]["motor_j_per_m"], 20.0);
+    }
+
+    /// The step count follows the gaits' keyframes: a step is complete once
+    /// the grip that ends it has been played.
+    #[test]
+    fn steps_completed_follow_the_gaits_keyframes() {
+        let robot = model::Robot::default_rdb();
+        for kind in [model::GaitKind::Flip, model::GaitKind::Inchworm] {
+            let steps = kind.default_steps();
+            let gait = model::Gait::new(&robot, kind, steps);
+            let full = gait.duration();
+            // Keyframe 0 is the start; step k is keyframes 3k+1..=3k+3.
+            let mut end = gait.keyframes[0].dwell;
+            for k in 0..steps as usize {
+                end += (1..=3)
+                    .map(|i| gait.keyframes[3 * k + i].dwell)
+                    .sum::<f64>();
+                let (before, after) = (end - 1e-6, end + 1e-6);
+                assert_eq!(
+                    gait_steps_completed(steps, before, full),
+                    k as u32,
+                    "{kind:?}"
+                );
+                assert_eq!(
+                    gait_steps_completed(steps, after.min(full), full),
+                    k as u32 + 1,
+                    "{kind:?} step {k}"
+                );
+            }
+            assert!((end - full).abs() < 1e-9);
+        }
+        assert_eq!(gait_steps_completed(0, 5.0, 10.0), 0);
+        assert_eq!(gait_steps_completed(3, 99.0, 10.0), 3);
     }
 
     #[test]

@@ -19,7 +19,9 @@ use std::sync::{Arc, Mutex};
 use ipc::{Event, State};
 use mcap::records::{MessageHeader, Metadata};
 
-use crate::schema::{self, EventMessage, Message, Source, StateMessage, TimingMessage};
+use crate::schema::{
+    self, EventMessage, Message, SceneBuilder, SceneMessage, Source, StateMessage, TimingMessage,
+};
 
 /// Name of the metadata record that describes a run.
 pub const RUN_METADATA: &str = "rdb_run";
@@ -326,6 +328,9 @@ pub struct RunFile {
     state_ch: u16,
     timing_ch: u16,
     events_ch: u16,
+    scene_ch: u16,
+    /// Draws the scene channel's pictures, with the run's robot.
+    scene: SceneBuilder,
     buf: Vec<u8>,
     /// Offset added to host CLOCK_MONOTONIC ns to get wall-clock ns (log_time).
     mono_to_wall: i128,
@@ -353,13 +358,13 @@ pub fn wall_ns() -> u64 {
 }
 
 impl RunFile {
-    /// Creates `<dir>/<stem>.mcap.part` with the three channels, chunks of
+    /// Creates `<dir>/<stem>.mcap.part` with the four channels, chunks of
     /// [`CHUNK_SIZE`], no reserve.
     pub fn create(dir: &Path, stem: &str) -> Result<RunFile, WriteError> {
         Self::create_with(dir, stem, FileOptions::default())
     }
 
-    /// Creates `<dir>/<stem>.mcap.part` with the three channels.
+    /// Creates `<dir>/<stem>.mcap.part` with the four channels.
     pub fn create_with(dir: &Path, stem: &str, opts: FileOptions) -> Result<RunFile, WriteError> {
         let part = dir.join(format!("{stem}.mcap.part"));
         let full = Arc::new(AtomicBool::new(false));
@@ -375,7 +380,7 @@ impl RunFile {
                 });
             }
         }
-        let (w, [state_ch, timing_ch, events_ch]) = created?;
+        let (w, [state_ch, timing_ch, events_ch, scene_ch]) = created?;
         let mono_to_wall = wall_ns() as i128 - ipc::monotonic_ns() as i128;
         tracing::debug!(path = %part.display(), "run file created");
         Ok(RunFile {
@@ -384,6 +389,8 @@ impl RunFile {
             state_ch,
             timing_ch,
             events_ch,
+            scene_ch,
+            scene: SceneBuilder::new(),
             buf: Vec::with_capacity(4096),
             mono_to_wall,
             chunk_size: opts.chunk_size.max(1),
@@ -397,14 +404,14 @@ impl RunFile {
         })
     }
 
-    /// The writer on a new file, with its channels (state, timing, events).
+    /// The writer on a new file, with its channels (state, timing, events, scene).
     #[allow(clippy::type_complexity)]
     fn open(
         part: &Path,
         dir: &Path,
         opts: &FileOptions,
         full: Arc<AtomicBool>,
-    ) -> Result<(mcap::Writer<BufWriter<DiskFile>>, [u16; 3]), WriteError> {
+    ) -> Result<(mcap::Writer<BufWriter<DiskFile>>, [u16; 4]), WriteError> {
         let io = |source| WriteError::Io {
             path: part.to_owned(),
             source,
@@ -434,9 +441,10 @@ impl RunFile {
         let state_ch = add_channel::<StateMessage>(&mut w, &meta).map_err(mc)?;
         let timing_ch = add_channel::<TimingMessage>(&mut w, &meta).map_err(mc)?;
         let events_ch = add_channel::<EventMessage>(&mut w, &meta).map_err(mc)?;
+        let scene_ch = add_channel::<SceneMessage>(&mut w, &meta).map_err(mc)?;
         // The header and schemas on disk: a file killed before its first chunk is still MCAP.
         w.flush().map_err(mc)?;
-        Ok((w, [state_ch, timing_ch, events_ch]))
+        Ok((w, [state_ch, timing_ch, events_ch, scene_ch]))
     }
 
     /// The `.part` being written.
@@ -541,17 +549,26 @@ impl RunFile {
         Ok(())
     }
 
-    /// Writes one cycle: a state and a timing message, `sequence` = cycle.
+    /// Writes one cycle: a state and a timing message, `sequence` = cycle,
+    /// and on every [`schema::SCENE_EVERY_CYCLES`]th cycle its scene.
     pub fn write_state(&mut self, s: &State) -> Result<(), WriteError> {
         let seq = s.cycle as u32;
         self.write(&StateMessage::from(s), self.state_ch, seq, s.t_ns)?;
         self.write(&TimingMessage::from(s), self.timing_ch, seq, s.t_ns)?;
+        if SceneBuilder::due(s) {
+            let scene = self.scene.build(s, self.log_time(s.t_ns));
+            self.write(&scene, self.scene_ch, seq, s.t_ns)?;
+        }
         self.states += 1;
         Ok(())
     }
 
-    /// Writes an event published by `source`.
+    /// Writes an event published by `source`. rdbd's RunInfo tells the
+    /// scene which robot to draw.
     pub fn write_event(&mut self, e: &Event, source: Source) -> Result<(), WriteError> {
+        if source == Source::Rdbd {
+            self.scene.on_event(e);
+        }
         self.write(&EventMessage::new(e, source), self.events_ch, e.seq, e.t_ns)?;
         self.events += 1;
         Ok(())

@@ -13,6 +13,7 @@ pub mod gait;
 pub mod kinematics;
 pub mod pathgen;
 pub mod robot;
+pub mod scene;
 pub mod summary;
 pub mod trajectory;
 

@@ -312,6 +312,7 @@ fn tui(
         loop {
             states.drain(|s| model.push(s))?;
             events.drain(|e| {
+                model.on_event(e);
                 log_event(e);
                 match e.kind() {
                     Some(EventKind::Fault) | Some(EventKind::Message) => {

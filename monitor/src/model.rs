@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use ipc::{GapTracker, Observation, State};
+use ipc::{Event, EventKind, GapTracker, Observation, RunInfoAssembler, RunInfoKey, State};
 
 /// A sample older than this (host monotonic clock) is STALE.
 pub const STALE_NS: u64 = 100_000_000;
@@ -75,6 +75,75 @@ pub struct Model {
     pub worst_wake_us: f64,
     /// Samples received in total.
     pub received: u64,
+    /// The robot the panel draws: the run's description, the default until one comes.
+    pub robot: RobotDescription,
+}
+
+/// The robot drawn by the robot panel: rdbd's RunInfo `robot` document of
+/// the current run, or the shipped default (`robots/rdb.toml`) until it
+/// comes or when it does not parse.
+#[derive(Debug, Clone)]
+pub struct RobotDescription {
+    /// Kinematics of the robot drawn.
+    pub kin: model::Kinematics,
+    /// Its name (`default` until the run's description came).
+    pub name: String,
+    run_id: u64,
+    info: RunInfoAssembler,
+    /// The document last tried: a bad one is reported once.
+    tried: Option<String>,
+}
+
+impl Default for RobotDescription {
+    fn default() -> Self {
+        RobotDescription {
+            kin: model::Kinematics::new(&model::Robot::default_rdb()),
+            name: "default".into(),
+            run_id: 0,
+            info: RunInfoAssembler::default(),
+            tried: None,
+        }
+    }
+}
+
+impl RobotDescription {
+    /// Takes one of rdbd's events: a new run starts from the default robot,
+    /// its `robot` RunInfo document (once complete) replaces it.
+    pub fn on_event(&mut self, e: &Event) {
+        if e.run_id != 0 && e.run_id != self.run_id {
+            *self = RobotDescription {
+                run_id: e.run_id,
+                ..RobotDescription::default()
+            };
+        }
+        if e.kind() != Some(EventKind::RunInfo) || e.key != RunInfoKey::Robot as u8 {
+            return;
+        }
+        self.info.push(e);
+        let Some((_, text)) = self
+            .info
+            .documents()
+            .into_iter()
+            .find(|(k, _)| k == "robot")
+        else {
+            return;
+        };
+        if text.contains("[missing part]") || self.tried.as_ref() == Some(&text) {
+            return;
+        }
+        match model::Robot::from_toml_str(&text) {
+            Ok(robot) => {
+                self.kin = model::Kinematics::new(&robot);
+                self.name = robot.name;
+            }
+            Err(error) => tracing::warn!(
+                run_id = e.run_id,
+                %error,
+                "the run's robot description does not parse: the robot panel draws the default robot"
+            ),
+        }
+        self.tried = Some(text);
+    }
 }
 
 impl Model {
@@ -88,7 +157,13 @@ impl Model {
             tracker: GapTracker::default(),
             worst_wake_us: 0.0,
             received: 0,
+            robot: RobotDescription::default(),
         }
+    }
+
+    /// Takes one of rdbd's events (the run's robot description).
+    pub fn on_event(&mut self, e: &Event) {
+        self.robot.on_event(e);
     }
 
     /// Takes one state sample.
@@ -191,6 +266,27 @@ mod tests {
         let mut seen = Vec::new();
         w.look(m, now_ns, |c| seen.push(c));
         seen
+    }
+
+    #[test]
+    fn the_run_s_robot_description_is_drawn_and_a_new_run_starts_from_the_default() {
+        let mut robot = model::Robot::default_rdb();
+        robot.name = "longer feet".into();
+        robot.foot_length = 60.0;
+        let mut m = Model::new(10.0);
+        assert_eq!(m.robot.name, "default");
+        for e in Event::run_info(9, 0, 0, RunInfoKey::Robot, &robot.to_toml_string()) {
+            m.on_event(&e);
+        }
+        assert_eq!(m.robot.name, "longer feet");
+        let p = model::scene::pose(&m.robot.kin, &[2.0; 3], 0.0, 0.0).unwrap();
+        assert!(((p.feet[0][1] - p.feet[0][0]).norm() - 60.0).abs() < 1e-9);
+        for e in Event::run_info(10, 0, 0, RunInfoKey::Robot, "radius = 1") {
+            m.on_event(&e);
+        }
+        assert_eq!(m.robot.name, "default", "a description that does not parse");
+        m.on_event(&Event::new(EventKind::RunStart, 11, 0, 0));
+        assert_eq!(m.robot.name, "default");
     }
 
     #[test]

@@ -1,9 +1,11 @@
-//! Drawing: ratatui charts over the model's history.
+//! Drawing: ratatui charts over the model's history, and the robot itself
+//! (a canvas). Angles in degrees: the state carries radians.
 
 use ratatui::layout::{Constraint, Direction, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
+use ratatui::widgets::canvas::{Canvas, Context, Line as CanvasLine, Points};
 use ratatui::widgets::{Axis, Block, Borders, Chart, Clear, Dataset, GraphType, Paragraph};
 use ratatui::Frame;
 
@@ -103,9 +105,9 @@ pub fn draw(f: &mut Frame, v: &View) {
         .direction(Direction::Vertical)
         .constraints([
             Constraint::Length(3),
-            Constraint::Percentage(36),
-            Constraint::Percentage(34),
-            Constraint::Min(6),
+            Constraint::Percentage(28),
+            Constraint::Percentage(26),
+            Constraint::Min(12),
             Constraint::Length(1),
         ])
         .split(area);
@@ -179,13 +181,21 @@ pub fn draw(f: &mut Frame, v: &View) {
             f,
             joints[j],
             Plot {
-                title: format!(" θ{} ref vs meas ", j + 1),
+                title: format!(" θ{} ref vs meas (°) ", j + 1),
                 lines: vec![
-                    ("ref".into(), Color::Gray, series(&h, |p| p.theta_ref[j])),
-                    ("meas".into(), COLORS[j], series(&h, |p| p.theta_meas[j])),
+                    (
+                        "ref".into(),
+                        Color::Gray,
+                        series(&h, |p| p.theta_ref[j].to_degrees()),
+                    ),
+                    (
+                        "meas".into(),
+                        COLORS[j],
+                        series(&h, |p| p.theta_meas[j].to_degrees()),
+                    ),
                 ],
                 x,
-                unit: "rad",
+                unit: "°",
                 nonneg: false,
             },
         );
@@ -199,20 +209,34 @@ pub fn draw(f: &mut Frame, v: &View) {
         f,
         mid[0],
         Plot {
-            title: " joint errors ".into(),
+            title: " joint errors (°) ".into(),
             lines: (0..3)
-                .map(|j| (format!("e{}", j + 1), COLORS[j], series(&h, |p| p.error[j])))
+                .map(|j| {
+                    (
+                        format!("e{}", j + 1),
+                        COLORS[j],
+                        series(&h, |p| p.error[j].to_degrees()),
+                    )
+                })
                 .collect(),
             x,
-            unit: "rad",
+            unit: "°",
             nonneg: false,
         },
     );
     let mut phi = vec![
-        ("φ_ref".to_owned(), Color::Gray, series(&h, |p| p.phi_ref)),
-        ("ψ".to_owned(), Color::Green, series(&h, |p| p.psi)),
+        (
+            "φ_ref".to_owned(),
+            Color::Gray,
+            series(&h, |p| p.phi_ref.to_degrees()),
+        ),
+        (
+            "ψ".to_owned(),
+            Color::Green,
+            series(&h, |p| p.psi.to_degrees()),
+        ),
     ];
-    let truth = series(&h, |p| p.phi_true);
+    let truth = series(&h, |p| p.phi_true.to_degrees());
     if !truth.is_empty() {
         phi.push(("φ true".to_owned(), Color::Red, truth));
     }
@@ -220,10 +244,10 @@ pub fn draw(f: &mut Frame, v: &View) {
         f,
         mid[1],
         Plot {
-            title: " φ_ref vs ψ ".into(),
+            title: " φ_ref vs ψ (°) ".into(),
             lines: phi,
             x,
-            unit: "rad",
+            unit: "°",
             nonneg: false,
         },
     );
@@ -250,9 +274,14 @@ pub fn draw(f: &mut Frame, v: &View) {
         },
     );
 
+    let bottom = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Percentage(40), Constraint::Percentage(60)])
+        .split(rows[3]);
+    draw_robot(f, bottom[1], m);
     draw_plot(
         f,
-        rows[3],
+        bottom[0],
         Plot {
             title: format!(" loop timing (worst wake {:.0} µs) ", m.worst_wake_us),
             lines: vec![
@@ -294,4 +323,114 @@ pub fn draw(f: &mut Frame, v: &View) {
             r,
         );
     }
+}
+
+/// Where the reference pose stands, mm right of the measured one (as in
+/// the Foxglove scene, rdb_log::schema::SCENE_REFERENCE_OFFSET_MM).
+pub const REFERENCE_OFFSET_MM: f64 = 250.0;
+
+/// The world rectangle (mm) the robot panel shows in an `area` of
+/// terminal cells, the robot's radius `r`: both robots and the ground,
+/// with equal scales in x and y (a cell is about twice as tall as wide).
+pub fn robot_bounds(area: Rect, r: f64) -> ([f64; 2], [f64; 2]) {
+    let (x0, x1) = (-r - 40.0, REFERENCE_OFFSET_MM + r + 40.0);
+    let (y0, y1) = (-15.0, 2.0 * r + 25.0);
+    let cols = f64::from(area.width.saturating_sub(2).max(1));
+    let rows = f64::from(area.height.saturating_sub(2).max(1)) * 2.0;
+    let mm = ((x1 - x0) / cols).max((y1 - y0) / rows);
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    (
+        [cx - mm * cols / 2.0, cx + mm * cols / 2.0],
+        [cy - mm * rows / 2.0, cy + mm * rows / 2.0],
+    )
+}
+
+fn polyline(ctx: &mut Context, points: &[model::Vector2<f64>], color: Color) {
+    for w in points.windows(2) {
+        ctx.draw(&CanvasLine::new(w[0].x, w[0].y, w[1].x, w[1].y, color));
+    }
+}
+
+/// One pose: link outlines, feet, joints, CG and its offset vector.
+fn draw_pose(ctx: &mut Context, p: &model::scene::RobotPose, links: Color, ink: Color, cg: Color) {
+    for outline in &p.links {
+        polyline(ctx, outline, links);
+    }
+    for foot in &p.feet {
+        polyline(ctx, foot, ink);
+    }
+    let joints: Vec<(f64, f64)> = p.joints.iter().map(|j| (j.x, j.y)).collect();
+    ctx.draw(&Points {
+        coords: &joints,
+        color: ink,
+    });
+    polyline(ctx, &[p.centre, p.cg], cg);
+    ctx.draw(&Points {
+        coords: &[(p.cg.x, p.cg.y)],
+        color: cg,
+    });
+}
+
+/// The label of a pose: its angles in degrees, L in mm.
+pub fn pose_label(name: &str, p: &model::scene::RobotPose) -> String {
+    format!(
+        "{name} θ {:.1}° {:.1}° {:.1}°  {} {:.1}°  L {:.2} mm",
+        p.theta[0].to_degrees(),
+        p.theta[1].to_degrees(),
+        p.theta[2].to_degrees(),
+        if name == "ref" { "φ" } else { "ψ" },
+        p.phi.to_degrees(),
+        p.offset.length
+    )
+}
+
+/// The robot panel: the measured pose (θ_meas rolled to ψ) standing on
+/// the ground, the reference (θ_ref rolled to φ_ref) in grey to its right.
+fn draw_robot(f: &mut Frame, area: Rect, m: &Model) {
+    let kin = &m.robot.kin;
+    let r = kin.rolling_radius();
+    let (xb, yb) = robot_bounds(area, r);
+    let measured = m
+        .latest
+        .and_then(|s| model::scene::pose(kin, &s.theta_meas, s.psi, 0.0));
+    let reference = m
+        .latest
+        .and_then(|s| model::scene::pose(kin, &s.theta_ref, s.phi_ref, REFERENCE_OFFSET_MM));
+    let title = format!(
+        " robot ({}): measured, reference grey; CG red ",
+        m.robot.name
+    );
+    let canvas = Canvas::default()
+        .block(Block::default().borders(Borders::ALL).title(title))
+        .marker(Marker::Braille)
+        .x_bounds(xb)
+        .y_bounds(yb)
+        .paint(move |ctx| {
+            ctx.draw(&CanvasLine::new(xb[0], 0.0, xb[1], 0.0, Color::DarkGray));
+            let phi = m
+                .latest
+                .map_or(0.0, |s| if s.psi.is_finite() { s.psi } else { s.phi_ref });
+            for x in model::scene::ground_ticks(r, phi, xb[0], xb[1], 50.0) {
+                ctx.draw(&CanvasLine::new(x, 0.0, x, -6.0, Color::DarkGray));
+            }
+            if let Some(p) = &reference {
+                draw_pose(ctx, p, Color::DarkGray, Color::Gray, Color::LightRed);
+            }
+            // Layered: the measured robot over the reference.
+            ctx.layer();
+            if let Some(p) = &measured {
+                draw_pose(ctx, p, Color::Cyan, Color::White, Color::Red);
+            }
+            let top = yb[1] - (yb[1] - yb[0]) * 0.04;
+            let line = (yb[1] - yb[0]) / f64::from(area.height.saturating_sub(2).max(1));
+            match &measured {
+                Some(p) => ctx.print(xb[0] + 2.0, top, pose_label("meas", p)),
+                None if m.latest.is_some() => ctx.print(xb[0] + 2.0, top, "meas: no measurement"),
+                None => ctx.print(xb[0] + 2.0, top, "no state received"),
+            }
+            if let Some(p) = &reference {
+                ctx.print(xb[0] + 2.0, top - line, pose_label("ref", p));
+            }
+        });
+    f.render_widget(canvas, area);
 }

@@ -43,12 +43,16 @@ pub fn link_inertias(robot: &Robot, kin: &Kinematics) -> [LinkInertia; 4] {
     [0, 1, 2, 3].map(|g| {
         let (lo, hi) = rim_span(g);
         // Link 3 spans [300°, 360°]: the same angles as [−60°, 0°] of its side.
-        let (lo, hi) = if g == 3 { (lo - TAU, hi - TAU) } else { (lo, hi) };
+        let (lo, hi) = if g == 3 {
+            (lo - TAU, hi - TAU)
+        } else {
+            (lo, hi)
+        };
         let (sa, sb) = side(g);
         let (mid, half) = (0.5 * (sa + sb), 0.5 * (sb - sa));
         let h = r * half.cos(); // the chord's distance from the centre
-        // Polar quadrature over the rolling angle β (direction β − 90° in
-        // frame c): area, first and second moments about the centre.
+                                // Polar quadrature over the rolling angle β (direction β − 90° in
+                                // frame c): area, first and second moments about the centre.
         let n = 4000;
         let db = (hi - lo) / f64::from(n);
         let (mut area, mut first, mut second) = (0.0, Vector2::zeros(), 0.0);
@@ -86,13 +90,25 @@ mod tests {
         for (g, l) in li.iter().enumerate() {
             let cg = Vector2::new(robot.links[g].cg[0], robot.links[g].cg[1]);
             let miss = (l.centroid_mm - cg).norm();
-            assert!(miss < 7.0, "link {g}: plate centroid {} vs Table 1 {cg}", l.centroid_mm);
+            assert!(
+                miss < 7.0,
+                "link {g}: plate centroid {} vs Table 1 {cg}",
+                l.centroid_mm
+            );
         }
         // The two long links' segments: R²·(2π/3 − sin 120°)/2 each.
         let r = kin.rolling_radius();
         let seg = 0.5 * r * r * (TAU / 3.0 - (TAU / 3.0).sin());
-        assert!((li[1].area_mm2 - seg).abs() < 1e-3 * seg, "{}", li[1].area_mm2);
-        assert!((li[0].area_mm2 - seg / 2.0).abs() < 1e-3 * seg, "{}", li[0].area_mm2);
+        assert!(
+            (li[1].area_mm2 - seg).abs() < 1e-3 * seg,
+            "{}",
+            li[1].area_mm2
+        );
+        assert!(
+            (li[0].area_mm2 - seg / 2.0).abs() < 1e-3 * seg,
+            "{}",
+            li[0].area_mm2
+        );
     }
 
     /// A uniform circular segment about its own centroid has a closed form;

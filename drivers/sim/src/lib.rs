@@ -1,9 +1,12 @@
 //! The simulated Rolling Disk Biped and its I/O board, so that rdbd runs and
 //! is tested without hardware.
 //!
-//! - [`SimRobot`] ([`robot`]): the physics (DC motors on worm gears, rolling
-//!   with rim contact, carpet friction, walking) and the board's ADC view of
-//!   it; `config/sim.toml` holds its parameters.
+//! - [`SimRobot`] ([`robot`]): the physics (the four links as a planar
+//!   multibody, [`multibody`], with inertias from their geometry,
+//!   [`inertia`]; DC motors on self-locking worm gears; rolling with rim
+//!   contact and carpet resistance; walking) and the board's ADC view of it;
+//!   `config/sim.toml` holds its parameters ([`params`]), including the
+//!   per-run perturbations an experiment draws from its seed.
 //! - [`SimBoard`] ([`board`]): the simulated robot behind the real board-side
 //!   state machine ([`rdb_protocol::BoardEndpoint`]), in process, exchanging
 //!   encoded bytes, stepped in lockstep with the caller (no sleeping). It is a
@@ -14,9 +17,13 @@
 #![warn(missing_docs)]
 
 pub mod board;
+pub mod inertia;
+pub mod multibody;
+pub mod params;
 pub mod pty;
 pub mod rng;
 pub mod robot;
 
 pub use board::{SimBoard, SimHardware, TxFaults};
-pub use robot::{SimError, SimParams, SimRobot, DEFAULT_SIM_TOML};
+pub use params::{Perturbation, SimError, SimParams, DEFAULT_SIM_TOML};
+pub use robot::{Drawn, SimRobot};

@@ -279,25 +279,19 @@ impl Chain {
                 centre,
             } => {
                 let (sn, cs) = phi.sin_cos();
-                (
-                    V2::new(sn, -cs) * gravity,
-                    phi_dot,
-                    contact,
-                    centre,
-                    true,
-                )
+                (V2::new(sn, -cs) * gravity, phi_dot, contact, centre, true)
             }
             Support::Planted => (V2::new(0.0, -gravity), 0.0, V2::zeros(), V2::zeros(), false),
         };
         let mut d = Dynamics::default();
-        for i in 0..4 {
+        for (i, &rdot_i) in rdot.iter().enumerate() {
             let (m, inertia) = (self.mass[i], self.inertia[i]);
             // Acceleration of the CG at q̈ = 0 (relative part, Coriolis, centripetal).
             let rddot: V2 = (0..3)
-                .map(|j| perp(rdot[i] - odot[j]) * (s(i, j) * theta_dot[j]))
+                .map(|j| perp(rdot_i - odot[j]) * (s(i, j) * theta_dot[j]))
                 .sum();
-            let a0 = rddot - perp(rdot[i]) * (2.0 * phi_dot)
-                - (pose.r[i] - centre) * (phi_dot * phi_dot);
+            let a0 =
+                rddot - perp(rdot_i) * (2.0 * phi_dot) - (pose.r[i] - centre) * (phi_dot * phi_dot);
             let load = gvec - a0;
             // Partial velocities (v_ik, w_ik).
             let mut v = [V2::zeros(); 4];
@@ -388,11 +382,11 @@ pub fn solve_free(a: &[[f64; 4]; 4], b: &[f64; 4], free: &[bool; 4]) -> [f64; 4]
             .max_by(|&x, &y| m[x][col].abs().total_cmp(&m[y][col].abs()))
             .unwrap_or(col);
         m.swap(col, pivot);
-        let p = m[col][col];
-        for r in col + 1..n {
-            let f = m[r][col] / p;
-            for c in col..5 {
-                m[r][c] -= f * m[col][c];
+        let row = m[col];
+        for below in m.iter_mut().take(n).skip(col + 1) {
+            let f = below[col] / row[col];
+            for (x, y) in below.iter_mut().zip(row).skip(col) {
+                *x -= f * y;
             }
         }
     }
@@ -421,7 +415,11 @@ mod tests {
     #[test]
     fn pose_places_the_cg_as_eq_1_does() {
         let (chain, kin) = chain();
-        for th in [[120.0, 120.0, 120.0], [131.0, 104.0, 126.5], [95.0, 150.0, 110.0]] {
+        for th in [
+            [120.0, 120.0, 120.0],
+            [131.0, 104.0, 126.5],
+            [95.0, 150.0, 110.0],
+        ] {
             let th = th.map(f64::to_radians);
             for g in 0..4 {
                 let cg = chain.cg(&chain.pose(&th, g, true)) * 1000.0;
@@ -443,7 +441,12 @@ mod tests {
         let world = |q: &[f64; 4], base: usize| -> [V2; 4] {
             let p = chain.pose(&[q[1], q[2], q[3]], base, true);
             let (s, c) = q[0].sin_cos();
-            p.r.map(|r| V2::new(radius * q[0] + c * r.x + s * r.y, radius - s * r.x + c * r.y))
+            p.r.map(|r| {
+                V2::new(
+                    radius * q[0] + c * r.x + s * r.y,
+                    radius - s * r.x + c * r.y,
+                )
+            })
         };
         let q = [
             1.3,
@@ -484,7 +487,11 @@ mod tests {
                 let qk: f64 = (0..4)
                     .map(|i| chain.mass[i] * partial[k][i].dot(&(V2::new(0.0, -g) - acc[i])))
                     .sum();
-                assert!((d.q[k] - qk).abs() < 1e-5, "base {base} Q[{k}]: {} vs {qk}", d.q[k]);
+                assert!(
+                    (d.q[k] - qk).abs() < 1e-5,
+                    "base {base} Q[{k}]: {} vs {qk}",
+                    d.q[k]
+                );
                 for l in 0..4 {
                     let mkl: f64 = (0..4)
                         .map(|i| {

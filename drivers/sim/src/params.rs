@@ -114,8 +114,8 @@ pub struct Initial {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Perturbation {
-    /// Start rolling angle: Gaussian with this standard deviation about
-    /// `initial.phi_deg` (cut at 3σ), degrees.
+    /// Start rolling angle: `initial.phi_deg` plus |z|·σ degrees, z standard
+    /// normal cut at 3 (the robot leans forward onto link 0's rim): σ.
     pub start_phi_sd_deg: f64,
     /// Start joint angles: uniform within ± this of `initial.theta_deg`, per
     /// joint, degrees.

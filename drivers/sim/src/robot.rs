@@ -1,29 +1,36 @@
-//! The simulated robot: three worm-geared DC joints, one rolling degree of
-//! freedom with carpet rolling resistance, magnets, and the board's analogue
-//! channels. Stepped in simulated time, never sleeps, deterministic for a seed.
+//! The simulated robot: the planar multibody of four links and three
+//! worm-geared DC joints ([`crate::multibody`]), on carpet through its rim or
+//! held by a foot's magnet, and the board's analogue channels. Stepped in
+//! simulated time, never sleeps, deterministic for a seed.
 //!
 //! Equations (docs/simulator.md has the derivation and the sources):
 //!
-//! - Motor j: `i = (V·d − k_e·ω_m)/R_a`, `J_m·ω̇_m = k_t·i − τ_c·sgn ω_m − c·ω_m`,
-//!   with a stick test (ω_m stays 0 while |k_t·i| ≤ τ_c). Joint rate
-//!   `θ̇ = ω_m/N`. The worm gear is self-locking: link loads never back-drive
-//!   the motor, so with d = 0 the joint brakes and holds. Mechanical stops at
-//!   the robot's joint limits.
+//! - Coordinates q = (φ, θ₁, θ₂, θ₃); `M(q)·q̈ = Q(q, q̇) + τ` with the links'
+//!   M and Q from [`Chain::dynamics`] (Lagrange in Kane's form), each joint's
+//!   rotor adding N²·J_m to its diagonal, and τ the motors through the gears,
+//!   the gear friction and the rolling resistance. Linearly implicit in the
+//!   damping terms (back-EMF, viscous), semi-implicit Euler otherwise.
+//! - Motor j: `i = (V·d − k_e·N·θ̇_j)/R_a`; at the joint `N·k_t·i`. The worm's
+//!   friction is Coulomb, `N·τ_c + μ·|τ_j|` at the joint (τ_j the torque the
+//!   gear passes to the links); μ ≥ 1 makes it self-locking: no link load
+//!   back-drives it. Stick-slip per coordinate (an active set: a coordinate
+//!   at rest stays at rest while the force that holds it is within its
+//!   friction). Mechanical stops at the robot's joint limits.
 //! - Rolling on the rim: each link's rim is an arc of radius R about its own
 //!   frame c (`Kinematics::rim_arcs`); the contact is the lowest point of the
 //!   base link's and its neighbours' arcs (`Kinematics::rim_contact`): an arc
-//!   bottom (rolling) or a joint corner (pivoting). With d = G − P the CG
-//!   relative to the contact and Δx its horizontal part in the world:
-//!   `I_P·φ̈ = m·g·Δx + [arc] m·R·Δx·φ̇² − τ_rr − b·φ̇`, `I_P = I_cg + m·|d|²`
-//!   (on the base's own arc exactly the disc-with-offset-CG Lagrangian, with
-//!   ψ and L from `Kinematics::cg_offset(θ_true, base)`). A new arc becomes
-//!   the base (φ re-expressed in its frame c); a contact hop across a notch
-//!   is a plastic impact about the new point. Rolling resistance: static
-//!   threshold while at rest, kinetic while rolling; semi-implicit Euler with
-//!   an explicit stick test at every zero crossing of φ̇.
-//! - Walking: exactly one magnet on fixes that foot: φ is frozen and the
+//!   bottom (rolling) or a joint corner (pivoting). A new arc becomes the base
+//!   (φ and φ̇ re-expressed in its frame c); a contact hop across a notch is a
+//!   plastic impact about the new point. At the feet, where the ring is open,
+//!   the base switches between links 0 and 3 by φ alone (eq. 1). Rolling
+//!   resistance: static threshold while at rest, kinetic while rolling,
+//!   viscous.
+//! - Walking: exactly one magnet on fixes that foot's link to the plate: φ is
+//!   frozen, the other links swing on the joints under gravity, and the
 //!   robot's position follows the free foot via `gait::foot_two_offset`.
 
+use crate::multibody::{sign, solve_free, Chain, Dynamics, Support};
+use crate::params::{Perturbation, Rolling, SimParams};
 use crate::rng::Rng;
 use drivers::Calibration;
 use drivers::SimTruth;
@@ -31,246 +38,45 @@ use model::kinematics::RimContact;
 use model::Vector2;
 use model::{Kinematics, Robot};
 use rdb_protocol::{AdcReadings, Magnets, PWM_FULL_SCALE};
-use serde::Deserialize;
-use thiserror::Error;
-
-/// The simulator parameters shipped with rdbd (`drivers/sim/config/sim.toml`).
-pub const DEFAULT_SIM_TOML: &str = include_str!("../config/sim.toml");
-
-/// Why simulator parameters were rejected; the message names the key.
-#[derive(Debug, Error)]
-pub enum SimError {
-    /// Not TOML, a key missing or unknown.
-    #[error("simulator parameters are not valid TOML or have missing/unknown keys: {0}")]
-    Parse(#[from] toml::de::Error),
-    /// A value out of range.
-    #[error("simulator parameter {key} must be {requirement}, got {value}")]
-    Invalid {
-        /// Table and key, e.g. `motor.gear_ratio`.
-        key: &'static str,
-        /// What the value must be.
-        requirement: &'static str,
-        /// What it was.
-        value: f64,
-    },
-}
-
-/// `[supply]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Supply {
-    /// Supply voltage of H-bridges and magnets, V.
-    pub voltage_v: f64,
-}
-
-/// `[motor]`, the same for all three joints.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Motor {
-    /// Armature resistance R_a, Ω.
-    pub resistance_ohm: f64,
-    /// k_t = k_e, N·m/A.
-    pub torque_constant_nm_per_a: f64,
-    /// J_m at the motor shaft, kg·m².
-    pub rotor_inertia_kgm2: f64,
-    /// Worm gear ratio N (motor turns per joint turn).
-    pub gear_ratio: f64,
-    /// Coulomb friction of the gear at the motor shaft, N·m.
-    pub gear_coulomb_nm: f64,
-    /// Viscous friction at the motor shaft, N·m·s/rad.
-    pub gear_viscous_nm_s: f64,
-    /// Quiescent supply current of one H-bridge, A.
-    pub bridge_quiescent_a: f64,
-}
-
-/// `[magnet]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Magnet {
-    /// Coil current of one energised magnet, A.
-    pub current_a: f64,
-}
-
-/// `[rolling]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Rolling {
-    /// Radius of gyration about the CG, mm.
-    pub gyration_radius_mm: f64,
-    /// Static rolling-resistance threshold, N·m.
-    pub static_torque_nm: f64,
-    /// Kinetic rolling resistance, N·m.
-    pub kinetic_torque_nm: f64,
-    /// Viscous rolling resistance b, N·m·s/rad.
-    pub viscous_nm_s: f64,
-    /// g, m/s².
-    pub gravity_m_s2: f64,
-}
-
-/// `[sensors]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Sensors {
-    /// Pot noise, standard deviation in counts.
-    pub pot_noise_counts: f64,
-    /// Shunt noise, standard deviation in counts.
-    pub shunt_noise_counts: f64,
-}
-
-/// `[integration]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Integration {
-    /// Physics substeps per 1 ms tick.
-    pub substeps_per_ms: u32,
-}
-
-/// `[initial]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Initial {
-    /// Rolling angle at start, degrees.
-    pub phi_deg: f64,
-    /// Joint angles at start, degrees.
-    pub theta_deg: [f64; 3],
-}
-
-/// All simulator parameters (`drivers/sim/config/sim.toml`).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimParams {
-    /// Power supply.
-    pub supply: Supply,
-    /// Joint actuators.
-    pub motor: Motor,
-    /// Electromagnets.
-    pub magnet: Magnet,
-    /// Rolling dynamics.
-    pub rolling: Rolling,
-    /// ADC noise.
-    pub sensors: Sensors,
-    /// Integrator.
-    pub integration: Integration,
-    /// Start state.
-    pub initial: Initial,
-}
-
-impl Default for SimParams {
-    fn default() -> Self {
-        SimParams::from_toml_str(DEFAULT_SIM_TOML)
-            .expect("the shipped drivers/sim/config/sim.toml is valid")
-    }
-}
-
-impl SimParams {
-    /// Parses and validates parameters.
-    pub fn from_toml_str(text: &str) -> Result<SimParams, SimError> {
-        let p: SimParams = toml::from_str(text)?;
-        p.validate()?;
-        Ok(p)
-    }
-
-    fn validate(&self) -> Result<(), SimError> {
-        let positive = [
-            ("supply.voltage_v", self.supply.voltage_v),
-            ("motor.resistance_ohm", self.motor.resistance_ohm),
-            (
-                "motor.torque_constant_nm_per_a",
-                self.motor.torque_constant_nm_per_a,
-            ),
-            ("motor.rotor_inertia_kgm2", self.motor.rotor_inertia_kgm2),
-            ("motor.gear_ratio", self.motor.gear_ratio),
-            (
-                "rolling.gyration_radius_mm",
-                self.rolling.gyration_radius_mm,
-            ),
-            ("rolling.gravity_m_s2", self.rolling.gravity_m_s2),
-        ];
-        for (key, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(SimError::Invalid {
-                    key,
-                    requirement: "finite and > 0",
-                    value,
-                });
-            }
-        }
-        let non_negative = [
-            ("motor.gear_coulomb_nm", self.motor.gear_coulomb_nm),
-            ("motor.gear_viscous_nm_s", self.motor.gear_viscous_nm_s),
-            ("motor.bridge_quiescent_a", self.motor.bridge_quiescent_a),
-            ("magnet.current_a", self.magnet.current_a),
-            ("rolling.static_torque_nm", self.rolling.static_torque_nm),
-            ("rolling.kinetic_torque_nm", self.rolling.kinetic_torque_nm),
-            ("rolling.viscous_nm_s", self.rolling.viscous_nm_s),
-            ("sensors.pot_noise_counts", self.sensors.pot_noise_counts),
-            (
-                "sensors.shunt_noise_counts",
-                self.sensors.shunt_noise_counts,
-            ),
-            ("initial.phi_deg", self.initial.phi_deg.abs()),
-        ];
-        for (key, value) in non_negative {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(SimError::Invalid {
-                    key,
-                    requirement: "finite and >= 0",
-                    value,
-                });
-            }
-        }
-        if self.rolling.kinetic_torque_nm > self.rolling.static_torque_nm {
-            return Err(SimError::Invalid {
-                key: "rolling.kinetic_torque_nm",
-                requirement: "<= rolling.static_torque_nm",
-                value: self.rolling.kinetic_torque_nm,
-            });
-        }
-        let n = self.integration.substeps_per_ms;
-        if !(1..=1000).contains(&n) {
-            return Err(SimError::Invalid {
-                key: "integration.substeps_per_ms",
-                requirement: "1..=1000",
-                value: f64::from(n),
-            });
-        }
-        if self.initial.theta_deg.iter().any(|t| !t.is_finite()) {
-            return Err(SimError::Invalid {
-                key: "initial.theta_deg",
-                requirement: "finite",
-                value: f64::NAN,
-            });
-        }
-        Ok(())
-    }
-}
 
 /// Length of one board tick, s.
 pub const TICK_S: f64 = 1e-3;
+
+/// What one seed drew from `[perturbation]` ([`SimRobot::drawn`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drawn {
+    /// Start rolling angle, rad.
+    pub start_phi: f64,
+    /// Start joint angles, rad.
+    pub start_theta: [f64; 3],
+    /// The carpet of this run (rolling resistance after the spread).
+    pub rolling: Rolling,
+}
 
 /// The simulated robot.
 #[derive(Debug, Clone)]
 pub struct SimRobot {
     params: SimParams,
     kin: Kinematics,
+    chain: Chain,
     calibration: Calibration,
     rng: Rng,
+    drawn: Drawn,
     joint_min: [f64; 3],
     joint_max: [f64; 3],
-    /// Total mass, kg.
-    mass: f64,
     /// Rolling radius R, m.
     radius: f64,
-    /// I_cg, kg·m².
-    inertia_cg: f64,
     // Inputs.
     duty: [f64; 3],
     magnets: Magnets,
     // State.
     time_s: f64,
     theta: [f64; 3],
-    motor_speed: [f64; 3],
+    /// Joint rates θ̇, rad/s (the motors turn N times faster).
+    theta_dot: [f64; 3],
     motor_current: [f64; 3],
+    /// The torque each gear passed to the links in the last step, N·m.
+    joint_torque: [f64; 3],
     phi: f64,
     phi_dot: f64,
     x_mm: f64,
@@ -282,7 +88,7 @@ pub struct SimRobot {
     cg_length_mm: f64,
     cg_angle: f64,
     /// The link whose frame c φ is measured in: the link whose rim arc is (or
-    /// was last) on the ground. It holds its orientation while the joints move.
+    /// was last) on the ground.
     base: usize,
     /// The rim feature touching the ground at the last step (arc or corner of
     /// a link) and the contact point in the base's frame c, mm.
@@ -294,6 +100,18 @@ pub struct SimRobot {
 enum Feature {
     Arc(usize),
     Corner(usize),
+}
+
+/// What holds the robot during a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Hold {
+    /// Both magnets off: on the carpet through the rim.
+    Rolling,
+    /// One magnet on: that foot's link (0 or 3) fixed to the plate.
+    Planted(usize),
+    /// Both on: nothing moves but the joints (the closed chain is not
+    /// modelled: the structure carries the links, the joints turn freely).
+    Held,
 }
 
 /// Contact ties closer than this (mm) count as the same height.
@@ -309,29 +127,65 @@ fn signum0(x: f64) -> f64 {
     }
 }
 
+/// One draw of `[perturbation]` from its own stream of `seed`.
+fn draw(params: &SimParams, seed: u64) -> Drawn {
+    let p: Perturbation = params.perturbation;
+    let mut rng = Rng::new(seed ^ 0x9E27_0B5E_ED5C_A12E);
+    let mut cut_normal = |limit: f64| loop {
+        let z = rng.gaussian();
+        if z.abs() <= limit {
+            break z;
+        }
+    };
+    // Forward only: behind φ = 0 the robot would be on link 3's rim, which
+    // the paths' first shapes (made for link 0, eq. 1) tip backwards; on the
+    // real robot its feet, not modelled, stop that.
+    let start_phi = params.initial.phi_deg.to_radians()
+        + (p.start_phi_sd_deg * cut_normal(3.0).abs()).to_radians();
+    let coulomb = (p.rolling_coulomb_log_sd * cut_normal(2.5)).exp();
+    let viscous = (p.rolling_viscous_log_sd * cut_normal(2.5)).exp();
+    let start_theta = params
+        .initial
+        .theta_deg
+        .map(|t| (t + p.start_theta_halfwidth_deg * (2.0 * rng.uniform() - 1.0)).to_radians());
+    let r = params.rolling;
+    Drawn {
+        start_phi,
+        start_theta,
+        rolling: Rolling {
+            static_torque_nm: r.static_torque_nm * coulomb,
+            kinetic_torque_nm: r.kinetic_torque_nm * coulomb,
+            viscous_nm_s: r.viscous_nm_s * viscous,
+            gravity_m_s2: r.gravity_m_s2,
+        },
+    }
+}
+
 impl SimRobot {
-    /// A robot at rest in the start state of `params`, with the board's ADC
+    /// A robot at rest in the start state of `params`, perturbed as its
+    /// `[perturbation]` says by a draw from `seed`, with the board's ADC
     /// channels produced through `calibration`'s inverse, noise from `seed`.
     pub fn new(params: SimParams, robot: &Robot, calibration: Calibration, seed: u64) -> SimRobot {
-        let mass = robot.total_mass() / 1000.0;
-        let k = params.rolling.gyration_radius_mm / 1000.0;
+        let kin = Kinematics::new(robot);
+        let drawn = draw(&params, seed);
         let mut sim = SimRobot {
             params,
-            kin: Kinematics::new(robot),
+            chain: Chain::new(robot, &kin),
+            kin,
             calibration,
             rng: Rng::new(seed),
+            drawn,
             joint_min: robot.joint_min,
             joint_max: robot.joint_max,
-            mass,
             radius: robot.rolling_radius() / 1000.0,
-            inertia_cg: mass * k * k,
             duty: [0.0; 3],
             magnets: Magnets::NONE,
             time_s: 0.0,
-            theta: params.initial.theta_deg.map(f64::to_radians),
-            motor_speed: [0.0; 3],
+            theta: drawn.start_theta,
+            theta_dot: [0.0; 3],
             motor_current: [0.0; 3],
-            phi: params.initial.phi_deg.to_radians(),
+            joint_torque: [0.0; 3],
+            phi: drawn.start_phi,
             phi_dot: 0.0,
             x_mm: 0.0,
             x0_mm: 0.0,
@@ -340,7 +194,7 @@ impl SimRobot {
             magnet_energy_j: 0.0,
             cg_length_mm: 0.0,
             cg_angle: 0.0,
-            base: model::grounded_link(params.initial.phi_deg.to_radians()),
+            base: model::grounded_link(drawn.start_phi),
             contact: None,
         };
         sim.x_mm = robot.rolling_radius() * sim.phi;
@@ -359,14 +213,26 @@ impl SimRobot {
         )
     }
 
-    /// The parameters in use.
+    /// The parameters in use (before the perturbation: see [`Self::drawn`]).
     pub fn params(&self) -> &SimParams {
         &self.params
+    }
+
+    /// What this robot's seed drew from `[perturbation]`: its start state and
+    /// its carpet.
+    pub fn drawn(&self) -> &Drawn {
+        &self.drawn
     }
 
     /// The calibration the ADC channels are produced with.
     pub fn calibration(&self) -> &Calibration {
         &self.calibration
+    }
+
+    /// Each link's moment of inertia about its CG, kg·m² (estimated from the
+    /// link geometry, [`crate::inertia`]).
+    pub fn link_inertias(&self) -> [f64; 4] {
+        self.chain.inertia
     }
 
     /// Sets the H-bridge duties in protocol units (±10000 = ±100 %; beyond is
@@ -384,9 +250,14 @@ impl SimRobot {
     /// Puts the joints at `theta` (rad) at rest, e.g. a test's start shape.
     pub fn set_joint_angles(&mut self, theta: [f64; 3]) {
         self.theta = theta;
-        self.motor_speed = [0.0; 3];
+        self.theta_dot = [0.0; 3];
         self.contact = None; // a new shape: no contact hop, no impact
         self.update_cg();
+    }
+
+    /// Sets the joint rates (rad/s), e.g. a test's initial swing.
+    pub fn set_joint_rates(&mut self, theta_dot: [f64; 3]) {
+        self.theta_dot = theta_dot;
     }
 
     /// Puts the robot at rolling angle `phi` (rad) at rest.
@@ -398,6 +269,11 @@ impl SimRobot {
         self.update_cg();
     }
 
+    /// Sets the rolling rate φ̇ (rad/s), e.g. a test's initial swing.
+    pub fn set_phi_rate(&mut self, phi_dot: f64) {
+        self.phi_dot = phi_dot;
+    }
+
     /// True joint angles, rad.
     pub fn theta(&self) -> [f64; 3] {
         self.theta
@@ -405,8 +281,12 @@ impl SimRobot {
 
     /// True joint rates, rad/s.
     pub fn joint_speed(&self) -> [f64; 3] {
-        let n = self.params.motor.gear_ratio;
-        self.motor_speed.map(|w| w / n)
+        self.theta_dot
+    }
+
+    /// The torque each gear passes to the links (positive along +θ), N·m.
+    pub fn joint_torques(&self) -> [f64; 3] {
+        self.joint_torque
     }
 
     /// True rolling angle, rad (unwrapped).
@@ -473,6 +353,7 @@ impl SimRobot {
         for _ in 0..n {
             self.substep(dt);
         }
+        self.update_cg();
     }
 
     /// Advances `ms` ticks.
@@ -498,21 +379,38 @@ impl SimRobot {
         })
     }
 
-    /// Mechanical energy of the rolling body, J: ½·I_P·φ̇² about the contact
-    /// point P plus m·g·(height of the CG above the ground). With no rolling
-    /// resistance and the joints still it is conserved, except for the small
-    /// loss when the contact jumps across a notch (see docs/simulator.md).
-    pub fn rolling_energy_j(&self) -> f64 {
+    /// Mechanical energy while rolling, J: kinetic energy of the links and
+    /// the motor rotors plus the links' potential energy above the ground.
+    /// With no friction anywhere and the motors unpowered it is conserved,
+    /// except for the loss when the contact hops across a notch
+    /// (docs/simulator.md).
+    pub fn mechanical_energy_j(&self) -> f64 {
         let c = self
             .kin
             .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM);
-        let g = self.kin.cg_offset(&self.theta, self.base).r;
-        let d = (g - c.point()) / 1000.0;
-        let (s, co) = self.phi.sin_cos();
-        let height = -d.x * s + d.y * co;
-        let i_p = self.inertia_cg + self.mass * d.norm_squared();
-        0.5 * i_p * self.phi_dot * self.phi_dot
-            + self.mass * self.params.rolling.gravity_m_s2 * height
+        let p = c.point() / 1000.0;
+        let pose = self.chain.pose(&self.theta, self.base, true);
+        let g = self.params.rolling.gravity_m_s2;
+        let support = Support::Ground {
+            phi: self.phi,
+            phi_dot: self.phi_dot,
+            contact: p,
+            centre: p,
+        };
+        let d = self.chain.dynamics(&pose, &self.theta_dot, support, g);
+        let qdot = [
+            self.phi_dot,
+            self.theta_dot[0],
+            self.theta_dot[1],
+            self.theta_dot[2],
+        ];
+        let m = &self.params.motor;
+        let rotors: f64 = self
+            .theta_dot
+            .iter()
+            .map(|w| 0.5 * m.rotor_inertia_kgm2 * (m.gear_ratio * w).powi(2))
+            .sum();
+        d.kinetic(&qdot) + rotors + self.chain.potential(&pose, self.phi, p, g)
     }
 
     fn update_cg(&mut self) {
@@ -521,73 +419,199 @@ impl SimRobot {
         self.cg_angle = cg.angle;
     }
 
+    fn hold(&self) -> Hold {
+        match (self.magnets.is_on(0), self.magnets.is_on(1)) {
+            (false, false) => Hold::Rolling,
+            (true, false) => Hold::Planted(0),
+            (false, true) => Hold::Planted(3),
+            (true, true) => Hold::Held,
+        }
+    }
+
     fn substep(&mut self, dt: f64) {
-        self.step_joints(dt);
+        let hold = self.hold();
+        let support = if hold == Hold::Rolling {
+            self.anchor = None;
+            let (feature, q) = self.update_contact();
+            let p = q / 1000.0;
+            Some((
+                feature,
+                Support::Ground {
+                    phi: self.phi,
+                    phi_dot: self.phi_dot,
+                    contact: p,
+                    centre: match feature {
+                        Feature::Arc(_) => Vector2::zeros(),
+                        Feature::Corner(_) => p,
+                    },
+                },
+            ))
+        } else {
+            self.contact = None;
+            self.phi_dot = 0.0;
+            None
+        };
+        let dynamics = match (hold, support) {
+            (Hold::Rolling, Some((_, s))) => {
+                let pose = self.chain.pose(&self.theta, self.base, true);
+                self.chain
+                    .dynamics(&pose, &self.theta_dot, s, self.drawn.rolling.gravity_m_s2)
+            }
+            (Hold::Planted(g), _) => {
+                let pose = self.chain.pose(&self.theta, g, false);
+                let gravity = self.drawn.rolling.gravity_m_s2;
+                self.chain
+                    .dynamics(&pose, &self.theta_dot, Support::Planted, gravity)
+            }
+            _ => Dynamics::default(),
+        };
+        let dphi = self.integrate(dt, &dynamics, hold == Hold::Rolling);
+        if let Some((Feature::Arc(_), _)) = support {
+            self.x_mm += self.radius * 1000.0 * dphi;
+            // The contact has rolled along the arc with φ.
+            let a = self.phi - std::f64::consts::FRAC_PI_2;
+            if let Some((f, _)) = self.contact {
+                self.contact = Some((f, Vector2::new(a.cos(), a.sin()) * self.radius * 1000.0));
+            }
+        }
         let (im, ig) = self.supply_currents();
         let v = self.params.supply.voltage_v;
         self.motor_energy_j += v * im * dt;
         self.magnet_energy_j += v * ig * dt;
-        self.update_cg();
-        if self.magnets.bits() == 0 {
-            self.anchor = None;
-            self.step_rolling(dt);
-        } else {
-            self.contact = None;
-            self.phi_dot = 0.0;
+        if let Hold::Planted(_) = hold {
             self.step_walking();
         }
         self.time_s += dt;
     }
 
-    fn step_joints(&mut self, dt: f64) {
+    /// One semi-implicit Euler step of `M·q̈ = Q + τ` with stick-slip on
+    /// every coordinate (φ only when `rolling`); returns Δφ.
+    fn integrate(&mut self, dt: f64, links: &Dynamics, rolling: bool) -> f64 {
         let m = self.params.motor;
-        let v = self.params.supply.voltage_v;
-        let (kt, r, jm) = (
-            m.torque_constant_nm_per_a,
-            m.resistance_ohm,
-            m.rotor_inertia_kgm2,
-        );
+        let carpet = self.drawn.rolling;
+        let v_supply = self.params.supply.voltage_v;
+        let (n, kt, ra) = (m.gear_ratio, m.torque_constant_nm_per_a, m.resistance_ohm);
+        // A·q̈ = b: the links' M and Q, plus each rotor (N²·J_m), the motor
+        // drive, and the damping terms taken implicitly (A += dt·D, b −= D·q̇).
+        let mut a = links.m;
+        let mut b = links.q;
+        let vel = [
+            self.phi_dot,
+            self.theta_dot[0],
+            self.theta_dot[1],
+            self.theta_dot[2],
+        ];
+        let joint_damping = n * n * (kt * kt / ra + m.gear_viscous_nm_s);
         for j in 0..3 {
-            let w = self.motor_speed[j];
-            let i = (v * self.duty[j] - kt * w) / r;
-            let drive = kt * i - m.gear_viscous_nm_s * w;
-            let w_new = if w == 0.0 && drive.abs() <= m.gear_coulomb_nm {
-                // Stuck: the gear's static friction holds (and the worm is
-                // self-locking against link loads anyway).
-                0.0
+            let k = j + 1;
+            a[k][k] += n * n * m.rotor_inertia_kgm2 + dt * joint_damping;
+            b[k] += n * kt * v_supply * self.duty[j] / ra - joint_damping * vel[k];
+        }
+        a[0][0] += dt * carpet.viscous_nm_s;
+        b[0] -= carpet.viscous_nm_s * vel[0];
+        // Friction: at the joints N·τ_c + μ·|τ_j| (τ_j the torque the gear
+        // passes on), on the carpet the static threshold / kinetic value.
+        let joint_friction = |tau: f64| n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs();
+        let kinetic = |k: usize, tau: &[f64; 3]| {
+            if k == 0 {
+                carpet.kinetic_torque_nm
             } else {
-                let dir = if w != 0.0 { signum0(w) } else { signum0(drive) };
-                let acc = (drive - m.gear_coulomb_nm * dir) / jm;
-                // Semi-implicit in the electrical damping k_t·k_e/R, which is
-                // the stiff term: w' = (w + dt·(a0)) / (1 + dt·kt²/(R·J)).
-                let damp = dt * kt * kt / (r * jm);
-                let a0 = acc + kt * kt / (r * jm) * w;
-                let next = (w + dt * a0) / (1.0 + damp);
-                if dir != 0.0 && signum0(next) == -dir {
-                    0.0 // crossed zero: stop here, the stick test decides next
-                } else {
-                    next
+                joint_friction(tau[k - 1])
+            }
+        };
+        let holding = |k: usize, tau: &[f64; 3]| {
+            if k == 0 {
+                carpet.static_torque_nm
+            } else {
+                joint_friction(tau[k - 1])
+            }
+        };
+        // A coordinate moving slides against kinetic friction (the load part
+        // from the last step's τ); one at rest is held unless the force it
+        // takes to hold it exceeds its friction, then it breaks away.
+        let mut free = [false; 4];
+        let mut resting = [false; 4];
+        let mut dir = [0.0; 4];
+        for k in 0..4 {
+            if k == 0 && !rolling {
+                continue;
+            }
+            if vel[k] != 0.0 {
+                free[k] = true;
+                dir[k] = signum0(vel[k]);
+                b[k] -= dir[k] * kinetic(k, &self.joint_torque);
+            } else {
+                resting[k] = true;
+            }
+        }
+        let torque = |x: &[f64; 4]| {
+            [0, 1, 2].map(|j| {
+                let k = j + 1;
+                (0..4).map(|l| links.m[k][l] * x[l]).sum::<f64>() - links.q[k]
+            })
+        };
+        let mut x = solve_free(&a, &b, &free);
+        for _ in 0..4 {
+            let tau = torque(&x);
+            let mut worst: Option<(usize, f64, f64)> = None;
+            for k in (0..4).filter(|&k| resting[k] && !free[k]) {
+                let lambda: f64 = (0..4).map(|l| a[k][l] * x[l]).sum::<f64>() - b[k];
+                let excess = lambda.abs() - holding(k, &tau);
+                if excess > 0.0 && worst.is_none_or(|(_, e, _)| excess > e) {
+                    worst = Some((k, excess, lambda));
                 }
+            }
+            let Some((k, _, lambda)) = worst else { break };
+            free[k] = true;
+            dir[k] = -signum0(lambda);
+            b[k] -= dir[k] * kinetic(k, &tau);
+            x = solve_free(&a, &b, &free);
+        }
+        self.joint_torque = torque(&x);
+        // Velocities first, then positions with the new velocities; a
+        // coordinate whose velocity would reverse stops (the stick test
+        // decides the next step).
+        let mut new = [0.0; 4];
+        for k in 0..4 {
+            if free[k] {
+                let next = vel[k] + dt * x[k];
+                new[k] = if signum0(next) == -dir[k] { 0.0 } else { next };
+            }
+        }
+        let dphi = dt * new[0];
+        self.phi_dot = new[0];
+        self.phi += dphi;
+        for j in 0..3 {
+            let mut rate = new[j + 1];
+            let mut theta = self.theta[j] + dt * rate;
+            let stop = if theta <= self.joint_min[j] && rate <= 0.0 {
+                Some(self.joint_min[j])
+            } else if theta >= self.joint_max[j] && rate >= 0.0 {
+                Some(self.joint_max[j])
+            } else {
+                None
             };
-            let mut theta = self.theta[j] + dt * w_new / m.gear_ratio;
-            let mut w_out = w_new;
-            if theta <= self.joint_min[j] && w_out <= 0.0 {
-                theta = self.joint_min[j];
-                w_out = 0.0;
-            } else if theta >= self.joint_max[j] && w_out >= 0.0 {
-                theta = self.joint_max[j];
-                w_out = 0.0;
+            if let Some(limit) = stop {
+                // The stop is inside the robot: the angular momentum about the
+                // contact keeps, so the body takes the joint's share.
+                if rolling && links.m[0][0] > 0.0 {
+                    self.phi_dot += links.m[0][j + 1] * rate / links.m[0][0];
+                }
+                theta = limit;
+                rate = 0.0;
             }
             self.theta[j] = theta;
-            self.motor_speed[j] = w_out;
-            self.motor_current[j] = (v * self.duty[j] - kt * w_out) / r;
+            self.theta_dot[j] = rate;
+            self.motor_current[j] = (v_supply * self.duty[j] - kt * n * rate) / ra;
         }
+        dphi
     }
 
     /// Finds the rim feature on the ground (`Kinematics::rim_contact`) and
-    /// moves the contact to it: a new arc becomes the base (φ re-expressed in
-    /// its frame c), and a jump of the contact point (across a notch) is a
-    /// plastic impact that keeps the angular momentum about the new point.
+    /// moves the contact to it: a new arc becomes the base (φ and φ̇
+    /// re-expressed in its frame c), and a jump of the contact point (across
+    /// a notch) is a plastic impact that keeps the angular momentum about the
+    /// new point (the self-locking joints keep their rates).
     fn update_contact(&mut self) -> (Feature, Vector2<f64>) {
         // The ring is open at the feet (φ = 0°/360°): there the grounded link
         // switches between 0 and 3 as eq. (1) does, by φ alone (the feet, on
@@ -601,7 +625,6 @@ impl SimRobot {
         if let Some(b) = feet {
             self.base = b;
             self.contact = None;
-            self.update_cg();
         }
         let c = self
             .kin
@@ -617,80 +640,36 @@ impl SimRobot {
                 // Both points are on the ground: the contact moves along it.
                 self.x_mm += dq.x * co + dq.y * s;
                 if dq.norm() > 1e-6 {
-                    let g = self.kin.cg_offset(&self.theta, self.base).r;
-                    let (a, b) = ((g - q_old) / 1000.0, (g - q) / 1000.0);
-                    let i_new = self.inertia_cg + self.mass * b.norm_squared();
-                    self.phi_dot *= (self.inertia_cg + self.mass * a.dot(&b)) / i_new;
+                    let pose = self.chain.pose(&self.theta, self.base, true);
+                    let (p_old, p_new) = (q_old / 1000.0, q / 1000.0);
+                    self.phi_dot *= self.chain.inertia_between(&pose, p_old, p_new)
+                        / self.chain.inertia_between(&pose, p_new, p_new);
                 }
             }
         }
-        let q = if let Feature::Arc(link) = feature {
-            if link != self.base {
+        let q = match feature {
+            Feature::Arc(link) if link != self.base => {
                 let arcs = self.kin.rim_arcs(&self.theta, self.base);
+                // The new base turns relative to the old one with the joint
+                // between them.
+                let turning: f64 = (0..3)
+                    .map(|j| sign(self.base, link, j) * self.theta_dot[j])
+                    .sum();
                 self.phi -= arcs[link].rotation;
+                self.phi_dot -= turning;
                 self.base = link;
-                self.update_cg();
                 let (s, co) = arcs[link].rotation.sin_cos();
                 let p = q - arcs[link].centre;
                 // Into the new base's frame c (rotate by −ρ).
                 Vector2::new(co * p.x + s * p.y, -s * p.x + co * p.y)
-            } else {
-                q
             }
-        } else {
-            q
+            _ => q,
         };
         self.contact = Some((feature, q));
         (feature, q)
     }
 
-    fn step_rolling(&mut self, dt: f64) {
-        let p = self.params.rolling;
-        let (feature, q) = self.update_contact();
-        let m = self.mass;
-        // CG relative to the contact point, base frame c, then world.
-        let cg = self.kin.cg_offset(&self.theta, self.base).r;
-        let d = (cg - q) / 1000.0;
-        let (s, c) = self.phi.sin_cos();
-        let dx = d.x * c + d.y * s; // CG ahead of the contact, m
-        let i_p = self.inertia_cg + m * d.norm_squared();
-        let tau_g = m * p.gravity_m_s2 * dx;
-        if self.phi_dot == 0.0 && tau_g.abs() <= p.static_torque_nm {
-            return; // static rolling resistance holds
-        }
-        let dir = if self.phi_dot != 0.0 {
-            signum0(self.phi_dot)
-        } else {
-            signum0(tau_g)
-        };
-        // Rolling on an arc, I_P changes with φ: −½·dI_P/dφ·φ̇² = m·R·Δx·φ̇².
-        // Pivoting on a corner, I_P is constant.
-        let centripetal = match feature {
-            Feature::Arc(_) => m * self.radius * dx * self.phi_dot * self.phi_dot,
-            Feature::Corner(_) => 0.0,
-        };
-        let tau = tau_g + centripetal - p.kinetic_torque_nm * dir - p.viscous_nm_s * self.phi_dot;
-        let next = self.phi_dot + dt * tau / i_p;
-        self.phi_dot = if signum0(next) == -dir { 0.0 } else { next };
-        let dphi = dt * self.phi_dot;
-        self.phi += dphi;
-        if let Feature::Arc(link) = feature {
-            self.x_mm += self.radius * 1000.0 * dphi;
-            // The contact has rolled along the arc with φ.
-            let a = self.phi - std::f64::consts::FRAC_PI_2;
-            self.contact = Some((
-                feature,
-                Vector2::new(a.cos(), a.sin()) * self.radius * 1000.0,
-            ));
-            debug_assert_eq!(link, self.base);
-        }
-    }
-
     fn step_walking(&mut self) {
-        if !self.walking() {
-            self.anchor = None; // both feet held: nothing moves
-            return;
-        }
         let foot = if self.magnets.is_on(0) { 0 } else { 1 };
         let (offset, _) = model::gait::foot_two_offset(&self.kin, &self.theta);
         // Robot position = midpoint of the feet; foot two = foot one + offset.
@@ -717,6 +696,7 @@ impl SimRobot {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::params::DEFAULT_SIM_TOML;
 
     /// The keys of the shipped file (`table.key`), each with the comment
     /// lines since the previous key of its table (a key right below another
@@ -754,6 +734,7 @@ mod tests {
                 "integration",
                 "magnet",
                 "motor",
+                "perturbation",
                 "rolling",
                 "sensors",
                 "supply"
@@ -805,15 +786,41 @@ mod tests {
 
     #[test]
     fn kinetic_above_static_is_rejected() {
-        let text =
-            DEFAULT_SIM_TOML.replace("kinetic_torque_nm = 0.0006", "kinetic_torque_nm = 0.01");
+        let p = SimParams::default();
+        let text = DEFAULT_SIM_TOML.replace(
+            &format!("kinetic_torque_nm = {:?}", p.rolling.kinetic_torque_nm),
+            "kinetic_torque_nm = 0.01",
+        );
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("rolling.kinetic_torque_nm"), "{err}");
     }
 
     #[test]
+    fn a_worm_that_is_not_self_locking_is_rejected() {
+        let p = SimParams::default();
+        let text = DEFAULT_SIM_TOML.replace(
+            &format!("gear_load_friction = {:?}", p.motor.gear_load_friction),
+            "gear_load_friction = 0.5",
+        );
+        let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
+        assert!(
+            err.contains("motor.gear_load_friction") && err.contains("self-locking"),
+            "{err}"
+        );
+    }
+
+    fn nominal(seed: u64) -> SimRobot {
+        SimRobot::new(
+            SimParams::default().nominal(),
+            &Robot::default_rdb(),
+            Calibration::default(),
+            seed,
+        )
+    }
+
+    #[test]
     fn nominal_ring_stays_put() {
-        let mut s = SimRobot::default_rdb(1);
+        let mut s = nominal(1);
         s.step_ms(2000);
         let t = s.truth();
         assert!(t.phi.abs() < 1e-9, "{}", t.phi);
@@ -822,7 +829,7 @@ mod tests {
 
     #[test]
     fn joint_holds_at_zero_duty_and_moves_with_duty() {
-        let mut s = SimRobot::default_rdb(1);
+        let mut s = nominal(1);
         s.set_magnets(Magnets::BOTH); // hold φ: joints only
         let t0 = s.theta();
         s.step_ms(500);
@@ -833,7 +840,7 @@ mod tests {
         assert!(t1[0] > t0[0] + 0.05, "{t1:?}");
         assert!(t1[1] < t0[1] - 0.05, "{t1:?}");
         assert_eq!(t1[2], t0[2]);
-        // Below the breakaway duty (~8 %) nothing moves.
+        // Below the breakaway duty (~5.6 %) nothing moves.
         s.set_duty([0; 3]);
         s.step_ms(200);
         let t2 = s.theta();
@@ -844,7 +851,7 @@ mod tests {
 
     #[test]
     fn joint_speed_is_limited_near_robot_max_speed() {
-        let mut s = SimRobot::default_rdb(1);
+        let mut s = nominal(1);
         s.set_magnets(Magnets::BOTH);
         s.set_duty([PWM_FULL_SCALE, 0, 0]);
         s.step_ms(300);
@@ -856,7 +863,7 @@ mod tests {
 
     #[test]
     fn rolls_toward_psi_and_stops() {
-        let mut s = SimRobot::default_rdb(1);
+        let mut s = nominal(1);
         // A shape with L = 10 mm and ψ = 57° on links 0 and 1 (the segment
         // boundaries of the grounded link are at 0° and 60°: start inside).
         let th = [
@@ -868,8 +875,8 @@ mod tests {
         s.set_phi(10f64.to_radians());
         let t0 = s.truth();
         assert!(t0.cg_length_mm > 3.0, "{t0:?}");
-        // Lightly damped (ζ ≈ 0.02 at L = 10 mm with the calibrated carpet):
-        // the swings die out within a minute and a half.
+        // Lightly damped by the carpet: the swings die out within a minute
+        // and a half.
         s.step_ms(90_000);
         let t = s.truth();
         assert!(t.phi_dot == 0.0, "{t:?}");
@@ -891,16 +898,13 @@ mod tests {
     }
 
     fn frictionless() -> SimRobot {
-        let mut p = SimParams::default();
+        let mut p = SimParams::default().nominal();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = 0.0;
         SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
     }
 
-    /// Swings across the joint-2 corner (φ = 180°) with joint 2 off nominal by
-    /// `dtheta_deg`; returns (energy at start, min and max energy on the way,
-    /// number of base-link changes, min φ reached).
     /// A shape with joint 2 off nominal by `dtheta_deg` whose CG, with link 2
     /// grounded, sits near φ = 180° at L > 3 mm: it swings across joint 2.
     fn shape_near_joint_2(dtheta_deg: f64) -> [f64; 3] {
@@ -920,6 +924,9 @@ mod tests {
         best.unwrap().1
     }
 
+    /// Swings across the joint-2 corner (φ = 180°) with joint 2 off nominal by
+    /// `dtheta_deg`; returns (energy at start, min and max energy on the way,
+    /// number of base-link changes, min φ reached).
     fn swing_across_joint_2(dtheta_deg: f64) -> (f64, f64, f64, usize, f64) {
         let mut s = frictionless();
         let th = shape_near_joint_2(dtheta_deg);
@@ -928,12 +935,12 @@ mod tests {
             .cg_offset(&th, 2)
             .angle;
         s.set_phi(psi + 35f64.to_radians());
-        let e0 = s.rolling_energy_j();
+        let e0 = s.mechanical_energy_j();
         let (mut lo, mut hi, mut switches, mut phi_min) = (e0, e0, 0, s.phi());
         let mut base = s.base_link();
         for _ in 0..3000 {
             s.step_tick();
-            let e = s.rolling_energy_j();
+            let e = s.mechanical_energy_j();
             lo = lo.min(e);
             hi = hi.max(e);
             phi_min = phi_min.min(s.phi());
@@ -999,6 +1006,298 @@ mod tests {
         assert!(x_corner.unwrap() < x_start);
     }
 
+    /// Nothing dissipates and nothing drives: no carpet resistance, no gear
+    /// friction (so no self-locking), motors without torque. The links swing
+    /// freely on their joints under gravity while the robot rolls; returns
+    /// the largest change of the energy of links and rotors (kinetic plus
+    /// potential) over 0.3 s with `substeps` per millisecond.
+    fn free_swing_energy_drift(substeps: u32) -> f64 {
+        let mut p = SimParams::default().nominal();
+        p.rolling.static_torque_nm = 0.0;
+        p.rolling.kinetic_torque_nm = 0.0;
+        p.rolling.viscous_nm_s = 0.0;
+        p.motor.gear_coulomb_nm = 0.0;
+        p.motor.gear_load_friction = 0.0;
+        p.motor.gear_viscous_nm_s = 0.0;
+        p.motor.torque_constant_nm_per_a = 0.0;
+        p.integration.substeps_per_ms = substeps;
+        let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+        // ψ = 116° on link 1, L = 4.7 mm: it swings in the middle of the arc.
+        s.set_joint_angles([134.0, 125.0, 134.0].map(f64::to_radians));
+        s.set_phi(125f64.to_radians());
+        s.set_joint_rates([0.5, -0.6, 0.4]);
+        s.set_phi_rate(0.3);
+        let e0 = s.mechanical_energy_j();
+        let (th0, phi0) = (s.theta(), s.phi());
+        let mut drift = 0.0f64;
+        for _ in 0..300 {
+            s.step_tick();
+            assert_eq!(s.contact(), Some((1, false)), "left link 1's arc");
+            drift = drift.max((s.mechanical_energy_j() - e0).abs());
+        }
+        let swing: f64 = (0..3).map(|j| (s.theta()[j] - th0[j]).abs()).sum();
+        assert!(swing > 0.1, "the joints hardly moved: {:?}", s.theta());
+        assert!((s.phi() - phi0).abs() > 0.05, "did not roll");
+        drift
+    }
+
+    /// The continuous model conserves energy: what the integrator loses
+    /// (semi-implicit Euler) is small and shrinks in proportion to the step.
+    #[test]
+    fn energy_is_conserved_with_friction_and_motors_off() {
+        let coarse = free_swing_energy_drift(10);
+        let fine = free_swing_energy_drift(40);
+        // Against ~30 mJ of kinetic energy moving to and from potential.
+        assert!(coarse < 2e-5, "energy drifted by {coarse} J");
+        let ratio = fine / coarse;
+        assert!(
+            (0.2..0.3).contains(&ratio),
+            "4x finer steps: drift {fine} J against {coarse} J (first order: 1/4)"
+        );
+    }
+
+    /// With the joints held (self-locking, no duty) the multibody is the
+    /// rolling disc with an offset CG of the previous model, whose equation
+    /// is integrated here on its own: I_P·φ̈ = m·g·Δx + m·R·Δx·φ̇² − τ_rr − b·φ̇
+    /// with I_P = I_cg + m·|d|² (I_cg of the frozen shape).
+    #[test]
+    fn a_frozen_shape_rolls_as_the_rigid_rolling_model() {
+        let robot = Robot::default_rdb();
+        let kin = Kinematics::new(&robot);
+        // ψ = 116° on link 1, L = 4.7 mm: it swings in the middle of the arc.
+        let th = [134.0f64, 125.0, 134.0].map(f64::to_radians);
+        let mut s = nominal(1);
+        s.set_joint_angles(th);
+        s.set_phi(95f64.to_radians());
+        // The frozen shape as one rigid body: mass, CG and I_cg from the links.
+        let m = robot.total_mass() / 1000.0;
+        let chain = Chain::new(&robot, &kin);
+        let pose = chain.pose(&th, 1, true);
+        let g_cg = chain.cg(&pose);
+        let i_cg: f64 = (0..4)
+            .map(|i| chain.inertia[i] + chain.mass[i] * (pose.r[i] - g_cg).norm_squared())
+            .sum();
+        let cg = kin.cg_offset(&th, 1);
+        let (l, psi) = (cg.length / 1000.0, cg.angle);
+        let r = robot.rolling_radius() / 1000.0;
+        let c = s.drawn().rolling;
+        let (mut phi, mut rate) = (95f64.to_radians(), 0.0f64);
+        let dt = TICK_S / f64::from(s.params().integration.substeps_per_ms);
+        let mut worst = 0.0f64;
+        for _ in 0..20_000 {
+            assert_eq!(s.contact().map_or(1, |c| c.0), 1, "left link 1's arc");
+            for _ in 0..s.params().integration.substeps_per_ms {
+                let u = phi - psi;
+                let dx = -l * u.sin();
+                let d2 = r * r + l * l - 2.0 * r * l * u.cos();
+                let i_p = i_cg + m * d2;
+                let tau_g = m * c.gravity_m_s2 * dx;
+                if rate == 0.0 && tau_g.abs() <= c.static_torque_nm {
+                    continue;
+                }
+                let dir = if rate != 0.0 {
+                    rate.signum()
+                } else {
+                    tau_g.signum()
+                };
+                let tau = tau_g + m * r * dx * rate * rate - c.kinetic_torque_nm * dir;
+                // The simulator takes the viscous term implicitly.
+                let next = (rate * i_p + dt * tau) / (i_p + dt * c.viscous_nm_s);
+                rate = if next.signum() == -dir { 0.0 } else { next };
+                phi += dt * rate;
+            }
+            s.step_tick();
+            assert_eq!(s.theta(), th, "the worm gears hold the shape");
+            worst = worst.max((s.phi() - phi).abs());
+        }
+        assert!((phi - 95f64.to_radians()).abs() > 0.1, "never rolled");
+        assert!(worst < 1e-9, "the models part by {worst} rad");
+    }
+
+    /// Driving joint 2 with the robot at rest in zero gravity on a carpet
+    /// without resistance: links 2 and 3 swing forward (+θ₂) and the body
+    /// turns the other way, as the angular momentum about the contact
+    /// (zero at rest, no torque about it) demands: φ̈·I_P = θ̈₂·K with
+    /// I_P = Σ I_i + m_i·|r_i − P|² and K = Σ_{i=2,3} I_i + m_i·(r_i − P)·(r_i − O₂).
+    #[test]
+    fn a_shape_change_turns_the_body_the_way_its_momentum_says() {
+        let robot = Robot::default_rdb();
+        let kin = Kinematics::new(&robot);
+        let mut p = SimParams::default().nominal();
+        p.rolling.static_torque_nm = 0.0;
+        p.rolling.kinetic_torque_nm = 0.0;
+        p.rolling.viscous_nm_s = 0.0;
+        p.rolling.gravity_m_s2 = 0.0;
+        let mut s = SimRobot::new(p, &robot, Calibration::default(), 1);
+        let th = [120f64.to_radians(); 3];
+        s.set_joint_angles(th);
+        s.set_phi(120f64.to_radians());
+        // Link positions in link 1's frame c from the model crate alone.
+        let f = kin.frames(&th);
+        let c1 = kin.c_from_link(1) * f[1].try_inverse().unwrap();
+        let at = |m: &nalgebra::Matrix3<f64>, v: [f64; 2]| {
+            let h = m * nalgebra::Vector3::new(v[0], v[1], 1.0);
+            Vector2::new(h.x, h.y) / 1000.0
+        };
+        let cgs: Vec<_> = (0..4)
+            .map(|i| at(&(c1 * f[i]), robot.links[i].cg))
+            .collect();
+        let pivot = at(&(c1 * f[1]), [0.0, 0.0]);
+        let contact = Vector2::new(120f64.to_radians().sin(), -120f64.to_radians().cos())
+            * (robot.rolling_radius() / 1000.0);
+        let inertia = s.link_inertias();
+        let mass = robot.links.map(|l| l.mass / 1000.0);
+        let i_p: f64 = (0..4)
+            .map(|i| inertia[i] + mass[i] * (cgs[i] - contact).norm_squared())
+            .sum();
+        let k: f64 = (2..4)
+            .map(|i| inertia[i] + mass[i] * (cgs[i] - contact).dot(&(cgs[i] - pivot)))
+            .sum();
+        assert!(k > 0.0);
+        s.set_duty([0, 6000, 0]);
+        s.step_ms(40);
+        let (dphi, dth) = (s.phi() - 120f64.to_radians(), s.theta()[1] - th[1]);
+        assert!(dth > 0.01, "joint 2 moved {dth} rad");
+        assert!(dphi > 0.0, "the body turned the wrong way: {dphi}");
+        let ratio = dphi / dth;
+        assert!(
+            (ratio / (k / i_p) - 1.0).abs() < 0.02,
+            "Δφ/Δθ₂ = {ratio}, momentum says {}",
+            k / i_p
+        );
+        // The shape stops changing: in zero gravity with no resistance the
+        // body's turning stops with it, to within the coupling of the
+        // rolling contact (the robot keeps a slow drift).
+        s.set_duty([0; 3]);
+        s.step_ms(100);
+        let after = s.truth().phi_dot;
+        assert!(
+            after.abs() < 0.05 * dphi / 0.04,
+            "still turning at {after} rad/s"
+        );
+    }
+
+    /// A link load never back-drives a self-locking worm: the robot held by
+    /// foot one with every other link cantilevered holds its shape with the
+    /// motors off, although each joint carries a large gravity torque.
+    #[test]
+    fn self_locking_joints_hold_a_cantilevered_robot() {
+        let mut s = nominal(1);
+        let arch = model::gait::outward_arch(30f64.to_radians());
+        s.set_joint_angles(arch);
+        s.set_magnets(Magnets::MAGNET_0);
+        s.step_ms(2000);
+        assert_eq!(s.theta(), arch);
+        let tau = s.joint_torques();
+        assert!(tau[0].abs() > 0.3, "joint 1 carries {} N·m", tau[0]);
+    }
+
+    /// The gear passes the links' static gravity moment: at rest with foot one
+    /// planted, joint 1 carries links 1..3 about its pivot.
+    #[test]
+    fn joint_torque_is_the_gravity_moment_of_the_links_beyond() {
+        let robot = Robot::default_rdb();
+        let kin = Kinematics::new(&robot);
+        let mut s = nominal(1);
+        let th = model::gait::outward_arch(30f64.to_radians());
+        s.set_joint_angles(th);
+        s.set_magnets(Magnets::MAGNET_0);
+        s.step_ms(10);
+        let f = kin.frames(&th);
+        let g = 9.81;
+        // Frame 0 is the plate's frame, y up; joint j turns links j..3 about O_{j−1}.
+        for j in 1..=3 {
+            let pivot = f[j - 1].fixed_view::<2, 1>(0, 2).into_owned();
+            let moment: f64 = (j..4)
+                .map(|i| {
+                    let h = f[i]
+                        * nalgebra::Vector3::new(robot.links[i].cg[0], robot.links[i].cg[1], 1.0);
+                    (h.x - pivot.x) / 1000.0 * robot.links[i].mass / 1000.0 * g
+                })
+                .sum();
+            let tau = s.joint_torques()[j - 1];
+            assert!((tau - moment).abs() < 1e-9, "joint {j}: {tau} vs {moment}");
+        }
+    }
+
+    /// The worm's friction grows with the load: lifting a load takes
+    /// k_t·i = τ_c + (1 + μ)·|τ|/N (+ viscous and back-EMF losses), lowering it
+    /// still takes τ_c + (μ − 1)·|τ|/N pushing forward (self-locking).
+    #[test]
+    fn lifting_costs_more_than_lowering_through_the_worm() {
+        let p = SimParams::default();
+        let (kt, n, mu, tc) = (
+            p.motor.torque_constant_nm_per_a,
+            p.motor.gear_ratio,
+            p.motor.gear_load_friction,
+            p.motor.gear_coulomb_nm,
+        );
+        for (duty, lifting) in [(4000i16, true), (-4000, false)] {
+            let mut s = nominal(1);
+            // Links 1..3 stretched out straight and level from foot one:
+            // joint 1 carries them; positive θ₁ lifts them.
+            s.set_joint_angles([0.0; 3]);
+            s.set_magnets(Magnets::MAGNET_0);
+            s.set_duty([duty, 0, 0]);
+            s.step_ms(150);
+            let w = s.joint_speed()[0];
+            let tau = s.joint_torques()[0];
+            let i = s.motor_current[0];
+            assert!(w != 0.0 && w.signum() == f64::from(duty).signum());
+            let viscous = p.motor.gear_viscous_nm_s * n * w;
+            let want = if lifting {
+                tc + (1.0 + mu) * tau.abs() / n
+            } else {
+                tc + (mu - 1.0) * tau.abs() / n
+            };
+            let got = (kt * i - viscous) * w.signum();
+            assert!(
+                (got - want).abs() < 0.05 * want,
+                "lifting {lifting}: k_t·i = {got} N·m, gear needs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn perturbation_is_drawn_from_the_seed_and_stays_within_its_spread() {
+        let p = SimParams::default();
+        let robot = Robot::default_rdb();
+        let make = |seed| SimRobot::new(p, &robot, Calibration::default(), seed);
+        assert_eq!(make(3).drawn(), make(3).drawn());
+        assert_ne!(make(3).drawn(), make(4).drawn());
+        let sd = p.perturbation.start_phi_sd_deg;
+        let mut log_coulomb = Vec::new();
+        for seed in 0..400 {
+            let s = make(seed);
+            let d = s.drawn();
+            let lean = d.start_phi.to_degrees() - p.initial.phi_deg;
+            assert!((0.0..=3.0 * sd + 1e-12).contains(&lean), "{lean}");
+            assert_eq!(s.phi(), d.start_phi);
+            for j in 0..3 {
+                let off = d.start_theta[j].to_degrees() - p.initial.theta_deg[j];
+                assert!(off.abs() <= p.perturbation.start_theta_halfwidth_deg + 1e-12);
+            }
+            let f = d.rolling.static_torque_nm / p.rolling.static_torque_nm;
+            let fk = d.rolling.kinetic_torque_nm / p.rolling.kinetic_torque_nm;
+            assert!((f - fk).abs() < 1e-12, "one factor for static and kinetic");
+            log_coulomb.push(f.ln());
+        }
+        let n = log_coulomb.len() as f64;
+        let mean = log_coulomb.iter().sum::<f64>() / n;
+        let var = log_coulomb.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        let want = p.perturbation.rolling_coulomb_log_sd;
+        assert!(mean.abs() < 0.2 * want, "{mean}");
+        assert!(
+            (var.sqrt() / want - 1.0).abs() < 0.15,
+            "{} vs {want}",
+            var.sqrt()
+        );
+        // Nominal: the start state of [initial], the carpet of [rolling].
+        let s = nominal(9);
+        assert_eq!(s.drawn().rolling, p.rolling);
+        assert_eq!(s.phi(), 0.0);
+    }
+
     #[test]
     fn deterministic_for_a_seed() {
         let run = |seed| {
@@ -1007,7 +1306,7 @@ mod tests {
             (0..500)
                 .map(|_| {
                     s.step_tick();
-                    s.read_adc()
+                    (s.read_adc(), s.phi())
                 })
                 .collect::<Vec<_>>()
         };
@@ -1019,7 +1318,7 @@ mod tests {
     fn walking_distance_follows_the_free_foot() {
         let robot = Robot::default_rdb();
         let kin = Kinematics::new(&robot);
-        let mut s = SimRobot::default_rdb(1);
+        let mut s = nominal(1);
         s.set_magnets(Magnets::MAGNET_0);
         s.step_tick(); // foot one planted at the closed ring
         let closed = s.theta();

@@ -91,7 +91,10 @@ fn sim_constant_cg_offset_rolls_to_psi() {
         );
     }
     assert!(t.cg_length_mm > 8.0, "{t:?}");
-    assert_eq!(t.phi_dot, 0.0, "still rolling: {t:?}");
+    // At rest: the swing has died out. The P loop keeps nudging the joints
+    // (ADC noise), and through the multibody those nudges can unstick the
+    // body for a moment: a creep of thousandths of a degree per second.
+    assert!(t.phi_dot.abs() < 1e-3, "still rolling: {t:?}");
     let err = wrap_pi(t.phi - t.cg_angle).to_degrees();
     assert!(
         err.abs() < 5.0,

@@ -9,12 +9,15 @@
 //! * [`wait`]: wait for a condition (a port attached, a state published, a
 //!   file written) with a deadline that fails the test, instead of sleeping.
 //! * [`dir`]: a directory per test, kept when the test fails.
+//! * [`linkfault`]: link faults in a stream of States and how fast rdbd
+//!   zeroed PWM after each (the soak's measure).
 
 #![warn(missing_docs)]
 
 pub mod conformance;
 pub mod dir;
 pub mod fake;
+pub mod linkfault;
 pub mod process;
 pub mod rig;
 pub mod wait;

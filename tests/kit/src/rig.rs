@@ -63,6 +63,27 @@ pub fn rdbd_loopback_command(traj: &str, out: &Path, prefix: &ServicePrefix) -> 
     cmd
 }
 
+/// The `rdbd --port <port> --traj <traj>` command publishing under
+/// `prefix`, its report in `out`, its path cache in `cache`.
+pub fn rdbd_port_command(
+    port: &Path,
+    traj: &str,
+    out: &Path,
+    cache: &Path,
+    prefix: &ServicePrefix,
+) -> Command {
+    let mut cmd = Command::new(bin("rdbd"));
+    cmd.arg("--port")
+        .arg(port)
+        .args(["--traj", traj, "--out-dir"])
+        .arg(out)
+        .env("RDB_IPC_PREFIX", prefix.as_str())
+        .env("RDBD_CACHE_DIR", cache)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
+    cmd
+}
+
 /// `rdbd --loopback --traj <traj>` publishing under `prefix`, its report and
 /// path cache in `out`.
 pub fn rdbd_loopback(traj: &str, out: &Path, prefix: &ServicePrefix) -> KillOnDrop {

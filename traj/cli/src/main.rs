@@ -4,8 +4,10 @@
 //! What a command is asked for (tables, summaries, the files it wrote) goes to
 //! stdout; diagnostics go to the log on stderr (`--log-format`, `RUST_LOG`).
 
+mod experiments;
 mod plot;
 mod replay;
+mod scene;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -99,6 +101,24 @@ enum Command {
         #[arg(long, value_name = "TEXT")]
         title: Option<String>,
     },
+    /// Plot a grid of `rdbd experiment` (rdbd runs this itself when rdb-traj sits beside it).
+    ///
+    /// Reads DIR/paths/*.csv, DIR/rolling_angle.csv and DIR/table5.csv and
+    /// writes into DIR: fig4_paths.png (the joint paths, as Fig. 4),
+    /// fig6_rolling_angle.png (rolling angle against time, a panel per Max. CG
+    /// Offset Length, every run overlaid in its rate's colour, the reference
+    /// dashed, as Fig. 6) and table5_energy.png (energy per metre by mode,
+    /// motors and magnets stacked, the grid beside the paper). A plot whose
+    /// series is empty is skipped with a note; a missing or malformed file
+    /// exits 2, naming it.
+    PlotExperiments {
+        /// The experiment's directory (rdbd experiment --out; default out/experiments).
+        #[arg(default_value = "out/experiments")]
+        dir: PathBuf,
+    },
+    /// Draw the robot as the Foxglove scene channel does (PNG): the closed
+    /// ring or a path's pose, its reference ghosted beside it.
+    Scene(scene::SceneArgs),
 }
 
 fn main() -> ExitCode {
@@ -152,6 +172,19 @@ fn try_main(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::PlotReplay { csv, out, title } => plot_replay(&csv, out, title),
+        Command::PlotExperiments { dir } => {
+            let plotted = experiments::plot_dir(&dir)?;
+            for (png, what) in plotted.wrote {
+                println!("wrote {} ({what})", png.display());
+            }
+            for s in plotted.skipped {
+                println!("skipped {s}");
+            }
+            Ok(())
+        }
+        Command::Scene(args) => {
+            scene::run(&robot, &args, |w| path_of(&robot, &cache, objective, w))
+        }
     }
 }
 
@@ -464,6 +497,20 @@ mod tests {
         assert_eq!(csv, PathBuf::from("r.csv"));
         assert_eq!(out, Some(PathBuf::from("r.png")));
         assert_eq!(title.as_deref(), Some("kp 0.2"));
+    }
+
+    #[test]
+    fn plot_experiments_takes_a_directory_and_defaults_to_out_experiments() {
+        let cli = Cli::try_parse_from(["rdb-traj", "plot-experiments", "grid"]).unwrap();
+        let Command::PlotExperiments { dir } = cli.command else {
+            panic!("not plot-experiments")
+        };
+        assert_eq!(dir, PathBuf::from("grid"));
+        let cli = Cli::try_parse_from(["rdb-traj", "plot-experiments"]).unwrap();
+        let Command::PlotExperiments { dir } = cli.command else {
+            panic!("not plot-experiments")
+        };
+        assert_eq!(dir, PathBuf::from("out/experiments"));
     }
 
     #[test]

@@ -132,11 +132,13 @@ macro_rules! say {
     }};
 }
 
+mod experiment;
 mod replay;
 
 #[derive(Subcommand, Debug)]
 enum Command {
     Calibrate(daemon::calibrate::CalibrateArgs),
+    Experiment(Box<experiment::ExperimentArgs>),
 }
 
 /// Why rdbd could not run; each says which flag or file.
@@ -163,6 +165,14 @@ enum CliError {
     Signal(#[from] ctrlc::Error),
     #[error(transparent)]
     Replay(#[from] daemon::replay::ReplayError),
+    #[error(transparent)]
+    Experiment(#[from] daemon::experiment::ExperimentError),
+}
+
+impl From<daemon::experiment::GridError> for CliError {
+    fn from(e: daemon::experiment::GridError) -> CliError {
+        CliError::Experiment(e.into())
+    }
 }
 
 fn main() -> ExitCode {
@@ -178,9 +188,13 @@ fn main() -> ExitCode {
 }
 
 fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
-    if let Some(Command::Calibrate(args)) = &cli.command {
-        daemon::calibrate::run_cli(args)?;
-        return Ok(ExitCode::SUCCESS);
+    match &cli.command {
+        Some(Command::Calibrate(args)) => {
+            daemon::calibrate::run_cli(args)?;
+            return Ok(ExitCode::SUCCESS);
+        }
+        Some(Command::Experiment(args)) => return experiment::run(args),
+        None => {}
     }
     if cli.print_config {
         print!("{}", setup::shipped_config_text());

@@ -1,0 +1,138 @@
+//! rdb-bridge: `rdb-bridge [--listen 127.0.0.1:8765] [--allow-control]` serves
+//! rdbd's live run to Foxglove over WebSocket. It prints the address clients
+//! connect to (`ws://HOST:PORT`) alone on stdout once it listens; the log,
+//! through tracing, goes to stderr.
+
+use std::net::SocketAddr;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use clap::Parser;
+use ipc::logging::LogFormat;
+use rdb_bridge::run::{run_bridge, BridgeOptions, DEFAULT_LISTEN};
+
+/// What `--help` adds about the address.
+const LISTEN_HELP: &str = "\
+Security: the WebSocket server has no authentication and no encryption. On
+127.0.0.1 (the default) only this machine's users reach it. --listen
+0.0.0.0:8765 (or one interface's address) lets every machine that can reach
+this one read the run as it goes, and with --allow-control pause, resume and
+stop it and change Kp: open it wider only on a lab network you trust, or
+reach it from elsewhere through an SSH tunnel (ssh -L 8765:127.0.0.1:8765).";
+
+#[derive(Parser, Debug)]
+#[command(
+    version,
+    about = "Serve rdbd's live run to Foxglove (WebSocket, the MCAP files' channels)",
+    after_help = LISTEN_HELP
+)]
+struct Cli {
+    /// Address and port to listen on (port 0: any free port; the address is
+    /// printed). Anything but 127.0.0.1 opens the run to the network: see below.
+    #[arg(long, value_name = "ADDR", default_value = DEFAULT_LISTEN)]
+    listen: String,
+    /// Service prefix (default: $RDB_IPC_PREFIX or "rdb").
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Offer pause, resume, stop and set_kp to Foxglove clients (Foxglove
+    /// services under /rdb/control/); rdbd validates each as it does rdb-mon's.
+    #[arg(long)]
+    allow_control: bool,
+    /// Poll period of the subscription, ms (1..=5 keeps 1 kHz without loss).
+    #[arg(long, default_value_t = 1)]
+    poll_ms: u64,
+    /// Log format on stderr: text, or json (one object per line). RUST_LOG filters.
+    #[arg(long, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    ipc::logging::init(cli.log_format);
+    match try_main(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!(error = %e, "rdb-bridge failed");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `--listen`'s value as an address, or an error that says what it takes.
+fn listen_addr(s: &str) -> Result<SocketAddr, String> {
+    s.parse().map_err(|_| {
+        format!("--listen {s:?}: not an address and port (e.g. 127.0.0.1:8765, 0.0.0.0:8765, [::1]:8765)")
+    })
+}
+
+fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let listen = listen_addr(&cli.listen)?;
+    let prefix = match &cli.prefix {
+        Some(p) => ipc::ServicePrefix::new(p)?,
+        None => ipc::ServicePrefix::from_env()?,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
+            .map_err(|e| format!("installing the SIGINT/SIGTERM handler: {e}"))?;
+    }
+    let opts = BridgeOptions {
+        prefix: prefix.clone(),
+        listen,
+        allow_control: cli.allow_control,
+        poll: Duration::from_millis(cli.poll_ms.clamp(1, 50)),
+    };
+    let control = cli.allow_control;
+    let stats = run_bridge(opts, stop, |addr| {
+        if !addr.ip().is_loopback() {
+            tracing::warn!(
+                %addr,
+                control,
+                "listening beyond this machine: anyone who reaches this address reads the run{}",
+                if control { " and can pause, stop and retune it" } else { "" }
+            );
+        }
+        tracing::info!(
+            %addr,
+            state = %prefix.state(),
+            events = %prefix.events(),
+            control,
+            "serving Foxglove: Open connection, Foxglove WebSocket, ws://{addr}"
+        );
+        // stdout: the address alone, for scripts and tests.
+        println!("ws://{addr}");
+    })?;
+    tracing::info!(
+        states = stats.states,
+        events = stats.events,
+        dropped = stats.dropped,
+        lost = stats.lost,
+        requests = stats.requests,
+        "stopped"
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_well_formed_and_listens_on_loopback_by_default() {
+        Cli::command().debug_assert();
+        let cli = Cli::try_parse_from(["rdb-bridge"]).unwrap();
+        let addr = listen_addr(&cli.listen).unwrap();
+        assert!(addr.ip().is_loopback());
+        assert_eq!(addr.port(), 8765);
+        assert!(!cli.allow_control);
+        let e = listen_addr("8765").unwrap_err();
+        assert!(
+            e.contains("--listen \"8765\"") && e.contains("0.0.0.0:8765"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,267 @@
+//! The experiment's directory (`--out`, default `out/experiments/`):
+//!
+//! ```text
+//! tables.md            Tables 2-5 with the paper's values beside, and the scorecard
+//! table2.csv … table5.csv   the same tables as CSV
+//! index.csv            one row per run: its cell, seed, report file and numbers
+//! experiment.json      the grid, every run's outcome and the scorecard
+//! rolling_angle.csv    true rolling angle over time per run (simulated runs), for Fig. 6
+//! paths/path_<L>mm.csv the joint paths the runs played, for Fig. 4
+//! runs/<cell>-run<N>.json   every run's report
+//! state.json           a hardware grid's finished runs, for resuming it
+//! fig4_paths.png, fig6_rolling_angle.png, table5_energy.png
+//!                      the plots ([`PLOTS`], drawn by `rdb-traj plot-experiments DIR`)
+//! ```
+
+use super::batch::{Prepared, TracePoint};
+use super::grid::{Cell, GridSpec};
+use super::outcome::{EnergyWindow, RunOutcome};
+use super::score::Scorecard;
+use super::tables::{index_csv, Grid, Tables};
+use super::ExperimentError;
+use model::Robot;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Every run's report, as `runs/<cell>-run<N>.json`.
+pub const RUNS_DIR: &str = "runs";
+
+/// The joint paths, as `paths/path_<L>mm.csv`.
+pub const PATHS_DIR: &str = "paths";
+
+/// A hardware grid's finished runs.
+pub const STATE_FILE: &str = "state.json";
+
+/// The rolling angle over time.
+pub const ROLLING_ANGLE_CSV: &str = "rolling_angle.csv";
+
+/// Where run `key`'s report goes, relative to the directory.
+pub fn report_file(key: &str) -> String {
+    format!("{RUNS_DIR}/{key}.json")
+}
+
+/// Writes `text` into `dir/rel` (creating the directories), atomically: a
+/// reader (or an interrupted grid) never sees half a file.
+pub fn write(dir: &Path, rel: &str, text: &str) -> Result<PathBuf, ExperimentError> {
+    let file = dir.join(rel);
+    if let Some(parent) = file.parent() {
+        std::fs::create_dir_all(parent).map_err(|source| ExperimentError::Io {
+            path: parent.to_owned(),
+            source,
+        })?;
+    }
+    traj::write_atomically(&file, text).map_err(|source| ExperimentError::Io {
+        path: file.clone(),
+        source,
+    })?;
+    Ok(file)
+}
+
+/// The plots `rdb-traj plot-experiments` draws into the directory.
+pub const PLOTS: [&str; 3] = [
+    "fig4_paths.png",
+    "fig6_rolling_angle.png",
+    "table5_energy.png",
+];
+
+/// Removes what an earlier simulated grid left in `dir` (its reports,
+/// joint paths and plots), so that nothing there is from another grid.
+pub fn clear_earlier_grid(dir: &Path) -> Result<(), ExperimentError> {
+    let remove = |p: PathBuf| match std::fs::remove_file(&p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(ExperimentError::Io { path: p, source: e })
+        }
+        _ => Ok(()),
+    };
+    for (sub, ext) in [(RUNS_DIR, "json"), (PATHS_DIR, "csv")] {
+        let Ok(entries) = std::fs::read_dir(dir.join(sub)) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == ext) {
+                remove(p)?;
+            }
+        }
+    }
+    for png in PLOTS {
+        remove(dir.join(png))?;
+    }
+    Ok(())
+}
+
+/// `l_max_mm,rate_dps,run,t_s,phi_deg,phi_ref_deg`: one row per traced
+/// instant of every rolling run; `phi_ref_deg` empty after playback.
+pub fn rolling_angle_csv(runs: &[(Cell, u32, &[TracePoint])]) -> String {
+    let mut out = String::from("l_max_mm,rate_dps,run,t_s,phi_deg,phi_ref_deg\n");
+    for (cell, run, points) in runs {
+        let Cell::Rolling { l_max_mm, rate_dps } = cell else {
+            continue;
+        };
+        for p in *points {
+            let _ = writeln!(
+                out,
+                "{l_max_mm},{rate_dps},{run},{:.3},{:.3},{}",
+                p.t_s,
+                p.phi_deg,
+                p.phi_ref_deg.map_or(String::new(), |r| format!("{r:.3}"))
+            );
+        }
+    }
+    out
+}
+
+/// The joint path of every rolling L_max in `cells`, as `rdb-traj gen`
+/// writes them.
+pub fn write_paths(dir: &Path, robot: &Robot, cells: &[Prepared]) -> Result<(), ExperimentError> {
+    let mut written: Vec<f64> = Vec::new();
+    for p in cells {
+        let (Cell::Rolling { l_max_mm, .. }, Some(path)) = (&p.cell, &p.path) else {
+            continue;
+        };
+        if written.contains(l_max_mm) {
+            continue;
+        }
+        written.push(*l_max_mm);
+        write(
+            dir,
+            &format!("{PATHS_DIR}/path_{l_max_mm}mm.csv"),
+            &traj::to_csv(robot, path),
+        )?;
+    }
+    Ok(())
+}
+
+/// Where the runs came from, for the tables' heading.
+#[derive(Debug, Clone)]
+pub struct Provenance {
+    /// "batch simulator (shipped parameters)", "serial /dev/ttyACM0".
+    pub board: String,
+    /// The configuration's name ("shipped defaults" or the file).
+    pub config: String,
+    /// The path objective's name.
+    pub objective: String,
+    /// Over which part of each run the energy is counted.
+    pub energy_window: EnergyWindow,
+}
+
+/// "L_max 2, 4 mm × 10, 30 °/s, 5 runs each; flip, 10 runs each; base seed 1".
+pub fn describe(grid: &GridSpec) -> String {
+    let list = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v.iter()
+            .map(|x| x.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let runs = |n: u32| match n {
+        1 => "1 run".to_string(),
+        n => format!("{n} runs"),
+    };
+    let mut parts = Vec::new();
+    if !grid.lengths_mm.is_empty() && !grid.rates_dps.is_empty() {
+        parts.push(format!(
+            "L_max {} mm × {} °/s, {} each",
+            list(&grid.lengths_mm),
+            list(&grid.rates_dps),
+            runs(grid.rolling_runs)
+        ));
+    }
+    if !grid.gaits.is_empty() {
+        let names: Vec<&str> = grid.gaits.iter().map(|g| g.name()).collect();
+        parts.push(format!(
+            "{}, {} each",
+            names.join(", "),
+            runs(grid.gait_runs)
+        ));
+    }
+    parts.push(format!("base seed {}", grid.seed));
+    parts.join("; ")
+}
+
+/// tables.md: the heading, Tables 2-5 and the scorecard.
+pub fn tables_markdown(tables: &Tables, card: &Scorecard, from: &Provenance) -> String {
+    let mut out =
+        String::from("# Phipps & Minor 2007, Tables 2-5, reproduced by `rdbd experiment`\n\n");
+    let _ = writeln!(out, "- Board: {}", from.board);
+    let _ = writeln!(out, "- Grid: {}", describe(&tables.grid));
+    let _ = writeln!(
+        out,
+        "- Configuration: {}; joint paths: {}",
+        from.config, from.objective
+    );
+    let _ = writeln!(
+        out,
+        "- Energy: {}",
+        match from.energy_window {
+            EnergyWindow::Playback =>
+                "drawn while the trajectory played (rdbd's approach to the first pose and its final hold excluded)",
+            EnergyWindow::WholeRun => "drawn over the whole run (rdbd's approach and final hold included)",
+        }
+    );
+    out.push_str(
+        "- Each cell: this grid's value (the paper's value); — where there is none.\n\
+         - Every run's report is in runs/; index.csv says which run made which cell, with its seed.\n\n",
+    );
+    let grid_rolls = tables.grid.cells().iter().any(Cell::is_rolling);
+    if tables.rolling.is_empty() && grid_rolls {
+        out.push_str("No rolling run is finished yet.\n\n");
+    }
+    if !tables.rolling.is_empty() {
+        for g in Grid::ALL {
+            out.push_str(&tables.grid_markdown(g));
+            out.push('\n');
+        }
+    }
+    out.push_str(&tables.table5_markdown());
+    out.push_str("\n## Scorecard against the paper\n\n```text\n");
+    let _ = writeln!(out, "{card}");
+    out.push_str("```\n");
+    out
+}
+
+/// Writes the tables, the index and experiment.json; returns the files.
+pub fn write_tables(
+    dir: &Path,
+    tables: &Tables,
+    card: &Scorecard,
+    outcomes: &[RunOutcome],
+    from: &Provenance,
+) -> Result<Vec<PathBuf>, ExperimentError> {
+    let mut files = vec![write(
+        dir,
+        "tables.md",
+        &tables_markdown(tables, card, from),
+    )?];
+    for g in Grid::ALL {
+        files.push(write(
+            dir,
+            &format!("table{}.csv", g.number()),
+            &tables.grid_csv(g),
+        )?);
+    }
+    files.push(write(dir, "table5.csv", &tables.table5_csv())?);
+    files.push(write(dir, "index.csv", &index_csv(outcomes))?);
+    let targets: Vec<serde_json::Value> = card
+        .targets
+        .iter()
+        .map(|t| {
+            serde_json::json!({
+                "name": t.name, "goal": t.goal, "result": t.result, "met": t.met,
+            })
+        })
+        .collect();
+    let doc = serde_json::json!({
+        "board": from.board,
+        "config": from.config,
+        "objective": from.objective,
+        "energy_window": from.energy_window,
+        "grid": tables.grid,
+        "runs": outcomes,
+        "scorecard": targets,
+    });
+    let json = serde_json::to_string_pretty(&doc).expect("the experiment serialises");
+    files.push(write(dir, "experiment.json", &json)?);
+    Ok(files)
+}

@@ -1,0 +1,598 @@
+//! A grid on the robot (`--port`): one run at a time, the operator resetting
+//! the robot before each, with skip, redo and quit; every finished run is
+//! saved in the directory's state file at once, so a grid that was quit or
+//! interrupted resumes where it stopped.
+//!
+//! Line-based, like `rdbd calibrate`: prompts go to `out` one line each,
+//! answers come from `input` one per line, so a script or a test can play
+//! the operator. The real robot has no true φ: after a rolling run the
+//! operator may type the maximum rolling angle measured from the video (the
+//! paper's method), which then decides the run's success.
+
+use super::batch::{paper_distance_m, Prepared};
+use super::files::{report_file, write, STATE_FILE};
+use super::grid::{GridSpec, RunSpec};
+use super::outcome::RunOutcome;
+use super::paper::SUCCESS_DEG;
+use super::ExperimentError;
+use crate::live::{run_live, LiveOptions, LivePlan};
+use crate::plan::PlanDoc;
+use crate::report::{ReportContext, RunReport};
+use crate::run::requests::StopSignal;
+use crate::setup::{BoardSource, LoadedConfig};
+use model::{Objective, Robot};
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+
+/// The state file's format version.
+const STATE_VERSION: u32 = 1;
+
+/// What `state.json` holds: the finished runs, in the order they finished.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct HardwareState {
+    pub version: u32,
+    pub runs: Vec<RunOutcome>,
+}
+
+impl HardwareState {
+    /// The state in `dir`, or an empty one if there is none yet.
+    pub fn load(dir: &Path) -> Result<HardwareState, ExperimentError> {
+        let path = dir.join(STATE_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(HardwareState {
+                    version: STATE_VERSION,
+                    runs: Vec::new(),
+                })
+            }
+            Err(source) => return Err(ExperimentError::Io { path, source }),
+        };
+        let state: HardwareState =
+            serde_json::from_str(&text).map_err(|e| ExperimentError::State {
+                path: path.clone(),
+                problem: format!("not a state file of rdbd experiment: {e}"),
+            })?;
+        if state.version != STATE_VERSION {
+            return Err(ExperimentError::State {
+                path,
+                problem: format!(
+                    "version {} (this rdbd reads version {STATE_VERSION})",
+                    state.version
+                ),
+            });
+        }
+        Ok(state)
+    }
+
+    fn save(&self, dir: &Path) -> Result<(), ExperimentError> {
+        let json = serde_json::to_string_pretty(self).expect("the state serialises");
+        write(dir, STATE_FILE, &json).map(|_| ())
+    }
+
+    fn is_done(&self, key: &str) -> bool {
+        self.runs.iter().any(|r| r.key == key)
+    }
+
+    /// Records `outcome`, replacing an earlier outcome of the same run.
+    fn record(&mut self, outcome: RunOutcome) {
+        self.runs.retain(|r| r.key != outcome.key);
+        self.runs.push(outcome);
+    }
+}
+
+/// What the operator typed before a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Choice {
+    Run,
+    Skip,
+    Redo,
+    Quit,
+}
+
+/// Parses the answer to the prompt before a run: Enter, `s`, `r`, `q`.
+pub fn parse_choice(line: &str) -> Result<Choice, String> {
+    match line.trim() {
+        "" => Ok(Choice::Run),
+        "s" | "skip" => Ok(Choice::Skip),
+        "r" | "redo" => Ok(Choice::Redo),
+        "q" | "quit" => Ok(Choice::Quit),
+        other => Err(format!(
+            "{other:?}: press Enter to run, or type s (skip), r (redo the previous run) or q (quit)"
+        )),
+    }
+}
+
+/// Parses the maximum rolling angle the operator measured: degrees (`350`,
+/// `350°`, `350 deg`), or nothing (not measured).
+pub fn parse_angle(line: &str) -> Result<Option<f64>, String> {
+    let t = line.trim();
+    if t.is_empty() {
+        return Ok(None);
+    }
+    let number = t
+        .strip_suffix("deg")
+        .or_else(|| t.strip_suffix('°'))
+        .unwrap_or(t)
+        .trim();
+    match number.parse::<f64>() {
+        Ok(a) if a.is_finite() && (-3600.0..=3600.0).contains(&a) => Ok(Some(a)),
+        _ => Err(format!(
+            "{t:?}: type the maximum rolling angle in degrees (e.g. 345), or press Enter if it was not measured"
+        )),
+    }
+}
+
+/// How a session ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SessionEnd {
+    /// Every run of the grid is done.
+    Finished,
+    /// The operator quit (or input ended) with this many runs not done.
+    Quit { left: usize },
+}
+
+/// The dialogue's terminal.
+struct Terminal<R, W> {
+    input: R,
+    out: W,
+}
+
+impl<R: BufRead, W: Write> Terminal<R, W> {
+    fn say(&mut self, line: &str) -> Result<(), ExperimentError> {
+        writeln!(self.out, "{line}")
+            .and_then(|_| self.out.flush())
+            .map_err(ExperimentError::Terminal)
+    }
+
+    /// The next line, `None` at the end of input.
+    fn ask(&mut self, prompt: &str) -> Result<Option<String>, ExperimentError> {
+        self.say(prompt)?;
+        let mut line = String::new();
+        match self.input.read_line(&mut line) {
+            Ok(0) => Ok(None),
+            Ok(_) => Ok(Some(line)),
+            Err(e) => Err(ExperimentError::Terminal(e)),
+        }
+    }
+}
+
+/// Runs the hardware grid `grid` in `dir`: the runs not done yet, in grid
+/// order. `run` makes one run on the robot and returns its report (an error
+/// is shown and the run offered again); `saved` is called with every
+/// finished run after each one (to rewrite the tables).
+pub fn run_session<R: BufRead, W: Write>(
+    grid: &GridSpec,
+    dir: &Path,
+    input: R,
+    out: W,
+    mut run: impl FnMut(&RunSpec) -> Result<RunReport, ExperimentError>,
+    mut saved: impl FnMut(&[RunOutcome]) -> Result<(), ExperimentError>,
+) -> Result<SessionEnd, ExperimentError> {
+    let mut term = Terminal { input, out };
+    let mut state = HardwareState::load(dir)?;
+    let all = grid.runs();
+    let total = all.len();
+    let done_here = all.iter().filter(|s| state.is_done(&s.key())).count();
+    if done_here > 0 {
+        term.say(&format!(
+            "resuming the grid in {}: {done_here} of {total} runs done ({STATE_FILE})",
+            dir.display()
+        ))?;
+    }
+    let mut skipped = 0;
+    for (i, spec) in all.iter().enumerate() {
+        if state.is_done(&spec.key()) {
+            continue;
+        }
+        loop {
+            let previous = state.runs.last().map(|r| r.key.clone());
+            term.say(&format!(
+                "[{}/{total}] {}: run {} of {} of {}. Put the robot at its start (closed ring, on the start mark).",
+                i + 1,
+                spec.key(),
+                spec.run,
+                grid.runs_of(&spec.cell),
+                spec.cell
+            ))?;
+            let redo = previous
+                .as_deref()
+                .map_or(String::new(), |p| format!(", r redoes {p}"));
+            let Some(line) = term.ask(&format!(
+                "Enter runs it, s skips it{redo}, q quits (the grid resumes here). {}>",
+                spec.key()
+            ))?
+            else {
+                return quit(&mut term, dir, &all, &state);
+            };
+            match parse_choice(&line) {
+                Err(e) => term.say(&format!("error: {e}"))?,
+                Ok(Choice::Quit) => return quit(&mut term, dir, &all, &state),
+                Ok(Choice::Skip) => {
+                    skipped += 1;
+                    term.say(&format!(
+                        "skipped {} (not done: the next session offers it again)",
+                        spec.key()
+                    ))?;
+                    break;
+                }
+                Ok(Choice::Redo) => {
+                    let Some(key) = previous else {
+                        term.say("error: no run is finished yet: nothing to redo")?;
+                        continue;
+                    };
+                    let Some(again) = all.iter().find(|s| s.key() == key) else {
+                        term.say(&format!("error: {key} is not in this grid's selection"))?;
+                        continue;
+                    };
+                    one_run(
+                        &mut term, dir, again, &mut state, &mut run, &mut saved, &all,
+                    )?;
+                }
+                Ok(Choice::Run) => {
+                    if one_run(&mut term, dir, spec, &mut state, &mut run, &mut saved, &all)? {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    let left = all.iter().filter(|s| !state.is_done(&s.key())).count();
+    if left == 0 {
+        term.say(&format!("the grid is done: all {total} runs"))?;
+        Ok(SessionEnd::Finished)
+    } else {
+        term.say(&format!(
+            "end of the grid with {left} of {total} runs not done ({skipped} skipped): the same command offers them again"
+        ))?;
+        Ok(SessionEnd::Quit { left })
+    }
+}
+
+fn quit<R: BufRead, W: Write>(
+    term: &mut Terminal<R, W>,
+    dir: &Path,
+    all: &[RunSpec],
+    state: &HardwareState,
+) -> Result<SessionEnd, ExperimentError> {
+    let left = all.iter().filter(|s| !state.is_done(&s.key())).count();
+    term.say(&format!(
+        "stopped with {left} of {} runs not done; the same command resumes the grid ({})",
+        all.len(),
+        dir.join(STATE_FILE).display()
+    ))?;
+    Ok(SessionEnd::Quit { left })
+}
+
+/// Makes `spec`'s run, asks for its angle, records and saves it. `false`
+/// if the run could not be made (the error is shown).
+fn one_run<R: BufRead, W: Write>(
+    term: &mut Terminal<R, W>,
+    dir: &Path,
+    spec: &RunSpec,
+    state: &mut HardwareState,
+    run: &mut impl FnMut(&RunSpec) -> Result<RunReport, ExperimentError>,
+    saved: &mut impl FnMut(&[RunOutcome]) -> Result<(), ExperimentError>,
+    all: &[RunSpec],
+) -> Result<bool, ExperimentError> {
+    term.say(&format!("running {} on the robot", spec.key()))?;
+    let report = match run(spec) {
+        Ok(r) => r,
+        // The run did not start (the port, the handshake): offered again.
+        Err(e) => {
+            term.say(&format!("error: {}: {e}", spec.key()))?;
+            return Ok(false);
+        }
+    };
+    let mut measured = None;
+    if spec.cell.is_rolling() && report.max_rolling_angle_deg.is_none() {
+        loop {
+            let prompt = format!(
+                "{}: the maximum rolling angle, in degrees from the video (Enter: not measured)>",
+                spec.key()
+            );
+            let Some(line) = term.ask(&prompt)? else {
+                break;
+            };
+            match parse_angle(&line) {
+                Ok(a) => {
+                    measured = a;
+                    break;
+                }
+                Err(e) => term.say(&format!("error: {e}"))?,
+            }
+        }
+    }
+    let file = report_file(&spec.key());
+    write(dir, &file, &report.to_json())?;
+    let outcome = RunOutcome::new(spec, None, &report, &file, measured);
+    let line = summary(&outcome);
+    state.record(outcome);
+    state.save(dir)?;
+    saved(&state.runs)?;
+    let done = all.iter().filter(|s| state.is_done(&s.key())).count();
+    term.say(&format!("{line}; saved, {done} of {} runs done", all.len()))?;
+    Ok(true)
+}
+
+/// One line on a finished run.
+fn summary(o: &RunOutcome) -> String {
+    let mut s = format!(
+        "{}: {}; motors {}, magnets {}, speed {}",
+        o.key,
+        o.end,
+        o.motor_j_per_m
+            .map_or("n/a".into(), |v| format!("{v:.1} J/m")),
+        o.magnet_j_per_m
+            .map_or("n/a".into(), |v| format!("{v:.1} J/m")),
+        o.speed_m_s.map_or("n/a".into(), |v| format!("{v:.3} m/s"))
+    );
+    if let (Some(a), Some(ok)) = (o.max_rolling_angle_deg, o.success) {
+        s.push_str(&format!(
+            "; max rolling angle {a:.0}° ({})",
+            if ok {
+                format!("> {SUCCESS_DEG}°: success")
+            } else {
+                "no success".into()
+            }
+        ));
+    }
+    if let (Some(n), Some(k)) = (o.steps, o.steps_completed) {
+        s.push_str(&format!("; steps completed {k} of {n}"));
+    }
+    s
+}
+
+/// What a run on the robot needs besides its spec.
+pub struct LiveInputs<'a> {
+    pub port: String,
+    pub robot: &'a Robot,
+    pub config: &'a LoadedConfig,
+    pub objective: Objective,
+    pub options: LiveOptions,
+    pub cells: &'a [Prepared],
+}
+
+/// One run on the robot at `inputs.port`, as `rdbd --port PATH --traj …`
+/// makes it: the board opened and checked, the live loop on its real-time
+/// thread, the report. `stop` is this run's stop signal (Ctrl-C).
+pub fn live_run(
+    spec: &RunSpec,
+    inputs: &LiveInputs<'_>,
+    stop: std::sync::Arc<StopSignal>,
+) -> Result<RunReport, ExperimentError> {
+    let prepared = inputs
+        .cells
+        .iter()
+        .find(|p| p.cell == spec.cell)
+        .expect("every run's cell was prepared");
+    let name = spec.cell.name();
+    let source = BoardSource::Serial {
+        port: inputs.port.clone(),
+    };
+    let cfg = inputs.config;
+    let expected = crate::setup::expected_board(&cfg.config, &cfg.calibration);
+    let board =
+        crate::setup::open_board_expecting(&source, inputs.robot, &cfg.calibration, &expected)?;
+    let run_id = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_millis() as u64);
+    let plan = PlanDoc {
+        trajectory: name.clone(),
+        objective: inputs.objective.name().to_string(),
+        revolutions: 1,
+        kp_per_deg: cfg.config.control.kp_per_deg,
+        max_cycles: None,
+        period_ns: crate::run::PERIOD_NS,
+        drain_cycles: crate::run::DRAIN_CYCLES,
+        board: source.kind().to_string(),
+        seed: None,
+        replay_of_run: None,
+        replay_of_file: None,
+    };
+    let live = LivePlan {
+        trajectory: prepared.trajectory.clone(),
+        trajectory_name: name.clone(),
+        robot: inputs.robot.clone(),
+        config: cfg.config.clone(),
+        config_text: cfg.text.clone(),
+        calibration: cfg.calibration.clone(),
+        run_id,
+        max_cycles: None,
+        board_name: source.describe(),
+        plan,
+        simulator: None,
+    };
+    let outcome = run_live(live, board, inputs.options.clone(), stop)?;
+    Ok(RunReport::new(
+        &outcome.stats,
+        ReportContext {
+            trajectory: &name,
+            board: source.describe(),
+            run_id,
+            end: crate::report::end_text(outcome.fault, outcome.stopped),
+            full_distance_m: paper_distance_m(&prepared.trajectory, inputs.robot),
+            full_duration_s: prepared.trajectory.duration(),
+            health: outcome.health,
+            realtime: outcome.realtime.clone(),
+        },
+    ))
+}
+
+/// The state file of `dir`, if a hardware grid was started there.
+pub fn state_file(dir: &Path) -> Option<PathBuf> {
+    let p = dir.join(STATE_FILE);
+    p.exists().then_some(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::grid::Selection;
+    use crate::stats::RunStats;
+
+    #[test]
+    fn answers_parse_and_bad_ones_are_named() {
+        assert_eq!(parse_choice("\n"), Ok(Choice::Run));
+        assert_eq!(parse_choice(" s "), Ok(Choice::Skip));
+        assert_eq!(parse_choice("r"), Ok(Choice::Redo));
+        assert_eq!(parse_choice("quit"), Ok(Choice::Quit));
+        let e = parse_choice("x").unwrap_err();
+        assert!(e.starts_with("\"x\": press Enter"), "{e}");
+        assert_eq!(parse_angle(""), Ok(None));
+        assert_eq!(parse_angle("345\n"), Ok(Some(345.0)));
+        assert_eq!(parse_angle("345°"), Ok(Some(345.0)));
+        assert_eq!(parse_angle("12.5 deg"), Ok(Some(12.5)));
+        let e = parse_angle("lots").unwrap_err();
+        assert!(
+            e.starts_with("\"lots\": type the maximum rolling angle"),
+            "{e}"
+        );
+        assert!(parse_angle("NaN").is_err());
+    }
+
+    /// A report as a hardware run makes it: no true φ.
+    fn report_of(spec: &RunSpec) -> RunReport {
+        RunReport::new(
+            &RunStats::new(1_000_000),
+            ReportContext {
+                trajectory: &spec.cell.name(),
+                board: "serial test".into(),
+                run_id: u64::from(spec.run),
+                end: "Completed".into(),
+                full_distance_m: 0.6,
+                full_duration_s: 12.0,
+                health: drivers::LinkHealth::default(),
+                realtime: Default::default(),
+            },
+        )
+    }
+
+    fn session(dir: &Path, grid: &GridSpec, input: &str) -> (SessionEnd, String, Vec<String>) {
+        let mut out = Vec::new();
+        let mut ran = Vec::new();
+        let end = run_session(
+            grid,
+            dir,
+            input.as_bytes(),
+            &mut out,
+            |s| {
+                ran.push(s.key());
+                Ok(report_of(s))
+            },
+            |_| Ok(()),
+        )
+        .unwrap();
+        (end, String::from_utf8(out).unwrap(), ran)
+    }
+
+    fn grid(runs: u32) -> GridSpec {
+        Selection {
+            lengths: Some(vec!["8".into()]),
+            rates: Some(vec!["30".into()]),
+            gaits: Some(vec!["none".into()]),
+            runs: Some(runs),
+            seed: None,
+        }
+        .apply(GridSpec::paper())
+        .unwrap()
+    }
+
+    #[test]
+    fn a_quit_grid_resumes_and_skip_and_redo_do_what_they_say() {
+        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let g = grid(3);
+
+        // Session 1: a bad key, run 1 (measured 350°), then quit.
+        let (end, out, ran) = session(&dir, &g, "x\n\n350\nq\n");
+        assert_eq!(end, SessionEnd::Quit { left: 2 });
+        assert_eq!(ran, ["8mm_30dps-run1"]);
+        assert!(out.contains("error: \"x\": press Enter"), "{out}");
+        assert!(
+            out.contains("max rolling angle 350° (> 330°: success)"),
+            "{out}"
+        );
+        assert!(out.contains("stopped with 2 of 3 runs not done"), "{out}");
+        let state = HardwareState::load(&dir).unwrap();
+        assert_eq!(state.runs.len(), 1);
+        assert_eq!(state.runs[0].success, Some(true));
+        assert!(dir.join("runs/8mm_30dps-run1.json").is_file());
+
+        // Session 2 resumes at run 2: skips it, runs 3 (not measured).
+        let (end, out, ran) = session(&dir, &g, "s\n\n\n");
+        assert!(out.contains("resuming the grid in"), "{out}");
+        assert!(out.contains("1 of 3 runs done"), "{out}");
+        assert!(out.contains("skipped 8mm_30dps-run2"), "{out}");
+        assert_eq!(ran, ["8mm_30dps-run3"]);
+        assert_eq!(end, SessionEnd::Quit { left: 1 });
+        assert!(out.contains("1 of 3 runs not done (1 skipped)"), "{out}");
+        let state = HardwareState::load(&dir).unwrap();
+        let keys: Vec<&str> = state.runs.iter().map(|r| r.key.as_str()).collect();
+        assert_eq!(keys, ["8mm_30dps-run1", "8mm_30dps-run3"]);
+        assert_eq!(state.runs[1].success, None, "not measured");
+
+        // Session 3: run 2 is offered again; r redoes run 3 (200°: no
+        // success), then run 2 runs and the grid is done.
+        let (end, out, ran) = session(&dir, &g, "r\n200\n\n\n");
+        assert_eq!(ran, ["8mm_30dps-run3", "8mm_30dps-run2"]);
+        assert_eq!(end, SessionEnd::Finished);
+        assert!(out.contains("the grid is done: all 3 runs"), "{out}");
+        let state = HardwareState::load(&dir).unwrap();
+        let r3 = state
+            .runs
+            .iter()
+            .find(|r| r.key == "8mm_30dps-run3")
+            .unwrap();
+        assert_eq!(r3.success, Some(false));
+        assert_eq!(r3.max_rolling_angle_deg, Some(200.0));
+        assert_eq!(state.runs.len(), 3);
+
+        // A grid already done asks nothing.
+        let (end, _, ran) = session(&dir, &g, "");
+        assert_eq!((end, ran.len()), (SessionEnd::Finished, 0));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_run_that_cannot_start_is_offered_again_and_a_bad_state_file_is_refused() {
+        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw2-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut out = Vec::new();
+        let mut tries = 0;
+        let end = run_session(
+            &grid(1),
+            &dir,
+            "\n\n\n".as_bytes(),
+            &mut out,
+            |s| {
+                tries += 1;
+                if tries == 1 {
+                    Err(ExperimentError::State {
+                        path: "port".into(),
+                        problem: "no board".into(),
+                    })
+                } else {
+                    Ok(report_of(s))
+                }
+            },
+            |_| Ok(()),
+        )
+        .unwrap();
+        let out = String::from_utf8(out).unwrap();
+        assert_eq!(tries, 2);
+        assert_eq!(end, SessionEnd::Finished);
+        assert!(
+            out.contains("error: 8mm_30dps-run1: port: no board"),
+            "{out}"
+        );
+        std::fs::write(dir.join(STATE_FILE), "{\"version\": 7, \"runs\": []}").unwrap();
+        let e = HardwareState::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("version 7"), "{e}");
+        std::fs::write(dir.join(STATE_FILE), "[1, 2]").unwrap();
+        let e = HardwareState::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("not a state file"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,153 @@
+//! `rdbd experiment`: the paper's experiments (Section IV of Phipps & Minor
+//! 2007) with one command. The rolling grid (Max. CG Offset Length 2, 4, 6,
+//! 8 mm × 10, 20, 30 °/s, five runs each) and the flipping and inchworm
+//! gaits (ten runs each), with the same loop and controller as live runs:
+//! in batch mode on the simulated clock, or one run at a time on the robot
+//! (`--port`). Out come Tables 2-5 with the paper's values beside, every
+//! run's report, an index, the series for the plots, and a scorecard.
+//!
+//! One concern per file:
+//! - `grid`: which runs, and each run's seed (pure);
+//! - `paper`: the paper's values, cell by cell;
+//! - `outcome`: what the tables take from a run's report;
+//! - `tables`: the runs aggregated into Tables 2-5, as markdown and CSV (pure);
+//! - `score`: the scorecard against the paper (pure);
+//! - `batch`: the grid on the simulated robot, over every core;
+//! - `hardware`: the grid on the robot, with the operator, resumable;
+//! - `files`: the output directory.
+
+pub mod batch;
+pub mod files;
+pub mod grid;
+pub mod hardware;
+pub mod outcome;
+pub mod paper;
+pub mod score;
+pub mod tables;
+
+pub use batch::{prepare, run_batch, BatchInputs, BatchRun, Prepared, TracePoint};
+pub use files::Provenance;
+pub use grid::{Cell, Gait, GridError, GridSpec, RunSpec, Selection};
+pub use hardware::{run_session, LiveInputs, SessionEnd};
+pub use outcome::{EnergyWindow, RunOutcome};
+pub use score::Scorecard;
+pub use tables::Tables;
+
+use std::path::{Path, PathBuf};
+
+/// Why an experiment could not run or could not write its results; each
+/// names the flag, file or what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error(transparent)]
+    Grid(#[from] GridError),
+    #[error(transparent)]
+    Setup(#[from] crate::setup::SetupError),
+    #[error(transparent)]
+    Live(#[from] crate::live::LiveError),
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// A cell of the selection cannot be played on this robot.
+    #[error("cell {cell} of the grid: {problem}; leave it out of --lengths, --rates or --gaits")]
+    Cell { cell: String, problem: String },
+    /// The state file of a hardware grid cannot be used.
+    #[error("{}: {problem}", path.display())]
+    State { path: PathBuf, problem: String },
+    /// A simulated grid asked to write where a hardware grid is kept.
+    #[error(
+        "--out {}: holds a grid run on the robot ({}); a simulated grid would overwrite its tables: give it another --out",
+        dir.display(), files::STATE_FILE
+    )]
+    HardwareDir { dir: PathBuf },
+    /// Reading the operator's answers or writing the prompts failed.
+    #[error("terminal: {0}")]
+    Terminal(std::io::Error),
+}
+
+/// What a finished simulated grid produced.
+pub struct BatchOutcome {
+    pub tables: Tables,
+    pub scorecard: Scorecard,
+    pub outcomes: Vec<RunOutcome>,
+    /// Every file written (the plots come after, from `rdb-traj`).
+    pub files: Vec<PathBuf>,
+}
+
+/// Writes everything a simulated grid's runs give into `dir`: each run's
+/// report, the index, the tables, the scorecard, the rolling-angle series
+/// and the joint paths. `runs` in grid order.
+pub fn write_batch(
+    dir: &Path,
+    grid: &GridSpec,
+    runs: &[BatchRun],
+    robot: &model::Robot,
+    cells: &[Prepared],
+    from: &Provenance,
+) -> Result<BatchOutcome, ExperimentError> {
+    if hardware::state_file(dir).is_some() {
+        return Err(ExperimentError::HardwareDir {
+            dir: dir.to_owned(),
+        });
+    }
+    files::clear_earlier_grid(dir)?;
+    let mut outcomes = Vec::with_capacity(runs.len());
+    for r in runs {
+        let file = files::report_file(&r.spec.key());
+        files::write(dir, &file, &r.report.to_json())?;
+        outcomes.push(RunOutcome::new(
+            &r.spec,
+            Some(r.spec.seed),
+            &r.report,
+            &file,
+            None,
+        ));
+    }
+    let tables = Tables::build(grid, &outcomes);
+    let scorecard = Scorecard::of(&tables);
+    let mut written = files::write_tables(dir, &tables, &scorecard, &outcomes, from)?;
+    let series: Vec<(Cell, u32, &[TracePoint])> = runs
+        .iter()
+        .map(|r| (r.spec.cell, r.spec.run, r.trace.as_slice()))
+        .collect();
+    written.push(files::write(
+        dir,
+        files::ROLLING_ANGLE_CSV,
+        &files::rolling_angle_csv(&series),
+    )?);
+    files::write_paths(dir, robot, cells)?;
+    Ok(BatchOutcome {
+        tables,
+        scorecard,
+        outcomes,
+        files: written,
+    })
+}
+
+/// The tables and scorecard of a hardware grid's finished runs, written
+/// into `dir` (after every run, so an interrupted grid has its tables too).
+pub fn write_hardware_tables(
+    dir: &Path,
+    grid: &GridSpec,
+    runs: &[RunOutcome],
+    from: &Provenance,
+) -> Result<Scorecard, ExperimentError> {
+    // In grid order; runs of cells outside this selection stay in the state only.
+    let in_grid: Vec<RunOutcome> = grid
+        .runs()
+        .iter()
+        .filter_map(|s| runs.iter().find(|r| r.key == s.key()).cloned())
+        .collect();
+    let tables = Tables::build(grid, &in_grid);
+    let scorecard = Scorecard::of(&tables);
+    files::write_tables(dir, &tables, &scorecard, &in_grid, from)?;
+    // No true φ on hardware: the header alone, so the plotter says why.
+    files::write(
+        dir,
+        files::ROLLING_ANGLE_CSV,
+        &files::rolling_angle_csv(&[]),
+    )?;
+    Ok(scorecard)
+}
