@@ -841,23 +841,29 @@ fn check_run(
     let began = w.and_then(|w| w.silence_cause);
     let began_as = |kind| began.is_none_or(|b| b == kind);
     let mut note = None;
-    let mut unnamed = |what: &str| {
-        note = Some(format!(
+    let unnamed = |what: &str| {
+        format!(
             "the {what} came into a silence begun otherwise (its first failed read: {}), so {end:?} names no cause",
             began.map_or("?", |b| b.into())
-        ));
+        )
     };
     if p.reset_after_s.is_some() {
         if count(&link["board_resets"]) == 0 {
-            return Err(format!(
-                "the board reset, but the report says 0 board resets ({end:?})"
+            // A reset board sends one unsolicited HELLO and then nothing:
+            // where frames are dropped or corrupted, that one can be lost.
+            if p.drop_rate == 0.0 && p.corrupt_rate == 0.0 {
+                return Err(format!(
+                    "the board reset, but the report says 0 board resets ({end:?})"
+                ));
+            }
+            note = Some(format!(
+                "the board reset, but rdbd saw no reset (0 in the report): its one sign, the board's unsolicited HELLO, can be lost to this unit's drops and corruption; the run ended in {end:?}"
             ));
-        }
-        if lost && !end.contains("reset") {
+        } else if lost && !end.contains("reset") {
             if began_as(LinkErrorKind::Protocol) {
                 return Err(format!("{end:?} does not name the board reset"));
             }
-            unnamed("board reset");
+            note = Some(unnamed("board reset"));
         }
     }
     if let Some((_, ms)) = p.disconnect {
@@ -868,7 +874,7 @@ fn check_run(
             if began_as(LinkErrorKind::Disconnected) {
                 return Err(format!("{end:?} does not name the disconnect"));
             }
-            unnamed("disconnect");
+            note = Some(unnamed("disconnect"));
         }
         if longest < link_fault_ms && count(&link["reconnects"]) == 0 {
             return Err(format!(
