@@ -149,6 +149,44 @@ pub struct PlaybackEnergy {
     pub total_j_per_m: Option<f64>,
 }
 
+/// The rolling angle error as the paper measured it (Section IV.A: "still
+/// frame analysis", 12 frames per revolution): at the first cycle of
+/// playback where φ_ref reaches 30°, 60°, …, 360°, the true φ − φ₀ against
+/// φ_ref. Only where the loop's bus saw the true rolling angle (`rdbd
+/// experiment` on the simulator).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StillFrames {
+    /// Over `frames`, degrees; `None` when playback reached no frame.
+    pub error_rms_deg: Option<f64>,
+    pub frames: Vec<StillFrame>,
+}
+
+/// One still frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StillFrame {
+    /// 1 at φ_ref = 30°, 12 at 360°.
+    pub frame: u32,
+    /// Since playback started, s.
+    pub t_s: f64,
+    pub phi_ref_deg: f64,
+    /// True φ − φ₀.
+    pub phi_deg: f64,
+}
+
+impl StillFrame {
+    pub fn error_deg(&self) -> f64 {
+        self.phi_deg - self.phi_ref_deg
+    }
+}
+
+/// The still frames' RMS error, degrees; `None` for no frame.
+pub fn still_frame_rms_deg(frames: &[StillFrame]) -> Option<f64> {
+    (!frames.is_empty()).then(|| {
+        let sq: f64 = frames.iter().map(|f| f.error_deg().powi(2)).sum();
+        (sq / frames.len() as f64).sqrt()
+    })
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
     pub rdbd_version: &'static str,
@@ -174,7 +212,11 @@ pub struct RunReport {
     pub playback_energy: Option<PlaybackEnergy>,
     pub average_speed_m_s: Option<f64>,
     pub joint_error_rms_deg: [f64; 3],
+    /// Over every cycle of playback.
     pub rolling_angle_error_rms_deg: Option<f64>,
+    /// At the paper's still frames, where the bus measured them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub still_frames: Option<StillFrames>,
     pub max_rolling_angle_deg: Option<f64>,
     pub final_rolling_angle_deg: Option<f64>,
     /// max φ > 330° (Table 3's criterion), where φ is known; `None` for a
@@ -243,6 +285,15 @@ impl RunReport {
         self
     }
 
+    /// Adds the paper's still frames of the rolling angle (a rolling run only).
+    pub fn with_still_frames(mut self, frames: Vec<StillFrame>) -> RunReport {
+        self.still_frames = Some(StillFrames {
+            error_rms_deg: still_frame_rms_deg(&frames),
+            frames,
+        });
+        self
+    }
+
     pub fn new(stats: &RunStats, ctx: ReportContext<'_>) -> RunReport {
         let period_s = stats.period_ns as f64 * 1e-9;
         let playback_s = stats
@@ -291,6 +342,7 @@ impl RunReport {
             average_speed_m_s: (playback_s > 0.0).then(|| distance_m / playback_s),
             joint_error_rms_deg: stats.joint_error_rms().map(deg),
             rolling_angle_error_rms_deg: stats.phi_error_rms().map(deg),
+            still_frames: None,
             max_rolling_angle_deg: rolling.map(|_| deg(stats.phi_max)),
             final_rolling_angle_deg: rolling.map(|_| deg(stats.phi_final)),
             success: rolling.map(|_| deg(stats.phi_max) > 330.0),
@@ -451,9 +503,17 @@ impl fmt::Display for RunReport {
         } else {
             writeln!(
                 f,
-                "  rolling angle error {} RMS",
+                "  rolling angle error {} RMS over every cycle",
                 opt(self.rolling_angle_error_rms_deg, "°", 1)
             )?;
+            if let Some(s) = &self.still_frames {
+                writeln!(
+                    f,
+                    "                      {} RMS at {} still frames (the paper's measure)",
+                    opt(s.error_rms_deg, "°", 1),
+                    s.frames.len()
+                )?;
+            }
             writeln!(
                 f,
                 "  rolling angle       max {}, final {}, success (max > 330°): {}",

@@ -1,6 +1,7 @@
 //! `rdbd experiment` end to end on a reduced grid (two cells, two runs
 //! each: 8 mm at 30 °/s and the flipping gait): the tables, plots and index
-//! are written, and every number in them is the run reports' (issue 10).
+//! are written, and every number in them is the run reports' (issue 10):
+//! Table 2's still frames recomputed from the frames each report keeps.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -148,6 +149,24 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
             assert_eq!(row["success"], r["success"].as_bool().unwrap().to_string());
             let rms = r["rolling_angle_error_rms_deg"].as_f64().unwrap();
             assert!(close(num(&row["rolling_angle_error_rms_deg"]), rms));
+            // The paper's still frames, recomputed from the report's frames:
+            // φ_ref at 30°, 60°, … (12 a revolution), error true φ − φ_ref.
+            let frames = r["still_frames"]["frames"].as_array().expect("frames");
+            assert!((11..=12).contains(&frames.len()), "{} frames", frames.len());
+            let mut sq = 0.0;
+            for (k, fr) in frames.iter().enumerate() {
+                assert_eq!(fr["frame"].as_u64(), Some(k as u64 + 1));
+                let at = 30.0 * (k + 1) as f64;
+                let phi_ref = fr["phi_ref_deg"].as_f64().unwrap();
+                assert!(phi_ref >= at - 1e-6 && phi_ref < at + 1.0, "{fr}");
+                sq += (fr["phi_deg"].as_f64().unwrap() - phi_ref).powi(2);
+            }
+            let still = (sq / frames.len() as f64).sqrt();
+            assert!(close(
+                r["still_frames"]["error_rms_deg"].as_f64().unwrap(),
+                still
+            ));
+            assert!(close(num(&row["still_frame_error_rms_deg"]), still));
         } else {
             // A gait reports its steps, not Table 3's rolling success.
             assert!(r["success"].is_null(), "{text}");
@@ -165,15 +184,25 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
             .collect()
     };
 
-    // Tables 2-4: the cell is the mean of its runs' reports (Table 3 a count).
+    // Table 2: the median of the successful runs' still-frame RMS (of all
+    // runs when none succeeded), rdbd's per-cycle RMS (the mean) beside it.
     let t2 = csv(&dir.join("table2.csv"));
     assert_eq!(t2.len(), 1);
     assert_eq!(t2[0]["rate_dps"], "30");
-    assert!(close(
-        num(&t2[0]["8mm"]),
-        mean(&f(&rolling, &["rolling_angle_error_rms_deg"]))
-    ));
+    let ok: Vec<&serde_json::Value> = rolling
+        .iter()
+        .copied()
+        .filter(|r| r["success"] == true)
+        .collect();
+    let over = if ok.is_empty() { rolling.clone() } else { ok };
+    // The median of one or two values is their mean.
+    let still = mean(&f(&over, &["still_frames", "error_rms_deg"]));
+    assert!(close(num(&t2[0]["8mm"]), still), "{t2:?} vs {still}");
     assert_eq!(t2[0]["8mm_paper"], "36");
+    let per_cycle = mean(&f(&rolling, &["rolling_angle_error_rms_deg"]));
+    assert!(close(num(&t2[0]["8mm_per_cycle"]), per_cycle));
+
+    // Tables 3-4: Table 3 a count, Table 4 the mean of the runs' reports.
     let t3 = csv(&dir.join("table3.csv"));
     let successes = rolling.iter().filter(|r| r["success"] == true).count();
     assert_eq!(t3[0]["8mm"], successes.to_string());
@@ -207,6 +236,11 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
         "{md}"
     );
     assert!(md.contains(&format!("| 30 | {:.0} (63) |", motors)), "{md}");
+    assert!(
+        md.contains(&format!("| 30 | {still:.0} (36) / {per_cycle:.0} |")),
+        "{md}"
+    );
+    assert!(md.contains("12 still frames per revolution"), "{md}");
     assert!(md.contains("## Scorecard against the paper"), "{md}");
     assert!(md.contains("base seed 3"), "{md}");
 
@@ -302,5 +336,83 @@ fn a_bad_selection_is_refused_naming_the_flag() {
     assert_eq!(code, Some(2));
     assert!(err.contains("mine"), "{err}");
     assert!(!dir.join("tables.md").exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `examples/paper_grid.rs` (the simulator's calibration tool) is a front
+/// end of the same module: for the same selection it prints the same cells
+/// and scorecard as `rdbd experiment`, and its one-line summary is rdbd's.
+#[test]
+fn paper_grid_prints_what_rdbd_experiment_prints() {
+    let rdbd = PathBuf::from(env!("CARGO_BIN_EXE_rdbd"));
+    let target = rdbd.parent().expect("target/<profile>");
+    let mut build = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    build.args(["build", "-p", "rdbd", "--example", "paper_grid"]);
+    if target.file_name().is_some_and(|n| n == "release") {
+        build.arg("--release");
+    }
+    assert!(build.status().expect("cargo runs").success());
+    let paper_grid = target.join("examples").join("paper_grid");
+    let selection = [
+        "--lengths",
+        "2,8",
+        "--rates",
+        "10",
+        "--gaits",
+        "none",
+        "--runs",
+        "2",
+        "--seed",
+        "4",
+    ];
+    let dir = std::env::temp_dir().join(format!("rdbd-experiment-pg-{}", std::process::id()));
+    let run = |exe: &Path, extra: &[&str]| {
+        let out = Command::new(exe)
+            .args(extra)
+            .args(selection)
+            .output()
+            .expect("runs");
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "{text}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        text
+    };
+    let ours = run(
+        &rdbd,
+        &["experiment", "--no-plots", "--out", dir.to_str().unwrap()],
+    );
+    let theirs = run(&paper_grid, &[]);
+    // From the cells to the one-line scorecard (the file lines are rdbd's own).
+    let block = |text: &str| -> String {
+        text.lines()
+            .skip_while(|l| !l.starts_with("rdbd experiment: "))
+            .skip(1)
+            .take_while(|l| !l.starts_with("  tables ") && !l.starts_with("pinned "))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let b = block(&ours);
+    assert!(b.contains("2mm_10dps    rolled"), "{ours}");
+    assert!(b.contains("in one line: T3 "), "{ours}");
+    assert_eq!(block(&theirs), b, "paper_grid:\n{theirs}\nrdbd:\n{ours}");
+    assert!(theirs.contains("pinned (daemon/tests/paper_outcomes.rs, seed 1): "));
+
+    let summary = run(&paper_grid, &["--summary"]);
+    let line = b
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("in one line: "))
+        .unwrap()
+        .to_string();
+    assert!(
+        summary.starts_with(&format!(" | {line} | ")),
+        "{summary} vs {line}"
+    );
+    assert!(
+        summary.trim_end().ends_with("pinned ok") || summary.trim_end().ends_with("pinned FAIL"),
+        "{summary}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

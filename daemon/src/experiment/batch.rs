@@ -13,12 +13,12 @@ use super::ExperimentError;
 use crate::bus::Bus;
 use crate::config::Config;
 use crate::controller::{Controller, Fault};
-use crate::report::{ReportContext, RunReport};
+use crate::report::{ReportContext, RunReport, StillFrame};
 use crate::run::requests::NoOperator;
 use crate::run::{run_loop, LoopParams};
 use crate::setup::SetupError;
 use crate::stats::RunStats;
-use drivers::{Board, Calibration, LinkHealth, Plant};
+use drivers::{Board, Calibration, LinkHealth, Plant, SimulatedBoard};
 use ipc::{Event, Mode, State};
 use model::{JointPath, Objective, Robot, Trajectory};
 
@@ -37,15 +37,21 @@ pub struct TracePoint {
 /// frames per revolution, every 1-3 s).
 pub const TRACE_INTERVAL_NS: u64 = 100_000_000;
 
+/// The paper's still frames: 12 per revolution of φ_ref (Section IV.A).
+pub const STILL_FRAME_DEG: f64 = 30.0;
+
 /// A bus that keeps the true rolling angle from the start of playback, every
-/// [`TRACE_INTERVAL_NS`], and the energy counters at the first and the last
-/// cycle of playback; it drops everything else.
+/// [`TRACE_INTERVAL_NS`], the paper's still frames (the first cycle of
+/// playback where φ_ref reaches each multiple of [`STILL_FRAME_DEG`]), and
+/// the energy counters at the first and the last cycle of playback; it
+/// drops everything else.
 #[derive(Debug, Default)]
 struct PhiTrace {
     phi0: Option<f64>,
     running_since_ns: Option<u64>,
     next_ns: u64,
     points: Vec<TracePoint>,
+    frames: Vec<StillFrame>,
     /// (motor J, magnet J) at the first and the latest cycle in Running.
     energy_window: Option<((f64, f64), (f64, f64))>,
 }
@@ -66,6 +72,18 @@ impl Bus for PhiTrace {
             None => return,
         };
         let since = s.t_run_ns - start;
+        let frame = self.frames.len() as u32 + 1;
+        if running
+            && s.phi_ref.is_finite()
+            && s.phi_ref >= (STILL_FRAME_DEG * f64::from(frame)).to_radians() - 1e-9
+        {
+            self.frames.push(StillFrame {
+                frame,
+                t_s: since as f64 * 1e-9,
+                phi_ref_deg: s.phi_ref.to_degrees(),
+                phi_deg: (phi - phi0).to_degrees(),
+            });
+        }
         if since < self.next_ns {
             return;
         }
@@ -88,9 +106,53 @@ pub struct SimulatedRun {
     pub fault: Fault,
     pub stopped: bool,
     pub trace: Vec<TracePoint>,
+    /// The paper's still frames of the rolling angle.
+    pub frames: Vec<StillFrame>,
     /// Energy drawn during playback, (motors J, magnets J); `None` if the
     /// trajectory never played.
     pub playback_energy_j: Option<(f64, f64)>,
+}
+
+/// The loop of a batch run on `board`, publishing to `bus`: the
+/// controller, loop parameters and simulated clock of
+/// [`crate::run::run_simulated`], with `calibration`. What every batch run
+/// (and `paper_grid --trace`, over a board that keeps the simulator's
+/// internals) goes through. Returns the statistics and the controller's
+/// fault and stop.
+#[allow(clippy::too_many_arguments)]
+pub fn run_on_board<X: Bus + ?Sized>(
+    board: &mut dyn SimulatedBoard,
+    trajectory: &Trajectory,
+    robot: &Robot,
+    config: &Config,
+    calibration: &Calibration,
+    seed: u64,
+    bus: &mut X,
+) -> (RunStats, Fault, bool) {
+    let mut controller = Controller::new(trajectory, config, robot);
+    let params = LoopParams::new(calibration.clone(), robot, config, seed);
+    let mut stats = RunStats::new(params.period_ns);
+    run_loop(
+        &mut Plant::Simulated(board),
+        &mut crate::timing::SimulatedClock::default(),
+        bus,
+        &mut NoOperator,
+        &mut controller,
+        &params,
+        &mut stats,
+    );
+    (stats, controller.fault(), controller.stopped())
+}
+
+/// The simulated board of a batch run: `sim` with the run's seed.
+pub fn sim_board(
+    sim: sim::SimParams,
+    robot: &Robot,
+    calibration: &Calibration,
+    seed: u64,
+) -> sim::SimBoard {
+    sim::SimBoard::new(sim::SimRobot::new(sim, robot, calibration.clone(), seed))
+        .expect("the simulated board handshakes")
 }
 
 /// [`crate::run::run_simulated`] with the rolling angle traced: the same
@@ -106,32 +168,28 @@ pub fn run_traced(
     sim: sim::SimParams,
     seed: u64,
 ) -> SimulatedRun {
-    let calibration = calibration.clone();
-    let mut board = sim::SimBoard::new(sim::SimRobot::new(sim, robot, calibration.clone(), seed))
-        .expect("the simulated board handshakes");
-    let mut controller = Controller::new(trajectory, config, robot);
-    let params = LoopParams::new(calibration, robot, config, seed);
-    let mut stats = RunStats::new(params.period_ns);
+    let mut board = sim_board(sim, robot, calibration, seed);
     // Ten points a second of playback and hold; room for a slow approach.
     let mut trace = PhiTrace {
         points: Vec::with_capacity((trajectory.duration() * 10.0) as usize + 100),
         ..PhiTrace::default()
     };
-    run_loop(
-        &mut Plant::Simulated(&mut board),
-        &mut crate::timing::SimulatedClock::default(),
+    let (stats, fault, stopped) = run_on_board(
+        &mut board,
+        trajectory,
+        robot,
+        config,
+        calibration,
+        seed,
         &mut trace,
-        &mut NoOperator,
-        &mut controller,
-        &params,
-        &mut stats,
     );
     SimulatedRun {
         stats,
         health: board.health(),
-        fault: controller.fault(),
-        stopped: controller.stopped(),
+        fault,
+        stopped,
         trace: trace.points,
+        frames: trace.frames,
         playback_energy_j: trace.energy_window.map(|(a, b)| (b.0 - a.0, b.1 - a.1)),
     }
 }
@@ -248,6 +306,11 @@ pub fn run_one(spec: &RunSpec, inputs: &BatchInputs<'_>) -> BatchRun {
         Some((motor, magnet)) => report.with_playback_energy(motor, magnet),
         None => report,
     };
+    let report = if spec.cell.is_rolling() {
+        report.with_still_frames(run.frames)
+    } else {
+        report
+    };
     BatchRun {
         spec: *spec,
         report,
@@ -332,6 +395,18 @@ mod tests {
         assert!((119..=121).contains(&during), "{during} points in playback");
         let last_ref = tr.iter().rev().find_map(|p| p.phi_ref_deg).unwrap();
         assert!(last_ref > 355.0, "{last_ref}");
+        // The still frames: φ_ref at 30°, 60°, … up to the end of playback.
+        let fr = &traced.frames;
+        assert!((11..=12).contains(&fr.len()), "{} frames", fr.len());
+        for (k, f) in fr.iter().enumerate() {
+            assert_eq!(f.frame, k as u32 + 1);
+            let at = 30.0 * f64::from(f.frame);
+            assert!(
+                f.phi_ref_deg >= at - 1e-6 && f.phi_ref_deg < at + 1.0,
+                "{f:?}"
+            );
+            assert!(f.t_s > 0.0 && f.t_s <= 12.0, "{f:?}");
+        }
         // The trace's maximum is the run's (to within the sampling).
         let max = tr.iter().map(|p| p.phi_deg).fold(f64::MIN, f64::max);
         assert!(max <= s.phi_max.to_degrees() + 1e-9);

@@ -7,7 +7,8 @@
 //! experiment.json      the grid, every run's outcome and the scorecard
 //! rolling_angle.csv    true rolling angle over time per run (simulated runs), for Fig. 6
 //! paths/path_<L>mm.csv the joint paths the runs played, for Fig. 4
-//! runs/<cell>-run<N>.json   every run's report
+//! runs/<cell>-run<N>.json   every run's report (a simulated rolling run's with
+//!                      the still frames Table 2 is computed from)
 //! state.json           a hardware grid's finished runs, for resuming it
 //! fig4_paths.png, fig6_rolling_angle.png, table5_energy.png
 //!                      the plots ([`PLOTS`], drawn by `rdb-traj plot-experiments DIR`)
@@ -201,7 +202,9 @@ pub fn tables_markdown(tables: &Tables, card: &Scorecard, from: &Provenance) -> 
         }
     );
     out.push_str(
-        "- Each cell: this grid's value (the paper's value); — where there is none.\n\
+        "- Each cell: this grid's value (the paper's value); — where there is none. Table 2 is measured as the \
+         paper did, at 12 still frames per revolution (the median of a cell's successful runs); after its \
+         slash, rdbd's RMS over every cycle of playback.\n\
          - Every run's report is in runs/; index.csv says which run made which cell, with its seed.\n\n",
     );
     let grid_rolls = tables.grid.cells().iter().any(Cell::is_rolling);

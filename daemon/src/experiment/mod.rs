@@ -12,17 +12,23 @@
 //! - `outcome`: what the tables take from a run's report;
 //! - `tables`: the runs aggregated into Tables 2-5, as markdown and CSV (pure);
 //! - `score`: the scorecard against the paper (pure);
+//! - `console`: what a simulated grid prints (`rdbd experiment` and
+//!   `examples/paper_grid.rs` alike);
+//! - `sweep`: what the simulator's calibration sweeps add (`--set`, the
+//!   pinned outcomes);
 //! - `batch`: the grid on the simulated robot, over every core;
 //! - `hardware`: the grid on the robot, with the operator, resumable;
 //! - `files`: the output directory.
 
 pub mod batch;
+pub mod console;
 pub mod files;
 pub mod grid;
 pub mod hardware;
 pub mod outcome;
 pub mod paper;
 pub mod score;
+pub mod sweep;
 pub mod tables;
 
 pub use batch::{prepare, run_batch, BatchInputs, BatchRun, Prepared, TracePoint};
@@ -76,6 +82,27 @@ pub struct BatchOutcome {
     pub files: Vec<PathBuf>,
 }
 
+/// What the tables take from each of a simulated grid's runs (their
+/// reports named as [`write_batch`] keeps them), the tables and the
+/// scorecard: what `rdbd experiment` and `paper_grid` both show.
+pub fn assess(grid: &GridSpec, runs: &[BatchRun]) -> (Vec<RunOutcome>, Tables, Scorecard) {
+    let outcomes: Vec<RunOutcome> = runs
+        .iter()
+        .map(|r| {
+            RunOutcome::new(
+                &r.spec,
+                Some(r.spec.seed),
+                &r.report,
+                &files::report_file(&r.spec.key()),
+                None,
+            )
+        })
+        .collect();
+    let tables = Tables::build(grid, &outcomes);
+    let scorecard = Scorecard::of(&tables);
+    (outcomes, tables, scorecard)
+}
+
 /// Writes everything a simulated grid's runs give into `dir`: each run's
 /// report, the index, the tables, the scorecard, the rolling-angle series
 /// and the joint paths. `runs` in grid order.
@@ -93,20 +120,10 @@ pub fn write_batch(
         });
     }
     files::clear_earlier_grid(dir)?;
-    let mut outcomes = Vec::with_capacity(runs.len());
     for r in runs {
-        let file = files::report_file(&r.spec.key());
-        files::write(dir, &file, &r.report.to_json())?;
-        outcomes.push(RunOutcome::new(
-            &r.spec,
-            Some(r.spec.seed),
-            &r.report,
-            &file,
-            None,
-        ));
+        files::write(dir, &files::report_file(&r.spec.key()), &r.report.to_json())?;
     }
-    let tables = Tables::build(grid, &outcomes);
-    let scorecard = Scorecard::of(&tables);
+    let (outcomes, tables, scorecard) = assess(grid, runs);
     let mut written = files::write_tables(dir, &tables, &scorecard, &outcomes, from)?;
     let series: Vec<(Cell, u32, &[TracePoint])> = runs
         .iter()

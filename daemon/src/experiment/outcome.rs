@@ -50,7 +50,13 @@ pub struct RunOutcome {
     pub report: String,
     /// "Completed", "Stopped", "Fault: …".
     pub end: String,
+    /// Over every cycle of playback (the report's).
     pub rolling_angle_error_rms_deg: Option<f64>,
+    /// At the paper's 12 still frames per revolution (the report's
+    /// `still_frames`): Table 2's measure. `None` where the true rolling
+    /// angle is not known (hardware) and for gaits.
+    #[serde(default)]
+    pub still_frame_error_rms_deg: Option<f64>,
     pub max_rolling_angle_deg: Option<f64>,
     pub angle_source: Option<AngleSource>,
     /// Max rolling angle > 330° (Table 3); `None` for gaits and for rolling
@@ -110,6 +116,11 @@ impl RunOutcome {
             report: report_file.to_string(),
             end: report.end.clone(),
             rolling_angle_error_rms_deg: report.rolling_angle_error_rms_deg,
+            still_frame_error_rms_deg: report
+                .still_frames
+                .as_ref()
+                .filter(|_| rolling)
+                .and_then(|s| s.error_rms_deg),
             max_rolling_angle_deg: max_angle,
             angle_source: source,
             success: max_angle.map(|a| a > SUCCESS_DEG),

@@ -6,8 +6,9 @@
 //!   least 10 of 12 cells (for a smaller grid, the same share);
 //! - Table 4: Spearman rank correlation with the paper ≥ 0.9 over the cells,
 //!   and every cell within 1.5× of the paper's;
-//! - Table 2: within 2× of the paper's where both the paper's and the
-//!   grid's runs succeed in a majority;
+//! - Table 2 (at the paper's 12 still frames per revolution, the median of
+//!   the successful runs): within 2× of the paper's where both the paper's
+//!   and the grid's runs succeed in a majority;
 //! - Table 5: efficient rolling's total energy per metre at most a third of
 //!   flipping's; flipping's and inchworm's energy (motors, magnets, total)
 //!   and speed each within 1.5× of the paper's.
@@ -79,6 +80,93 @@ impl fmt::Display for Scorecard {
             }
         )
     }
+}
+
+/// The scorecard in one line, for calibration sweeps (`paper_grid
+/// --summary`, scripts/sim-sweep.sh) and the end of `rdbd experiment`'s
+/// output: `T3 agree/compared | T4 rho ρ worst F× | T2 worst F× | T5 …`,
+/// then Table 3's successes per rate (`30:5555` at 2, 4, 6, 8 mm; `-` for a
+/// cell not run). "Worst" is the largest factor either way off the paper.
+pub fn line(t: &Tables) -> String {
+    let worst = |r: f64| r.max(1.0 / r);
+    let mut compared = 0;
+    let mut agree = 0;
+    let (mut t2, mut t4) = (None::<f64>, None::<f64>);
+    for (s, p) in paper_cells(t) {
+        let theirs = 2 * p.successes > paper::TABLE3_RUNS;
+        if let Some(ours) = s.majority_success() {
+            compared += 1;
+            agree += usize::from(ours == theirs);
+            if let (true, true, Some(rms)) = (ours, theirs, s.still_frame_rms_deg) {
+                t2 = Some(t2.unwrap_or(0.0).max(worst(ratio(rms, p.rms_deg))));
+            }
+        }
+        if let Some(m) = s.motor_j_per_m {
+            t4 = Some(t4.unwrap_or(0.0).max(worst(ratio(m, p.motor_j_per_m))));
+        }
+    }
+    let factor = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{v:.2}x"));
+    let pairs = table4_pairs(t);
+    let a: Vec<f64> = pairs.iter().map(|p| p.1).collect();
+    let b: Vec<f64> = pairs.iter().map(|p| p.2).collect();
+    let rho = spearman(&a, &b).map_or("n/a".into(), |r| format!("{r:.2}"));
+    let mut parts = vec![
+        format!("T3 {agree}/{compared}"),
+        format!("T4 rho {rho} worst {}", factor(t4)),
+        format!("T2 worst {}", factor(t2)),
+    ];
+    let total = |id| {
+        t.mode(id)
+            .and_then(|c| c.measured.as_ref())
+            .and_then(|m| m.total_j_per_m)
+    };
+    if !t.gaits.is_empty() {
+        let mut t5 = match (total("efficient_rolling"), total("flipping")) {
+            (Some(r), Some(f)) => format!("T5 roll/flip {:.2}", r / f),
+            _ => "T5 roll/flip n/a".to_string(),
+        };
+        let n = |v: Option<f64>, d: usize| v.map_or("n/a".into(), |v| format!("{v:.d$}"));
+        for g in &t.gaits {
+            let short = if g.cell.name() == "flip" {
+                "flip"
+            } else {
+                "inch"
+            };
+            t5.push_str(&format!(
+                " {short} {}/{}/{} J/m {} m/s",
+                n(g.motor_j_per_m, 0),
+                n(g.magnet_j_per_m, 0),
+                n(g.total_j_per_m, 0),
+                n(g.speed_m_s, 3)
+            ));
+        }
+        parts.push(t5);
+    }
+    if !t.rolling.is_empty() {
+        let rows: Vec<String> = t
+            .rates_dps
+            .iter()
+            .map(|&r| {
+                let counts: Vec<String> = t
+                    .lengths_mm
+                    .iter()
+                    .map(|&l| {
+                        t.rolling_cell(l, r)
+                            .filter(|c| c.judged > 0)
+                            .map_or("-".into(), |c| c.successes.to_string())
+                    })
+                    .collect();
+                let sep = if counts.iter().all(|c| c.len() == 1) {
+                    ""
+                } else {
+                    ","
+                };
+                format!("{r}:{}", counts.join(sep))
+            })
+            .collect();
+        parts.push(rows.join(" "));
+    }
+    parts.join(" | ")
 }
 
 /// Measured over the paper's value.
@@ -255,7 +343,7 @@ fn table2(t: &Tables) -> Target {
     let mut compared = Vec::new();
     for (s, p) in paper_cells(t) {
         let both = s.majority_success() == Some(true) && 2 * p.successes > paper::TABLE3_RUNS;
-        if let (true, Some(rms)) = (both, s.rms_deg) {
+        if let (true, Some(rms)) = (both, s.still_frame_rms_deg) {
             compared.push((s.cell.name(), ratio(rms, p.rms_deg)));
         }
     }
@@ -270,10 +358,10 @@ fn table2(t: &Tables) -> Target {
         .collect();
     Target {
         name: "Table 2 rolling angle error".into(),
-        goal: "RMS within 2× of the paper's in every cell where both roll in a majority of runs"
+        goal: "RMS at the paper's still frames within 2× of the paper's in every cell where both roll in a majority of runs"
             .into(),
         result: if compared.is_empty() {
-            "no cell where both the paper's and this grid's runs roll in a majority".into()
+            "no cell where both the paper's and this grid's runs roll in a majority and still frames were measured".into()
         } else {
             format!(
                 "{} of {} cells within (measured/paper: {}){}",
@@ -430,6 +518,12 @@ mod tests {
             text.contains("agrees in 12 of 12 cells (needs 10: 2 to spare)"),
             "{text}"
         );
+        assert_eq!(
+            line(&t),
+            "T3 12/12 | T4 rho 1.00 worst 1.00x | T2 worst 1.00x | T5 roll/flip 0.26 \
+             flip 44/105/149 J/m 0.136 m/s inch 82/253/335 J/m 0.032 m/s | \
+             30:5555 20:2435 10:0555"
+        );
         assert!(text.contains("ρ = 1.000 over 12 cells"), "{text}");
     }
 
@@ -506,5 +600,10 @@ mod tests {
         assert!(card
             .to_string()
             .contains("0 of 6 targets met, 1 not judged"));
+        assert_eq!(
+            line(&Tables::build(&grid, &outcomes)),
+            "T3 1/2 | T4 rho n/a worst 2.00x | T2 worst 3.00x | T5 roll/flip 0.45 \
+             flip 176/105/281 J/m 0.045 m/s | 30:01"
+        );
     }
 }

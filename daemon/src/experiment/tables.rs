@@ -6,7 +6,8 @@ use super::outcome::RunOutcome;
 use super::paper::{self, ModeValues};
 use std::fmt::Write as _;
 
-/// A cell's runs, aggregated: means over the runs that have the quantity.
+/// A cell's runs, aggregated: means over the runs that have the quantity
+/// (Table 2's still frames: the median).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CellSummary {
     pub cell: Cell,
@@ -16,7 +17,14 @@ pub struct CellSummary {
     /// how many of them succeeded.
     pub judged: u32,
     pub successes: u32,
-    pub rms_deg: Option<f64>,
+    /// Table 2 as the paper measured it: the rolling angle error RMS at 12
+    /// still frames per revolution, the median of the successful runs (the
+    /// paper filmed one run of each five); of all runs that have still
+    /// frames when none succeeded.
+    pub still_frame_rms_deg: Option<f64>,
+    /// rdbd's rolling angle error RMS over every cycle of playback, the
+    /// mean of the runs: shown beside Table 2.
+    pub cycle_rms_deg: Option<f64>,
     pub motor_j_per_m: Option<f64>,
     pub magnet_j_per_m: Option<f64>,
     pub total_j_per_m: Option<f64>,
@@ -28,6 +36,18 @@ pub struct CellSummary {
     pub distance_true_m: Option<f64>,
     /// The runs' keys, in run order.
     pub keys: Vec<String>,
+}
+
+/// The median of the values that are there.
+fn median(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let mut v: Vec<f64> = values.flatten().collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        n if n % 2 == 1 => Some(v[n / 2]),
+        n => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
+    }
 }
 
 /// The mean of the values that are there.
@@ -49,7 +69,17 @@ impl CellSummary {
             runs: runs.len() as u32,
             judged,
             successes,
-            rms_deg: m(|r| r.rolling_angle_error_rms_deg),
+            still_frame_rms_deg: {
+                let frames = |ok: bool| {
+                    median(
+                        runs.iter()
+                            .filter(|r| !ok || r.success == Some(true))
+                            .map(|r| r.still_frame_error_rms_deg),
+                    )
+                };
+                frames(true).or_else(|| frames(false))
+            },
+            cycle_rms_deg: m(|r| r.rolling_angle_error_rms_deg),
             motor_j_per_m: m(|r| r.motor_j_per_m),
             magnet_j_per_m: m(|r| r.magnet_j_per_m),
             total_j_per_m: m(|r| r.total_j_per_m),
@@ -218,8 +248,7 @@ impl Tables {
 /// Table 5's rolling picks as the paper made them (Section IV.D): the most
 /// efficient (least total energy per metre), the fastest (highest speed;
 /// the paper's rates tie across L_max, and the tie goes to less energy, as
-/// the paper's 2 mm at 30 °/s), the best tracking (least rolling angle
-/// error RMS). Picked among the cells that rolled in a majority of their
+/// the paper's 2 mm at 30 °/s), the best tracking (least Table 2 value). Picked among the cells that rolled in a majority of their
 /// runs, as all of the paper's picks did; among all cells if none did or
 /// success is unknown.
 pub fn pick_rolling(cells: &[CellSummary]) -> ([Option<usize>; 3], PickPool) {
@@ -248,7 +277,17 @@ pub fn pick_rolling(cells: &[CellSummary]) -> ([Option<usize>; 3], PickPool) {
         c.speed_m_s
             .map(|s| (-(s * 1000.0).round(), energy(c).unwrap_or(f64::INFINITY)))
     });
-    let tracking = best(&|c| c.rms_deg.map(|r| (r, 0.0)));
+    // Table 2's still frames; rdbd's per-cycle RMS where no cell has them
+    // (hardware: no true rolling angle).
+    let frames = pool.iter().any(|&i| cells[i].still_frame_rms_deg.is_some());
+    let tracking = best(&|c| {
+        if frames {
+            c.still_frame_rms_deg
+        } else {
+            c.cycle_rms_deg
+        }
+        .map(|r| (r, 0.0))
+    });
     ([efficient, fast, tracking], kind)
 }
 
@@ -300,7 +339,12 @@ impl Grid {
 
     fn title(self) -> &'static str {
         match self {
-            Grid::Rms => "rolling angle error RMS (°), the mean over the runs",
+            Grid::Rms => {
+                "rolling angle error RMS (°) as the paper measured it, at 12 still frames per revolution \
+                 (φ_ref = 30°, 60°, …, 360°), the median of the cell's successful runs (of all its runs when \
+                 none succeeded); after the slash, rdbd's RMS over every cycle of playback, the mean over the \
+                 runs (not compared with the paper)"
+            }
             Grid::Successes => {
                 "successes (maximum rolling angle > 330°) out of the runs made; the paper ran 5"
             }
@@ -315,9 +359,10 @@ impl Grid {
         let p = paper::rolling_values(l, r);
         match self {
             Grid::Rms => format!(
-                "{} ({})",
-                s.map_or("—".into(), |s| num(s.rms_deg, 0)),
-                p.map_or("—".into(), |p| format!("{:.0}", p.rms_deg))
+                "{} ({}) / {}",
+                s.map_or("—".into(), |s| num(s.still_frame_rms_deg, 0)),
+                p.map_or("—".into(), |p| format!("{:.0}", p.rms_deg)),
+                s.map_or("—".into(), |s| num(s.cycle_rms_deg, 0)),
             ),
             Grid::Successes => format!(
                 "{} ({})",
@@ -363,7 +408,8 @@ impl Tables {
     }
 
     /// Table 2, 3 or 4 as CSV: one row per rate, per L_max the measured
-    /// value and the paper's (`2mm`, `2mm_paper`; Table 3 also `2mm_runs`).
+    /// value and the paper's (`2mm`, `2mm_paper`; Table 3 also `2mm_runs`,
+    /// Table 2 also rdbd's per-cycle RMS, `2mm_per_cycle`).
     pub fn grid_csv(&self, which: Grid) -> String {
         let mut out = String::from("rate_dps");
         for l in &self.lengths_mm {
@@ -371,6 +417,9 @@ impl Tables {
             match which {
                 Grid::Successes => {
                     let _ = write!(out, ",{l}mm,{l}mm_runs,{l}mm_paper");
+                }
+                Grid::Rms => {
+                    let _ = write!(out, ",{l}mm,{l}mm_paper,{l}mm_per_cycle");
                 }
                 _ => {
                     let _ = write!(out, ",{l}mm,{l}mm_paper");
@@ -385,8 +434,9 @@ impl Tables {
                 let p = paper::rolling_values(l, r);
                 let fields = match which {
                     Grid::Rms => vec![
-                        csv_num(s.and_then(|s| s.rms_deg)),
+                        csv_num(s.and_then(|s| s.still_frame_rms_deg)),
                         csv_num(p.map(|p| p.rms_deg)),
+                        csv_num(s.and_then(|s| s.cycle_rms_deg)),
                     ],
                     Grid::Successes => vec![
                         s.filter(|s| s.judged > 0)
@@ -488,7 +538,7 @@ impl Tables {
         });
         out.push_str(
             ": efficient = least total energy per metre, fast = highest speed (a tie goes to less energy), \
-             best tracking = least rolling angle error RMS.\n",
+             best tracking = least rolling angle error RMS at the still frames (Table 2).\n",
         );
         if !self.gaits.is_empty() {
             out.push_str("\n| walking | runs | steps completed (mean) | distance by the steps (m) | simulated robot travelled (m) |\n| --- | ---: | ---: | ---: | ---: |\n");
@@ -570,7 +620,7 @@ impl Tables {
 pub fn index_csv(outcomes: &[RunOutcome]) -> String {
     let mut out = String::from(
         "key,cell,kind,l_max_mm,rate_dps,gait,run,seed,report,end,success,max_rolling_angle_deg,angle_source,\
-         rolling_angle_error_rms_deg,energy_window,motor_j_per_m,magnet_j_per_m,total_j_per_m,speed_m_s,steps,steps_completed,\
+         rolling_angle_error_rms_deg,still_frame_error_rms_deg,energy_window,motor_j_per_m,magnet_j_per_m,total_j_per_m,speed_m_s,steps,steps_completed,\
          distance_m,distance_true_m\n",
     );
     for o in outcomes {
@@ -602,6 +652,7 @@ pub fn index_csv(outcomes: &[RunOutcome]) -> String {
                 .to_string()
             })),
             csv_num(o.rolling_angle_error_rms_deg),
+            csv_num(o.still_frame_error_rms_deg),
             o.energy_window.name().into(),
             csv_num(o.motor_j_per_m),
             csv_num(o.magnet_j_per_m),
@@ -637,7 +688,8 @@ pub(crate) mod tests {
             seed: Some(u64::from(run)),
             report: format!("runs/{}.json", crate::experiment::grid::run_key(&cell, run)),
             end: "Completed".into(),
-            rolling_angle_error_rms_deg: Some(rms),
+            rolling_angle_error_rms_deg: Some(rms + 1.0),
+            still_frame_error_rms_deg: Some(rms),
             max_rolling_angle_deg: Some(max),
             angle_source: Some(super::super::outcome::AngleSource::Simulator),
             success: Some(max > 330.0),
@@ -663,6 +715,7 @@ pub(crate) mod tests {
             report: String::new(),
             end: "Fault: link lost, after a board reset".into(),
             rolling_angle_error_rms_deg: None,
+            still_frame_error_rms_deg: None,
             max_rolling_angle_deg: None,
             angle_source: None,
             success: None,
@@ -703,7 +756,16 @@ pub(crate) mod tests {
         assert_eq!(t.rates_dps, [30.0, 10.0]);
         let c = t.rolling_cell(8.0, 30.0).unwrap();
         assert_eq!((c.runs, c.judged, c.successes), (2, 2, 1));
-        assert_eq!(c.rms_deg, Some(20.0));
+        // Table 2: the median of the successful runs (the one of two);
+        // beside it the mean over every run of the per-cycle RMS.
+        assert_eq!(c.still_frame_rms_deg, Some(10.0));
+        assert_eq!(c.cycle_rms_deg, Some(21.0));
+        let none = t.rolling_cell(2.0, 10.0).unwrap();
+        assert_eq!(
+            none.still_frame_rms_deg,
+            Some(150.0),
+            "no success: all runs"
+        );
         assert_eq!(c.motor_j_per_m, Some(55.0));
         assert_eq!(c.majority_success(), Some(false), "1 of 2 is no majority");
         assert_eq!(c.keys, ["8mm_30dps-run1", "8mm_30dps-run2"]);
@@ -715,6 +777,14 @@ pub(crate) mod tests {
         let md = t.grid_markdown(Grid::Successes);
         assert!(md.contains("| 30 | — (5/5) | 1/2 (5/5) |"), "{md}");
         assert!(md.contains("| 10 | 0/1 (0/5) | — (5/5) |"), "{md}");
+        let md = t.grid_markdown(Grid::Rms);
+        assert!(md.contains("| 30 | — (65) / — | 10 (36) / 21 |"), "{md}");
+        assert!(md.contains("12 still frames per revolution"), "{md}");
+        let csv = t.grid_csv(Grid::Rms);
+        assert_eq!(
+            csv,
+            "rate_dps,2mm,2mm_paper,2mm_per_cycle,8mm,8mm_paper,8mm_per_cycle\n30,,65,,10,36,21\n10,150,152,151,,26,\n"
+        );
         let csv = t.grid_csv(Grid::Energy);
         assert_eq!(
             csv,

@@ -4,8 +4,8 @@
 
 use super::CliError;
 use daemon::experiment::{
-    self, batch, files, hardware, BatchInputs, EnergyWindow, GridSpec, Provenance, Scorecard,
-    Selection,
+    self, batch, console, files, hardware, BatchInputs, EnergyWindow, GridSpec, Provenance,
+    Scorecard, Selection,
 };
 use daemon::live::LiveOptions;
 use daemon::run::requests::{StopLevel, StopSignal};
@@ -181,19 +181,20 @@ fn simulated(
         energy_window: EnergyWindow::Playback,
     };
     let outcome = experiment::write_batch(&args.out, grid, &runs, robot, cells, &from)?;
-    say!(
-        "rdbd experiment: {} run{} ({}) on the simulated robot in {ran_s:.1} s",
-        runs.len(),
-        if runs.len() == 1 { "" } else { "s" },
-        files::describe(grid)
-    );
-    print_cells(&outcome.tables);
+    say!("{}", console::ran_line(grid, runs.len(), ran_s));
+    let cells = console::cells_text(&outcome.tables);
+    if !cells.is_empty() {
+        say!("{}", cells.trim_end());
+    }
     let plotted = if args.no_plots {
         None
     } else {
         Some(plot(&args.out))
     };
-    print_scorecard(&outcome.scorecard);
+    say!(
+        "{}",
+        console::scorecard_text(&outcome.tables, &outcome.scorecard).trim_end()
+    );
     say!(
         "  tables              {}",
         args.out.join("tables.md").display()
@@ -221,35 +222,6 @@ fn progress_bar(runs: u64) -> ProgressBar {
     );
     bar.set_prefix("experiment");
     bar
-}
-
-/// One line per cell: what the tables hold, briefly.
-fn print_cells(tables: &experiment::Tables) {
-    for c in &tables.rolling {
-        say!(
-            "  {:<12} rolled {}/{}, rolling angle error {} RMS, motors {}",
-            c.cell.name(),
-            c.successes,
-            c.judged,
-            c.rms_deg.map_or("n/a".into(), |v| format!("{v:.0}°")),
-            c.motor_j_per_m
-                .map_or("n/a".into(), |v| format!("{v:.0} J/m"))
-        );
-    }
-    for g in &tables.gaits {
-        say!(
-            "  {:<12} {} runs, steps completed {} of {}, {} m by the steps, total {}, {}",
-            g.cell.name(),
-            g.runs,
-            g.steps_completed
-                .map_or("n/a".into(), |v| format!("{v:.1}")),
-            g.steps.map_or("?".into(), |s| s.to_string()),
-            g.distance_m.map_or("n/a".into(), |v| format!("{v:.3}")),
-            g.total_j_per_m
-                .map_or("n/a".into(), |v| format!("{v:.0} J/m")),
-            g.speed_m_s.map_or("n/a".into(), |v| format!("{v:.3} m/s"))
-        );
-    }
 }
 
 fn print_scorecard(card: &Scorecard) {
