@@ -22,7 +22,9 @@
 //!   bottom (rolling) or a joint corner (pivoting). A new arc becomes the base
 //!   (φ and φ̇ re-expressed in its frame c); a contact hop across a notch is a
 //!   plastic impact about the new point. At the feet, where the ring is open,
-//!   the base switches between links 0 and 3 by φ alone (eq. 1). Rolling
+//!   the base switches between links 0 and 3 by φ alone (eq. 1), paying the
+//!   step in potential energy that makes out of the rolling energy (or
+//!   stopping on the feet), never gaining energy from it. Rolling
 //!   resistance: static threshold while at rest, kinetic while rolling,
 //!   viscous.
 //! - Walking: exactly one magnet on fixes that foot's link to the plate: φ is
@@ -623,8 +625,7 @@ impl SimRobot {
             _ => None,
         };
         if let Some(b) = feet {
-            self.base = b;
-            self.contact = None;
+            self.cross_the_feet(b);
         }
         let c = self
             .kin
@@ -667,6 +668,44 @@ impl SimRobot {
         };
         self.contact = Some((feature, q));
         (feature, q)
+    }
+
+    /// Hands the robot over the feet from the base to link `to` (0 or 3), by
+    /// φ alone. With the joints off nominal the two feet's arcs are two
+    /// circles, so that puts the robot down on the other arc turned by the
+    /// sum of the joints' deviations, its CG higher or lower by up to
+    /// several millimetres: a step in the potential energy. The feet take
+    /// that step (they are not modelled): the robot climbs it with its
+    /// rolling energy or, without enough, stops on them where it was; a
+    /// drop is absorbed by the landing. The switch never makes energy.
+    fn cross_the_feet(&mut self, to: usize) {
+        let g = self.drawn.rolling.gravity_m_s2;
+        let on = |s: &SimRobot, base: usize| {
+            let p = s
+                .kin
+                .rim_contact(&s.theta, base, s.phi, CONTACT_TOL_MM)
+                .point()
+                / 1000.0;
+            let pose = s.chain.pose(&s.theta, base, true);
+            let v = s.chain.potential(&pose, s.phi, p, g);
+            (v, s.chain.inertia_between(&pose, p, p))
+        };
+        let (v_from, _) = on(self, self.base);
+        let (v_to, inertia) = on(self, to);
+        let climb = v_to - v_from;
+        let rolling = 0.5 * inertia * self.phi_dot * self.phi_dot;
+        if climb > 0.0 && rolling <= climb {
+            // Held on the feet, on the side it came from (φ = 0 is link 0's).
+            let turn = (self.phi / std::f64::consts::TAU).round() * std::f64::consts::TAU;
+            self.phi = if self.base == 0 { turn } else { turn - 1e-9 };
+            self.phi_dot = 0.0;
+            return;
+        }
+        if climb > 0.0 {
+            self.phi_dot = self.phi_dot.signum() * (2.0 * (rolling - climb) / inertia).sqrt();
+        }
+        self.base = to;
+        self.contact = None;
     }
 
     fn step_walking(&mut self) {
@@ -1296,6 +1335,63 @@ mod tests {
         let s = nominal(9);
         assert_eq!(s.drawn().rolling, p.rolling);
         assert_eq!(s.phi(), 0.0);
+    }
+
+    /// Rolls over the feet (φ = 0°/360°, where the ring is open) with the
+    /// joints held in `theta_deg`, frictionless, starting at `phi_deg` at
+    /// `rate_dps`; returns (energy at start, highest energy on the way, the
+    /// links that were the base).
+    fn roll_over_the_feet(
+        theta_deg: [f64; 3],
+        phi_deg: f64,
+        rate_dps: f64,
+    ) -> (f64, f64, Vec<usize>) {
+        let mut s = frictionless();
+        s.set_joint_angles(theta_deg.map(f64::to_radians));
+        s.set_phi(phi_deg.to_radians());
+        s.set_phi_rate(rate_dps.to_radians());
+        let e0 = s.mechanical_energy_j();
+        let (mut hi, mut bases) = (e0, vec![s.base_link()]);
+        for _ in 0..400 {
+            s.step_tick();
+            hi = hi.max(s.mechanical_energy_j());
+            if bases.last() != Some(&s.base_link()) {
+                bases.push(s.base_link());
+            }
+        }
+        (e0, hi, bases)
+    }
+
+    /// With the joints off nominal the two feet's arcs are two circles, and
+    /// handing the robot from one to the other by φ alone lifts or drops its
+    /// CG by millimetres. Rolling over the feet never gains energy: the robot
+    /// climbs that step with its rolling energy, or stops on the feet.
+    #[test]
+    fn rolling_over_the_feet_creates_no_energy() {
+        // The 8 mm path's first shape and one curling the ring the other way,
+        // rolling back off link 0; their mirror images (joints 1 and 3
+        // swapped) rolling forward off link 3.
+        let mut crossed = 0;
+        for [a, b, c] in [[124.4, 124.8, 119.3], [117.0, 116.0, 121.0]] {
+            for (theta, phi, rate) in [([a, b, c], 8.0, -90.0), ([c, b, a], 352.0, 90.0)] {
+                let (e0, hi, bases) = roll_over_the_feet(theta, phi, rate);
+                if bases
+                    .windows(2)
+                    .any(|w| matches!((w[0], w[1]), (0, 3) | (3, 0)))
+                {
+                    crossed += 1;
+                }
+                // ~20 mJ of rolling energy; the integrator's drift is far
+                // smaller. Before: +81 mJ for the first shape.
+                assert!(
+                    hi - e0 < 1e-5,
+                    "{theta:?} from {phi}°: +{} J over the feet",
+                    hi - e0
+                );
+            }
+        }
+        // Both ways out: over the step, and held by the feet below it.
+        assert!((1..4).contains(&crossed), "{crossed} of 4 crossed the feet");
     }
 
     #[test]
