@@ -92,13 +92,41 @@ fn array(text: &str, name: &str) -> [f64; 3] {
     [v[0], v[1], v[2]]
 }
 
+/// The shipped simulator parameters with the robot set down exactly in the
+/// closed ring. Step 1 of calibrate takes the ring as 120° on every joint (on
+/// the robot it is a mechanical closure); the shipped file places the start
+/// pose anywhere within half a count of it (the calibration's own error, for
+/// experiments), which the zero's extrapolation 1200 counts from the ring
+/// would amplify past the count this test allows.
+fn exact_closed_ring_sim_config(dir: &Path) -> std::path::PathBuf {
+    let shipped = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../drivers/sim/config/sim.toml"
+    );
+    let text = std::fs::read_to_string(shipped).expect("the shipped sim.toml");
+    let key = "start_theta_halfwidth_deg = ";
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(key))
+        .unwrap_or_else(|| panic!("{shipped} has no `{key}` line"));
+    let path = dir.join("sim.toml");
+    std::fs::write(&path, text.replace(line, &format!("{key}0.0"))).unwrap();
+    path
+}
+
 #[test]
 fn calibrate_against_rdb_sim_recovers_the_simulators_calibration() {
     let dir = temp_dir("calibrate");
     let truth = dir.join("truth.csv");
     let out = dir.join("OUT.toml");
     let stderr = dir.join("rdbd.stderr");
-    let sim = Sim::start(&["--truth-log", truth.to_str().unwrap()]);
+    let sim_config = exact_closed_ring_sim_config(&dir);
+    let sim = Sim::start(&[
+        "--truth-log",
+        truth.to_str().unwrap(),
+        "--sim-config",
+        sim_config.to_str().unwrap(),
+    ]);
     let mut child = Command::new(bin("rdbd"))
         .args(["calibrate", "--port", &sim.pty, "--config"])
         .arg(&out)

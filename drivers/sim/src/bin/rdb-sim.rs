@@ -45,8 +45,9 @@ struct Args {
     /// default: the shipped file.
     #[arg(long, value_name = "FILE")]
     sim_config: Option<PathBuf>,
-    /// Seed of sensor noise and fault injection: the same seed gives the
-    /// same noise sequence.
+    /// Seed of sensor noise, fault injection and the run's perturbations
+    /// (start pose, carpet; docs/simulator.md, "Perturbations"): the same
+    /// seed gives the same robot and the same noise sequence.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Also make PATH a symlink to the current pty slave (updated on
