@@ -151,7 +151,8 @@ pub struct PlaybackEnergy {
 
 /// The rolling angle error as the paper measured it (Section IV.A: "still
 /// frame analysis", 12 frames per revolution): at the first cycle of
-/// playback where φ_ref reaches 30°, 60°, …, 360°, the true φ − φ₀ against
+/// playback where φ_ref reaches 30°, 60°, …, 330°, and its last cycle for
+/// 360° (where playback ends, one step short), the true φ − φ₀ against
 /// φ_ref. Only where the loop's bus saw the true rolling angle (`rdbd
 /// experiment` on the simulator).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -244,11 +245,14 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// A report's `end` when the run played its whole trajectory.
+pub const COMPLETED: &str = "Completed";
+
 /// How a run ended, for people: "Completed", "Stopped", "Fault: <what>".
 pub fn end_text(fault: crate::controller::Fault, stopped: bool) -> String {
     use crate::controller::Fault;
     match (fault, stopped) {
-        (Fault::None, false) => "Completed".to_string(),
+        (Fault::None, false) => COMPLETED.to_string(),
         (Fault::None, true) => "Stopped".to_string(),
         (f, _) => format!("Fault: {}", f.describe()),
     }

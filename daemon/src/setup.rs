@@ -53,9 +53,13 @@ pub enum SetupError {
     /// The board could not be opened or did not handshake.
     #[error("{what}: {source}")]
     Board { what: String, source: BoardError },
-    /// `--out-dir` cannot take the run's files.
-    #[error("--out-dir {}: {problem}", path.display())]
-    OutDir { path: PathBuf, problem: String },
+    /// `--out-dir` (or `rdbd experiment --out`: `flag`) cannot take the run's files.
+    #[error("{flag} {}: {problem}", path.display())]
+    OutDir {
+        flag: &'static str,
+        path: PathBuf,
+        problem: String,
+    },
 }
 
 fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
@@ -70,7 +74,14 @@ fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
 /// (an empty probe file, removed again), so a directory the report cannot go
 /// into is refused before the board is opened, not after the run.
 pub fn check_out_dir(dir: &Path) -> Result<(), SetupError> {
+    check_dir_of("--out-dir", dir)
+}
+
+/// [`check_out_dir`] for the directory of another flag (`--out`), named in
+/// the error.
+pub fn check_dir_of(flag: &'static str, dir: &Path) -> Result<(), SetupError> {
     let bad = |problem: String| SetupError::OutDir {
+        flag,
         path: dir.to_owned(),
         problem,
     };

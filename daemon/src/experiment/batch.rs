@@ -42,7 +42,8 @@ pub const STILL_FRAME_DEG: f64 = 30.0;
 
 /// A bus that keeps the true rolling angle from the start of playback, every
 /// [`TRACE_INTERVAL_NS`], the paper's still frames (the first cycle of
-/// playback where φ_ref reaches each multiple of [`STILL_FRAME_DEG`]), and
+/// playback where φ_ref reaches each multiple of [`STILL_FRAME_DEG`]; the
+/// last cycle of playback for the one it ends at), and
 /// the energy counters at the first and the last cycle of playback; it
 /// drops everything else.
 #[derive(Debug, Default)]
@@ -52,6 +53,11 @@ struct PhiTrace {
     next_ns: u64,
     points: Vec<TracePoint>,
     frames: Vec<StillFrame>,
+    /// The latest cycle in Running (time since playback started, φ_ref,
+    /// φ − φ₀) and φ_ref's step to it from the cycle before.
+    last_running: Option<(u64, f64, f64, f64)>,
+    /// Playback has ended (the first cycle out of Running after it).
+    ended: bool,
     /// (motor J, magnet J) at the first and the latest cycle in Running.
     energy_window: Option<((f64, f64), (f64, f64))>,
 }
@@ -73,16 +79,35 @@ impl Bus for PhiTrace {
         };
         let since = s.t_run_ns - start;
         let frame = self.frames.len() as u32 + 1;
-        if running
-            && s.phi_ref.is_finite()
-            && s.phi_ref >= (STILL_FRAME_DEG * f64::from(frame)).to_radians() - 1e-9
-        {
-            self.frames.push(StillFrame {
-                frame,
-                t_s: since as f64 * 1e-9,
-                phi_ref_deg: s.phi_ref.to_degrees(),
-                phi_deg: (phi - phi0).to_degrees(),
-            });
+        let target = (STILL_FRAME_DEG * f64::from(frame)).to_radians();
+        if running && s.phi_ref.is_finite() {
+            if s.phi_ref >= target - 1e-9 {
+                self.frames.push(StillFrame {
+                    frame,
+                    t_s: since as f64 * 1e-9,
+                    phi_ref_deg: s.phi_ref.to_degrees(),
+                    phi_deg: (phi - phi0).to_degrees(),
+                });
+            }
+            let step = self
+                .last_running
+                .map_or(0.0, |(_, prev, _, _)| (s.phi_ref - prev).abs());
+            self.last_running = Some((since, s.phi_ref, (phi - phi0).to_degrees(), step));
+        } else if !running && !self.ended {
+            self.ended = true;
+            // The trajectory's last sample (φ_ref = 360°) is where playback
+            // ends, so no Running cycle reaches it: its last cycle, one step
+            // short, is that frame. A run ended early is not one step short.
+            if let Some((t, phi_ref, phi_deg, step)) = self.last_running {
+                if phi_ref < target - 1e-9 && phi_ref + step >= target - 1e-9 {
+                    self.frames.push(StillFrame {
+                        frame,
+                        t_s: t as f64 * 1e-9,
+                        phi_ref_deg: phi_ref.to_degrees(),
+                        phi_deg,
+                    });
+                }
+            }
         }
         if since < self.next_ns {
             return;
@@ -395,14 +420,15 @@ mod tests {
         assert!((119..=121).contains(&during), "{during} points in playback");
         let last_ref = tr.iter().rev().find_map(|p| p.phi_ref_deg).unwrap();
         assert!(last_ref > 355.0, "{last_ref}");
-        // The still frames: φ_ref at 30°, 60°, … up to the end of playback.
+        // The still frames: φ_ref at 30°, 60°, … 360° (the last cycle of
+        // playback, one step short of it), 12 a revolution as the paper's.
         let fr = &traced.frames;
-        assert!((11..=12).contains(&fr.len()), "{} frames", fr.len());
+        assert_eq!(fr.len(), 12, "{fr:?}");
         for (k, f) in fr.iter().enumerate() {
             assert_eq!(f.frame, k as u32 + 1);
             let at = 30.0 * f64::from(f.frame);
             assert!(
-                f.phi_ref_deg >= at - 1e-6 && f.phi_ref_deg < at + 1.0,
+                f.phi_ref_deg >= at - 0.1 && f.phi_ref_deg < at + 1.0,
                 "{f:?}"
             );
             assert!(f.t_s > 0.0 && f.t_s <= 12.0, "{f:?}");

@@ -33,6 +33,9 @@ pub const PATHS_DIR: &str = "paths";
 /// A hardware grid's finished runs.
 pub const STATE_FILE: &str = "state.json";
 
+/// The grid, every run's outcome and the scorecard.
+pub const EXPERIMENT_FILE: &str = "experiment.json";
+
 /// The rolling angle over time.
 pub const ROLLING_ANGLE_CSV: &str = "rolling_angle.csv";
 
@@ -207,6 +210,18 @@ pub fn tables_markdown(tables: &Tables, card: &Scorecard, from: &Provenance) -> 
          slash, rdbd's RMS over every cycle of playback.\n\
          - Every run's report is in runs/; index.csv says which run made which cell, with its seed.\n\n",
     );
+    let left_out = tables.left_out();
+    if !left_out.is_empty() {
+        let runs: Vec<String> = left_out
+            .iter()
+            .map(|(key, end)| format!("{key} ({end})"))
+            .collect();
+        let _ = writeln!(
+            out,
+            "Left out of every table below, as they did not complete: {}.\n",
+            runs.join(", ")
+        );
+    }
     let grid_rolls = tables.grid.cells().iter().any(Cell::is_rolling);
     if tables.rolling.is_empty() && grid_rolls {
         out.push_str("No rolling run is finished yet.\n\n");
@@ -265,6 +280,6 @@ pub fn write_tables(
         "scorecard": targets,
     });
     let json = serde_json::to_string_pretty(&doc).expect("the experiment serialises");
-    files.push(write(dir, "experiment.json", &json)?);
+    files.push(write(dir, EXPERIMENT_FILE, &json)?);
     Ok(files)
 }

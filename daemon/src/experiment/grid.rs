@@ -17,6 +17,10 @@ pub const PAPER_GAIT_RUNS: u32 = 10;
 /// At most this many runs per cell.
 pub const MAX_RUNS: u32 = 100;
 
+/// The least `--rates` value, °/s: one revolution in 6 min. Slower rates
+/// make runs of hours (0.001 °/s: 100 h) without saying anything new.
+pub const MIN_RATE_DPS: f64 = 1.0;
+
 /// A walking gait of Section IV.C, played with its default step count
 /// (about a metre).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -202,6 +206,8 @@ pub enum GridError {
         value: f64,
         max: f64,
     },
+    #[error("--rates {value}: must be within [{MIN_RATE_DPS}, {max}] °/s (below {MIN_RATE_DPS} °/s a run takes over 6 minutes)")]
+    RateOutOfRange { value: f64, max: f64 },
     #[error("--{flag} {value}: given twice")]
     Twice { flag: &'static str, value: String },
     #[error("--gaits {0:?}: not a gait (flip, inchworm, or none)")]
@@ -280,7 +286,18 @@ impl Selection {
             g.lengths_mm = numbers("lengths", l, MAX_LENGTH_MM)?;
         }
         if let Some(r) = &self.rates {
-            g.rates_dps = numbers("rates", r, MAX_RATE_DPS)?;
+            g.rates_dps = numbers("rates", r, MAX_RATE_DPS).map_err(|e| match e {
+                GridError::OutOfRange { value, max, .. } => {
+                    GridError::RateOutOfRange { value, max }
+                }
+                e => e,
+            })?;
+            if let Some(&value) = g.rates_dps.iter().find(|&&r| r < MIN_RATE_DPS) {
+                return Err(GridError::RateOutOfRange {
+                    value,
+                    max: MAX_RATE_DPS,
+                });
+            }
         }
         if let Some(gaits) = &self.gaits {
             g.gaits = values("gaits", gaits)?
@@ -396,7 +413,26 @@ mod tests {
             rates: list(&["100"]),
             ..Selection::default()
         });
-        assert_eq!(e, "--rates 100: must be within (0, 90]");
+        assert_eq!(
+            e,
+            "--rates 100: must be within [1, 90] °/s (below 1 °/s a run takes over 6 minutes)"
+        );
+        let e = bad(Selection {
+            rates: list(&["10", "0.001"]),
+            ..Selection::default()
+        });
+        assert!(
+            e.starts_with("--rates 0.001: must be within [1, 90] °/s"),
+            "{e}"
+        );
+        let e = bad(Selection {
+            rates: list(&["-5"]),
+            ..Selection::default()
+        });
+        assert!(
+            e.starts_with("--rates -5: must be within [1, 90] °/s"),
+            "{e}"
+        );
         let e = bad(Selection {
             lengths: list(&["4", "4"]),
             ..Selection::default()

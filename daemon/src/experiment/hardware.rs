@@ -10,14 +10,14 @@
 //! paper's method), which then decides the run's success.
 
 use super::batch::{paper_distance_m, Prepared};
-use super::files::{report_file, write, STATE_FILE};
+use super::files::{report_file, write, EXPERIMENT_FILE, RUNS_DIR, STATE_FILE};
 use super::grid::{GridSpec, RunSpec};
 use super::outcome::RunOutcome;
 use super::paper::SUCCESS_DEG;
 use super::ExperimentError;
 use crate::live::{run_live, LiveOptions, LivePlan};
 use crate::plan::PlanDoc;
-use crate::report::{ReportContext, RunReport};
+use crate::report::{ReportContext, RunReport, COMPLETED};
 use crate::run::requests::StopSignal;
 use crate::setup::{BoardSource, LoadedConfig};
 use model::{Objective, Robot};
@@ -71,8 +71,10 @@ impl HardwareState {
         write(dir, STATE_FILE, &json).map(|_| ())
     }
 
+    /// A run is done when it completed: a state file of an older rdbd may
+    /// hold stopped or faulted runs, offered again.
     fn is_done(&self, key: &str) -> bool {
-        self.runs.iter().any(|r| r.key == key)
+        self.runs.iter().any(|r| r.key == key && r.end == COMPLETED)
     }
 
     /// Records `outcome`, replacing an earlier outcome of the same run.
@@ -257,16 +259,21 @@ fn quit<R: BufRead, W: Write>(
     state: &HardwareState,
 ) -> Result<SessionEnd, ExperimentError> {
     let left = all.iter().filter(|s| !state.is_done(&s.key())).count();
+    let resume = match state_file(dir) {
+        Some(file) => format!("the same command resumes the grid ({})", file.display()),
+        None => "no run is finished, so nothing was saved".to_string(),
+    };
     term.say(&format!(
-        "stopped with {left} of {} runs not done; the same command resumes the grid ({})",
-        all.len(),
-        dir.join(STATE_FILE).display()
+        "stopped with {left} of {} runs not done; {resume}",
+        all.len()
     ))?;
     Ok(SessionEnd::Quit { left })
 }
 
-/// Makes `spec`'s run, asks for its angle, records and saves it. `false`
-/// if the run could not be made (the error is shown).
+/// Makes `spec`'s run, records and saves it, then asks for its angle (so
+/// that a Ctrl-C at that prompt loses nothing: the run stays "not
+/// measured"). `false` if the run could not be made or did not complete
+/// (the error or the end is shown; the run is not done).
 fn one_run<R: BufRead, W: Write>(
     term: &mut Terminal<R, W>,
     dir: &Path,
@@ -285,35 +292,53 @@ fn one_run<R: BufRead, W: Write>(
             return Ok(false);
         }
     };
-    let mut measured = None;
-    if spec.cell.is_rolling() && report.max_rolling_angle_deg.is_none() {
-        loop {
-            let prompt = format!(
-                "{}: the maximum rolling angle, in degrees from the video (Enter: not measured)>",
-                spec.key()
-            );
-            let Some(line) = term.ask(&prompt)? else {
-                break;
-            };
-            match parse_angle(&line) {
-                Ok(a) => {
-                    measured = a;
-                    break;
-                }
-                Err(e) => term.say(&format!("error: {e}"))?,
-            }
-        }
+    // Stopped by the operator or ended by a fault: the cell's path was not
+    // played to its end, so the run is not one of the cell's; its report is
+    // kept apart for a look.
+    if report.end != COMPLETED {
+        let kept = format!("{RUNS_DIR}/{}-not-completed.json", spec.key());
+        write(dir, &kept, &report.to_json())?;
+        term.say(&format!(
+            "{}: {}: not done (not in the tables; its report is {kept}); the run is offered again",
+            spec.key(),
+            report.end
+        ))?;
+        return Ok(false);
     }
     let file = report_file(&spec.key());
     write(dir, &file, &report.to_json())?;
-    let outcome = RunOutcome::new(spec, None, &report, &file, measured);
-    let line = summary(&outcome);
-    state.record(outcome);
-    state.save(dir)?;
-    saved(&state.runs)?;
+    let mut record = |state: &mut HardwareState, measured| {
+        let outcome = RunOutcome::new(spec, None, &report, &file, measured);
+        let line = summary(&outcome);
+        state.record(outcome);
+        state.save(dir)?;
+        saved(&state.runs)?;
+        Ok::<_, ExperimentError>(line)
+    };
+    let line = record(state, None)?;
     let done = all.iter().filter(|s| state.is_done(&s.key())).count();
     term.say(&format!("{line}; saved, {done} of {} runs done", all.len()))?;
-    Ok(true)
+    if !spec.cell.is_rolling() || report.max_rolling_angle_deg.is_some() {
+        return Ok(true);
+    }
+    loop {
+        let prompt = format!(
+            "{}: the maximum rolling angle, in degrees from the video (Enter: not measured)>",
+            spec.key()
+        );
+        let Some(line) = term.ask(&prompt)? else {
+            return Ok(true);
+        };
+        match parse_angle(&line) {
+            Ok(None) => return Ok(true),
+            Ok(Some(a)) => {
+                let line = record(state, Some(a))?;
+                term.say(&format!("{line}; saved"))?;
+                return Ok(true);
+            }
+            Err(e) => term.say(&format!("error: {e}"))?,
+        }
+    }
 }
 
 /// One line on a finished run.
@@ -420,6 +445,18 @@ pub fn live_run(
     ))
 }
 
+/// Refuses `dir` for a grid on the robot when a simulated grid is there
+/// (its experiment.json without a state file): its reports, paths and plots
+/// would stand beside the robot's runs.
+pub fn check_dir(dir: &Path) -> Result<(), ExperimentError> {
+    if dir.join(EXPERIMENT_FILE).exists() && state_file(dir).is_none() {
+        return Err(ExperimentError::SimulatedDir {
+            dir: dir.to_owned(),
+        });
+    }
+    Ok(())
+}
+
 /// The state file of `dir`, if a hardware grid was started there.
 pub fn state_file(dir: &Path) -> Option<PathBuf> {
     let p = dir.join(STATE_FILE);
@@ -454,13 +491,17 @@ mod tests {
 
     /// A report as a hardware run makes it: no true φ.
     fn report_of(spec: &RunSpec) -> RunReport {
+        report_ending(spec, "Completed")
+    }
+
+    fn report_ending(spec: &RunSpec, end: &str) -> RunReport {
         RunReport::new(
             &RunStats::new(1_000_000),
             ReportContext {
                 trajectory: &spec.cell.name(),
                 board: "serial test".into(),
                 run_id: u64::from(spec.run),
-                end: "Completed".into(),
+                end: end.into(),
                 full_distance_m: 0.6,
                 full_duration_s: 12.0,
                 health: drivers::LinkHealth::default(),
@@ -593,6 +634,130 @@ mod tests {
         std::fs::write(dir.join(STATE_FILE), "[1, 2]").unwrap();
         let e = HardwareState::load(&dir).unwrap_err().to_string();
         assert!(e.contains("not a state file"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The operator's answers, one line per read, noting before each how
+    /// many runs the state file holds (what a Ctrl-C at that prompt keeps).
+    struct Operator {
+        dir: PathBuf,
+        lines: std::collections::VecDeque<&'static str>,
+        saved_at_read: std::rc::Rc<std::cell::RefCell<Vec<usize>>>,
+    }
+
+    impl std::io::Read for Operator {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let saved = HardwareState::load(&self.dir).map_or(0, |s| s.runs.len());
+            self.saved_at_read.borrow_mut().push(saved);
+            let Some(line) = self.lines.pop_front() else {
+                return Ok(0);
+            };
+            buf[..line.len()].copy_from_slice(line.as_bytes());
+            Ok(line.len())
+        }
+    }
+
+    #[test]
+    fn a_run_is_saved_before_its_angle_is_asked_and_an_unfinished_one_is_not_done() {
+        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw3-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let saved_at_read = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+        let operator = Operator {
+            dir: dir.clone(),
+            // Run 1 (stopped by the operator), run 1 again (completes),
+            // then the angle prompt, where input ends as at a Ctrl-C.
+            lines: ["\n", "\n"].into(),
+            saved_at_read: saved_at_read.clone(),
+        };
+        let mut out = Vec::new();
+        let mut tries = 0;
+        let end = run_session(
+            &grid(2),
+            &dir,
+            std::io::BufReader::new(operator),
+            &mut out,
+            |s| {
+                tries += 1;
+                Ok(report_ending(
+                    s,
+                    if tries == 1 { "Stopped" } else { "Completed" },
+                ))
+            },
+            |_| Ok(()),
+        )
+        .unwrap();
+        let out = String::from_utf8(out).unwrap();
+        assert_eq!(end, SessionEnd::Quit { left: 1 });
+        assert!(
+            out.contains("8mm_30dps-run1: Stopped: not done (not in the tables; its report is runs/8mm_30dps-run1-not-completed.json); the run is offered again"),
+            "{out}"
+        );
+        assert!(dir.join("runs/8mm_30dps-run1-not-completed.json").is_file());
+        // Reads: the first run's prompt (nothing saved), its retry's (the
+        // stopped run not saved), the angle prompt (the run saved already),
+        // run 2's prompt.
+        assert_eq!(*saved_at_read.borrow(), [0, 0, 1, 1], "{out}");
+        let state = HardwareState::load(&dir).unwrap();
+        assert_eq!(state.runs.len(), 1);
+        assert_eq!(state.runs[0].end, "Completed");
+        assert_eq!(state.runs[0].success, None, "not measured");
+        assert!(dir.join("runs/8mm_30dps-run1.json").is_file());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_stopped_run_in_an_older_state_file_is_offered_again() {
+        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw5-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let g = grid(2);
+        let specs = g.runs();
+        let mut state = HardwareState::load(&dir).unwrap();
+        let mut stopped =
+            RunOutcome::new(&specs[0], None, &report_of(&specs[0]), "runs/x.json", None);
+        stopped.end = "Stopped".into();
+        state.record(stopped);
+        state.record(RunOutcome::new(
+            &specs[1],
+            None,
+            &report_of(&specs[1]),
+            "runs/y.json",
+            None,
+        ));
+        state.save(&dir).unwrap();
+        let (end, out, ran) = session(&dir, &g, "\n\n");
+        assert!(out.contains("1 of 2 runs done"), "{out}");
+        assert_eq!(ran, ["8mm_30dps-run1"]);
+        assert_eq!(end, SessionEnd::Finished);
+        let state = HardwareState::load(&dir).unwrap();
+        assert!(state.runs.iter().all(|r| r.end == "Completed"), "{state:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn quitting_before_any_run_says_nothing_was_saved_and_a_simulated_dir_is_refused() {
+        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw4-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (end, out, _) = session(&dir, &grid(1), "q\n");
+        assert_eq!(end, SessionEnd::Quit { left: 1 });
+        assert!(
+            out.contains(
+                "stopped with 1 of 1 runs not done; no run is finished, so nothing was saved"
+            ),
+            "{out}"
+        );
+        assert!(!out.contains("resumes the grid ("), "{out}");
+        assert!(state_file(&dir).is_none());
+        check_dir(&dir).unwrap();
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(EXPERIMENT_FILE), "{}").unwrap();
+        let e = check_dir(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains("holds a simulated grid (experiment.json, no state.json)"),
+            "{e}"
+        );
+        assert!(e.contains("give it another --out"), "{e}");
+        std::fs::write(dir.join(STATE_FILE), "{}").unwrap();
+        check_dir(&dir).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

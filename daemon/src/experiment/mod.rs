@@ -68,6 +68,12 @@ pub enum ExperimentError {
         dir.display(), files::STATE_FILE
     )]
     HardwareDir { dir: PathBuf },
+    /// A grid on the robot asked to write where a simulated grid is kept.
+    #[error(
+        "--out {}: holds a simulated grid ({}, no {}); a grid on the robot would stand beside its reports and plots: give it another --out, or remove that directory first",
+        dir.display(), files::EXPERIMENT_FILE, files::STATE_FILE
+    )]
+    SimulatedDir { dir: PathBuf },
     /// Reading the operator's answers or writing the prompts failed.
     #[error("terminal: {0}")]
     Terminal(std::io::Error),

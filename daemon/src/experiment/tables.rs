@@ -4,6 +4,7 @@
 use super::grid::{Cell, Gait, GridSpec};
 use super::outcome::RunOutcome;
 use super::paper::{self, ModeValues};
+use crate::report::COMPLETED;
 use std::fmt::Write as _;
 
 /// A cell's runs, aggregated: means over the runs that have the quantity
@@ -36,6 +37,9 @@ pub struct CellSummary {
     pub distance_true_m: Option<f64>,
     /// The runs' keys, in run order.
     pub keys: Vec<String>,
+    /// Runs left out of every value above because they did not complete
+    /// (stopped by the operator, or a fault): (key, end).
+    pub left_out: Vec<(String, String)>,
 }
 
 /// The median of the values that are there.
@@ -59,8 +63,11 @@ fn mean(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 }
 
 impl CellSummary {
-    /// `runs`: the outcomes of `cell`'s runs.
-    pub fn of(cell: Cell, runs: &[&RunOutcome]) -> CellSummary {
+    /// `runs`: the outcomes of `cell`'s runs. Only runs that completed
+    /// count: a stopped or faulted run did not play the path the cell is.
+    pub fn of(cell: Cell, all: &[&RunOutcome]) -> CellSummary {
+        let (runs, left): (Vec<&RunOutcome>, Vec<&RunOutcome>) =
+            all.iter().partition(|r| r.end == COMPLETED);
         let judged = runs.iter().filter(|r| r.success.is_some()).count() as u32;
         let successes = runs.iter().filter(|r| r.success == Some(true)).count() as u32;
         let m = |f: fn(&RunOutcome) -> Option<f64>| mean(runs.iter().map(|r| f(r)));
@@ -89,6 +96,10 @@ impl CellSummary {
             distance_m: m(|r| Some(r.distance_m)),
             distance_true_m: m(|r| r.distance_true_m),
             keys: runs.iter().map(|r| r.key.clone()).collect(),
+            left_out: left
+                .iter()
+                .map(|r| (r.key.clone(), r.end.clone()))
+                .collect(),
         }
     }
 
@@ -237,6 +248,15 @@ impl Tables {
         self.rolling
             .iter()
             .find(|s| s.cell == Cell::Rolling { l_max_mm, rate_dps })
+    }
+
+    /// Every run left out of the tables (not completed): (key, end).
+    pub fn left_out(&self) -> Vec<(String, String)> {
+        self.rolling
+            .iter()
+            .chain(&self.gaits)
+            .flat_map(|s| s.left_out.iter().cloned())
+            .collect()
     }
 
     /// Table 5's column `id`.
@@ -713,7 +733,7 @@ pub(crate) mod tests {
             run,
             seed: Some(u64::from(run)),
             report: String::new(),
-            end: "Fault: link lost, after a board reset".into(),
+            end: COMPLETED.into(),
             rolling_angle_error_rms_deg: None,
             still_frame_error_rms_deg: None,
             max_rolling_angle_deg: None,
@@ -803,6 +823,56 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn runs_that_did_not_complete_are_left_out_and_named() {
+        let mut stopped = rolling(2.0, 30.0, 2, 400.0, 1.0, 5.0);
+        stopped.end = "Stopped".into();
+        let mut faulted = gait(Gait::Flip, 2, 1.0, 1.0, 9.0);
+        faulted.end = "Fault: joint limit".into();
+        let outcomes = [
+            rolling(2.0, 30.0, 1, 400.0, 10.0, 50.0),
+            stopped,
+            rolling(8.0, 30.0, 1, 400.0, 12.0, 40.0),
+            gait(Gait::Flip, 1, 40.0, 100.0, 0.1),
+            faulted,
+        ];
+        let t = Tables::build(&two_by_two(), &outcomes);
+        let c = t.rolling_cell(2.0, 30.0).unwrap();
+        assert_eq!((c.runs, c.judged, c.successes), (1, 1, 1));
+        assert_eq!(c.motor_j_per_m, Some(50.0));
+        assert_eq!(c.keys, ["2mm_30dps-run1"]);
+        // The stopped run's low energy would have made 2 mm Table 5's
+        // efficient rolling (27.5 J/m); without it, 8 mm is (40 < 50).
+        let efficient = t.mode("efficient_rolling").unwrap();
+        assert_eq!(
+            efficient.measured.as_ref().unwrap().cell.name(),
+            "8mm_30dps"
+        );
+        let flip = t.mode("flipping").unwrap().measured.as_ref().unwrap();
+        assert_eq!((flip.runs, flip.speed_m_s), (1, Some(0.1)));
+        assert_eq!(
+            t.left_out(),
+            [
+                ("2mm_30dps-run2".to_string(), "Stopped".to_string()),
+                ("flip-run2".to_string(), "Fault: joint limit".to_string())
+            ]
+        );
+        let md = crate::experiment::files::tables_markdown(
+            &t,
+            &crate::experiment::Scorecard::of(&t),
+            &crate::experiment::Provenance {
+                board: "test".into(),
+                config: "test".into(),
+                objective: "test".into(),
+                energy_window: crate::experiment::EnergyWindow::WholeRun,
+            },
+        );
+        assert!(
+            md.contains("Left out of every table below, as they did not complete: 2mm_30dps-run2 (Stopped), flip-run2 (Fault: joint limit)."),
+            "{md}"
+        );
+    }
+
+    #[test]
     fn table5_picks_among_the_cells_that_mostly_rolled() {
         // 2 mm at 30 °/s is cheapest but never rolls; 8 mm at 30 °/s rolls.
         let outcomes = [
@@ -850,10 +920,9 @@ pub(crate) mod tests {
 
     #[test]
     fn the_index_names_every_run_and_quotes_what_needs_it() {
-        let outcomes = [
-            rolling(8.0, 30.0, 1, 400.0, 10.0, 50.0),
-            gait(Gait::Flip, 1, 40.0, 100.0, 0.1),
-        ];
+        let mut faulted = gait(Gait::Flip, 1, 40.0, 100.0, 0.1);
+        faulted.end = "Fault: link lost, after a board reset".into();
+        let outcomes = [rolling(8.0, 30.0, 1, 400.0, 10.0, 50.0), faulted];
         let csv = index_csv(&outcomes);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 3);

@@ -306,6 +306,10 @@ pub fn fig6(points: &[AnglePoint], file: &Path) -> Draw {
     Ok(())
 }
 
+/// The energy plot's y range over the tallest bar: the bars' labels, the
+/// cells' names at 1.1, and above them the legend.
+const LEGEND_HEADROOM: f64 = 1.45;
+
 const MOTORS: RGBColor = RGBColor(0, 90, 200);
 const MAGNETS: RGBColor = RGBColor(230, 110, 0);
 
@@ -328,7 +332,9 @@ pub fn energy(modes: &[Mode], file: &Path) -> Draw {
         .margin(14)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..n, 0f64..top * 1.15)?;
+        // Headroom above the cells' names for the legend (upper right), so
+        // that it covers no name.
+        .build_cartesian_2d(0f64..n, 0f64..top * LEGEND_HEADROOM)?;
     // The modes' names under their bars instead of numbers on the x axis.
     chart
         .configure_mesh()

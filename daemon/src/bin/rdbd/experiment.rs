@@ -39,8 +39,13 @@ pub struct ExperimentArgs {
     /// The grid to start from; --runs, --lengths, --rates and --gaits narrow it.
     #[arg(long, default_value = "paper", value_parser = ["paper"])]
     pub grid: String,
-    /// Runs per cell, rolling and gaits alike [default: 5 per rolling cell, 10 per gait].
-    #[arg(long, value_name = "N")]
+    /// Runs per cell (1 to 100), rolling and gaits alike [default: 5 per rolling cell, 10 per gait].
+    #[arg(
+        long,
+        value_name = "N",
+        allow_negative_numbers = true,
+        value_parser = clap::value_parser!(u32).range(1..=i64::from(experiment::grid::MAX_RUNS))
+    )]
     pub runs: Option<u32>,
     /// Max. CG Offset Lengths, mm, comma-separated, or `none` [default: 2,4,6,8].
     #[arg(
@@ -50,7 +55,7 @@ pub struct ExperimentArgs {
         allow_hyphen_values = true
     )]
     pub lengths: Option<Vec<String>>,
-    /// CG Offset Angle rates, °/s, comma-separated, or `none` [default: 10,20,30].
+    /// CG Offset Angle rates, °/s (1 to 90), comma-separated, or `none` [default: 10,20,30].
     #[arg(
         long,
         value_name = "DPS,...",
@@ -62,7 +67,7 @@ pub struct ExperimentArgs {
     #[arg(long, value_name = "GAIT,...", value_delimiter = ',')]
     pub gaits: Option<Vec<String>>,
     /// Base seed: every run's simulator seed is derived from it, the cell and the run [default: 1].
-    #[arg(long)]
+    #[arg(long, value_name = "SEED", allow_negative_numbers = true)]
     pub seed: Option<u64>,
     /// Where the tables, reports, index and plots go.
     #[arg(long, default_value = "out/experiments", value_name = "DIR")]
@@ -114,7 +119,7 @@ impl ExperimentArgs {
 /// with runs not done.
 pub fn run(args: &ExperimentArgs) -> Result<ExitCode, CliError> {
     let grid = args.selection().apply(GridSpec::paper())?;
-    setup::check_out_dir(&args.out)?;
+    setup::check_dir_of("--out", &args.out)?;
     let robot = setup::load_robot(args.robot.as_deref())?;
     let config = setup::load_config(args.config.as_deref())?;
     let objective = args.objective();
@@ -343,6 +348,7 @@ fn on_the_robot(
         objective: objective.name().to_string(),
         energy_window: EnergyWindow::WholeRun,
     };
+    hardware::check_dir(&args.out)?;
     files::write_paths(&args.out, robot, cells)?;
     let stops = RunStops::install()?;
     let mut last_card = None;
@@ -366,6 +372,12 @@ fn on_the_robot(
     )?;
     let card = match last_card {
         Some(c) => c,
+        // No run finished, in this session or before: no tables (tables
+        // without a state file would read as a simulated grid's).
+        None if hardware::state_file(&args.out).is_none() => {
+            say!("no run is finished: no tables written");
+            return Ok(exit_code(end));
+        }
         // Nothing ran in this session: the tables of what earlier sessions made.
         None => {
             let state = hardware::HardwareState::load(&args.out)?;
@@ -383,8 +395,12 @@ fn on_the_robot(
             Err(why) => say!("  plots               not drawn: {why}"),
         }
     }
-    Ok(match end {
+    Ok(exit_code(end))
+}
+
+fn exit_code(end: experiment::SessionEnd) -> ExitCode {
+    match end {
         experiment::SessionEnd::Finished => ExitCode::SUCCESS,
         experiment::SessionEnd::Quit { .. } => ExitCode::from(1),
-    })
+    }
 }
