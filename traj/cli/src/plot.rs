@@ -71,17 +71,29 @@ pub fn fig4(paths: &[JointPath], file: &Path) -> Result<(), Box<dyn std::error::
             .x_desc("CG offset angle (°)")
             .y_desc("L (mm)")
             .draw()?;
-        length.draw_series(LineSeries::new(
-            phi.iter().zip(&path.samples).map(|(&p, s)| (p, s.length)),
-            BLACK.stroke_width(2),
-        ))?;
+        length
+            .draw_series(LineSeries::new(
+                phi.iter().zip(&path.samples).map(|(&p, s)| (p, s.length)),
+                BLACK.stroke_width(2),
+            ))?
+            .label("L")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2)));
         // Samples where ψ = φ could not be met, in red.
-        length.draw_series(
-            path.samples
-                .iter()
-                .filter(|s| !s.feasible())
-                .map(|s| Circle::new((s.phi.to_degrees(), s.length), 2, RED.filled())),
-        )?;
+        length
+            .draw_series(
+                path.samples
+                    .iter()
+                    .filter(|s| !s.feasible())
+                    .map(|s| Circle::new((s.phi.to_degrees(), s.length), 2, RED.filled())),
+            )?
+            .label("ψ = φ not met")
+            .legend(|(x, y)| Circle::new((x + 9, y), 3, RED.filled()));
+        length
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
 
         let r = l_max * 1.2;
         let mut cg = ChartBuilder::on(&cg_area)
