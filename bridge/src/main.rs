@@ -15,12 +15,21 @@ use rdb_bridge::run::{run_bridge, BridgeOptions, DEFAULT_LISTEN};
 
 /// What `--help` adds about the address.
 const LISTEN_HELP: &str = "\
-Security: the WebSocket server has no authentication and no encryption. On
-127.0.0.1 (the default) only this machine's users reach it. --listen
-0.0.0.0:8765 (or one interface's address) lets every machine that can reach
-this one read the run as it goes, and with --allow-control pause, resume and
-stop it and change Kp: open it wider only on a lab network you trust, or
-reach it from elsewhere through an SSH tunnel (ssh -L 8765:127.0.0.1:8765).";
+Security: the WebSocket server has no authentication and no encryption. On a
+loopback address (127.0.0.1, the default, any 127.x.y.z, or ::1) only this
+machine's users reach it. --listen 0.0.0.0:8765 (or one interface's address)
+lets every machine that can reach this one read the run as it goes, and with
+--allow-control pause, resume and stop it and change Kp: open it wider only
+on a lab network you trust, or reach it from elsewhere through an SSH tunnel
+(ssh -L 8765:127.0.0.1:8765). With 0.0.0.0 the address printed is not one
+to connect to: clients use this machine's address.
+There is no limit on clients: each one costs a queue and a share of the
+encoding; the server (the foxglove SDK) cannot refuse one.
+
+Slow clients: a client that cannot keep up loses its oldest messages. The
+server says so only as `outbox for client ADDR full`, one line per 30 s for
+all clients together; the bridge is not told per client. The `stopped` line's
+dropped= counts only what the bridge's own queue dropped, not these.";
 
 #[derive(Parser, Debug)]
 #[command(
@@ -30,7 +39,8 @@ reach it from elsewhere through an SSH tunnel (ssh -L 8765:127.0.0.1:8765).";
 )]
 struct Cli {
     /// Address and port to listen on (port 0: any free port; the address is
-    /// printed). Anything but 127.0.0.1 opens the run to the network: see below.
+    /// printed). Anything but a loopback address (127.0.0.0/8, ::1) opens the
+    /// run to the network: see below.
     #[arg(long, value_name = "ADDR", default_value = DEFAULT_LISTEN)]
     listen: String,
     /// Service prefix (default: $RDB_IPC_PREFIX or "rdb").
@@ -40,8 +50,9 @@ struct Cli {
     /// services under /rdb/control/); rdbd validates each as it does rdb-mon's.
     #[arg(long)]
     allow_control: bool,
-    /// Poll period of the subscription, ms (1..=5 keeps 1 kHz without loss).
-    #[arg(long, default_value_t = 1)]
+    /// Poll period of the subscription, ms, 1 to 50 (1..=5 keeps 1 kHz
+    /// without loss).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=50))]
     poll_ms: u64,
     /// Log format on stderr: text, or json (one object per line). RUST_LOG filters.
     #[arg(long, default_value_t = LogFormat::Text)]
@@ -83,7 +94,7 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         prefix: prefix.clone(),
         listen,
         allow_control: cli.allow_control,
-        poll: Duration::from_millis(cli.poll_ms.clamp(1, 50)),
+        poll: Duration::from_millis(cli.poll_ms),
     };
     let control = cli.allow_control;
     let stats = run_bridge(opts, stop, |addr| {
@@ -93,6 +104,13 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 control,
                 "listening beyond this machine: anyone who reaches this address reads the run{}",
                 if control { " and can pause, stop and retune it" } else { "" }
+            );
+        }
+        if addr.ip().is_unspecified() {
+            tracing::info!(
+                port = addr.port(),
+                "listening on every interface: clients elsewhere connect to ws://<this machine's address>:{}",
+                addr.port()
             );
         }
         tracing::info!(
@@ -111,7 +129,8 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         dropped = stats.dropped,
         lost = stats.lost,
         requests = stats.requests,
-        "stopped"
+        "stopped (dropped: the bridge's own queue only; what slow clients lost shows \
+         only as the server's `outbox for client ADDR full` lines, one per 30 s)"
     );
     Ok(())
 }
@@ -129,6 +148,19 @@ mod tests {
         assert!(addr.ip().is_loopback());
         assert_eq!(addr.port(), 8765);
         assert!(!cli.allow_control);
+        // The poll period: 1 to 50 ms, anything else refused by name.
+        assert_eq!(
+            Cli::try_parse_from(["rdb-bridge", "--poll-ms", "50"])
+                .unwrap()
+                .poll_ms,
+            50
+        );
+        for bad in ["0", "51", "x"] {
+            let e = Cli::try_parse_from(["rdb-bridge", "--poll-ms", bad])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("--poll-ms"), "{bad}: {e}");
+        }
         let e = listen_addr("8765").unwrap_err();
         assert!(
             e.contains("--listen \"8765\"") && e.contains("0.0.0.0:8765"),

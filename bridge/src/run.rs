@@ -147,6 +147,17 @@ impl Channels {
 enum Item {
     State(State),
     Event(Box<Event>),
+    /// An event of an earlier run, replayed by the subscription's history:
+    /// for the scene's robot, not for clients.
+    History(Box<Event>),
+}
+
+/// Whether event `e` goes to clients: it is newer than the bridge
+/// (`start_ns`, monotonic) or of the run the states are of (`run_id`, 0 for
+/// none yet). The history's older runs would reach Foxglove with their old
+/// timestamps.
+fn is_current(e: &Event, start_ns: u64, run_id: u64) -> bool {
+    e.t_ns >= start_ns || (run_id != 0 && e.run_id == run_id)
 }
 
 /// Encodes `msg` into `buf` and logs it on `ch` at `log_time`, if a client
@@ -177,6 +188,7 @@ fn publish(rx: Receiver<Item>, ch: Channels) {
                     log(&ch.scene, &scene.build(&s, t), t, &mut buf);
                 }
             }
+            Item::History(e) => scene.on_event(&e),
             Item::Event(e) => {
                 scene.on_event(&e);
                 log(
@@ -328,6 +340,7 @@ pub fn run_bridge(
     stop: Arc<AtomicBool>,
     listening: impl FnOnce(SocketAddr),
 ) -> Result<BridgeStats, BridgeError> {
+    let start_ns = ipc::monotonic_ns();
     let (node, _) = ipc::create_node("rdb-bridge")?;
     let states = ipc::state_subscriber(&node, &opts.prefix, SubscribeOptions::STATE_LOGGER)?;
     // With the history: the run's RunInfo tells the scene which robot to draw.
@@ -359,6 +372,7 @@ pub fn run_bridge(
     let mut result = Ok(());
     let mut batch: Vec<State> = Vec::with_capacity(2048);
     let mut evs: Vec<Event> = Vec::with_capacity(256);
+    let mut run_id = 0;
     let send = |item: Item, stats: &mut BridgeStats, losses: &mut Losses| match tx.try_send(item) {
         Ok(()) => true,
         Err(TrySendError::Full(_)) => {
@@ -381,8 +395,15 @@ pub fn run_bridge(
         stats.states += batch.len() as u64;
         stats.events += evs.len() as u64;
         // Events first: a RunInfo tells the scene of the states that follow.
+        if let Some(s) = batch.last() {
+            run_id = s.run_id;
+        }
         for e in evs.drain(..) {
-            if !send(Item::Event(Box::new(e)), &mut stats, &mut losses) {
+            let item = match is_current(&e, start_ns, run_id) {
+                true => Item::Event(Box::new(e)),
+                false => Item::History(Box::new(e)),
+            };
+            if !send(item, &mut stats, &mut losses) {
                 break 'poll;
             }
         }
@@ -451,5 +472,25 @@ fn answer(pending: &mut Vec<Pending>, prefix: &ServicePrefix) {
         } else {
             i += 1;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc::EventKind;
+
+    #[test]
+    fn clients_get_only_the_current_run_s_events() {
+        let start = 1_000;
+        let event = |run_id, t_ns| Event::new(EventKind::RunInfo, run_id, 0, t_ns);
+        // Newer than the bridge: forwarded, whichever run.
+        assert!(is_current(&event(7, 1_000), start, 0));
+        assert!(is_current(&event(7, 5_000), start, 8));
+        // Replayed from before the bridge: only the run the states are of.
+        assert!(is_current(&event(8, 10), start, 8));
+        assert!(!is_current(&event(7, 10), start, 8));
+        assert!(!is_current(&event(7, 10), start, 0));
+        assert!(!is_current(&event(0, 10), start, 0));
     }
 }

@@ -16,6 +16,7 @@ use kit::dir::temp_dir;
 use kit::process::wait_with_limit;
 use kit::rig::read_report;
 use kit::wait;
+use model::kinematics::{grounded_link, rim_candidates};
 use model::{Kinematics, Robot, Vector2};
 use rdb_log::schema::{
     json_schema, EventMessage, Message, SceneMessage, StateMessage, TimingMessage,
@@ -44,12 +45,40 @@ fn turn(a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     (b.y.atan2(b.x) - a.y.atan2(a.x)).rem_euclid(std::f64::consts::TAU)
 }
 
+/// The direction of link g's chord (joint or foot attachment before it to
+/// the one after) in link g's own frame c: fixed to the link, whatever θ.
+fn chord_in_c(kin: &Kinematics, g: usize) -> Vector2<f64> {
+    let theta = [2.0; 3];
+    let frames = kin.frames(&theta);
+    let chain = kin.chain_points(&theta);
+    let to_c = kin.c_from_link(g) * frames[g].try_inverse().unwrap();
+    let c = |q: Vector2<f64>| {
+        Vector2::new(
+            to_c[(0, 0)] * q.x + to_c[(0, 1)] * q.y + to_c[(0, 2)],
+            to_c[(1, 0)] * q.x + to_c[(1, 1)] * q.y + to_c[(1, 2)],
+        )
+    };
+    c(chain[g + 2]) - c(chain[g + 1])
+}
+
 /// Checks one drawn pose (a scene entity) against the angles it was drawn
-/// from: the very outlines `model::scene` computes, and, independently of
-/// it, the chain's joint angles and link lengths read off the picture.
-fn check_pose(e: &Value, theta: [f64; 3], phi: f64, x: f64, kin: &Kinematics, robot: &Robot) {
+/// from: the very outlines `model::scene` computes (`want`), and,
+/// independently of it, what the picture shows: the chain's joint angles and
+/// link lengths, the orientation of link `base` (the one rdbd's ψ or φ_ref
+/// is measured in: grounded at φ_ref) turned by −`phi`, the labels, and the
+/// robot standing on the ground at `x`.
+#[allow(clippy::too_many_arguments)]
+fn check_pose(
+    e: &Value,
+    want: &model::scene::RobotPose,
+    theta: [f64; 3],
+    phi: f64,
+    base: usize,
+    x: f64,
+    kin: &Kinematics,
+    robot: &Robot,
+) {
     let id = e["id"].as_str().unwrap();
-    let want = model::scene::pose(kin, &theta, phi, x).expect("finite angles");
     let lines = e["lines"].as_array().unwrap();
     assert_eq!(lines.len(), 6, "{id}: four links and two feet");
     // The outlines are the model's, rounded to 0.01 mm.
@@ -107,8 +136,59 @@ fn check_pose(e: &Value, theta: [f64; 3], phi: f64, x: f64, kin: &Kinematics, ro
         (length - want.offset.length).abs() < 0.02,
         "{id}: L {length} mm"
     );
-    // Standing on the ground at x.
-    assert!((want.contact - Vector2::new(x, 0.0)).norm() < 1e-9);
+    // Link `base` turned by −φ: its chord's direction in the picture.
+    let chord = chain[base + 1] - chain[base];
+    let off = (turn(chord_in_c(kin, base), chord) + phi).rem_euclid(std::f64::consts::TAU);
+    assert!(
+        off.min(std::f64::consts::TAU - off) < 0.05f64.to_radians(),
+        "{id}: link {base} drawn {:.3}° off its frame turned by −φ {:.3}°",
+        off.to_degrees(),
+        phi.to_degrees()
+    );
+    // The labels: the angle rolled to, the grounded link, ψ in its frame.
+    let meta: std::collections::HashMap<&str, &str> = e["metadata"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|kv| (kv["key"].as_str().unwrap(), kv["value"].as_str().unwrap()))
+        .collect();
+    let label = |k: &str| meta[k].parse::<f64>().unwrap();
+    assert!(
+        (label("phi_deg") - phi.to_degrees()).abs() < 2e-3,
+        "{id}: {meta:?}"
+    );
+    assert_eq!(meta["grounded_link"], base.to_string(), "{id}");
+    let psi = kin.cg_offset(&theta, base).angle;
+    assert!(
+        (label("psi_deg") - psi.to_degrees()).abs() < 2e-3,
+        "{id}: {meta:?}"
+    );
+    // Standing on the ground at x: the lowest drawn arc point (arcs sampled
+    // 6° apart: at most R·(1 − cos 3°) = 0.13 mm above it, R·sin 3° beside).
+    // Only when φ is in link `base`'s range: else its arc is not the one
+    // down and the frame rdbd measured ψ in is not the ground's.
+    if grounded_link(phi) != base {
+        return;
+    }
+    // Over the arcs that can touch it (links 0 and 3 are not joined: the
+    // feet are between them).
+    let arcs = lines[..4]
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| rim_candidates(base).any(|g| g == *i))
+        .flat_map(|(i, line)| {
+            // Each outline: the arc, links 0 and 3's foot attachment, the start again.
+            let mut p = points(line);
+            p.truncate(p.len() - if i == 0 || i == 3 { 2 } else { 1 });
+            p
+        });
+    let lowest = arcs.min_by(|a, b| a.y.total_cmp(&b.y)).unwrap();
+    assert!(
+        (-0.02..0.2).contains(&lowest.y) && (lowest.x - x).abs() < 6.0,
+        "{id}: lowest arc point {lowest}, contact expected at ({x}, 0); link {base} at φ {:.2}°, θ {theta:?}, contact {}",
+        phi.to_degrees(),
+        want.contact
+    );
 }
 
 #[test]
@@ -246,7 +326,7 @@ fn states_and_scenes_reach_a_foxglove_client_in_order_and_draw_the_received_angl
     let kin = Kinematics::new(&robot);
     let by_cycle: std::collections::HashMap<u64, &Value> =
         cycles.iter().copied().zip(decoded.iter()).collect();
-    let mut checked = 0;
+    let (mut checked, mut other_link) = (0, 0);
     for m in &scenes {
         let scene = decode(&scene_ch, &m.payload);
         let entities = scene["entities"].as_array().unwrap();
@@ -273,6 +353,10 @@ fn states_and_scenes_reach_a_foxglove_client_in_order_and_draw_the_received_angl
             m.log_time,
             states[cycles.binary_search(&cycle).unwrap()].log_time
         );
+        // Both poses turn the frame of the link grounded at φ_ref: rdbd
+        // measures ψ in it.
+        let phi_ref = s["phi_ref"].as_f64();
+        let base = grounded_link(phi_ref.unwrap_or(0.0));
         for (e, theta, phi, x) in [
             (&entities[1], "theta_meas", "psi", 0.0),
             (
@@ -283,12 +367,18 @@ fn states_and_scenes_reach_a_foxglove_client_in_order_and_draw_the_received_angl
             ),
         ] {
             match (angles(&s[theta]), s[phi].as_f64()) {
-                (Some(theta), Some(phi)) => check_pose(e, theta, phi, x, &kin, &robot),
+                (Some(theta), Some(phi)) => {
+                    let want = model::scene::pose_on(&kin, &theta, base, phi, x).unwrap();
+                    check_pose(e, &want, theta, phi, base, x, &kin, &robot);
+                    checked += 1;
+                    if phi_ref.is_some_and(|r| grounded_link(phi) != grounded_link(r)) {
+                        other_link += 1;
+                    }
+                }
                 // No measurement (null in the state): nothing drawn.
                 _ => assert!(e["lines"].as_array().unwrap().is_empty(), "{e}"),
             }
         }
-        checked += 1;
     }
     let due = executed.div_ceil(SCENE_EVERY_CYCLES) as usize;
     assert!(
@@ -296,10 +386,14 @@ fn states_and_scenes_reach_a_foxglove_client_in_order_and_draw_the_received_angl
         "{} scenes of {due}",
         scenes.len()
     );
+    // Two poses a scene; a few at the start have no measurement yet.
     assert!(
-        checked + due / 100 + 1 >= due,
-        "{checked} scenes checked of {due}"
+        checked + due / 50 + 2 >= 2 * due,
+        "{checked} poses checked of {due} scenes"
     );
+    // The run must have them, or the orientation check above sees nothing.
+    assert!(other_link > 0, "no pose with ψ in another link than φ_ref");
+    eprintln!("{checked} poses checked, {other_link} with ψ in another link than φ_ref");
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! A Foxglove client that subscribes and then stops reading changes nothing
 //! in rdbd's loop: two runs of real rdbd in loopback with rdb-bridge
-//! attached, one with no client and one with a stalled client, their missed
-//! cycles compared. The bridge drops what the client cannot take, says so,
+//! attached, with no client before and after one with a stalled client,
+//! their missed cycles compared. The bridge drops what the client cannot take, says so,
 //! and its own subscription loses nothing.
 
 mod common;
@@ -25,18 +25,32 @@ fn bridge_on(prefix: &ServicePrefix) -> Bridge {
     bridge
 }
 
+/// A run with the bridge attached and no client: its report and the
+/// bridge's totals.
+fn run_without_client(
+    name: &str,
+    cache: &std::path::Path,
+) -> (
+    serde_json::Value,
+    std::collections::BTreeMap<String, String>,
+) {
+    let prefix = ServicePrefix::unique(name);
+    let out = temp_dir(&format!("bridge-stall-{name}"));
+    let bridge = bridge_on(&prefix);
+    let mut daemon = rdbd(TRAJ, &out, cache, &prefix);
+    assert!(wait_with_limit(&mut daemon, Duration::from_secs(120)).success());
+    let (totals, _) = bridge.stop();
+    (read_report(&out), totals)
+}
+
 #[test]
 fn a_client_that_stops_reading_does_not_change_rdbd_s_missed_cycles() {
     let cache = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("rdbd-cache");
 
-    // Run A: the bridge attached, no client.
-    let prefix_a = ServicePrefix::unique("brsa");
-    let out_a = temp_dir("bridge-stall-a");
-    let bridge_a = bridge_on(&prefix_a);
-    let mut daemon_a = rdbd(TRAJ, &out_a, &cache, &prefix_a);
-    assert!(wait_with_limit(&mut daemon_a, Duration::from_secs(120)).success());
-    let (totals_a, _) = bridge_a.stop();
-    let report_a = read_report(&out_a);
+    // Runs A1 and A2 (before and after B): the bridge attached, no client.
+    // Two of them, so that a busy stretch of the machine during one run
+    // does not pass for the client's doing.
+    let (report_a1, totals_a1) = run_without_client("brsa", &cache);
 
     // Run B: a client subscribes to every channel, reads for a second of the
     // run, then holds its connection open without reading until the run ends.
@@ -72,11 +86,13 @@ fn a_client_that_stops_reading_does_not_change_rdbd_s_missed_cycles() {
         "rdb-bridge took {stopped_in:?} to stop"
     );
     let report_b = read_report(&out_b);
+    let (report_a2, totals_a2) = run_without_client("brsc", &cache);
 
-    assert_eq!(report_a["end"], "Completed");
-    assert_eq!(report_b["end"], "Completed");
+    for report in [&report_a1, &report_b, &report_a2] {
+        assert_eq!(report["end"], "Completed");
+    }
     // The bridge kept draining rdbd's stream whatever the client did...
-    for totals in [&totals_a, &totals_b] {
+    for totals in [&totals_a1, &totals_b, &totals_a2] {
         assert_eq!(
             totals["lost"], "0",
             "the bridge's subscription overflowed: {totals:?}"
@@ -101,16 +117,15 @@ fn a_client_that_stops_reading_does_not_change_rdbd_s_missed_cycles() {
         log_b.join("\n")
     );
     // The loop's own misses (missed less the hypervisor's stolen time, as in
-    // tests/tests/ipc.rs): no worse with the stalled client than without,
-    // beyond this VM's noise (up to ~110 periods seen in one 14 s run with
-    // no reader at all, docs/ipc.md).
-    let (own_a, own_b) = (
-        missed_beyond_machine(&report_a),
-        missed_beyond_machine(&report_b),
-    );
+    // tests/tests/ipc.rs): no worse with the stalled client than the worse of
+    // the runs without, beyond this VM's noise (up to ~110 periods seen in
+    // one 14 s run with no reader at all, docs/ipc.md). A client that stalled
+    // the loop would cost a period per stalled millisecond, thousands a run.
+    let own_a = missed_beyond_machine(&report_a1).max(missed_beyond_machine(&report_a2));
+    let own_b = missed_beyond_machine(&report_b);
     assert!(
         own_b <= own_a + 150,
-        "missed periods beyond the machine's: {own_b} with a stalled client vs {own_a} without\n{:#}",
+        "missed periods beyond the machine's: {own_b} with a stalled client vs {own_a} without (the worse of two runs)\n{:#}",
         report_b["cycles"]
     );
 }

@@ -1043,9 +1043,10 @@ impl SceneBuilder {
         s.cycle % SCENE_EVERY_CYCLES == 0
     }
 
-    /// The measured pose of `s`: θ_meas rolled to ψ, contact at x = 0 (mm).
+    /// The measured pose of `s`: θ_meas rolled to ψ in the frame rdbd
+    /// measured ψ in (the link grounded at φ_ref), contact at x = 0 (mm).
     pub fn measured(&self, s: &State) -> Option<model::scene::RobotPose> {
-        model::scene::pose(&self.kin, &s.theta_meas, s.psi, 0.0)
+        model::scene::measured_pose(&self.kin, &s.theta_meas, s.psi, s.phi_ref, 0.0)
     }
 
     /// The reference pose of `s`: θ_ref rolled to φ_ref, contact at
@@ -1224,16 +1225,18 @@ mod tests {
         let back: SceneMessage = from_json(&json).unwrap();
         assert_eq!(back, m);
         let kin = model::Kinematics::new(&model::Robot::default_rdb());
-        for (id, theta, phi, x) in [
-            ("measured", s.theta_meas, s.psi, 0.0),
+        let g = model::kinematics::psi_link(s.phi_ref);
+        for (id, theta, phi, x, g) in [
+            ("measured", s.theta_meas, s.psi, 0.0, g),
             (
                 "reference",
                 s.theta_ref,
                 s.phi_ref,
                 SCENE_REFERENCE_OFFSET_MM,
+                model::kinematics::grounded_link(s.phi_ref),
             ),
         ] {
-            let want = model::scene::pose(&kin, &theta, phi, x).unwrap();
+            let want = model::scene::pose_on(&kin, &theta, g, phi, x).unwrap();
             let e = entity(&back, id);
             assert_eq!(e.frame_id, SCENE_FRAME);
             assert_eq!(

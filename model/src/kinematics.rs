@@ -66,6 +66,18 @@ pub fn grounded_link(phi: f64) -> usize {
     }
 }
 
+/// The link in whose frame c rdbd measures ψ (`State.psi`): the one grounded
+/// at the reference rolling angle φ_ref, link 0 while there is none (NaN).
+/// [`Kinematics::psi`] and the measured scene both use it, so the picture
+/// rolls the frame ψ was measured in.
+pub fn psi_link(phi_ref: f64) -> usize {
+    if phi_ref.is_nan() {
+        0
+    } else {
+        grounded_link(phi_ref)
+    }
+}
+
 /// Unit vector along which the CG lies, in frame c, when ψ = φ: the CG sits at
 /// `L·(sin ψ, −cos ψ)` (eq. 3 inverted).
 pub fn cg_direction(phi: f64) -> Vector2<f64> {
@@ -181,6 +193,12 @@ impl Kinematics {
     /// [`Self::cg_offset`] with the grounded link chosen by the rolling angle φ.
     pub fn cg_offset_at(&self, theta: &[f64; 3], phi: f64) -> CgOffset {
         self.cg_offset(theta, grounded_link(phi))
+    }
+
+    /// ψ as rdbd reports it: the CG angle (eq. 3) in frame c of
+    /// [`psi_link`]`(phi_ref)`.
+    pub fn psi(&self, theta: &[f64; 3], phi_ref: f64) -> f64 {
+        self.cg_offset(theta, psi_link(phi_ref)).angle
     }
 
     /// ᶜr and its Jacobian ∂ᶜr/∂θ (2×3) for grounded link g.

@@ -13,7 +13,7 @@
 //! where the caller puts it while the robot rolls, and [`ground_ticks`] shows
 //! the ground sliding by instead.
 
-use crate::kinematics::{grounded_link, rim_span, CgOffset, Kinematics};
+use crate::kinematics::{grounded_link, psi_link, rim_span, CgOffset, Kinematics};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use std::f64::consts::FRAC_PI_2;
 
@@ -32,7 +32,8 @@ pub struct RobotPose {
     pub theta: [f64; 3],
     /// Rolling angle φ drawn, rad.
     pub phi: f64,
-    /// The grounded link of eq. (1) for φ.
+    /// The link whose frame c is turned by −φ (eq. 1's grounded link): the
+    /// one grounded at φ for [`pose`], at φ_ref for [`measured_pose`].
     pub grounded: usize,
     /// Link outlines 0..3, each a closed polyline (its last point repeats
     /// the first): the rim arc, then the chord back. Links 0 and 3 also pass
@@ -88,12 +89,41 @@ fn rigid_inverse(t: &Matrix3<f64>) -> Matrix3<f64> {
 }
 
 /// Draws the robot at joint angles `theta` rolled to `phi`, its contact with
-/// the ground at `(x, 0)`. None when an angle is not finite (no measurement).
+/// the ground at `(x, 0)`, frame c of the link grounded at φ ([`grounded_link`])
+/// turned by −φ. None when an angle is not finite (no measurement).
 pub fn pose(k: &Kinematics, theta: &[f64; 3], phi: f64, x: f64) -> Option<RobotPose> {
-    if !(theta.iter().all(|t| t.is_finite()) && phi.is_finite() && x.is_finite()) {
+    pose_on(k, theta, grounded_link(phi), phi, x)
+}
+
+/// The measured pose as rdbd reports it: joint angles `theta` rolled to `psi`
+/// (`State.psi`) in frame c of the link rdbd measured ψ in, the one grounded
+/// at the reference angle `phi_ref` ([`psi_link`]). ψ and φ_ref may fall in
+/// different links: the link must be the one ψ belongs to, or the CG is drawn
+/// beside the contact.
+pub fn measured_pose(
+    k: &Kinematics,
+    theta: &[f64; 3],
+    psi: f64,
+    phi_ref: f64,
+    x: f64,
+) -> Option<RobotPose> {
+    pose_on(k, theta, psi_link(phi_ref), psi, x)
+}
+
+/// Draws the robot at joint angles `theta` with frame c of link `base` turned
+/// by −`phi`, its contact with the ground at `(x, 0)`. None when an angle is
+/// not finite (no measurement) or `base` is not a link.
+pub fn pose_on(
+    k: &Kinematics,
+    theta: &[f64; 3],
+    base: usize,
+    phi: f64,
+    x: f64,
+) -> Option<RobotPose> {
+    if !(theta.iter().all(|t| t.is_finite()) && phi.is_finite() && x.is_finite()) || base > 3 {
         return None;
     }
-    let g = grounded_link(phi);
+    let g = base;
     let r = k.rolling_radius();
     let frames = k.frames(theta);
     let c_from_0 = k.c_from_link(g) * rigid_inverse(&frames[g]);
@@ -159,6 +189,7 @@ mod tests {
     use crate::kinematics::rim_candidates;
     use crate::Robot;
     use proptest::prelude::*;
+    use std::f64::consts::TAU;
 
     fn kin() -> Kinematics {
         Kinematics::new(&Robot::default_rdb())
@@ -216,11 +247,62 @@ mod tests {
         assert!(p.feet[0][1].y > 150.0, "the feet are up: {:?}", p.feet);
     }
 
+    /// A state of 8mm_30dps (cycle 9999) where ψ (280.2°, measured in link
+    /// 3's frame, φ_ref = 300.9°) falls in link 2's range: drawn on link 3
+    /// as rdbd measured it, the CG hangs straight below link 3's rolling
+    /// centre and the label is the state's ψ. Link 3's arc is not on the
+    /// ground at 280°: the contact is link 2's arc or joint 3, beside it.
+    #[test]
+    fn the_measured_pose_rolls_the_frame_psi_was_measured_in() {
+        let k = kin();
+        let theta = [2.1240656996770992, 2.1956241990088667, 2.075196480621258];
+        let phi_ref = 5.251695719250937;
+        let psi = k.psi(&theta, phi_ref);
+        assert!((psi - 4.890158798647901).abs() < 1e-9, "rdbd's ψ {psi}");
+        assert_eq!(psi_link(phi_ref), 3);
+        assert_eq!(
+            grounded_link(psi),
+            2,
+            "ψ {}° is in another link",
+            psi.to_degrees()
+        );
+        let p = measured_pose(&k, &theta, psi, phi_ref, 0.0).unwrap();
+        assert_eq!(p.grounded, 3);
+        assert_eq!(p.offset.angle, psi);
+        assert_eq!(p.phi, psi);
+        assert!(close(p.contact, Vector2::zeros(), 1e-9), "{}", p.contact);
+        let v = p.offset_vector();
+        assert!(
+            v.x.abs() < 1e-9 && v.y < 0.0,
+            "CG not below the centre: {v}"
+        );
+        // Link 3's frame turned by −ψ: its chord O₂→O₃ points along the
+        // direction frame c gives it, turned by −ψ.
+        let c = k.chain_points(&theta);
+        let in_c = |q: Vector2<f64>| {
+            let frames = k.frames(&theta);
+            apply(&(k.c_from_link(3) * rigid_inverse(&frames[3])), q)
+        };
+        let want = in_c(c[5]) - in_c(c[4]);
+        let got = p.links[3][p.links[3].len() - 2] - p.joints[2];
+        let turn = (got.y.atan2(got.x) - want.y.atan2(want.x) + psi).rem_euclid(TAU);
+        assert!(
+            turn.min(TAU - turn) < 1e-9,
+            "link 3 turned by {turn} rad too much"
+        );
+        // The old drawing, the link chosen by ψ, put the CG off that line.
+        let wrong = pose(&k, &theta, psi, 0.0).unwrap();
+        assert_eq!(wrong.grounded, 2);
+        assert!(wrong.offset_vector().x.abs() > 0.1, "{}", wrong.cg);
+    }
+
     #[test]
     fn no_measurement_draws_nothing() {
         let k = kin();
         assert!(pose(&k, &[f64::NAN, 2.0, 2.0], 0.0, 0.0).is_none());
         assert!(pose(&k, &nominal(), f64::INFINITY, 0.0).is_none());
+        assert!(pose_on(&k, &nominal(), 4, 0.0, 0.0).is_none());
+        assert!(measured_pose(&k, &nominal(), f64::NAN, 1.0, 0.0).is_none());
     }
 
     #[test]

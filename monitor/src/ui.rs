@@ -392,7 +392,7 @@ fn draw_robot(f: &mut Frame, area: Rect, m: &Model) {
     let (xb, yb) = robot_bounds(area, r);
     let measured = m
         .latest
-        .and_then(|s| model::scene::pose(kin, &s.theta_meas, s.psi, 0.0));
+        .and_then(|s| model::scene::measured_pose(kin, &s.theta_meas, s.psi, s.phi_ref, 0.0));
     let reference = m
         .latest
         .and_then(|s| model::scene::pose(kin, &s.theta_ref, s.phi_ref, REFERENCE_OFFSET_MM));

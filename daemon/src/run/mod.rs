@@ -209,7 +209,8 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             output: &out,
             command: &command,
             kp: controller.kp(),
-            psi: psi(&params.kinematics, &carry.sensed.theta, out.phi_ref),
+            // The scene draws the robot in this same frame (model::scene).
+            psi: params.kinematics.psi(&carry.sensed.theta, out.phi_ref),
             truth,
             power,
             totals: &carry.totals,
@@ -288,13 +289,6 @@ fn take_requests<O: Operator + ?Sized>(
         });
         response
     });
-}
-
-/// ψ of the measured joints on the grounded link of φ_ref (0 for gaits,
-/// whose φ_ref is NaN).
-fn psi(kinematics: &Kinematics, theta: &[f64; 3], phi_ref: f64) -> f64 {
-    let phi_for_ground = if phi_ref.is_nan() { 0.0 } else { phi_ref };
-    kinematics.cg_offset_at(theta, phi_for_ground).angle
 }
 
 /// Report, events: mode changes, newly latched faults, and the requests

@@ -6,7 +6,7 @@
 //! The pictures in docs/img/ are made with it (docs/foxglove.md).
 
 use clap::Args;
-use model::scene::{ground_ticks, pose, RobotPose};
+use model::scene::{ground_ticks, measured_pose, pose, RobotPose};
 use model::{Kinematics, Robot, Vector2};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -36,7 +36,8 @@ pub struct SceneArgs {
 /// The joint angles and rolling angles of one picture, and its title.
 struct Picture {
     theta: [f64; 3],
-    /// Rolling angle of the pose on the left (ψ: where the CG is above the contact).
+    /// Rolling angle of the pose on the left (ψ: where the CG is above the
+    /// contact), measured in frame c of the link grounded at `phi`.
     psi: f64,
     /// Rolling angle of the ghosted reference (φ).
     phi: f64,
@@ -90,7 +91,7 @@ pub fn run(
             ),
         }
     };
-    let drawn = pose(&kin, &picture.theta, picture.psi, 0.0)
+    let drawn = measured_pose(&kin, &picture.theta, picture.psi, picture.phi, 0.0)
         .ok_or_else(|| format!("{}: an angle is not finite", args.what))?;
     let reference = pose(&kin, &picture.theta, picture.phi, REFERENCE_OFFSET_MM)
         .ok_or_else(|| format!("{}: an angle is not finite", args.what))?;
