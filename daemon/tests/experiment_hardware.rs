@@ -4,38 +4,13 @@
 //! endpoint on a real pseudo-terminal, ticking on the wall clock, so the runs
 //! take the serial path and real time (2 mm at 60 °/s: 6 s of playback each).
 
-use drivers::protocol::{BoardConfig, BoardEndpoint};
-use sim::pty::Pty;
-use sim::{SimHardware, SimRobot, TxFaults};
+use sim::pty::{serve_on_thread, Pty};
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-
-/// Serves the board on `pty` at about 1 kHz until `stop`.
-fn serve(pty: Pty, stop: Arc<AtomicBool>) -> JoinHandle<()> {
-    std::thread::spawn(move || {
-        let hw = SimHardware::new(SimRobot::default_rdb(5), TxFaults::default(), 5);
-        let mut board = BoardEndpoint::new(hw, BoardConfig::DEFAULT);
-        let start = Instant::now();
-        let mut rx = [0u8; 4096];
-        while !stop.load(Ordering::Relaxed) {
-            while let Ok(n @ 1..) = pty.read(&mut rx) {
-                board.on_rx_bytes(&rx[..n]);
-            }
-            board.hardware_mut().robot_mut().step_tick();
-            board.on_tick(start.elapsed().as_micros() as u32);
-            let hw = board.hardware_mut();
-            if let Ok(n) = pty.write(hw.tx_pending()) {
-                hw.tx_consume(n);
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    })
-}
 
 /// `rdbd experiment --port PORT` on the 2 mm, 60 °/s cell, two runs, into `dir`.
 fn command(port: &str, dir: &Path) -> Command {
@@ -89,7 +64,7 @@ fn a_grid_on_the_robot_is_quit_after_a_run_and_resumed_by_the_same_command() {
     let pty = Pty::open().unwrap();
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
-    let server = serve(pty, stop.clone());
+    let server = serve_on_thread(pty, 5, stop.clone());
     let dir = std::env::temp_dir().join(format!("rdbd-experiment-hw-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
 
@@ -205,7 +180,7 @@ fn ctrl_c_stops_a_run_which_is_not_done_and_at_the_angle_prompt_loses_nothing() 
     let pty = Pty::open().unwrap();
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
-    let server = serve(pty, stop.clone());
+    let server = serve_on_thread(pty, 5, stop.clone());
     let dir = std::env::temp_dir().join(format!("rdbd-experiment-hw-int-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
 

@@ -5,40 +5,13 @@
 //! simulated robot, on a real pseudo-terminal, ticking on the wall clock.
 
 use daemon::setup::{open_board, BoardSource};
-use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint, StatusFlags};
+use drivers::protocol::StatusFlags;
 use drivers::{Calibration, ErrorKind, RawCommand};
 use model::Robot;
-use sim::pty::Pty;
-use sim::{SimHardware, SimRobot, TxFaults};
+use sim::pty::{serve_on_thread, Pty};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
-
-/// Serves the board on `pty` at 1 kHz until `stop`; returns its counters.
-fn serve(pty: Pty, stop: Arc<AtomicBool>) -> JoinHandle<BoardCounters> {
-    std::thread::spawn(move || {
-        let hw = SimHardware::new(SimRobot::default_rdb(1), TxFaults::default(), 1);
-        let mut board = BoardEndpoint::new(hw, BoardConfig::DEFAULT);
-        let start = Instant::now();
-        let mut rx = [0u8; 4096];
-        while !stop.load(Ordering::Relaxed) {
-            while let Ok(n @ 1..) = pty.read(&mut rx) {
-                board.on_rx_bytes(&rx[..n]);
-            }
-            board.hardware_mut().robot_mut().step_tick();
-            // Board time is wall time, so the watchdog sees every ms the host
-            // took, however this thread is scheduled.
-            board.on_tick(start.elapsed().as_micros() as u32);
-            let hw = board.hardware_mut();
-            if let Ok(n) = pty.write(hw.tx_pending()) {
-                hw.tx_consume(n);
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        board.counters()
-    })
-}
+use std::time::Duration;
 
 /// Regression (issue 12): SerialBoard sent START at the end of the
 /// handshake, so a host that took longer than the watchdog to start its
@@ -48,7 +21,7 @@ fn a_loop_that_starts_long_after_the_handshake_finds_the_watchdog_untripped() {
     let pty = Pty::open().unwrap();
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
-    let server = serve(pty, stop.clone());
+    let server = serve_on_thread(pty, 1, stop.clone());
     let mut board = open_board(
         &BoardSource::Serial { port },
         &Robot::default_rdb(),

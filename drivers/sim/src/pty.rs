@@ -66,3 +66,38 @@ impl Pty {
         }
     }
 }
+
+/// Serves the simulated robot (seed `seed`) behind the reference board
+/// endpoint on `pty` from a thread, ticking about once a millisecond on the
+/// wall clock, until `stop`; returns the board's counters. For in-process
+/// tests of the serial path (`rdb-sim --pty` is the process that does this
+/// with fault injection and reopening).
+pub fn serve_on_thread(
+    pty: Pty,
+    seed: u64,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<rdb_protocol::BoardCounters> {
+    use crate::{SimHardware, SimRobot, TxFaults};
+    use rdb_protocol::{BoardConfig, BoardEndpoint};
+    std::thread::spawn(move || {
+        let hw = SimHardware::new(SimRobot::default_rdb(seed), TxFaults::default(), seed);
+        let mut board = BoardEndpoint::new(hw, BoardConfig::DEFAULT);
+        let start = std::time::Instant::now();
+        let mut rx = [0u8; 4096];
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            while let Ok(n @ 1..) = pty.read(&mut rx) {
+                board.on_rx_bytes(&rx[..n]);
+            }
+            board.hardware_mut().robot_mut().step_tick();
+            // Board time is wall time, so the watchdog sees every ms the host
+            // took, however this thread is scheduled.
+            board.on_tick(start.elapsed().as_micros() as u32);
+            let hw = board.hardware_mut();
+            if let Ok(n) = pty.write(hw.tx_pending()) {
+                hw.tx_consume(n);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        board.counters()
+    })
+}
