@@ -272,6 +272,17 @@ impl SerialBoard {
         self.send(&out[..n])
     }
 
+    /// Sends one encoded frame, preceded by a 0x00 if the last write was cut
+    /// short (it ends the board's partial frame, which would otherwise
+    /// swallow this one).
+    fn send_frame(&mut self, frame: &[u8]) -> Result<(), BoardError> {
+        let mut buf = [0u8; MAX_WIRE_LEN + 1];
+        buf[1..=frame.len()].copy_from_slice(frame);
+        let start = usize::from(!self.need_delimiter);
+        self.need_delimiter = false;
+        self.send(&buf[start..=frame.len()])
+    }
+
     /// Writes all of `bytes` or fails; a partial write sets `need_delimiter`.
     /// One non-blocking `write()` (plus retries on EINTR and short writes);
     /// never waits for the port to become writable.
@@ -370,13 +381,12 @@ impl SerialBoard {
     }
 
     /// After the handshake: sends START and begins the session. Called by
-    /// the first `read()` or `write()`, so the loop's COMMANDs follow START
-    /// at once and the board's watchdog, armed by START, never runs out
-    /// before the first one.
+    /// the first `read()` or `write()`, so the board's watchdog, armed by
+    /// START, is fed by the loop's COMMAND of the same cycle.
     fn start_streaming(&mut self) -> Result<(), BoardError> {
-        let mut buf = [0u8; MAX_WIRE_LEN];
-        let n = HostLink::encode_simple(Frame::Start, &mut buf);
-        self.send(&buf[..n])?;
+        let mut frame = [0u8; MAX_WIRE_LEN];
+        let n = HostLink::encode_simple(Frame::Start, &mut frame);
+        self.send_frame(&frame[..n])?;
         self.host.discard_samples();
         self.state = State::Streaming;
         self.streaming_since = Some(Instant::now());
@@ -524,15 +534,9 @@ impl Board for SerialBoard {
                 ))
             }
         }
-        // buf[0] is a 0x00 sent only after a cut-short write, to end the
-        // board's partial frame.
-        let mut buf = [0u8; MAX_WIRE_LEN + 1];
         let mut frame = [0u8; MAX_WIRE_LEN];
         let n = self.host.encode_command(cmd, &mut frame);
-        buf[1..=n].copy_from_slice(&frame[..n]);
-        let start = usize::from(!self.need_delimiter);
-        self.need_delimiter = false;
-        self.send(&buf[start..=n])
+        self.send_frame(&frame[..n])
     }
 
     fn health(&self) -> LinkHealth {
