@@ -33,10 +33,34 @@ fn a_second_rdbd_on_a_prefix_is_refused_naming_the_first_which_completes() {
     let mut cmd = rdbd_loopback_command(TRAJ, &second_out, &prefix);
     cmd.env("RDBD_CACHE_DIR", first_out.join("cache"))
         .stderr(Stdio::piped());
+    // Watching the prefix for the whole life of the second one: a state it
+    // published would be seen here (a dead publisher's history is gone).
+    let (node, _) = ipc::create_node("single-publisher-test").unwrap();
+    let states =
+        ipc::state_subscriber(&node, &prefix, ipc::SubscribeOptions::STATE_MONITOR).unwrap();
+    let mut runs = std::collections::BTreeSet::new();
+    let watch = |runs: &mut std::collections::BTreeSet<u64>| {
+        states
+            .drain(|s| {
+                runs.insert(s.run_id);
+            })
+            .unwrap()
+    };
     let started = Instant::now();
     let mut second = KillOnDrop(cmd.spawn().expect("spawn the second rdbd"));
     let log = Lines::read(second.stderr.take().expect("stderr"));
-    let status = wait_with_limit(&mut second, Duration::from_secs(30));
+    let status = loop {
+        watch(&mut runs);
+        if let Some(status) = second.try_wait().expect("the second rdbd's status") {
+            break status;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "the second rdbd still runs after 30 s"
+        );
+        std::thread::sleep(wait::POLL);
+    };
+    watch(&mut runs);
     let took = started.elapsed();
     let log = log.all(Duration::from_secs(5)).join("\n");
     assert!(!status.success(), "the second rdbd ran: {status}\n{log}");
@@ -60,20 +84,7 @@ fn a_second_rdbd_on_a_prefix_is_refused_naming_the_first_which_completes() {
         "the refused rdbd wrote a report"
     );
 
-    // Only the first one's run is on the prefix, and it ends as it would alone.
-    let (node, _) = ipc::create_node("single-publisher-test").unwrap();
-    let states =
-        ipc::state_subscriber(&node, &prefix, ipc::SubscribeOptions::STATE_MONITOR).unwrap();
-    let mut runs = std::collections::BTreeSet::new();
-    let until = Instant::now() + Duration::from_millis(500);
-    while Instant::now() < until {
-        states
-            .drain(|s| {
-                runs.insert(s.run_id);
-            })
-            .unwrap();
-        std::thread::sleep(wait::POLL);
-    }
+    // Only the first one's run was on the prefix, and it ends as it would alone.
     assert_eq!(runs, [run].into(), "runs on the prefix");
     let status = wait_with_limit(&mut first, Duration::from_secs(90));
     assert!(status.success(), "the first rdbd: {status}");
