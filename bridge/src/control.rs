@@ -242,66 +242,31 @@ mod tests {
 
     #[test]
     fn requests_are_parsed_and_bad_ones_named() {
+        let set_kp = |body: &[u8]| parse("/rdb/control/set_kp", ControlKind::SetKp, "json", body);
         let r = parse("/rdb/control/pause", ControlKind::Pause, "json", b"{}").unwrap();
         assert_eq!(r.kind(), Some(ControlKind::Pause));
         let r = parse("/rdb/control/stop", ControlKind::Stop, "json", b"").unwrap();
         assert_eq!(r.kind(), Some(ControlKind::Stop));
-        let r = parse(
-            "/rdb/control/set_kp",
-            ControlKind::SetKp,
-            "json",
-            br#"{"kp": 2.5, "joint": 2}"#,
-        )
-        .unwrap();
+        let r = set_kp(br#"{"kp": 2.5, "joint": 2}"#).unwrap();
         assert_eq!(
             (r.kind(), r.joint, r.value),
             (Some(ControlKind::SetKp), 1, 2.5)
         );
-        let r = parse(
-            "/rdb/control/set_kp",
-            ControlKind::SetKp,
-            "json",
-            br#"{"kp": 3}"#,
-        )
-        .unwrap();
+        let r = set_kp(br#"{"kp": 3}"#).unwrap();
         assert_eq!(r.joint, JOINT_ALL);
         // Out of rdbd's range or a joint it does not have: rdbd says so, not the bridge.
-        let r = parse(
-            "/rdb/control/set_kp",
-            ControlKind::SetKp,
-            "json",
-            br#"{"kp": -1, "joint": 7}"#,
-        )
-        .unwrap();
+        let r = set_kp(br#"{"kp": -1, "joint": 7}"#).unwrap();
         assert_eq!((r.joint, r.value), (6, -1.0));
 
-        let e = parse(
-            "/rdb/control/set_kp",
-            ControlKind::SetKp,
-            "json",
-            br#"{"joint": 1}"#,
-        )
-        .unwrap_err();
+        let e = set_kp(br#"{"joint": 1}"#).unwrap_err();
         assert!(e.to_string().contains("missing field `kp`"), "{e}");
-        let e = parse(
-            "/rdb/control/set_kp",
-            ControlKind::SetKp,
-            "json",
-            br#"{"kp": "high"}"#,
-        )
-        .unwrap_err();
+        let e = set_kp(br#"{"kp": "high"}"#).unwrap_err();
         assert!(
             e.to_string()
                 .starts_with("/rdb/control/set_kp: the request is not {\"kp\""),
             "{e}"
         );
-        let e = parse(
-            "/rdb/control/set_kp",
-            ControlKind::SetKp,
-            "json",
-            br#"{"kp": 1, "joint": 0}"#,
-        )
-        .unwrap_err();
+        let e = set_kp(br#"{"kp": 1, "joint": 0}"#).unwrap_err();
         assert_eq!(
             e,
             RequestError::JointZero {

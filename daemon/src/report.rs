@@ -188,6 +188,17 @@ pub fn still_frame_rms_deg(frames: &[StillFrame]) -> Option<f64> {
     })
 }
 
+/// The whole trajectory's distance by the paper's convention, m: one
+/// revolution = 2πR of travel; a gait's steps.
+pub fn paper_distance_m(trajectory: &model::Trajectory, robot: &model::Robot) -> f64 {
+    match trajectory {
+        model::Trajectory::Rolling(r) => {
+            f64::from(r.revolutions()) * std::f64::consts::TAU * robot.rolling_radius() / 1000.0
+        }
+        model::Trajectory::Gait(g) => g.distance() / 1000.0,
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
     pub rdbd_version: &'static str,

@@ -621,9 +621,7 @@ fn paper_grid_prints_what_rdbd_experiment_prints() {
         summary.starts_with(&format!(" | {line} | ")),
         "{summary} vs {line}"
     );
-    assert!(
-        summary.trim_end().ends_with("pinned ok") || summary.trim_end().ends_with("pinned FAIL"),
-        "{summary}"
-    );
+    // The shipped parameters keep daemon/tests/paper_outcomes.rs's runs.
+    assert!(summary.trim_end().ends_with("pinned ok"), "{summary}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,8 +5,12 @@
 //!
 //! - 8 mm rolls a full revolution at the slowest and the fastest rate;
 //! - 2 mm at 10 °/s does not (paper: 0 of 5).
+//!
+//! The list is `daemon::experiment::sweep::PINNED`, which the calibration's
+//! sweeps check too (`paper_grid --summary`: "pinned ok").
 
 use daemon::config::Config;
+use daemon::experiment::sweep::{PINNED, PINNED_SEED};
 use daemon::run::run_simulated;
 use model::Robot;
 
@@ -32,15 +36,21 @@ fn max_phi_deg(name: &str, seed: u64) -> f64 {
 }
 
 #[test]
-fn eight_mm_succeeds_at_10_and_30_dps() {
-    for name in ["8mm_10dps", "8mm_30dps"] {
-        let max = max_phi_deg(name, 1);
-        assert!(max > 330.0, "{name}: max φ − φ0 = {max:.1}°");
+fn eight_mm_succeeds_at_10_and_30_dps_and_two_mm_fails_at_10_dps() {
+    assert_eq!(
+        PINNED,
+        [
+            ("8mm_10dps", true),
+            ("8mm_30dps", true),
+            ("2mm_10dps", false)
+        ]
+    );
+    for (name, rolls) in PINNED {
+        let max = max_phi_deg(name, PINNED_SEED);
+        if rolls {
+            assert!(max > 330.0, "{name}: max φ − φ0 = {max:.1}°");
+        } else {
+            assert!(max < 330.0, "{name}: max φ − φ0 = {max:.1}°");
+        }
     }
-}
-
-#[test]
-fn two_mm_fails_at_10_dps() {
-    let max = max_phi_deg("2mm_10dps", 1);
-    assert!(max < 330.0, "2mm_10dps: max φ − φ0 = {max:.1}°");
 }

@@ -539,7 +539,7 @@ pub const SCENE_EVERY_CYCLES: u64 = 33;
 pub const SCENE_FRAME: &str = "rdb_ground";
 
 /// How far to the right of the measured robot the reference pose stands, mm.
-pub const SCENE_REFERENCE_OFFSET_MM: f64 = 250.0;
+pub const SCENE_REFERENCE_OFFSET_MM: f64 = model::scene::REFERENCE_OFFSET_MM;
 
 /// The scene's ids of its entities: the ground, the measured pose, the reference pose.
 pub const SCENE_ENTITIES: [&str; 3] = ["ground", "measured", "reference"];
@@ -1078,7 +1078,13 @@ impl SceneBuilder {
             grey,
         ));
         let phi = if s.psi.is_finite() { s.psi } else { s.phi_ref };
-        let ticks = model::scene::ground_ticks(self.kin.rolling_radius(), phi, from, to, 50.0);
+        let ticks = model::scene::ground_ticks(
+            self.kin.rolling_radius(),
+            phi,
+            from,
+            to,
+            model::scene::GROUND_TICK_MM,
+        );
         ground.lines.push(line(
             2,
             ticks

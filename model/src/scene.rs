@@ -170,6 +170,14 @@ pub fn pose_on(
     })
 }
 
+/// How far to the right of the measured robot every picture of it (the
+/// scene channel, rdb-mon's panel, `rdb-traj scene`) puts the reference
+/// pose, mm.
+pub const REFERENCE_OFFSET_MM: f64 = 250.0;
+
+/// Spacing of the ground's tick marks in every picture, mm.
+pub const GROUND_TICK_MM: f64 = 50.0;
+
 /// Where the ground's tick marks are, between `from` and `to` (mm), `spacing`
 /// apart, for a robot of rolling radius `r` rolled to `phi` and drawn with its
 /// contact in one place: the ground moves back by the arc length rolled, R·φ.

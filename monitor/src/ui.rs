@@ -10,6 +10,7 @@ use ratatui::widgets::{Axis, Block, Borders, Chart, Clear, Dataset, GraphType, P
 use ratatui::Frame;
 
 use ipc::{fault, Mode};
+use model::scene::REFERENCE_OFFSET_MM;
 
 use crate::model::{Model, Point};
 
@@ -325,10 +326,6 @@ pub fn draw(f: &mut Frame, v: &View) {
     }
 }
 
-/// Where the reference pose stands, mm right of the measured one (as in
-/// the Foxglove scene, rdb_log::schema::SCENE_REFERENCE_OFFSET_MM).
-pub const REFERENCE_OFFSET_MM: f64 = 250.0;
-
 /// The world rectangle (mm) the robot panel shows in an `area` of
 /// terminal cells, the robot's radius `r`: both robots and the ground,
 /// with equal scales in x and y (a cell is about twice as tall as wide).
@@ -410,7 +407,8 @@ fn draw_robot(f: &mut Frame, area: Rect, m: &Model) {
             let phi = m
                 .latest
                 .map_or(0.0, |s| if s.psi.is_finite() { s.psi } else { s.phi_ref });
-            for x in model::scene::ground_ticks(r, phi, xb[0], xb[1], 50.0) {
+            for x in model::scene::ground_ticks(r, phi, xb[0], xb[1], model::scene::GROUND_TICK_MM)
+            {
                 ctx.draw(&CanvasLine::new(x, 0.0, x, -6.0, Color::DarkGray));
             }
             if let Some(p) = &reference {

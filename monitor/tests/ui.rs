@@ -151,8 +151,9 @@ fn the_robot_panel_draws_measured_and_reference_with_angles_in_degrees() {
 
 #[test]
 fn the_robot_panel_keeps_mm_square_and_shows_both_robots() {
+    use model::scene::REFERENCE_OFFSET_MM;
     use ratatui::layout::Rect;
-    use rdb_mon::ui::{robot_bounds, REFERENCE_OFFSET_MM};
+    use rdb_mon::ui::robot_bounds;
     let kin = model::Kinematics::new(&model::Robot::default_rdb());
     let r = kin.rolling_radius();
     for area in [

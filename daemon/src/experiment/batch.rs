@@ -219,17 +219,6 @@ pub fn run_traced(
     }
 }
 
-/// The whole trajectory's distance by the paper's convention, m: one
-/// revolution = 2πR of travel; a gait's steps.
-pub fn paper_distance_m(trajectory: &Trajectory, robot: &Robot) -> f64 {
-    match trajectory {
-        Trajectory::Rolling(r) => {
-            f64::from(r.revolutions()) * std::f64::consts::TAU * robot.rolling_radius() / 1000.0
-        }
-        Trajectory::Gait(g) => g.distance() / 1000.0,
-    }
-}
-
 /// A cell's trajectory, loaded and checked, and its joint path (rolling).
 #[derive(Debug, Clone)]
 pub struct Prepared {
@@ -321,7 +310,7 @@ pub fn run_one(spec: &RunSpec, inputs: &BatchInputs<'_>) -> BatchRun {
             board: batch_board_name(spec.seed),
             run_id: spec.seed,
             end: crate::report::end_text(run.fault, run.stopped),
-            full_distance_m: paper_distance_m(t, inputs.robot),
+            full_distance_m: crate::report::paper_distance_m(t, inputs.robot),
             full_duration_s: t.duration(),
             health: run.health,
             realtime: crate::rt::RtStatus::default(),

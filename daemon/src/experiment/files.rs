@@ -239,28 +239,24 @@ pub fn tables_markdown(tables: &Tables, card: &Scorecard, from: &Provenance) -> 
     out
 }
 
-/// Writes the tables, the index and experiment.json; returns the files.
+/// Writes the tables, the index and experiment.json.
 pub fn write_tables(
     dir: &Path,
     tables: &Tables,
     card: &Scorecard,
     outcomes: &[RunOutcome],
     from: &Provenance,
-) -> Result<Vec<PathBuf>, ExperimentError> {
-    let mut files = vec![write(
-        dir,
-        "tables.md",
-        &tables_markdown(tables, card, from),
-    )?];
+) -> Result<(), ExperimentError> {
+    write(dir, "tables.md", &tables_markdown(tables, card, from))?;
     for g in Grid::ALL {
-        files.push(write(
+        write(
             dir,
             &format!("table{}.csv", g.number()),
             &tables.grid_csv(g),
-        )?);
+        )?;
     }
-    files.push(write(dir, "table5.csv", &tables.table5_csv())?);
-    files.push(write(dir, "index.csv", &index_csv(outcomes))?);
+    write(dir, "table5.csv", &tables.table5_csv())?;
+    write(dir, "index.csv", &index_csv(outcomes))?;
     let targets: Vec<serde_json::Value> = card
         .targets
         .iter()
@@ -280,6 +276,6 @@ pub fn write_tables(
         "scorecard": targets,
     });
     let json = serde_json::to_string_pretty(&doc).expect("the experiment serialises");
-    files.push(write(dir, EXPERIMENT_FILE, &json)?);
-    Ok(files)
+    write(dir, EXPERIMENT_FILE, &json)?;
+    Ok(())
 }

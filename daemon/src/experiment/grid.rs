@@ -183,9 +183,7 @@ impl GridSpec {
 /// JavaScript) read it exactly.
 pub fn run_seed(base: u64, cell: &Cell, run: u32) -> u64 {
     // FNV-1a of the name, then splitmix64's finaliser over the three inputs.
-    let name = cell.name().bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    });
+    let name = model::format::fnv1a(cell.name().as_bytes());
     let mut z = base
         .wrapping_mul(0x9e37_79b9_7f4a_7c15)
         .wrapping_add(name)

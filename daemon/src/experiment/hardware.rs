@@ -9,7 +9,7 @@
 //! operator may type the maximum rolling angle measured from the video (the
 //! paper's method), which then decides the run's success.
 
-use super::batch::{paper_distance_m, Prepared};
+use super::batch::Prepared;
 use super::files::{report_file, write, EXPERIMENT_FILE, RUNS_DIR, STATE_FILE};
 use super::grid::{GridSpec, RunSpec};
 use super::outcome::RunOutcome;
@@ -17,6 +17,7 @@ use super::paper::SUCCESS_DEG;
 use super::ExperimentError;
 use crate::live::{run_live, LiveOptions, LivePlan};
 use crate::plan::PlanDoc;
+use crate::report::paper_distance_m;
 use crate::report::{ReportContext, RunReport, COMPLETED};
 use crate::run::requests::StopSignal;
 use crate::setup::{BoardSource, LoadedConfig};

@@ -84,8 +84,6 @@ pub struct BatchOutcome {
     pub tables: Tables,
     pub scorecard: Scorecard,
     pub outcomes: Vec<RunOutcome>,
-    /// Every file written (the plots come after, from `rdb-traj`).
-    pub files: Vec<PathBuf>,
 }
 
 /// What the tables take from each of a simulated grid's runs (their
@@ -130,22 +128,21 @@ pub fn write_batch(
         files::write(dir, &files::report_file(&r.spec.key()), &r.report.to_json())?;
     }
     let (outcomes, tables, scorecard) = assess(grid, runs);
-    let mut written = files::write_tables(dir, &tables, &scorecard, &outcomes, from)?;
+    files::write_tables(dir, &tables, &scorecard, &outcomes, from)?;
     let series: Vec<(Cell, u32, &[TracePoint])> = runs
         .iter()
         .map(|r| (r.spec.cell, r.spec.run, r.trace.as_slice()))
         .collect();
-    written.push(files::write(
+    files::write(
         dir,
         files::ROLLING_ANGLE_CSV,
         &files::rolling_angle_csv(&series),
-    )?);
+    )?;
     files::write_paths(dir, robot, cells)?;
     Ok(BatchOutcome {
         tables,
         scorecard,
         outcomes,
-        files: written,
     })
 }
 

@@ -292,7 +292,7 @@ pub fn pick_rolling(cells: &[CellSummary]) -> ([Option<usize>; 3], PickPool) {
     };
     let energy = |c: &CellSummary| c.total_j_per_m;
     let efficient = best(&|c| energy(c).map(|e| (e, 0.0)));
-    // Speeds within 0.1 % are a tie (the same rate over the same revolution).
+    // Speeds equal to the mm/s are a tie (the same rate over the same revolution).
     let fast = best(&|c| {
         c.speed_m_s
             .map(|s| (-(s * 1000.0).round(), energy(c).unwrap_or(f64::INFINITY)))

@@ -377,13 +377,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         )
     });
     let (fault, stopped) = (controller.fault(), controller.stopped());
-    let distance_m = match &inputs.trajectory {
-        Trajectory::Rolling(r) => {
-            f64::from(r.revolutions()) * std::f64::consts::TAU * inputs.robot.rolling_radius()
-                / 1000.0
-        }
-        Trajectory::Gait(g) => g.distance() / 1000.0,
-    };
+    let distance_m = crate::report::paper_distance_m(&inputs.trajectory, &inputs.robot);
     let replayed_s = replayed.len() as f64 * params.period_ns as f64 * 1e-9;
     Ok(ReplayOutcome {
         realtime_factor: replayed_s.max(recording.duration_s()) / wall_s.max(1e-9),

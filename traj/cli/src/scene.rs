@@ -6,14 +6,12 @@
 //! The pictures in docs/img/ are made with it (docs/foxglove.md).
 
 use clap::Args;
-use model::scene::{ground_ticks, measured_pose, pose, RobotPose};
+use model::scene::{
+    ground_ticks, measured_pose, pose, RobotPose, GROUND_TICK_MM, REFERENCE_OFFSET_MM,
+};
 use model::{Kinematics, Robot, Vector2};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
-
-/// Where the reference pose stands, mm right of the first: the scene
-/// channel's `SCENE_REFERENCE_OFFSET_MM` (rdb-log's schema).
-const REFERENCE_OFFSET_MM: f64 = 250.0;
 
 /// Pixels per mm.
 const SCALE: f64 = 3.0;
@@ -207,7 +205,7 @@ fn draw(
         vec![(x0, 0.0), (x1, 0.0)],
         grey.stroke_width(2),
     )))?;
-    for x in ground_ticks(r, drawn.phi, x0, x1, 50.0) {
+    for x in ground_ticks(r, drawn.phi, x0, x1, GROUND_TICK_MM) {
         chart.draw_series(std::iter::once(PathElement::new(
             vec![(x, 0.0), (x, -8.0)],
             grey.stroke_width(1),

@@ -1,6 +1,6 @@
 //! `rdbd experiment`: the command line of the paper's grid, on the simulated
 //! robot in batch (the default) or on the robot with `--port`
-//! (docs/operating.md, "Reproducing the paper's tables").
+//! (docs/operating.md, "Reproducing the paper's experiments").
 
 use super::CliError;
 use daemon::experiment::{

@@ -360,13 +360,7 @@ struct Plan {
 
 fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource, simulator: Option<String>) -> Plan {
     let run_id = new_run_id();
-    let distance_m = match &inputs.trajectory {
-        Trajectory::Rolling(r) => {
-            f64::from(r.revolutions()) * std::f64::consts::TAU * inputs.robot.rolling_radius()
-                / 1000.0
-        }
-        Trajectory::Gait(g) => g.distance() / 1000.0,
-    };
+    let distance_m = daemon::report::paper_distance_m(&inputs.trajectory, &inputs.robot);
     let max_cycles = cli.duration.map(|d| (d / DT).ceil() as u64);
     let record = PlanDoc {
         trajectory: trajectory_name(cli).to_string(),
