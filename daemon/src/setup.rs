@@ -70,6 +70,20 @@ fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
     })
 }
 
+/// The simulator's parameters from a `--sim-config` file (TOML, the format
+/// of drivers/sim/config/sim.toml), or the shipped ones without one.
+pub fn load_sim_params(file: Option<&Path>) -> Result<sim::SimParams, SetupError> {
+    let Some(file) = file else {
+        return Ok(sim::SimParams::default());
+    };
+    sim::SimParams::from_toml_str(&read("--sim-config", file)?).map_err(|source| {
+        SetupError::SimParams {
+            path: file.to_owned(),
+            source,
+        }
+    })
+}
+
 /// Checks `--out-dir` before a run: created if missing, then written once
 /// (an empty probe file, removed again), so a directory the report cannot go
 /// into is refused before the board is opened, not after the run.
@@ -345,16 +359,7 @@ fn open_checked(
             Ok(OpenBoard::Hardware(Box::new(board)))
         }
         BoardSource::Loopback { sim_config, seed } => {
-            let params =
-                match sim_config {
-                    Some(p) => sim::SimParams::from_toml_str(&read("--sim-config", p)?).map_err(
-                        |source| SetupError::SimParams {
-                            path: p.clone(),
-                            source,
-                        },
-                    )?,
-                    None => sim::SimParams::default(),
-                };
+            let params = load_sim_params(sim_config.as_deref())?;
             let robot = sim::SimRobot::new(params, robot, hardware_calibration.clone(), *seed);
             // The simulated ADC quantises to the calibration's resolution.
             let announces = drivers::protocol::BoardConfig {

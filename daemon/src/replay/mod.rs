@@ -404,17 +404,7 @@ pub fn play_recording_into_sim(
 ) -> Result<into_sim::SimComparison, ReplayError> {
     let inputs = inputs(recording, &WhatIf::default())?;
     let params = match (sim_config, &recording.documents.simulator) {
-        (Some(file), _) => {
-            let text = std::fs::read_to_string(file).map_err(|source| SetupError::Read {
-                flag: "--sim-config",
-                path: file.to_owned(),
-                source,
-            })?;
-            sim::SimParams::from_toml_str(&text).map_err(|source| SetupError::SimParams {
-                path: file.to_owned(),
-                source,
-            })?
-        }
+        (Some(file), _) => crate::setup::load_sim_params(Some(file))?,
         (None, Some(text)) => {
             sim::SimParams::from_toml_str(text).map_err(|e| ReplayError::Document {
                 path: recording.path.clone(),

@@ -132,20 +132,12 @@ pub fn run(args: &ExperimentArgs) -> Result<ExitCode, CliError> {
 
 /// The simulator's parameters: `--sim-config`, or the shipped ones.
 fn sim_params(args: &ExperimentArgs) -> Result<(sim::SimParams, String), CliError> {
-    let Some(file) = &args.sim_config else {
-        return Ok((sim::SimParams::default(), "shipped parameters".into()));
+    let params = setup::load_sim_params(args.sim_config.as_deref())?;
+    let from = match &args.sim_config {
+        Some(file) => format!("--sim-config {}", file.display()),
+        None => "shipped parameters".into(),
     };
-    let text = std::fs::read_to_string(file).map_err(|source| setup::SetupError::Read {
-        flag: "--sim-config",
-        path: file.clone(),
-        source,
-    })?;
-    let params =
-        sim::SimParams::from_toml_str(&text).map_err(|source| setup::SetupError::SimParams {
-            path: file.clone(),
-            source,
-        })?;
-    Ok((params, format!("--sim-config {}", file.display())))
+    Ok((params, from))
 }
 
 fn simulated(
