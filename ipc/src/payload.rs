@@ -657,6 +657,67 @@ impl Event {
     }
 }
 
+/// One `RunInfo` document of the run a reader follows (the robot
+/// description that rdb-log's scene and rdb-mon's robot panel draw): the
+/// parts of the current run reassembled, the previous run's forgotten.
+#[derive(Debug, Clone)]
+pub struct RunDocument {
+    key: RunInfoKey,
+    run_id: u64,
+    info: RunInfoAssembler,
+    /// The text last handed out, so that each version is handed out once
+    /// (a bad document is then reported once).
+    offered: Option<String>,
+}
+
+/// What one event did to a [`RunDocument`].
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RunDocumentNews {
+    /// The event is of another run than the last: what came from the last
+    /// run's document no longer holds.
+    pub new_run: bool,
+    /// The document's text, the first time it is complete in this version.
+    pub complete: Option<String>,
+}
+
+impl RunDocument {
+    /// Follows the document `key` (nothing yet).
+    pub fn new(key: RunInfoKey) -> RunDocument {
+        RunDocument {
+            key,
+            run_id: 0,
+            info: RunInfoAssembler::default(),
+            offered: None,
+        }
+    }
+
+    /// Takes one of rdbd's events.
+    pub fn on_event(&mut self, e: &Event) -> RunDocumentNews {
+        let mut news = RunDocumentNews::default();
+        if e.run_id != 0 && e.run_id != self.run_id {
+            *self = RunDocument {
+                run_id: e.run_id,
+                ..RunDocument::new(self.key)
+            };
+            news.new_run = true;
+        }
+        if e.kind() != Some(EventKind::RunInfo) || e.key != self.key as u8 {
+            return news;
+        }
+        self.info.push(e);
+        let name = self.key.name();
+        let Some((_, text)) = self.info.documents().into_iter().find(|(k, _)| k == name) else {
+            return news;
+        };
+        // Missing parts are marked in the text: wait for them.
+        if !text.contains("[missing part]") && self.offered.as_ref() != Some(&text) {
+            self.offered = Some(text.clone());
+            news.complete = Some(text);
+        }
+        news
+    }
+}
+
 /// Reassembles `RunInfo` documents from their parts (readers: rdb-log).
 #[derive(Debug, Default, Clone)]
 pub struct RunInfoAssembler {
@@ -906,5 +967,44 @@ impl ControlResponse {
     /// True when accepted.
     pub fn is_accepted(&self) -> bool {
         self.status == ResponseStatus::Accepted as u8
+    }
+}
+
+#[cfg(test)]
+mod run_document_tests {
+    use super::*;
+
+    #[test]
+    fn a_document_is_handed_out_once_when_complete_and_forgotten_with_its_run() {
+        let text = "name = \"rdb\"\n".repeat(200); // three parts
+        let parts = Event::run_info(7, 0, 0, RunInfoKey::Robot, &text);
+        assert!(
+            parts.len() > 1,
+            "the test needs a document of several parts"
+        );
+        let mut doc = RunDocument::new(RunInfoKey::Robot);
+        let first = doc.on_event(&parts[0]);
+        assert!(first.new_run, "the first event of run 7 starts it");
+        assert_eq!(
+            first.complete, None,
+            "one part of several is not a document"
+        );
+        for p in &parts[1..parts.len() - 1] {
+            assert_eq!(doc.on_event(p), RunDocumentNews::default());
+        }
+        let last = doc.on_event(&parts[parts.len() - 1]);
+        assert_eq!(last.complete.as_deref(), Some(text.as_str()));
+        // The same version again is not handed out again; other keys are not this one.
+        assert_eq!(doc.on_event(&parts[0]).complete, None);
+        let config = Event::run_info(7, 0, 0, RunInfoKey::Config, "kp = 1");
+        assert_eq!(doc.on_event(&config[0]), RunDocumentNews::default());
+        // A new run forgets it: the same text is handed out again once whole.
+        let again = Event::run_info(8, 0, 0, RunInfoKey::Robot, &text);
+        assert!(doc.on_event(&again[0]).new_run);
+        let news: Vec<_> = again[1..].iter().map(|p| doc.on_event(p)).collect();
+        assert_eq!(
+            news.last().unwrap().complete.as_deref(),
+            Some(text.as_str())
+        );
     }
 }

@@ -970,10 +970,7 @@ fn pose_entity(
 pub struct SceneBuilder {
     kin: model::Kinematics,
     robot: String,
-    run_id: u64,
-    info: ipc::RunInfoAssembler,
-    /// The robot document last tried, so that a bad one is reported once.
-    tried: Option<String>,
+    description: ipc::RunDocument,
 }
 
 impl Default for SceneBuilder {
@@ -988,9 +985,7 @@ impl SceneBuilder {
         SceneBuilder {
             kin: model::Kinematics::new(&model::Robot::default_rdb()),
             robot: "default".into(),
-            run_id: 0,
-            info: ipc::RunInfoAssembler::default(),
-            tried: None,
+            description: ipc::RunDocument::new(ipc::RunInfoKey::Robot),
         }
     }
 
@@ -1002,28 +997,14 @@ impl SceneBuilder {
     /// Takes one of rdbd's events: a new run starts from the default robot,
     /// its `robot` RunInfo document (once complete) replaces it.
     pub fn on_event(&mut self, e: &Event) {
-        if e.run_id != 0 && e.run_id != self.run_id {
-            *self = SceneBuilder {
-                run_id: e.run_id,
-                ..SceneBuilder::new()
-            };
+        let news = self.description.on_event(e);
+        if news.new_run {
+            self.kin = model::Kinematics::new(&model::Robot::default_rdb());
+            self.robot = "default".into();
         }
-        if e.kind() != Some(EventKind::RunInfo) || e.key != ipc::RunInfoKey::Robot as u8 {
-            return;
-        }
-        self.info.push(e);
-        let Some((_, text)) = self
-            .info
-            .documents()
-            .into_iter()
-            .find(|(k, _)| k == "robot")
-        else {
+        let Some(text) = news.complete else {
             return;
         };
-        // Missing parts are marked in the text: wait for them.
-        if text.contains("[missing part]") || self.tried.as_ref() == Some(&text) {
-            return;
-        }
         match model::Robot::from_toml_str(&text) {
             Ok(robot) => {
                 self.kin = model::Kinematics::new(&robot);
@@ -1035,7 +1016,6 @@ impl SceneBuilder {
                 "the run's robot description does not parse: the scene draws the default robot"
             ),
         }
-        self.tried = Some(text);
     }
 
     /// Whether state `s` gets a scene ([`SCENE_EVERY_CYCLES`]).

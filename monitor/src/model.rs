@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use ipc::{Event, EventKind, GapTracker, Observation, RunInfoAssembler, RunInfoKey, State};
+use ipc::{Event, GapTracker, Observation, RunDocument, RunInfoKey, State};
 
 /// A sample older than this (host monotonic clock) is STALE.
 pub const STALE_NS: u64 = 100_000_000;
@@ -88,10 +88,7 @@ pub struct RobotDescription {
     pub kin: model::Kinematics,
     /// Its name (`default` until the run's description came).
     pub name: String,
-    run_id: u64,
-    info: RunInfoAssembler,
-    /// The document last tried: a bad one is reported once.
-    tried: Option<String>,
+    description: RunDocument,
 }
 
 impl Default for RobotDescription {
@@ -99,9 +96,7 @@ impl Default for RobotDescription {
         RobotDescription {
             kin: model::Kinematics::new(&model::Robot::default_rdb()),
             name: "default".into(),
-            run_id: 0,
-            info: RunInfoAssembler::default(),
-            tried: None,
+            description: RunDocument::new(RunInfoKey::Robot),
         }
     }
 }
@@ -110,27 +105,14 @@ impl RobotDescription {
     /// Takes one of rdbd's events: a new run starts from the default robot,
     /// its `robot` RunInfo document (once complete) replaces it.
     pub fn on_event(&mut self, e: &Event) {
-        if e.run_id != 0 && e.run_id != self.run_id {
-            *self = RobotDescription {
-                run_id: e.run_id,
-                ..RobotDescription::default()
-            };
+        let news = self.description.on_event(e);
+        if news.new_run {
+            self.kin = model::Kinematics::new(&model::Robot::default_rdb());
+            self.name = "default".into();
         }
-        if e.kind() != Some(EventKind::RunInfo) || e.key != RunInfoKey::Robot as u8 {
-            return;
-        }
-        self.info.push(e);
-        let Some((_, text)) = self
-            .info
-            .documents()
-            .into_iter()
-            .find(|(k, _)| k == "robot")
-        else {
+        let Some(text) = news.complete else {
             return;
         };
-        if text.contains("[missing part]") || self.tried.as_ref() == Some(&text) {
-            return;
-        }
         match model::Robot::from_toml_str(&text) {
             Ok(robot) => {
                 self.kin = model::Kinematics::new(&robot);
@@ -142,7 +124,6 @@ impl RobotDescription {
                 "the run's robot description does not parse: the robot panel draws the default robot"
             ),
         }
-        self.tried = Some(text);
     }
 }
 
@@ -252,6 +233,7 @@ impl Watch {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc::EventKind;
 
     fn state(run_id: u64, cycle: u64, t_ns: u64) -> State {
         State {
