@@ -75,6 +75,10 @@ pub struct Rolling {
     pub kinetic_torque_nm: f64,
     /// Viscous rolling resistance b, N·m·s/rad.
     pub viscous_nm_s: f64,
+    /// Half-width of the rim's contact patch in the pile, as a rolling angle,
+    /// degrees: across a joint the load passes from one link's arc to the
+    /// next over ± this (0: rigid arcs meeting in a point).
+    pub contact_patch_half_angle_deg: f64,
     /// g, m/s².
     pub gravity_m_s2: f64,
 }
@@ -211,6 +215,10 @@ impl SimParams {
             ("rolling.static_torque_nm", self.rolling.static_torque_nm),
             ("rolling.kinetic_torque_nm", self.rolling.kinetic_torque_nm),
             ("rolling.viscous_nm_s", self.rolling.viscous_nm_s),
+            (
+                "rolling.contact_patch_half_angle_deg",
+                self.rolling.contact_patch_half_angle_deg,
+            ),
             ("sensors.pot_noise_counts", self.sensors.pot_noise_counts),
             (
                 "sensors.shunt_noise_counts",
@@ -247,6 +255,15 @@ impl SimParams {
                 key: "motor.gear_load_friction",
                 requirement: "finite and >= 1 (a self-locking worm)",
                 value: mu,
+            });
+        }
+        // A patch of 30° or more would span a whole link's arc at the feet.
+        let patch = self.rolling.contact_patch_half_angle_deg;
+        if patch >= 30.0 {
+            return Err(SimError::Invalid {
+                key: "rolling.contact_patch_half_angle_deg",
+                requirement: "< 30 (half of link 0's arc)",
+                value: patch,
             });
         }
         if self.rolling.kinetic_torque_nm > self.rolling.static_torque_nm {

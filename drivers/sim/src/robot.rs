@@ -102,6 +102,42 @@ pub struct SimRobot {
 enum Feature {
     Arc(usize),
     Corner(usize),
+    /// The contact patch lies across the joint between the base and this
+    /// neighbour: both arcs carry the load ([`ContactPatch`]).
+    Patch(usize),
+}
+
+/// The rim's contact patch across a joint: the pile under both links' arcs.
+/// Each arc's pressure acts along its normals, through its centre, so the
+/// resultant passes through `centre`, the arcs' centres weighted by their
+/// shares of the load; the robot turns about the point of the ground below
+/// it, as on an arc of radius R about `centre`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ContactPatch {
+    /// The link across the joint from the base.
+    neighbour: usize,
+    /// Its share of the load, 0..1.
+    share: f64,
+    /// The blended centre, base frame c, mm.
+    centre: Vector2<f64>,
+    /// ∂(C·n)/∂q for q = (φ, θ₁, θ₂, θ₃), mm/rad, n the downward normal: the
+    /// base's frame c rises by C·n as the load moves across (the potential
+    /// of the blended rim), which rolling about the contact point alone
+    /// does not see.
+    lift: [f64; 4],
+}
+
+/// Share of the load on the arc past the joint when the joint sits at `u`
+/// half-widths behind the patch's middle (u = −1: at its front edge, +1: at
+/// its back edge): the integral of a parabolic pressure, p ∝ 1 − x², over
+/// the part of the patch past the joint.
+fn perp_mm(v: Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(-v.y, v.x)
+}
+
+fn share_past_joint(u: f64) -> f64 {
+    let u = u.clamp(-1.0, 1.0);
+    (2.0 + 3.0 * u - u * u * u) / 4.0
 }
 
 /// What holds the robot during a step.
@@ -158,6 +194,7 @@ fn draw(params: &SimParams, seed: u64) -> Drawn {
             static_torque_nm: r.static_torque_nm * coulomb,
             kinetic_torque_nm: r.kinetic_torque_nm * coulomb,
             viscous_nm_s: r.viscous_nm_s * viscous,
+            contact_patch_half_angle_deg: r.contact_patch_half_angle_deg,
             gravity_m_s2: r.gravity_m_s2,
         },
     }
@@ -378,6 +415,7 @@ impl SimRobot {
         self.contact.map(|(f, _)| match f {
             Feature::Arc(g) => (g, false),
             Feature::Corner(g) => (g, true),
+            Feature::Patch(g) => (g, false),
         })
     }
 
@@ -387,10 +425,13 @@ impl SimRobot {
     /// except for the loss when the contact hops across a notch
     /// (docs/simulator.md).
     pub fn mechanical_energy_j(&self) -> f64 {
-        let c = self
-            .kin
-            .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM);
-        let p = c.point() / 1000.0;
+        let p = match self.contact_patch() {
+            Some(patch) => patch.centre + self.bottom_of_arc(),
+            None => self
+                .kin
+                .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM)
+                .point(),
+        } / 1000.0;
         let pose = self.chain.pose(&self.theta, self.base, true);
         let g = self.params.rolling.gravity_m_s2;
         let support = Support::Ground {
@@ -434,18 +475,14 @@ impl SimRobot {
         let hold = self.hold();
         let support = if hold == Hold::Rolling {
             self.anchor = None;
-            let (feature, q) = self.update_contact();
-            let p = q / 1000.0;
+            let (feature, q, centre) = self.update_contact();
             Some((
                 feature,
                 Support::Ground {
                     phi: self.phi,
                     phi_dot: self.phi_dot,
-                    contact: p,
-                    centre: match feature {
-                        Feature::Arc(_) => Vector2::zeros(),
-                        Feature::Corner(_) => p,
-                    },
+                    contact: q / 1000.0,
+                    centre: centre / 1000.0,
                 },
             ))
         } else {
@@ -454,10 +491,17 @@ impl SimRobot {
             None
         };
         let dynamics = match (hold, support) {
-            (Hold::Rolling, Some((_, s))) => {
+            (Hold::Rolling, Some((feature, s))) => {
                 let pose = self.chain.pose(&self.theta, self.base, true);
-                self.chain
-                    .dynamics(&pose, &self.theta_dot, s, self.drawn.rolling.gravity_m_s2)
+                let g = self.drawn.rolling.gravity_m_s2;
+                let mut d = self.chain.dynamics(&pose, &self.theta_dot, s, g);
+                if let (Feature::Patch(_), Some(patch)) = (feature, self.contact_patch()) {
+                    let weight = self.chain.total_mass() * g;
+                    for (q, lift) in d.q.iter_mut().zip(patch.lift) {
+                        *q -= weight * lift / 1000.0;
+                    }
+                }
+                d
             }
             (Hold::Planted(g), _) => {
                 let pose = self.chain.pose(&self.theta, g, false);
@@ -468,13 +512,26 @@ impl SimRobot {
             _ => Dynamics::default(),
         };
         let dphi = self.integrate(dt, &dynamics, hold == Hold::Rolling);
-        if let Some((Feature::Arc(_), _)) = support {
-            self.x_mm += self.radius * 1000.0 * dphi;
-            // The contact has rolled along the arc with φ.
-            let a = self.phi - std::f64::consts::FRAC_PI_2;
-            if let Some((f, _)) = self.contact {
-                self.contact = Some((f, Vector2::new(a.cos(), a.sin()) * self.radius * 1000.0));
+        match support {
+            Some((Feature::Arc(_), _)) => {
+                self.x_mm += self.radius * 1000.0 * dphi;
+                // The contact has rolled along the arc with φ.
+                if let Some((f, _)) = self.contact {
+                    self.contact = Some((f, self.bottom_of_arc()));
+                }
             }
+            Some((Feature::Patch(g), _)) => {
+                // Off the patch's far edge its centre is the base's own.
+                let centre = self.contact_patch().map_or(Vector2::zeros(), |p| p.centre);
+                let q = centre + self.bottom_of_arc();
+                if let Some((_, q_old)) = self.contact {
+                    // The contact point moves along the ground (tangent φ).
+                    let (s, c) = self.phi.sin_cos();
+                    self.x_mm += (q - q_old).dot(&Vector2::new(c, s));
+                }
+                self.contact = Some((Feature::Patch(g), q));
+            }
+            _ => {}
         }
         let (im, ig) = self.supply_currents();
         let v = self.params.supply.voltage_v;
@@ -614,7 +671,7 @@ impl SimRobot {
     /// re-expressed in its frame c), and a jump of the contact point (across
     /// a notch) is a plastic impact that keeps the angular momentum about the
     /// new point (the self-locking joints keep their rates).
-    fn update_contact(&mut self) -> (Feature, Vector2<f64>) {
+    fn update_contact(&mut self) -> (Feature, Vector2<f64>, Vector2<f64>) {
         // The ring is open at the feet (φ = 0°/360°): there the grounded link
         // switches between 0 and 3 as eq. (1) does, by φ alone (the feet, on
         // which the robot stands there, are not modelled as rim).
@@ -626,6 +683,30 @@ impl SimRobot {
         };
         if let Some(b) = feet {
             self.cross_the_feet(b);
+        }
+        if let Some(mut patch) = self.contact_patch() {
+            if patch.share > 0.5 {
+                // The neighbour carries more: its frame c becomes the base's.
+                let old = self.contact.map(|(_, q)| q);
+                let q = self.make_base(patch.neighbour, old.unwrap_or_else(Vector2::zeros));
+                if let Some((f, _)) = self.contact {
+                    self.contact = Some((f, q));
+                }
+                patch = self.contact_patch().unwrap_or(ContactPatch {
+                    neighbour: self.base,
+                    share: 0.0,
+                    centre: Vector2::zeros(),
+                    lift: [0.0; 4],
+                });
+            }
+            let q = patch.centre + self.bottom_of_arc();
+            if let Some((_, q_old)) = self.contact {
+                let (s, c) = self.phi.sin_cos();
+                self.x_mm += (q - q_old).dot(&Vector2::new(c, s));
+            }
+            let feature = Feature::Patch(patch.neighbour);
+            self.contact = Some((feature, q));
+            return (feature, q, patch.centre);
         }
         let c = self
             .kin
@@ -649,25 +730,95 @@ impl SimRobot {
             }
         }
         let q = match feature {
-            Feature::Arc(link) if link != self.base => {
-                let arcs = self.kin.rim_arcs(&self.theta, self.base);
-                // The new base turns relative to the old one with the joint
-                // between them.
-                let turning: f64 = (0..3)
-                    .map(|j| sign(self.base, link, j) * self.theta_dot[j])
-                    .sum();
-                self.phi -= arcs[link].rotation;
-                self.phi_dot -= turning;
-                self.base = link;
-                let (s, co) = arcs[link].rotation.sin_cos();
-                let p = q - arcs[link].centre;
-                // Into the new base's frame c (rotate by −ρ).
-                Vector2::new(co * p.x + s * p.y, -s * p.x + co * p.y)
-            }
+            Feature::Arc(link) if link != self.base => self.make_base(link, q),
             _ => q,
         };
         self.contact = Some((feature, q));
-        (feature, q)
+        let centre = match feature {
+            Feature::Arc(_) => Vector2::zeros(),
+            _ => q,
+        };
+        (feature, q, centre)
+    }
+
+    /// Makes link `link` the base: φ and φ̇ re-expressed in its frame c;
+    /// returns the point `q` (old base's frame c) in the new one.
+    fn make_base(&mut self, link: usize, q: Vector2<f64>) -> Vector2<f64> {
+        let arcs = self.kin.rim_arcs(&self.theta, self.base);
+        // The new base turns relative to the old one with the joint between
+        // them.
+        let turning: f64 = (0..3)
+            .map(|j| sign(self.base, link, j) * self.theta_dot[j])
+            .sum();
+        self.phi -= arcs[link].rotation;
+        self.phi_dot -= turning;
+        self.base = link;
+        let (s, co) = arcs[link].rotation.sin_cos();
+        let p = q - arcs[link].centre;
+        // Into the new base's frame c (rotate by −ρ).
+        Vector2::new(co * p.x + s * p.y, -s * p.x + co * p.y)
+    }
+
+    /// The bottom of the base's circle at φ (direction φ − 90° in its frame
+    /// c, radius R), mm.
+    fn bottom_of_arc(&self) -> Vector2<f64> {
+        let a = self.phi - std::f64::consts::FRAC_PI_2;
+        Vector2::new(a.cos(), a.sin()) * self.radius * 1000.0
+    }
+
+    /// The contact patch when it lies across a joint of the base (not the
+    /// feet, which are not rim): the half-width of
+    /// `rolling.contact_patch_half_angle_deg`, widened to the corner's angle
+    /// κ (the joint's deviation from the closed ring) where that is larger,
+    /// so a corner the patch cannot span is still crossed inside it. With
+    /// κ small the arcs' centres lie κ·R apart across the rim, and blending
+    /// them is what compliant pile does; with κ large the blended circle is
+    /// at most R·κ²/8 below the corner it replaces.
+    fn contact_patch(&self) -> Option<ContactPatch> {
+        let half = self.drawn.rolling.contact_patch_half_angle_deg.to_radians();
+        if half <= 0.0 {
+            return None;
+        }
+        let r = self.radius * 1000.0;
+        let arcs = self.kin.rim_arcs(&self.theta, self.base);
+        let (start, end) = model::kinematics::rim_span(self.base);
+        let (s, c) = self.phi.sin_cos();
+        let (down, along) = (Vector2::new(s, -c), Vector2::new(c, s));
+        let joints = [
+            (self.base < 3).then(|| (self.base + 1, end, true)),
+            (self.base > 0).then(|| (self.base.wrapping_sub(1), start, false)),
+        ];
+        joints.into_iter().flatten().find_map(|(g, at, ahead)| {
+            let joint = Vector2::new(at.sin(), -at.cos()) * r;
+            let kink = model::kinematics::wrap_pi(arcs[g].rotation).abs();
+            let width = half.max(kink);
+            // Measured from the middle of the two centres' bottoms, the same
+            // point in either link's frame, so the handover is seamless.
+            let middle = arcs[g].centre * 0.5 + down * r;
+            let u = -(joint - middle).dot(&along) / (r * width);
+            if u.abs() >= 1.0 {
+                return None;
+            }
+            let past = share_past_joint(u);
+            let share = if ahead { past } else { 1.0 - past };
+            let centre = arcs[g].centre;
+            // Derivatives of the share through u (along φ, and through the
+            // neighbour's centre, which turns about the joint with θ_j).
+            let d_share_du = 0.75 * (1.0 - u * u) * if ahead { 1.0 } else { -1.0 };
+            let u_phi = (r + (joint - middle).dot(&down)) / (r * width);
+            let j = self.base.min(g);
+            let d_centre = perp_mm(centre - joint) * sign(self.base, g, j);
+            let u_theta = (d_centre * 0.5).dot(&along) / (r * width);
+            let mut lift = [0.0; 4];
+            lift[0] = d_share_du * u_phi * centre.dot(&down);
+            lift[j + 1] = d_share_du * u_theta * centre.dot(&down) + share * d_centre.dot(&down);
+            Some(ContactPatch {
+                neighbour: g,
+                share,
+                centre: centre * share,
+                lift,
+            })
+        })
     }
 
     /// Hands the robot over the feet from the base to link `to` (0 or 3), by
@@ -835,6 +986,19 @@ mod tests {
     }
 
     #[test]
+    fn a_contact_patch_wider_than_link_0s_half_arc_is_rejected() {
+        let text = DEFAULT_SIM_TOML.replace(
+            "contact_patch_half_angle_deg = 0.0",
+            "contact_patch_half_angle_deg = 30.0",
+        );
+        assert_ne!(text, DEFAULT_SIM_TOML);
+        let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("rolling.contact_patch_half_angle_deg"), "{err}");
+        let ok = text.replace("= 30.0", "= 8.0");
+        assert!(SimParams::from_toml_str(&ok).is_ok());
+    }
+
+    #[test]
     fn a_worm_that_is_not_self_locking_is_rejected() {
         let p = SimParams::default();
         let text = DEFAULT_SIM_TOML.replace(
@@ -937,10 +1101,16 @@ mod tests {
     }
 
     fn frictionless() -> SimRobot {
+        frictionless_with_patch(SimParams::default().rolling.contact_patch_half_angle_deg)
+    }
+
+    /// No carpet resistance; the contact patch `patch_deg` wide (0: rigid).
+    fn frictionless_with_patch(patch_deg: f64) -> SimRobot {
         let mut p = SimParams::default().nominal();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = 0.0;
+        p.rolling.contact_patch_half_angle_deg = patch_deg;
         SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
     }
 
@@ -966,8 +1136,8 @@ mod tests {
     /// Swings across the joint-2 corner (φ = 180°) with joint 2 off nominal by
     /// `dtheta_deg`; returns (energy at start, min and max energy on the way,
     /// number of base-link changes, min φ reached).
-    fn swing_across_joint_2(dtheta_deg: f64) -> (f64, f64, f64, usize, f64) {
-        let mut s = frictionless();
+    fn swing_across_joint_2(dtheta_deg: f64, patch_deg: f64) -> (f64, f64, f64, usize, f64) {
+        let mut s = frictionless_with_patch(patch_deg);
         let th = shape_near_joint_2(dtheta_deg);
         s.set_joint_angles(th);
         let psi = Kinematics::new(&Robot::default_rdb())
@@ -995,7 +1165,7 @@ mod tests {
     fn energy_is_conserved_rolling_over_a_convex_corner_and_lost_in_a_notch() {
         let mut seen_convex = false;
         for dtheta in [-4.0, 4.0] {
-            let (e0, lo, hi, switches, phi_min) = swing_across_joint_2(dtheta);
+            let (e0, lo, hi, switches, phi_min) = swing_across_joint_2(dtheta, 0.0);
             assert!(switches >= 1, "{dtheta}: never left link 2");
             assert!(phi_min < 178f64.to_radians(), "{dtheta}: {phi_min}");
             // The swing's kinetic energy is ~10 mJ; the integrator's drift is
@@ -1014,8 +1184,116 @@ mod tests {
     }
 
     #[test]
+    fn energy_is_conserved_across_a_joint_in_the_contact_patch() {
+        let patch = SimParams::default()
+            .rolling
+            .contact_patch_half_angle_deg
+            .max(8.0);
+        // Convex and concave corners alike: the patch blends the arcs, so a
+        // notch is no impact any more. The potential's lift term
+        // (ContactPatch::lift) is what keeps this: without it ±4° of joint 2
+        // gained or lost 2 mJ of the ~10 mJ swing.
+        for dtheta in [-4.0, -0.5, 0.5, 4.0] {
+            let (e0, lo, hi, switches, phi_min) = swing_across_joint_2(dtheta, patch);
+            assert!(switches >= 1, "{dtheta}: never left link 2");
+            assert!(phi_min < 178f64.to_radians(), "{dtheta}: {phi_min}");
+            assert!(hi - e0 < 5e-5, "{dtheta}: +{} J", hi - e0);
+            assert!(e0 - lo < 5e-5, "{dtheta}: -{} J", e0 - lo);
+        }
+    }
+
+    /// A frozen shape whose CG sits just short of joint 2 in link 1's frame
+    /// (ψ₁ in 179.2-179.8°) and just past it in link 2's (ψ₂ − ρ in
+    /// 180.5-182°): each arc's equilibrium lies on its own side of the joint.
+    fn shape_straddling_joint_2() -> ([f64; 3], f64, f64) {
+        let k = Kinematics::new(&Robot::default_rdb());
+        let mut best = None;
+        for a in 0..=80 {
+            for d in 0..=40 {
+                for b in 0..=80 {
+                    let th = [
+                        110.0 + 0.5 * a as f64,
+                        120.0 - 1.0 + 0.05 * d as f64,
+                        110.0 + 0.5 * b as f64,
+                    ]
+                    .map(f64::to_radians);
+                    let (c1, c2) = (k.cg_offset(&th, 1), k.cg_offset(&th, 2));
+                    let rot = k.rim_arcs(&th, 1)[2].rotation;
+                    let (psi1, psi2) = (c1.angle.to_degrees(), (c2.angle + rot).to_degrees());
+                    if c1.length > 3.0
+                        && (179.2..179.8).contains(&psi1)
+                        && (180.5..182.0).contains(&psi2)
+                        && best.is_none_or(|(l, _, _, _)| c1.length > l)
+                    {
+                        best = Some((c1.length, th, psi1, psi2));
+                    }
+                }
+            }
+        }
+        let (_, th, psi1, psi2) = best.expect("a shape straddling joint 2");
+        (th, psi1.to_radians(), psi2.to_radians())
+    }
+
+    /// Where a robot of that shape comes to rest when set down 3° short of
+    /// its link-1 equilibrium, on a carpet with (overdamping) viscous
+    /// resistance only:
+    /// (φ in the frame of link 1, base link).
+    fn settle_straddling_joint_2(patch_deg: f64) -> (f64, usize) {
+        let (th, psi1, _) = shape_straddling_joint_2();
+        let mut p = SimParams::default().nominal();
+        p.rolling.static_torque_nm = 0.0;
+        p.rolling.kinetic_torque_nm = 0.0;
+        p.rolling.viscous_nm_s = 0.1;
+        p.rolling.contact_patch_half_angle_deg = patch_deg;
+        let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+        s.set_joint_angles(th);
+        s.set_phi(psi1 - 3f64.to_radians());
+        assert_eq!(s.base_link(), 1);
+        s.step_ms(20_000);
+        let phi = if s.base_link() == 2 {
+            s.phi() + Kinematics::new(&Robot::default_rdb()).rim_arcs(&th, 1)[2].rotation
+        } else {
+            s.phi()
+        };
+        (phi, s.base_link())
+    }
+
+    #[test]
+    fn the_contact_patch_rests_a_robot_on_a_joint_that_a_rigid_rim_holds_it_short_of() {
+        let (_, psi1, psi2) = shape_straddling_joint_2();
+        // Rigid arcs: it rolls forward onto its link-1 equilibrium and stays,
+        // short of the joint (the corner between the two arcs is a ridge).
+        let (phi, base) = settle_straddling_joint_2(0.0);
+        assert_eq!(base, 1);
+        assert!(
+            (phi - psi1).abs() < 0.1f64.to_radians(),
+            "{} vs {}",
+            phi.to_degrees(),
+            psi1.to_degrees()
+        );
+        // In the pile the next arc takes load before the joint reaches the
+        // ground: the robot rolls on past link 1's equilibrium and rests
+        // between the two arcs' equilibria, on the joint, where the CG is
+        // above the centre blended by the arcs' shares.
+        let (phi, _) = settle_straddling_joint_2(8.0);
+        let deg = |x: f64| x.to_degrees();
+        assert!(
+            phi > psi1 + 0.3f64.to_radians(),
+            "{} vs {}",
+            deg(phi),
+            deg(psi1)
+        );
+        assert!(phi < psi2, "{} vs {}", deg(phi), deg(psi2));
+        assert!(
+            (phi - std::f64::consts::PI).abs() < 1f64.to_radians(),
+            "{}",
+            deg(phi)
+        );
+    }
+
+    #[test]
     fn pivots_on_a_convex_corner_then_rolls_on_the_next_link() {
-        let mut s = frictionless();
+        let mut s = frictionless_with_patch(0.0);
         let k = Kinematics::new(&Robot::default_rdb());
         // Find the sign of joint 2's error that makes a convex corner.
         let th = [4.0, -4.0]
