@@ -21,7 +21,9 @@
 //!   base link's and its neighbours' arcs (`Kinematics::rim_contact`): an arc
 //!   bottom (rolling) or a joint corner (pivoting). A new arc becomes the base
 //!   (φ and φ̇ re-expressed in its frame c); a contact hop across a notch is a
-//!   plastic impact about the new point. At the feet, where the ring is open,
+//!   plastic impact about the new point. With a contact patch
+//!   (`rolling.contact_patch_half_angle_deg` > 0) the arcs share the load
+//!   across a joint instead (`ContactPatch`). At the feet, where the ring is open,
 //!   the base switches between links 0 and 3 by φ alone (eq. 1), paying the
 //!   step in potential energy that makes out of the rolling energy (or
 //!   stopping on the feet), never gaining energy from it. Rolling
@@ -993,7 +995,10 @@ mod tests {
         );
         assert_ne!(text, DEFAULT_SIM_TOML);
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
-        assert!(err.contains("rolling.contact_patch_half_angle_deg"), "{err}");
+        assert!(
+            err.contains("rolling.contact_patch_half_angle_deg"),
+            "{err}"
+        );
         let ok = text.replace("= 30.0", "= 8.0");
         assert!(SimParams::from_toml_str(&ok).is_ok());
     }
