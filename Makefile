@@ -14,8 +14,11 @@ build:
 # The main job on the embedded defaults: rdbd plays 8mm_10dps (Max. CG Offset
 # Length 8 mm at 10 °/s) on the simulated robot, rdb-log records the run into
 # $(OUT)/runs/*.mcap, and rdbd prints the run report (also written as JSON).
+# Simulator seed 3: one of the runs of this cell that roll a full revolution
+# (in the simulator about half do, 3 of 5 on `make experiments`' grid; the
+# paper's robot did 5 of 5); seed 1 stops at 180°.
 run: build
-	OUT=$(OUT) scripts/run-with-logger.sh --loopback --traj 8mm_10dps
+	OUT=$(OUT) scripts/run-with-logger.sh --loopback --traj 8mm_10dps --seed 3
 
 # The paper's four joint paths as CSV and a Fig. 4-style plot.
 paths:

@@ -30,7 +30,7 @@
 //!   run keeps its seed; the scorecard judges the cells run).
 //! - `--summary` prints one line: the `--set`s, the scorecard's one-line
 //!   form, the time, and `pinned ok/FAIL`: whether the runs
-//!   daemon/tests/paper_outcomes.rs pins (seed 1, not grid runs) come out as
+//!   daemon/tests/paper_outcomes.rs pins (seed 3, not grid runs) come out as
 //!   pinned with these parameters. The full output prints the pinned runs too.
 //! - `--trace NAME` runs run K (default 1) of cell NAME with the grid's seed
 //!   for it (or seed S) and prints its time series every `--every` ms

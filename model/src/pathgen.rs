@@ -140,6 +140,8 @@ pub struct JointPath {
 pub const PSI_TOLERANCE: f64 = 0.01 * PI / 180.0;
 /// Foot interference counts as met below this (mm).
 pub const FOOT_TOLERANCE: f64 = 1e-6;
+/// How far inside the foot constraint the solver aims (mm).
+const FOOT_AIM: f64 = 5e-5;
 /// Half-width of the ψ = φ band given to the solver (mm across the ray).
 const EQUALITY_SLACK: f64 = 1e-9;
 /// Weight of joint deviation against L in the default objective: small, so that
@@ -168,6 +170,43 @@ pub fn envelope(phi: f64) -> (f64, f64) {
     (crit, (PI * (phi - crit).abs() / smooth).tanh())
 }
 
+/// How far behind a joint the CG may sit in the previous link's frame, per
+/// degree² of φ past the joint's φ_crit (mm/deg²): 0.5 mm at 10°, 2 mm at
+/// 20°, 4.5 mm at 30°, so the constraint lets go smoothly as the envelope
+/// frees the joints (a constraint that ends at a fixed φ makes the path
+/// jump there, asking 200-270 °/s of joint 3).
+pub const BEHIND_SLACK_MM_PER_DEG2: f64 = 0.005;
+
+/// rdbd's constraint past a joint (MinArticulation only; the paper's plain
+/// objective keeps eqs 4-10 as they are). Just past φ_crit the paths place
+/// the CG for the next link's frame c, and the cheapest way there is to bend
+/// the joint at the contact, which moves the next arc's centre rather than
+/// the CG: read in the previous link's frame, where a robot that is a
+/// little late still is, the CG is then behind the joint and pulls it back
+/// (docs/simulator.md, "What the corners do to the paths"). So, within 60°
+/// past joints 1-3 (not the feet), the CG must also be past the joint in the
+/// previous link's frame, less a slack growing as (φ − φ_crit)².
+fn behind_the_joint(
+    phi: f64,
+    crit: f64,
+    objective: Objective,
+) -> Option<(usize, Vector2<f64>, f64)> {
+    let past = (phi - crit).to_degrees();
+    let crit_deg = crit.to_degrees();
+    let joint = [60.0, 180.0, 300.0]
+        .iter()
+        .any(|c| (crit_deg - c).abs() < 1e-6);
+    if objective != Objective::MinArticulation || !joint || past <= 0.0 {
+        return None;
+    }
+    let previous = grounded_link(phi).checked_sub(1)?;
+    Some((
+        previous,
+        Vector2::new(crit.cos(), crit.sin()),
+        BEHIND_SLACK_MM_PER_DEG2 * past * past,
+    ))
+}
+
 /// The per-sample problem, in the decision variables x = Δθ_k (rad).
 struct SampleProblem<'a> {
     kin: &'a Kinematics,
@@ -182,6 +221,11 @@ struct SampleProblem<'a> {
     objective: Objective,
     /// Lower and upper bounds on x (Δθ allow, joint limits, joint rate).
     bounds: [(f64, f64); 3],
+    /// Past a joint's φ_crit ([`behind_the_joint`]): the link before it,
+    /// the joint's direction along the ground t(φ_crit) and the slack (mm);
+    /// the CG must not fall behind the joint in that link's frame c by more
+    /// than the slack (r·t ≥ −slack).
+    behind: Option<(usize, Vector2<f64>, f64)>,
     /// SLSQP asks for the objective and each constraint at the same x in turn:
     /// evaluate the kinematics once per x.
     memo: Cell<Option<([f64; 3], Eval)>>,
@@ -263,7 +307,9 @@ impl SampleProblem<'_> {
         if let Some(out) = grad {
             out.copy_from_slice(&e.d_foot[pair]);
         }
-        e.foot[pair]
+        // Aim inside: SLSQP stops within its own tolerance of an active
+        // constraint, on either side (seen: +1.5e-5 mm, over FOOT_TOLERANCE).
+        e.foot[pair] + FOOT_AIM
     }
 
     /// Minimises with SLSQP from `start`; returns the best x it reached.
@@ -294,7 +340,17 @@ impl SampleProblem<'_> {
         };
         let feet = [0, 1, 2, 3]
             .map(|pair| move |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| self.foot(x, pair, g));
-        let cons: [&dyn Func<()>; 7] = [
+        let c_behind = |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| {
+            let (link, t, slack) = self.behind.expect("only listed with a joint behind");
+            let (r, jac) = self.kin.cg_jacobian(&self.theta(x), link);
+            if let Some(g) = g {
+                for j in 0..3 {
+                    g[j] = -t.dot(&jac.column(j)) * self.envelope;
+                }
+            }
+            -t.dot(&r) - slack
+        };
+        let mut cons: Vec<&dyn Func<()>> = vec![
             &c_len,
             &c_across_hi,
             &c_across_lo,
@@ -303,6 +359,11 @@ impl SampleProblem<'_> {
             &feet[2],
             &feet[3],
         ];
+        // Only where it applies: SLSQP's steps change with every constraint
+        // listed, even one that can never bind.
+        if self.behind.is_some() {
+            cons.push(&c_behind);
+        }
         let bounds = self.bounds;
         let start = [0, 1, 2].map(|i| start[i].clamp(bounds[i].0, bounds[i].1));
         let tols = StopTols {
@@ -360,7 +421,7 @@ pub fn generate(
     let mut evaluations = 0;
     for k in 0..n {
         let phi = (k as f64 * spec.step_deg).min(360.0).to_radians();
-        let (_, e) = envelope(phi);
+        let (crit, e) = envelope(phi);
         let previous = samples.last().map(|s: &PathSample| s.theta);
         let bounds = [0, 1, 2].map(|i| {
             let mut lo = ((robot.joint_min[i] - robot.theta_nom) / e).max(-robot.delta_theta_allow);
@@ -384,6 +445,7 @@ pub fn generate(
             allow: robot.delta_theta_allow,
             objective: spec.objective,
             bounds,
+            behind: behind_the_joint(phi, crit, spec.objective),
             memo: Cell::new(None),
             evaluations: Cell::new(0),
         };

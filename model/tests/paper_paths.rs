@@ -199,3 +199,58 @@ fn least_articulation_objective_moves_the_joints_less_than_the_papers() {
         "{so}\n{sp}"
     );
 }
+
+/// How far the CG sits behind joint `crit_deg` in frame c of `link`, mm
+/// (positive: behind, toward the side the robot came from).
+fn behind_joint_mm(theta: &[f64; 3], link: usize, crit_deg: f64) -> f64 {
+    let kin = model::Kinematics::new(&robot());
+    let c = kin.cg_offset(theta, link);
+    // ψ = atan2(r) + 90°: r = L·(sin ψ, −cos ψ); the joint's direction along
+    // the ground is t = (cos φ_crit, sin φ_crit).
+    let (s, co) = c.angle.sin_cos();
+    let r = model::Vector2::new(s, -co) * c.length;
+    let t = model::Vector2::new(crit_deg.to_radians().cos(), crit_deg.to_radians().sin());
+    -r.dot(&t)
+}
+
+#[test]
+fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
+    use model::pathgen::BEHIND_SLACK_MM_PER_DEG2;
+    // (joint's φ_crit, link before it): a robot a little late is still on
+    // that link's arc, and must not find its CG behind the joint there.
+    let joints = [(60.0, 0), (180.0, 1), (300.0, 2)];
+    let worst = |p: &JointPath| -> f64 {
+        let mut worst: f64 = f64::MIN;
+        for s in &p.samples {
+            // Past the joint whose envelope the sample is in (eq. 6's φ_crit);
+            // within 1° of it the envelope still all but pins the joints, and
+            // the constraint cannot hold with ψ = φ (as infeasible samples
+            // exist only there).
+            let crit = model::pathgen::envelope(s.phi).0.to_degrees();
+            let past = s.phi.to_degrees() - crit;
+            for &(joint, link) in &joints {
+                if (crit - joint).abs() < 1e-9 && past > 1.0 {
+                    let excess = behind_joint_mm(&s.theta, link, crit)
+                        - BEHIND_SLACK_MM_PER_DEG2 * past * past;
+                    worst = worst.max(excess);
+                }
+            }
+        }
+        worst
+    };
+    for l in [2.0, 8.0] {
+        assert!(worst(path(l)) < 1e-4, "L {l}: {} mm", worst(path(l)));
+    }
+    // The paper's plain objective has no such constraint and breaks it (by
+    // 0.35 mm at 4 mm): the double well docs/simulator.md describes.
+    let paper = generate(
+        &robot(),
+        &PathSpec {
+            step_deg: 0.5,
+            objective: Objective::MaxLength,
+            ..PathSpec::new(4.0)
+        },
+        |_, _| {},
+    );
+    assert!(worst(&paper) > 0.2, "{} mm", worst(&paper));
+}

@@ -18,7 +18,11 @@ use thiserror::Error;
 
 /// Written into every path file and into the cache key: a new generator version
 /// invalidates old cache entries.
-pub const GENERATOR: &str = concat!("rdb-model ", env!("CARGO_PKG_VERSION"), " slsqp");
+pub const GENERATOR: &str = concat!(
+    "rdb-model ",
+    env!("CARGO_PKG_VERSION"),
+    " slsqp past-the-joint"
+);
 
 #[derive(Debug, Error)]
 pub enum CatalogueError {

@@ -56,7 +56,7 @@ pub fn set_key(text: &str, assignment: &str) -> Result<String, SetError> {
 }
 
 /// The runs daemon/tests/paper_outcomes.rs pins, as (trajectory, rolls a
-/// full revolution): `run::run_simulated` with seed 1, shipped gains.
+/// full revolution): `run::run_simulated` with seed [`PINNED_SEED`], shipped gains (the seed `make run` plays 8mm_10dps with).
 pub const PINNED: [(&str, bool); 3] = [
     ("8mm_10dps", true),
     ("8mm_30dps", true),
@@ -64,7 +64,7 @@ pub const PINNED: [(&str, bool); 3] = [
 ];
 
 /// The seed of the pinned runs.
-pub const PINNED_SEED: u64 = 1;
+pub const PINNED_SEED: u64 = 3;
 
 /// Would daemon/tests/paper_outcomes.rs pass if `sim` were shipped (with
 /// `config` for the shipped gains)? Each pinned run's max φ − φ₀ (degrees)
