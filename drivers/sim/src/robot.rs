@@ -417,7 +417,8 @@ impl SimRobot {
         self.contact.map(|(f, _)| match f {
             Feature::Arc(g) => (g, false),
             Feature::Corner(g) => (g, true),
-            Feature::Patch(g) => (g, false),
+            // On the patch: the base, which carries the larger share.
+            Feature::Patch(_) => (self.base, false),
         })
     }
 
@@ -810,7 +811,12 @@ impl SimRobot {
             let u_phi = (r + (joint - middle).dot(&down)) / (r * width);
             let j = self.base.min(g);
             let d_centre = perp_mm(centre - joint) * sign(self.base, g, j);
-            let u_theta = (d_centre * 0.5).dot(&along) / (r * width);
+            let mut u_theta = (d_centre * 0.5).dot(&along) / (r * width);
+            if kink > half {
+                // The width is the corner's angle, which turns with θ_j.
+                let rho = model::kinematics::wrap_pi(arcs[g].rotation);
+                u_theta -= u / width * sign(self.base, g, j) * rho.signum();
+            }
             let mut lift = [0.0; 4];
             lift[0] = d_share_du * u_phi * centre.dot(&down);
             lift[j + 1] = d_share_du * u_theta * centre.dot(&down) + share * d_centre.dot(&down);
@@ -1198,7 +1204,16 @@ mod tests {
         // notch is no impact any more. The potential's lift term
         // (ContactPatch::lift) is what keeps this: without it ±4° of joint 2
         // gained or lost 2 mJ of the ~10 mJ swing.
-        for dtheta in [-4.0, -0.5, 0.5, 4.0] {
+        // (2° with a 4° corner: the patch widened to the corner, κ > w.)
+        let cases = [
+            (-4.0, patch),
+            (-0.5, patch),
+            (0.5, patch),
+            (4.0, patch),
+            (-4.0, 2.0),
+            (4.0, 2.0),
+        ];
+        for (dtheta, patch) in cases {
             let (e0, lo, hi, switches, phi_min) = swing_across_joint_2(dtheta, patch);
             assert!(switches >= 1, "{dtheta}: never left link 2");
             assert!(phi_min < 178f64.to_radians(), "{dtheta}: {phi_min}");
