@@ -609,7 +609,11 @@ fn paper_grid_prints_what_rdbd_experiment_prints() {
     assert!(b.contains("2mm_10dps    rolled"), "{ours}");
     assert!(b.contains("in one line: T3 "), "{ours}");
     assert_eq!(block(&theirs), b, "paper_grid:\n{theirs}\nrdbd:\n{ours}");
-    assert!(theirs.contains("pinned (daemon/tests/paper_outcomes.rs, seed 1): "));
+    let pinned = format!(
+        "pinned (daemon/tests/paper_outcomes.rs, seed {}): ",
+        daemon::experiment::sweep::PINNED_SEED
+    );
+    assert!(theirs.contains(&pinned), "{theirs}");
 
     let summary = run(&paper_grid, &["--summary"]);
     let line = b
