@@ -177,34 +177,38 @@ pub fn envelope(phi: f64) -> (f64, f64) {
 /// jump there, asking 200-270 °/s of joint 3).
 pub const BEHIND_SLACK_MM_PER_DEG2: f64 = 0.005;
 
-/// rdbd's constraint past a joint (MinArticulation only; the paper's plain
+/// rdbd's constraint past a joint: the CG must not fall behind the joint in
+/// frame c of the link before it by more than `slack_mm` (r·t ≥ −slack).
+#[derive(Debug, Clone, Copy)]
+struct PastTheJoint {
+    /// The link before the joint.
+    link: usize,
+    /// The joint's direction along the ground, t(φ_crit) = (cos, sin).
+    along: Vector2<f64>,
+    slack_mm: f64,
+}
+
+/// Where [`PastTheJoint`] applies (MinArticulation only; the paper's plain
 /// objective keeps eqs 4-10 as they are). Just past φ_crit the paths place
 /// the CG for the next link's frame c, and the cheapest way there is to bend
 /// the joint at the contact, which moves the next arc's centre rather than
 /// the CG: read in the previous link's frame, where a robot that is a
 /// little late still is, the CG is then behind the joint and pulls it back
-/// (docs/simulator.md, "What the corners do to the paths"). So, within 60°
-/// past joints 1-3 (not the feet), the CG must also be past the joint in the
-/// previous link's frame, less a slack growing as (φ − φ_crit)².
-fn behind_the_joint(
-    phi: f64,
-    crit: f64,
-    objective: Objective,
-) -> Option<(usize, Vector2<f64>, f64)> {
+/// (docs/simulator.md, "What the corners do to the paths"). So, past joints
+/// 1-3 within their envelope (eq. 6's φ_crit: 60° past joints 1 and 2, 30°
+/// past joint 3; not the feet at 0°/360°), the CG must also be past the joint
+/// in the previous link's frame, less a slack growing as (φ − φ_crit)².
+fn past_the_joint(phi: f64, crit: f64, objective: Objective) -> Option<PastTheJoint> {
     let past = (phi - crit).to_degrees();
-    let crit_deg = crit.to_degrees();
-    let joint = [60.0, 180.0, 300.0]
-        .iter()
-        .any(|c| (crit_deg - c).abs() < 1e-6);
-    if objective != Objective::MinArticulation || !joint || past <= 0.0 {
+    let at_a_joint = crit > 0.0 && crit < 2.0 * PI;
+    if objective != Objective::MinArticulation || !at_a_joint || past <= 0.0 {
         return None;
     }
-    let previous = grounded_link(phi).checked_sub(1)?;
-    Some((
-        previous,
-        Vector2::new(crit.cos(), crit.sin()),
-        BEHIND_SLACK_MM_PER_DEG2 * past * past,
-    ))
+    Some(PastTheJoint {
+        link: grounded_link(phi).checked_sub(1)?,
+        along: Vector2::new(crit.cos(), crit.sin()),
+        slack_mm: BEHIND_SLACK_MM_PER_DEG2 * past * past,
+    })
 }
 
 /// The per-sample problem, in the decision variables x = Δθ_k (rad).
@@ -221,11 +225,8 @@ struct SampleProblem<'a> {
     objective: Objective,
     /// Lower and upper bounds on x (Δθ allow, joint limits, joint rate).
     bounds: [(f64, f64); 3],
-    /// Past a joint's φ_crit ([`behind_the_joint`]): the link before it,
-    /// the joint's direction along the ground t(φ_crit) and the slack (mm);
-    /// the CG must not fall behind the joint in that link's frame c by more
-    /// than the slack (r·t ≥ −slack).
-    behind: Option<(usize, Vector2<f64>, f64)>,
+    /// Past a joint's φ_crit ([`past_the_joint`]).
+    behind: Option<PastTheJoint>,
     /// SLSQP asks for the objective and each constraint at the same x in turn:
     /// evaluate the kinematics once per x.
     memo: Cell<Option<([f64; 3], Eval)>>,
@@ -341,14 +342,14 @@ impl SampleProblem<'_> {
         let feet = [0, 1, 2, 3]
             .map(|pair| move |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| self.foot(x, pair, g));
         let c_behind = |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| {
-            let (link, t, slack) = self.behind.expect("only listed with a joint behind");
-            let (r, jac) = self.kin.cg_jacobian(&self.theta(x), link);
+            let b = self.behind.expect("only listed past a joint");
+            let (r, jac) = self.kin.cg_jacobian(&self.theta(x), b.link);
             if let Some(g) = g {
                 for j in 0..3 {
-                    g[j] = -t.dot(&jac.column(j)) * self.envelope;
+                    g[j] = -b.along.dot(&jac.column(j)) * self.envelope;
                 }
             }
-            -t.dot(&r) - slack
+            -b.along.dot(&r) - b.slack_mm
         };
         let mut cons: Vec<&dyn Func<()>> = vec![
             &c_len,
@@ -445,7 +446,7 @@ pub fn generate(
             allow: robot.delta_theta_allow,
             objective: spec.objective,
             bounds,
-            behind: behind_the_joint(phi, crit, spec.objective),
+            behind: past_the_joint(phi, crit, spec.objective),
             memo: Cell::new(None),
             evaluations: Cell::new(0),
         };

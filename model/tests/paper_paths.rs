@@ -202,8 +202,7 @@ fn least_articulation_objective_moves_the_joints_less_than_the_papers() {
 
 /// How far the CG sits behind joint `crit_deg` in frame c of `link`, mm
 /// (positive: behind, toward the side the robot came from).
-fn behind_joint_mm(theta: &[f64; 3], link: usize, crit_deg: f64) -> f64 {
-    let kin = model::Kinematics::new(&robot());
+fn behind_joint_mm(kin: &model::Kinematics, theta: &[f64; 3], link: usize, crit_deg: f64) -> f64 {
     let c = kin.cg_offset(theta, link);
     // ψ = atan2(r) + 90°: r = L·(sin ψ, −cos ψ); the joint's direction along
     // the ground is t = (cos φ_crit, sin φ_crit).
@@ -219,6 +218,7 @@ fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
     // (joint's φ_crit, link before it): a robot a little late is still on
     // that link's arc, and must not find its CG behind the joint there.
     let joints = [(60.0, 0), (180.0, 1), (300.0, 2)];
+    let kin = model::Kinematics::new(&robot());
     let worst = |p: &JointPath| -> f64 {
         let mut worst: f64 = f64::MIN;
         for s in &p.samples {
@@ -230,7 +230,7 @@ fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
             let past = s.phi.to_degrees() - crit;
             for &(joint, link) in &joints {
                 if (crit - joint).abs() < 1e-9 && past > 1.0 {
-                    let excess = behind_joint_mm(&s.theta, link, crit)
+                    let excess = behind_joint_mm(&kin, &s.theta, link, crit)
                         - BEHIND_SLACK_MM_PER_DEG2 * past * past;
                     worst = worst.max(excess);
                 }

@@ -56,7 +56,8 @@ pub fn set_key(text: &str, assignment: &str) -> Result<String, SetError> {
 }
 
 /// The runs daemon/tests/paper_outcomes.rs pins, as (trajectory, rolls a
-/// full revolution): `run::run_simulated` with seed [`PINNED_SEED`], shipped gains (the seed `make run` plays 8mm_10dps with).
+/// full revolution): `run::run_simulated` with seed [`PINNED_SEED`] (the
+/// seed `make run` plays 8mm_10dps with) and the shipped gains.
 pub const PINNED: [(&str, bool); 3] = [
     ("8mm_10dps", true),
     ("8mm_30dps", true),

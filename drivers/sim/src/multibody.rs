@@ -36,7 +36,7 @@ use nalgebra::{Matrix3, Vector2};
 type V2 = Vector2<f64>;
 
 /// ẑ × v.
-fn perp(v: V2) -> V2 {
+pub(crate) fn perp(v: V2) -> V2 {
     V2::new(-v.y, v.x)
 }
 

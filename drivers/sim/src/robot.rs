@@ -33,7 +33,7 @@
 //!   frozen, the other links swing on the joints under gravity, and the
 //!   robot's position follows the free foot via `gait::foot_two_offset`.
 
-use crate::multibody::{sign, solve_free, Chain, Dynamics, Support};
+use crate::multibody::{perp, sign, solve_free, Chain, Dynamics, Support};
 use crate::params::{Perturbation, Rolling, SimParams};
 use crate::rng::Rng;
 use drivers::Calibration;
@@ -122,10 +122,10 @@ struct ContactPatch {
     share: f64,
     /// The blended centre, base frame c, mm.
     centre: Vector2<f64>,
-    /// ∂(C·n)/∂q for q = (φ, θ₁, θ₂, θ₃), mm/rad, n the downward normal: the
-    /// base's frame c rises by C·n as the load moves across (the potential
-    /// of the blended rim), which rolling about the contact point alone
-    /// does not see.
+    /// (∂C/∂q)·n for q = (φ, θ₁, θ₂, θ₃), mm/rad, n the downward normal held
+    /// fixed: the base's frame c rises by C·n as the load moves across (the
+    /// potential of the blended rim); rolling about C gives the part through
+    /// n, this is the part through C.
     lift: [f64; 4],
 }
 
@@ -133,10 +133,6 @@ struct ContactPatch {
 /// half-widths behind the patch's middle (u = −1: at its front edge, +1: at
 /// its back edge): the integral of a parabolic pressure, p ∝ 1 − x², over
 /// the part of the patch past the joint.
-fn perp_mm(v: Vector2<f64>) -> Vector2<f64> {
-    Vector2::new(-v.y, v.x)
-}
-
 fn share_past_joint(u: f64) -> f64 {
     let u = u.clamp(-1.0, 1.0);
     (2.0 + 3.0 * u - u * u * u) / 4.0
@@ -478,9 +474,10 @@ impl SimRobot {
         let hold = self.hold();
         let support = if hold == Hold::Rolling {
             self.anchor = None;
-            let (feature, q, centre) = self.update_contact();
+            let (feature, q, centre, patch) = self.update_contact();
             Some((
                 feature,
+                patch,
                 Support::Ground {
                     phi: self.phi,
                     phi_dot: self.phi_dot,
@@ -494,11 +491,11 @@ impl SimRobot {
             None
         };
         let dynamics = match (hold, support) {
-            (Hold::Rolling, Some((feature, s))) => {
+            (Hold::Rolling, Some((_, patch, s))) => {
                 let pose = self.chain.pose(&self.theta, self.base, true);
                 let g = self.drawn.rolling.gravity_m_s2;
                 let mut d = self.chain.dynamics(&pose, &self.theta_dot, s, g);
-                if let (Feature::Patch(_), Some(patch)) = (feature, self.contact_patch()) {
+                if let Some(patch) = patch {
                     let weight = self.chain.total_mass() * g;
                     for (q, lift) in d.q.iter_mut().zip(patch.lift) {
                         *q -= weight * lift / 1000.0;
@@ -516,23 +513,20 @@ impl SimRobot {
         };
         let dphi = self.integrate(dt, &dynamics, hold == Hold::Rolling);
         match support {
-            Some((Feature::Arc(_), _)) => {
+            Some((Feature::Arc(_), ..)) => {
                 self.x_mm += self.radius * 1000.0 * dphi;
                 // The contact has rolled along the arc with φ.
                 if let Some((f, _)) = self.contact {
                     self.contact = Some((f, self.bottom_of_arc()));
                 }
             }
-            Some((Feature::Patch(g), _)) => {
+            Some((Feature::Patch(g), ..)) => {
                 // Off the patch's far edge its centre is the base's own.
                 let centre = self.contact_patch().map_or(Vector2::zeros(), |p| p.centre);
-                let q = centre + self.bottom_of_arc();
-                if let Some((_, q_old)) = self.contact {
-                    // The contact point moves along the ground (tangent φ).
-                    let (s, c) = self.phi.sin_cos();
-                    self.x_mm += (q - q_old).dot(&Vector2::new(c, s));
-                }
-                self.contact = Some((Feature::Patch(g), q));
+                self.move_contact_along_the_ground(
+                    Feature::Patch(g),
+                    centre + self.bottom_of_arc(),
+                );
             }
             _ => {}
         }
@@ -674,7 +668,9 @@ impl SimRobot {
     /// re-expressed in its frame c), and a jump of the contact point (across
     /// a notch) is a plastic impact that keeps the angular momentum about the
     /// new point (the self-locking joints keep their rates).
-    fn update_contact(&mut self) -> (Feature, Vector2<f64>, Vector2<f64>) {
+    /// Returns the feature, the contact point and the centre the base turns
+    /// about (mm, base frame c), and the contact patch when on one.
+    fn update_contact(&mut self) -> (Feature, Vector2<f64>, Vector2<f64>, Option<ContactPatch>) {
         // The ring is open at the feet (φ = 0°/360°): there the grounded link
         // switches between 0 and 3 as eq. (1) does, by φ alone (the feet, on
         // which the robot stands there, are not modelled as rim).
@@ -687,29 +683,22 @@ impl SimRobot {
         if let Some(b) = feet {
             self.cross_the_feet(b);
         }
-        if let Some(mut patch) = self.contact_patch() {
-            if patch.share > 0.5 {
-                // The neighbour carries more: its frame c becomes the base's.
-                let old = self.contact.map(|(_, q)| q);
-                let q = self.make_base(patch.neighbour, old.unwrap_or_else(Vector2::zeros));
-                if let Some((f, _)) = self.contact {
-                    self.contact = Some((f, q));
-                }
-                patch = self.contact_patch().unwrap_or(ContactPatch {
-                    neighbour: self.base,
-                    share: 0.0,
-                    centre: Vector2::zeros(),
-                    lift: [0.0; 4],
-                });
+        let mut patch = self.contact_patch();
+        if let Some(p) = patch.filter(|p| p.share > 0.5) {
+            // The neighbour carries more: its frame c becomes the base's
+            // (the same patch, seen from there, has it carry less).
+            if let Some((f, q)) = self.contact {
+                self.contact = Some((f, self.make_base(p.neighbour, q)));
+            } else {
+                self.make_base(p.neighbour, Vector2::zeros());
             }
-            let q = patch.centre + self.bottom_of_arc();
-            if let Some((_, q_old)) = self.contact {
-                let (s, c) = self.phi.sin_cos();
-                self.x_mm += (q - q_old).dot(&Vector2::new(c, s));
-            }
+            patch = self.contact_patch();
+        }
+        if let Some(patch) = patch {
             let feature = Feature::Patch(patch.neighbour);
-            self.contact = Some((feature, q));
-            return (feature, q, patch.centre);
+            let q = patch.centre + self.bottom_of_arc();
+            self.move_contact_along_the_ground(feature, q);
+            return (feature, q, patch.centre, Some(patch));
         }
         let c = self
             .kin
@@ -741,7 +730,18 @@ impl SimRobot {
             Feature::Arc(_) => Vector2::zeros(),
             _ => q,
         };
-        (feature, q, centre)
+        (feature, q, centre, None)
+    }
+
+    /// The contact is now `feature` at `q` (base frame c, mm): the robot's
+    /// position follows the contact point's travel along the ground
+    /// (tangent (cos φ, sin φ) in frame c).
+    fn move_contact_along_the_ground(&mut self, feature: Feature, q: Vector2<f64>) {
+        if let Some((_, q_old)) = self.contact {
+            let (s, c) = self.phi.sin_cos();
+            self.x_mm += (q - q_old).dot(&Vector2::new(c, s));
+        }
+        self.contact = Some((feature, q));
     }
 
     /// Makes link `link` the base: φ and φ̇ re-expressed in its frame c;
@@ -810,7 +810,7 @@ impl SimRobot {
             let d_share_du = 0.75 * (1.0 - u * u) * if ahead { 1.0 } else { -1.0 };
             let u_phi = (r + (joint - middle).dot(&down)) / (r * width);
             let j = self.base.min(g);
-            let d_centre = perp_mm(centre - joint) * sign(self.base, g, j);
+            let d_centre = perp(centre - joint) * sign(self.base, g, j);
             let mut u_theta = (d_centre * 0.5).dot(&along) / (r * width);
             if kink > half {
                 // The width is the corner's angle, which turns with θ_j.
@@ -1117,10 +1117,16 @@ mod tests {
 
     /// No carpet resistance; the contact patch `patch_deg` wide (0: rigid).
     fn frictionless_with_patch(patch_deg: f64) -> SimRobot {
+        viscous_carpet(0.0, patch_deg)
+    }
+
+    /// The nominal robot on a carpet with viscous resistance `viscous_nm_s`
+    /// only, and the contact patch `patch_deg` wide (0: rigid).
+    fn viscous_carpet(viscous_nm_s: f64, patch_deg: f64) -> SimRobot {
         let mut p = SimParams::default().nominal();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
-        p.rolling.viscous_nm_s = 0.0;
+        p.rolling.viscous_nm_s = viscous_nm_s;
         p.rolling.contact_patch_half_angle_deg = patch_deg;
         SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
     }
@@ -1196,10 +1202,7 @@ mod tests {
 
     #[test]
     fn energy_is_conserved_across_a_joint_in_the_contact_patch() {
-        let patch = SimParams::default()
-            .rolling
-            .contact_patch_half_angle_deg
-            .max(8.0);
+        let patch = 8.0;
         // Convex and concave corners alike: the patch blends the arcs, so a
         // notch is no impact any more. The potential's lift term
         // (ContactPatch::lift) is what keeps this: without it ±4° of joint 2
@@ -1254,18 +1257,11 @@ mod tests {
         (th, psi1.to_radians(), psi2.to_radians())
     }
 
-    /// Where a robot of that shape comes to rest when set down 3° short of
-    /// its link-1 equilibrium, on a carpet with (overdamping) viscous
-    /// resistance only:
-    /// (φ in the frame of link 1, base link).
-    fn settle_straddling_joint_2(patch_deg: f64) -> (f64, usize) {
-        let (th, psi1, _) = shape_straddling_joint_2();
-        let mut p = SimParams::default().nominal();
-        p.rolling.static_torque_nm = 0.0;
-        p.rolling.kinetic_torque_nm = 0.0;
-        p.rolling.viscous_nm_s = 0.1;
-        p.rolling.contact_patch_half_angle_deg = patch_deg;
-        let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+    /// Where a robot of shape `th` comes to rest when set down 3° short of
+    /// its link-1 equilibrium `psi1`, on a carpet with (overdamping) viscous
+    /// resistance only: φ in the frame of link 1, and the base link.
+    fn settle_straddling_joint_2(th: [f64; 3], psi1: f64, patch_deg: f64) -> (f64, usize) {
+        let mut s = viscous_carpet(0.1, patch_deg);
         s.set_joint_angles(th);
         s.set_phi(psi1 - 3f64.to_radians());
         assert_eq!(s.base_link(), 1);
@@ -1280,10 +1276,10 @@ mod tests {
 
     #[test]
     fn the_contact_patch_rests_a_robot_on_a_joint_that_a_rigid_rim_holds_it_short_of() {
-        let (_, psi1, psi2) = shape_straddling_joint_2();
+        let (th, psi1, psi2) = shape_straddling_joint_2();
         // Rigid arcs: it rolls forward onto its link-1 equilibrium and stays,
         // short of the joint (the corner between the two arcs is a ridge).
-        let (phi, base) = settle_straddling_joint_2(0.0);
+        let (phi, base) = settle_straddling_joint_2(th, psi1, 0.0);
         assert_eq!(base, 1);
         assert!(
             (phi - psi1).abs() < 0.1f64.to_radians(),
@@ -1295,7 +1291,7 @@ mod tests {
         // ground: the robot rolls on past link 1's equilibrium and rests
         // between the two arcs' equilibria, on the joint, where the CG is
         // above the centre blended by the arcs' shares.
-        let (phi, _) = settle_straddling_joint_2(8.0);
+        let (phi, _) = settle_straddling_joint_2(th, psi1, 8.0);
         let deg = |x: f64| x.to_degrees();
         assert!(
             phi > psi1 + 0.3f64.to_radians(),
