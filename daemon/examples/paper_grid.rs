@@ -46,6 +46,7 @@ use drivers::{Board, BoardError, LinkHealth, RawCommand, RawSample};
 use drivers::{SimHooks, SimTruth};
 use ipc::{Event, State};
 use model::Objective;
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -386,18 +387,23 @@ fn trace(
         Some(_) => String::new(),
         None => format!(" (run {run} under base seed {base})"),
     };
-    println!(
+    // A closed pipe (`| head`) ends the trace quietly.
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(
+        out,
         "# {name}, seed {seed}{which}: max φ − φ0 {:.1}°",
         stats.phi_max.to_degrees()
     );
-    println!(
+    let _ = writeln!(
+        out,
         "t_s mode phi_ref phi psi_meas | base contact phi_true phi_dot psi_true L_mm | \
          theta_ref[3] theta[3] duty[3] motor_a travel_mm"
     );
     let phi0 = bus.states.first().map_or(0.0, |s| s.phi_true);
     let d = f64::to_degrees;
     for (s, (truth, base, contact)) in bus.states.iter().zip(&board.rows) {
-        println!(
+        let written = writeln!(
+            out,
             "{:.2} {} {:.1} {:.1} {:.1} | {} {} {:.1} {:.1} {:.1} {:.2} | {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.3} {:.1}",
             s.t_run_ns as f64 * 1e-9,
             s.mode,
@@ -426,6 +432,9 @@ fn trace(
             s.motor_current_a,
             s.travel_mm,
         );
+        if written.is_err() {
+            break;
+        }
     }
     Ok(())
 }

@@ -18,6 +18,17 @@ pub struct SimComparison {
     pub compared: usize,
     /// Of those, samples whose raw pots and shunts are identical.
     pub identical_samples: usize,
+    /// Commands whose board tick the recording cannot pin down: the host
+    /// took several SAMPLEs at once (or lost some), so the ones that would
+    /// say when the board applied the command were not recorded. Each is
+    /// played as late after the sample its cycle had read as the link was
+    /// last seen to deliver, so the simulation may run a tick off from
+    /// there.
+    pub commands_timed_by_guess: usize,
+    /// Compared samples before the first guessed command, and how many of
+    /// them are identical: on a run recorded from the same simulator, all.
+    pub compared_before_first_guess: usize,
+    pub identical_before_first_guess: usize,
     /// Per joint, simulated − recorded angle: RMS and largest |·|, degrees.
     pub joint_error_rms_deg: [f64; 3],
     pub joint_error_max_deg: [f64; 3],
@@ -64,7 +75,12 @@ impl Rms {
 /// recorded board reported having it (the sample's `last_command_seq`). On a
 /// loopback recording that is the lockstep the run had; over a real link
 /// (rdb-sim on a pty, hardware) it reproduces the link's latency as the
-/// board saw it. A board reset (its sequence going back) ends the comparison.
+/// board saw it, exactly while the loop took every sample. Where it took
+/// several at once, a command the newest one reports could have been applied
+/// at any of their ticks: it is played with the link's latency as last
+/// pinned down (ticks from the sample its cycle read to the one the board
+/// applied it on) and counted in `commands_timed_by_guess`. A board reset (its sequence going
+/// back) ends the comparison.
 pub fn play_into_sim(
     states: &[State],
     params: SimParams,
@@ -86,6 +102,11 @@ pub fn play_into_sim(
         })
         .collect();
     let mut given: u32 = 0;
+    let (mut guessed, mut guessing) = (0, false);
+    // Ticks from the earliest a command could reach the board to the one it
+    // did, as last pinned down: how late the link runs (0 or 1 over a pty).
+    let mut link_ticks: u32 = 0;
+    let (mut compared_exact, mut identical_exact) = (0, 0);
     // Sequence number of the simulator's newest sample.
     let mut sim_seq: Option<u32> = None;
     for s in states {
@@ -93,16 +114,39 @@ pub fn play_into_sim(
             continue;
         }
         let rec = recorded_sample(s);
-        let ticks = match sim_seq {
-            None => 1 + u64::from(rec.seq),
-            Some(seq) if rec.seq > seq => u64::from(rec.seq - seq),
+        // The board ticks that made samples first_tick..=rec.seq.
+        let first_tick = match sim_seq {
+            None => 0,
+            Some(seq) if rec.seq > seq => seq + 1,
             Some(_) => break,
         };
-        while given < rec.last_command_seq && (given as usize) < commands.len() {
-            let _ = board.write(&commands[given as usize]);
-            given += 1;
+        let mut tick = first_tick;
+        loop {
+            // The commands the board had by rec.seq, each no earlier than
+            // the tick after the sample its own cycle had read, and as late
+            // after it as the link was last seen to take.
+            while given < rec.last_command_seq && (given as usize) < commands.len() {
+                let earliest = states[given as usize].board_seq.saturating_add(1);
+                let planned = earliest.saturating_add(link_ticks).min(rec.seq);
+                if tick < planned {
+                    break;
+                }
+                if first_tick.max(earliest) < rec.seq {
+                    guessed += 1;
+                    guessing = true;
+                } else if given + 1 == rec.last_command_seq {
+                    // Pinned: the board got it on this very tick.
+                    link_ticks = rec.seq.saturating_sub(earliest);
+                }
+                let _ = board.write(&commands[given as usize]);
+                given += 1;
+            }
+            if tick >= rec.seq {
+                break;
+            }
+            board.step_ms(1);
+            tick += 1;
         }
-        board.step_ms((ticks - 1).min(u64::from(u32::MAX)) as u32);
         let Some(sim) = board.read().ok().flatten() else {
             continue;
         };
@@ -112,6 +156,10 @@ pub fn play_into_sim(
             && sim.motor_shunt == rec.motor_shunt
             && sim.magnet_shunt == rec.magnet_shunt;
         identical += usize::from(same);
+        if !guessing {
+            compared_exact += 1;
+            identical_exact += usize::from(same);
+        }
         let (a, b) = (
             calibration.joint_angles(sim.pots),
             calibration.joint_angles(rec.pots),
@@ -132,6 +180,9 @@ pub fn play_into_sim(
         cycles: states.len(),
         compared,
         identical_samples: identical,
+        commands_timed_by_guess: guessed,
+        compared_before_first_guess: compared_exact,
+        identical_before_first_guess: identical_exact,
         joint_error_rms_deg: [0, 1, 2].map(|j| joints[j].rms()),
         joint_error_max_deg: [0, 1, 2].map(|j| joints[j].max),
         motor_current_error_rms_a: motor.rms(),
@@ -139,4 +190,169 @@ pub fn play_into_sim(
         rolling_angle_error_rms_deg: known.then(|| phi.rms()),
         rolling_angle_error_max_deg: known.then_some(phi.max),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use drivers::protocol::PWM_FULL_SCALE;
+
+    const SEED: u64 = 5;
+
+    fn board() -> SimBoard {
+        let robot = SimRobot::new(
+            SimParams::default(),
+            &model::Robot::default_rdb(),
+            Calibration::default(),
+            SEED,
+        );
+        SimBoard::new(robot).unwrap()
+    }
+
+    /// The duty a test loop sends in cycle `i`: every joint moving, reversed
+    /// every 200 cycles, so that a reversal played a tick off shows.
+    fn duty(i: usize) -> [i16; 3] {
+        let sign = if (i / 200).is_multiple_of(2) {
+            1.0
+        } else {
+            -1.0
+        };
+        [0.5, 0.4, 0.3].map(|a| (sign * a * f64::from(PWM_FULL_SCALE)) as i16)
+    }
+
+    /// The cycles after three reversals (forward, back, forward).
+    const AFTER_REVERSALS: [usize; 3] = [401, 601, 801];
+
+    /// What a loop on a simulated board records: a fresh sample a cycle and
+    /// a command written after it. Before reading in the cycles in `late`
+    /// the board ticks once more, so the loop takes two samples at once; in
+    /// the cycles in `slow_link` the previous cycle's command reaches the
+    /// board only after that extra tick.
+    fn recorded(cycles: usize, late: &[usize], slow_link: &[usize]) -> Vec<State> {
+        let mut board = board();
+        let mut states: Vec<State> = Vec::with_capacity(cycles);
+        let write = |board: &mut SimBoard, s: &State| {
+            let cmd = RawCommand {
+                duty: s.cmd_duty,
+                magnets: Magnets::from_bits(s.magnets),
+            };
+            board.write(&cmd).unwrap();
+        };
+        for i in 0..cycles {
+            if late.contains(&i) || slow_link.contains(&i) {
+                board.step_ms(1);
+            }
+            if slow_link.contains(&i) {
+                write(&mut board, states.last().unwrap());
+            }
+            let s = board.read().unwrap().expect("a sample every tick");
+            let state = state(i, &s);
+            if !slow_link.contains(&(i + 1)) {
+                write(&mut board, &state);
+            }
+            states.push(state);
+        }
+        states
+    }
+
+    /// The cycle-`i` state of a loop that read `s`.
+    fn state(i: usize, s: &drivers::RawSample) -> State {
+        State {
+            board_seq: s.seq,
+            board_time_us: s.board_time_us,
+            board_last_command_seq: s.last_command_seq,
+            board_received: s.received,
+            board_lost: s.lost,
+            raw_pots: s.pots,
+            raw_motor_shunt: s.motor_shunt,
+            raw_magnet_shunt: s.magnet_shunt,
+            board_status: s.status.bits(),
+            cmd_duty: duty(i),
+            read_outcome: ipc::ReadOutcome::Fresh as u8,
+            ..State::default()
+        }
+    }
+
+    /// As [`recorded`] with a link that delivers every command a tick late
+    /// (the board applies it on the second tick after the sample its cycle
+    /// read), and a loop late in the cycles in `late`.
+    fn recorded_over_a_slow_link(cycles: usize, late: &[usize]) -> Vec<State> {
+        let mut board = board();
+        let mut states: Vec<State> = Vec::with_capacity(cycles);
+        let mut in_flight: Option<RawCommand> = None;
+        for i in 0..cycles {
+            if late.contains(&i) {
+                board.step_ms(1);
+            }
+            if late.contains(&i) {
+                if let Some(cmd) = in_flight.take() {
+                    board.write(&cmd).unwrap();
+                }
+            }
+            let s = board.read().unwrap().expect("a sample every tick");
+            if let Some(cmd) = in_flight.take() {
+                board.write(&cmd).unwrap();
+            }
+            let state = state(i, &s);
+            in_flight = Some(RawCommand {
+                duty: state.cmd_duty,
+                magnets: Magnets::from_bits(state.magnets),
+            });
+            states.push(state);
+        }
+        states
+    }
+
+    fn played(states: &[State]) -> SimComparison {
+        let robot = model::Robot::default_rdb();
+        play_into_sim(
+            states,
+            SimParams::default(),
+            &robot,
+            &Calibration::default(),
+            SEED,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_loop_that_took_every_sample_is_reproduced_exactly_without_guessing() {
+        let c = played(&recorded(1500, &[], &[]));
+        assert!(c.exact(), "{c:?}");
+        assert_eq!(c.compared, 1500);
+        assert_eq!(c.commands_timed_by_guess, 0);
+        assert_eq!(c.compared_before_first_guess, 1500);
+    }
+
+    #[test]
+    fn a_late_loop_s_commands_are_guessed_with_the_link_s_latency_which_a_steady_link_keeps() {
+        let c = played(&recorded(1500, &AFTER_REVERSALS, &[]));
+        assert_eq!(c.commands_timed_by_guess, 3, "{c:?}");
+        assert_eq!(c.compared_before_first_guess, 401);
+        assert!(c.exact(), "{c:?}");
+    }
+
+    #[test]
+    fn a_link_a_tick_late_is_still_a_tick_late_across_a_late_loop_s_samples() {
+        let c = played(&recorded_over_a_slow_link(1500, &AFTER_REVERSALS));
+        // Two commands in flight at each bunch; played at the earliest tick
+        // the newer would be a tick early.
+        assert_eq!(c.commands_timed_by_guess, 6, "{c:?}");
+        assert!(c.exact(), "{c:?}");
+    }
+
+    #[test]
+    fn a_command_a_slow_link_delivered_a_tick_late_is_played_early_and_only_from_there_the_samples_differ(
+    ) {
+        let c = played(&recorded(1500, &[], &AFTER_REVERSALS));
+        assert_eq!(c.commands_timed_by_guess, 3, "{c:?}");
+        assert_eq!(c.compared_before_first_guess, 401);
+        assert_eq!(c.identical_before_first_guess, 401);
+        assert!(!c.exact(), "the guess was wrong: {c:?}");
+        // A tick of reversed duty is under a count (0.1°) of offset, and the
+        // reversals alternate: it does not add up.
+        for j in 0..3 {
+            assert!(c.joint_error_max_deg[j] <= 0.1 + 1e-9, "{c:?}");
+        }
+    }
 }

@@ -173,13 +173,21 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
     let c = &comparison;
     let deg = |a: [f64; 3]| format!("{:.3}°, {:.3}°, {:.3}°", a[0], a[1], a[2]);
     say!(
-        "rdbd replay into the simulator of run {} ({})\n  cycles              {} played, {} samples compared, {} identical{}\n  joint error         RMS {}  max {}\n  current error RMS   motor {:.4} A, magnets {:.4} A\n  rolling angle error {}",
+        "rdbd replay into the simulator of run {} ({})\n  cycles              {} played, {} samples compared, {} identical{}\n  command timing      {}\n  joint error         RMS {}  max {}\n  current error RMS   motor {:.4} A, magnets {:.4} A\n  rolling angle error {}",
         recording.run_id,
         recording.path.display(),
         c.cycles,
         c.compared,
         c.identical_samples,
         if c.exact() { ": the simulator reproduces the run exactly" } else { "" },
+        if c.commands_timed_by_guess == 0 {
+            "every command on the board tick the recording gives".to_string()
+        } else {
+            format!(
+                "{} commands guessed (the loop took several samples at once); before the first, {} of {} samples identical",
+                c.commands_timed_by_guess, c.identical_before_first_guess, c.compared_before_first_guess
+            )
+        },
         deg(c.joint_error_rms_deg),
         deg(c.joint_error_max_deg),
         c.motor_current_error_rms_a,
