@@ -387,18 +387,15 @@ fn trace(
         Some(_) => String::new(),
         None => format!(" (run {run} under base seed {base})"),
     };
-    // A closed pipe (`| head`) ends the trace quietly.
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(
+    writeln!(
         out,
-        "# {name}, seed {seed}{which}: max φ − φ0 {:.1}°",
+        "# {name}, seed {seed}{which}: max φ − φ0 {:.1}°\n\
+         t_s mode phi_ref phi psi_meas | base contact phi_true phi_dot psi_true L_mm | \
+         theta_ref[3] theta[3] duty[3] motor_a travel_mm",
         stats.phi_max.to_degrees()
-    );
-    let _ = writeln!(
-        out,
-        "t_s mode phi_ref phi psi_meas | base contact phi_true phi_dot psi_true L_mm | \
-         theta_ref[3] theta[3] duty[3] motor_a travel_mm"
-    );
+    )
+    .or_else(closed_pipe)?;
     let phi0 = bus.states.first().map_or(0.0, |s| s.phi_true);
     let d = f64::to_degrees;
     for (s, (truth, base, contact)) in bus.states.iter().zip(&board.rows) {
@@ -432,9 +429,18 @@ fn trace(
             s.motor_current_a,
             s.travel_mm,
         );
-        if written.is_err() {
-            break;
+        if let Err(e) = written {
+            return closed_pipe(e);
         }
     }
     Ok(())
+}
+
+/// A closed pipe (`--trace … | head`) ends the trace quietly; other write
+/// errors are errors.
+fn closed_pipe(e: std::io::Error) -> Result<(), String> {
+    match e.kind() {
+        std::io::ErrorKind::BrokenPipe => Ok(()),
+        _ => Err(format!("stdout: {e}")),
+    }
 }

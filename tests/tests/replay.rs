@@ -363,7 +363,7 @@ fn a_monitor_attached_during_a_replay_sees_the_replayed_states() {
 }
 
 #[test]
-fn into_sim_on_a_run_through_rdb_sim_on_a_pty_matches_to_the_sensor_noise() {
+fn into_sim_on_a_run_through_rdb_sim_on_a_pty_is_exact_until_the_first_guessed_command() {
     let _one = one_at_a_time();
     let dir = temp_dir("replay-pty");
     let logs = dir.join("logs");
@@ -406,11 +406,15 @@ fn into_sim_on_a_run_through_rdb_sim_on_a_pty_matches_to_the_sensor_noise() {
     // is reproduced exactly. Where the loop took several samples at once, a
     // command may be played a tick off; from there the pots differ by a
     // count (0.1°) now and then: one at most on an idle machine, two seen
-    // with both CPUs saturated. Samples that are mostly identical are not
-    // asserted: how many are depends on the machine's load while recording
-    // (85 % idle, 47-77 % loaded).
+    // with both CPUs saturated. The share of identical samples is not
+    // asserted: it depends on the machine's load while recording (82-85 %
+    // idle, 62-77 % with both CPUs saturated).
     let compared = r["compared"].as_f64().unwrap();
     assert!(compared > 4000.0, "{r:#}");
+    assert!(
+        r["commands_timed_by_guess"].as_f64().unwrap() < compared,
+        "{r:#}"
+    );
     assert!(
         r["compared_before_first_guess"].as_u64().unwrap() > 0,
         "{r:#}"

@@ -71,15 +71,16 @@ impl Rms {
 ///
 /// The simulator runs on the recorded *board's* clock, not the host's: it is
 /// ticked until it produces the sample with the recorded sequence number,
-/// and each recorded COMMAND is applied before the tick after which the
-/// recorded board reported having it (the sample's `last_command_seq`). On a
-/// loopback recording that is the lockstep the run had; over a real link
-/// (rdb-sim on a pty, hardware) it reproduces the link's latency as the
-/// board saw it, exactly while the loop took every sample. Where it took
-/// several at once, a command the newest one reports could have been applied
-/// at any of their ticks: it is played with the link's latency as last
-/// pinned down (ticks from the sample its cycle read to the one the board
-/// applied it on) and counted in `commands_timed_by_guess`. A board reset (its sequence going
+/// and each recorded COMMAND is applied before the first tick whose sample
+/// reported having it (`last_command_seq`) when the recording has that
+/// sample. On a loopback recording that is the lockstep the run had; over a
+/// real link (rdb-sim on a pty, hardware) it reproduces the link's latency
+/// as the board saw it, exactly while the loop took every sample. Where it
+/// took several at once, a command the newest one reports could have been
+/// applied at any of their ticks: it is played with the link's latency as
+/// last pinned down (ticks from the sample its cycle read to the one the
+/// board applied it on), never after the sample that reports it, and
+/// counted in `commands_timed_by_guess`. A board reset (its sequence going
 /// back) ends the comparison.
 pub fn play_into_sim(
     states: &[State],
@@ -102,11 +103,17 @@ pub fn play_into_sim(
         })
         .collect();
     let mut given: u32 = 0;
-    let (mut guessed, mut guessing) = (0, false);
+    let (mut guessed, mut after_first_guess) = (0, false);
     // Ticks from the earliest a command could reach the board to the one it
     // did, as last pinned down: how late the link runs (0 or 1 over a pty).
     let mut link_ticks: u32 = 0;
-    let (mut compared_exact, mut identical_exact) = (0, 0);
+    let (mut compared_before_first_guess, mut identical_before_first_guess) = (0, 0);
+    // Commands written before the loop had read any sample could have
+    // reached the board from its first tick on.
+    let first_fresh = states
+        .iter()
+        .position(|s| s.read_outcome == ipc::ReadOutcome::Fresh as u8)
+        .unwrap_or(states.len());
     // Sequence number of the simulator's newest sample.
     let mut sim_seq: Option<u32> = None;
     for s in states {
@@ -126,14 +133,18 @@ pub fn play_into_sim(
             // the tick after the sample its own cycle had read, and as late
             // after it as the link was last seen to take.
             while given < rec.last_command_seq && (given as usize) < commands.len() {
-                let earliest = states[given as usize].board_seq.saturating_add(1);
+                let earliest = if (given as usize) < first_fresh {
+                    0
+                } else {
+                    states[given as usize].board_seq.saturating_add(1)
+                };
                 let planned = earliest.saturating_add(link_ticks).min(rec.seq);
                 if tick < planned {
                     break;
                 }
                 if first_tick.max(earliest) < rec.seq {
                     guessed += 1;
-                    guessing = true;
+                    after_first_guess = true;
                 } else if given + 1 == rec.last_command_seq {
                     // Pinned: the board got it on this very tick.
                     link_ticks = rec.seq.saturating_sub(earliest);
@@ -156,9 +167,9 @@ pub fn play_into_sim(
             && sim.motor_shunt == rec.motor_shunt
             && sim.magnet_shunt == rec.magnet_shunt;
         identical += usize::from(same);
-        if !guessing {
-            compared_exact += 1;
-            identical_exact += usize::from(same);
+        if !after_first_guess {
+            compared_before_first_guess += 1;
+            identical_before_first_guess += usize::from(same);
         }
         let (a, b) = (
             calibration.joint_angles(sim.pots),
@@ -181,8 +192,8 @@ pub fn play_into_sim(
         compared,
         identical_samples: identical,
         commands_timed_by_guess: guessed,
-        compared_before_first_guess: compared_exact,
-        identical_before_first_guess: identical_exact,
+        compared_before_first_guess,
+        identical_before_first_guess,
         joint_error_rms_deg: [0, 1, 2].map(|j| joints[j].rms()),
         joint_error_max_deg: [0, 1, 2].map(|j| joints[j].max),
         motor_current_error_rms_a: motor.rms(),
@@ -212,11 +223,7 @@ mod tests {
     /// The duty a test loop sends in cycle `i`: every joint moving, reversed
     /// every 200 cycles, so that a reversal played a tick off shows.
     fn duty(i: usize) -> [i16; 3] {
-        let sign = if (i / 200).is_multiple_of(2) {
-            1.0
-        } else {
-            -1.0
-        };
+        let sign = [1.0, -1.0][(i / 200) % 2];
         [0.5, 0.4, 0.3].map(|a| (sign * a * f64::from(PWM_FULL_SCALE)) as i16)
     }
 
@@ -275,16 +282,15 @@ mod tests {
 
     /// As [`recorded`] with a link that delivers every command a tick late
     /// (the board applies it on the second tick after the sample its cycle
-    /// read), and a loop late in the cycles in `late`.
-    fn recorded_over_a_slow_link(cycles: usize, late: &[usize]) -> Vec<State> {
+    /// read) until cycle `prompt_from`, and at once from there; the loop is
+    /// late in the cycles in `late`.
+    fn recorded_over_a_slow_link(cycles: usize, late: &[usize], prompt_from: usize) -> Vec<State> {
         let mut board = board();
         let mut states: Vec<State> = Vec::with_capacity(cycles);
         let mut in_flight: Option<RawCommand> = None;
         for i in 0..cycles {
             if late.contains(&i) {
                 board.step_ms(1);
-            }
-            if late.contains(&i) {
                 if let Some(cmd) = in_flight.take() {
                     board.write(&cmd).unwrap();
                 }
@@ -294,10 +300,15 @@ mod tests {
                 board.write(&cmd).unwrap();
             }
             let state = state(i, &s);
-            in_flight = Some(RawCommand {
+            let cmd = RawCommand {
                 duty: state.cmd_duty,
                 magnets: Magnets::from_bits(state.magnets),
-            });
+            };
+            if i >= prompt_from {
+                board.write(&cmd).unwrap();
+            } else {
+                in_flight = Some(cmd);
+            }
             states.push(state);
         }
         states
@@ -325,7 +336,7 @@ mod tests {
     }
 
     #[test]
-    fn a_late_loop_s_commands_are_guessed_with_the_link_s_latency_which_a_steady_link_keeps() {
+    fn a_late_loop_on_a_prompt_link_is_reproduced_exactly_though_its_commands_are_guessed() {
         let c = played(&recorded(1500, &AFTER_REVERSALS, &[]));
         assert_eq!(c.commands_timed_by_guess, 3, "{c:?}");
         assert_eq!(c.compared_before_first_guess, 401);
@@ -334,10 +345,17 @@ mod tests {
 
     #[test]
     fn a_link_a_tick_late_is_still_a_tick_late_across_a_late_loop_s_samples() {
-        let c = played(&recorded_over_a_slow_link(1500, &AFTER_REVERSALS));
+        let c = played(&recorded_over_a_slow_link(1500, &AFTER_REVERSALS, 1500));
         // Two commands in flight at each bunch; played at the earliest tick
         // the newer would be a tick early.
         assert_eq!(c.commands_timed_by_guess, 6, "{c:?}");
+        assert!(c.exact(), "{c:?}");
+    }
+
+    #[test]
+    fn a_link_that_catches_up_is_followed_without_a_guess() {
+        let c = played(&recorded_over_a_slow_link(1500, &[], 700));
+        assert_eq!(c.commands_timed_by_guess, 0, "{c:?}");
         assert!(c.exact(), "{c:?}");
     }
 

@@ -184,8 +184,13 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
             "every command on the board tick the recording gives".to_string()
         } else {
             format!(
-                "{} commands guessed (the loop took several samples at once); before the first, {} of {} samples identical",
-                c.commands_timed_by_guess, c.identical_before_first_guess, c.compared_before_first_guess
+                "{} guessed (the loop took several samples at once); before the first, {} of {} samples identical",
+                match c.commands_timed_by_guess {
+                    1 => "1 command".to_string(),
+                    n => format!("{n} commands"),
+                },
+                c.identical_before_first_guess,
+                c.compared_before_first_guess
             )
         },
         deg(c.joint_error_rms_deg),
