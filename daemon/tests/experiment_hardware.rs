@@ -89,6 +89,26 @@ fn a_grid_on_the_robot_is_quit_after_a_run_and_resumed_by_the_same_command() {
     assert!(md.contains("| 60 | 1/1 (—) |"), "{md}");
     assert!(md.contains("over the whole run"), "{md}");
 
+    // Another objective does not resume it: refused, before anything is
+    // written.
+    let state = std::fs::read_to_string(dir.join("state.json")).unwrap();
+    let out = command(&port, &dir)
+        .args(["--objective", "paper"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("state.json")
+            && err.contains("--objective: started with min-articulation, now paper"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("state.json")).unwrap(),
+        state
+    );
+
     // Session 2 resumes at run 2 (not measured) and finishes the grid.
     let (code, out) = session(&port, &dir, "\n\n");
     assert_eq!(code, Some(0), "{out}");

@@ -29,11 +29,68 @@ use std::path::{Path, PathBuf};
 /// The state file's format version.
 const STATE_VERSION: u32 = 1;
 
-/// What `state.json` holds: the finished runs, in the order they finished.
+/// What `state.json` holds: what the grid was started with, and the
+/// finished runs in the order they finished.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct HardwareState {
     pub version: u32,
+    /// Absent in the state files of rdbd before it was kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setup: Option<GridSetup>,
     pub runs: Vec<RunOutcome>,
+}
+
+/// What a grid on the robot runs with. A session that resumes it must give
+/// the same, or the tables would mix runs of two set-ups.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GridSetup {
+    /// The configuration's name ("shipped defaults" or the file) and its
+    /// text, calibration included.
+    pub config: String,
+    pub config_text: String,
+    /// The robot description, as TOML.
+    pub robot: String,
+    /// The path objective, as `--objective` spells it.
+    pub objective: String,
+}
+
+impl GridSetup {
+    pub fn new(config: &LoadedConfig, robot: &Robot, objective: Objective) -> GridSetup {
+        GridSetup {
+            config: config.name.clone(),
+            config_text: config.text.clone(),
+            robot: robot.to_toml_string(),
+            objective: match objective {
+                Objective::MinArticulation => "min-articulation",
+                Objective::MaxLength => "paper",
+            }
+            .to_string(),
+        }
+    }
+
+    /// What differs in `now` from the set-up the grid was started with, by
+    /// flag; empty when nothing does.
+    pub fn differences(&self, now: &GridSetup) -> Vec<String> {
+        let mut d = Vec::new();
+        if self.config != now.config {
+            d.push(format!(
+                "--config: started with {}, now {}",
+                self.config, now.config
+            ));
+        } else if self.config_text != now.config_text {
+            d.push(format!("--config: {} has changed since", self.config));
+        }
+        if self.robot != now.robot {
+            d.push("--robot: another robot description".into());
+        }
+        if self.objective != now.objective {
+            d.push(format!(
+                "--objective: started with {}, now {}",
+                self.objective, now.objective
+            ));
+        }
+        d
+    }
 }
 
 impl HardwareState {
@@ -45,6 +102,7 @@ impl HardwareState {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Ok(HardwareState {
                     version: STATE_VERSION,
+                    setup: None,
                     runs: Vec::new(),
                 })
             }
@@ -64,6 +122,26 @@ impl HardwareState {
                 ),
             });
         }
+        Ok(state)
+    }
+
+    /// The state in `dir` for a session that runs with `setup`: refused,
+    /// naming what differs, if the grid was started with another.
+    pub fn load_for(dir: &Path, setup: &GridSetup) -> Result<HardwareState, ExperimentError> {
+        let mut state = HardwareState::load(dir)?;
+        if let Some(started) = &state.setup {
+            let differs = started.differences(setup);
+            if !differs.is_empty() {
+                return Err(ExperimentError::State {
+                    path: dir.join(STATE_FILE),
+                    problem: format!(
+                        "this grid was started with another set-up ({}): resume it with the flags it was started with, or give this one another --out",
+                        differs.join("; ")
+                    ),
+                });
+            }
+        }
+        state.setup = Some(setup.clone());
         Ok(state)
     }
 
@@ -161,12 +239,14 @@ impl<R: BufRead, W: Write> Terminal<R, W> {
     }
 }
 
-/// Runs the hardware grid `grid` in `dir`: the runs not done yet, in grid
-/// order. `run` makes one run on the robot and returns its report (an error
-/// is shown and the run offered again); `saved` is called with every
+/// Runs the hardware grid `grid` in `dir` with `setup`: the runs not done
+/// yet, in grid order (refused if the grid in `dir` was started with another
+/// set-up). `run` makes one run on the robot and returns its report (an
+/// error is shown and the run offered again); `saved` is called with every
 /// finished run after each one (to rewrite the tables).
 pub fn run_session<R: BufRead, W: Write>(
     grid: &GridSpec,
+    setup: &GridSetup,
     dir: &Path,
     input: R,
     out: W,
@@ -174,7 +254,7 @@ pub fn run_session<R: BufRead, W: Write>(
     mut saved: impl FnMut(&[RunOutcome]) -> Result<(), ExperimentError>,
 ) -> Result<SessionEnd, ExperimentError> {
     let mut term = Terminal { input, out };
-    let mut state = HardwareState::load(dir)?;
+    let mut state = HardwareState::load_for(dir, setup)?;
     let all = grid.runs();
     let total = all.len();
     let done_here = all.iter().filter(|s| state.is_done(&s.key())).count();
@@ -446,16 +526,17 @@ pub fn live_run(
     ))
 }
 
-/// Refuses `dir` for a grid on the robot when a simulated grid is there
-/// (its experiment.json without a state file): its reports, paths and plots
-/// would stand beside the robot's runs.
-pub fn check_dir(dir: &Path) -> Result<(), ExperimentError> {
+/// Refuses `dir` for a grid on the robot with `setup` when a simulated grid
+/// is there (its experiment.json without a state file: its reports, paths
+/// and plots would stand beside the robot's runs), or a robot's grid started
+/// with another set-up. Before anything is written.
+pub fn check_dir(dir: &Path, setup: &GridSetup) -> Result<(), ExperimentError> {
     if dir.join(EXPERIMENT_FILE).exists() && state_file(dir).is_none() {
         return Err(ExperimentError::SimulatedDir {
             dir: dir.to_owned(),
         });
     }
-    Ok(())
+    HardwareState::load_for(dir, setup).map(|_| ())
 }
 
 /// The state file of `dir`, if a hardware grid was started there.
@@ -511,11 +592,26 @@ mod tests {
         )
     }
 
+    fn setup() -> GridSetup {
+        let config = crate::setup::load_config(None).unwrap();
+        GridSetup::new(&config, &Robot::default_rdb(), Objective::MinArticulation)
+    }
+
     fn session(dir: &Path, grid: &GridSpec, input: &str) -> (SessionEnd, String, Vec<String>) {
+        session_with(dir, grid, &setup(), input).unwrap()
+    }
+
+    fn session_with(
+        dir: &Path,
+        grid: &GridSpec,
+        setup: &GridSetup,
+        input: &str,
+    ) -> Result<(SessionEnd, String, Vec<String>), ExperimentError> {
         let mut out = Vec::new();
         let mut ran = Vec::new();
         let end = run_session(
             grid,
+            setup,
             dir,
             input.as_bytes(),
             &mut out,
@@ -524,9 +620,8 @@ mod tests {
                 Ok(report_of(s))
             },
             |_| Ok(()),
-        )
-        .unwrap();
-        (end, String::from_utf8(out).unwrap(), ran)
+        )?;
+        Ok((end, String::from_utf8(out).unwrap(), ran))
     }
 
     fn grid(runs: u32) -> GridSpec {
@@ -539,6 +634,50 @@ mod tests {
         }
         .apply(GridSpec::paper())
         .unwrap()
+    }
+
+    #[test]
+    fn a_grid_resumes_only_with_the_set_up_it_was_started_with() {
+        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw-setup-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let g = grid(2);
+        let (_, _, ran) = session(&dir, &g, "\n\nq\n");
+        assert_eq!(ran, ["8mm_30dps-run1"]);
+        let state_before = std::fs::read_to_string(dir.join(STATE_FILE)).unwrap();
+        let mut other = setup();
+        other.objective = "paper".into();
+        other.config_text.push_str("\n# edited\n");
+        let e = session_with(&dir, &g, &other, "\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(STATE_FILE), "{e}");
+        assert!(
+            e.contains("--config: shipped defaults has changed since")
+                && e.contains("--objective: started with min-articulation, now paper"),
+            "{e}"
+        );
+        assert!(!e.contains("--robot"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(dir.join(STATE_FILE)).unwrap(),
+            state_before,
+            "a refused session changes nothing"
+        );
+        let mut lab = setup();
+        lab.config = "lab.toml".into();
+        lab.robot.push_str("\n# another robot\n");
+        let e = session_with(&dir, &g, &lab, "\n").unwrap_err().to_string();
+        assert!(
+            e.contains("--config: started with shipped defaults, now lab.toml")
+                && e.contains("--robot: another robot description"),
+            "{e}"
+        );
+        // The same set-up resumes.
+        let (end, _, ran) = session(&dir, &g, "\n\n");
+        assert_eq!(
+            (end, ran),
+            (SessionEnd::Finished, vec!["8mm_30dps-run2".to_string()])
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -605,6 +744,7 @@ mod tests {
         let mut tries = 0;
         let end = run_session(
             &grid(1),
+            &setup(),
             &dir,
             "\n\n\n".as_bytes(),
             &mut out,
@@ -674,6 +814,7 @@ mod tests {
         let mut tries = 0;
         let end = run_session(
             &grid(2),
+            &setup(),
             &dir,
             std::io::BufReader::new(operator),
             &mut out,
@@ -748,17 +889,27 @@ mod tests {
         );
         assert!(!out.contains("resumes the grid ("), "{out}");
         assert!(state_file(&dir).is_none());
-        check_dir(&dir).unwrap();
+        check_dir(&dir, &setup()).unwrap();
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join(EXPERIMENT_FILE), "{}").unwrap();
-        let e = check_dir(&dir).unwrap_err().to_string();
+        let e = check_dir(&dir, &setup()).unwrap_err().to_string();
         assert!(
             e.contains("holds a simulated grid (experiment.json, no state.json)"),
             "{e}"
         );
         assert!(e.contains("give it another --out"), "{e}");
+        // With a state file it is a robot's grid, if the file is one.
         std::fs::write(dir.join(STATE_FILE), "{}").unwrap();
-        check_dir(&dir).unwrap();
+        let e = check_dir(&dir, &setup()).unwrap_err().to_string();
+        assert!(
+            e.contains("state.json: not a state file of rdbd experiment"),
+            "{e}"
+        );
+        HardwareState::load(&dir.join("none"))
+            .unwrap()
+            .save(&dir)
+            .unwrap();
+        check_dir(&dir, &setup()).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

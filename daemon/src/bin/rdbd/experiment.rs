@@ -340,12 +340,14 @@ fn on_the_robot(
         objective: objective.name().to_string(),
         energy_window: EnergyWindow::WholeRun,
     };
-    hardware::check_dir(&args.out)?;
+    let grid_setup = hardware::GridSetup::new(config, robot, objective);
+    hardware::check_dir(&args.out, &grid_setup)?;
     files::write_paths(&args.out, robot, cells)?;
     let stops = RunStops::install()?;
     let mut last_card = None;
     let end = hardware::run_session(
         grid,
+        &grid_setup,
         &args.out,
         std::io::stdin().lock(),
         std::io::stdout(),
