@@ -2,7 +2,7 @@
 //! recorded loop read from its board, and keeps what the loop writes.
 
 use crate::run::cycle::{error_kind, ReadOutcome};
-use drivers::protocol::{Hello, StatusFlags};
+use drivers::protocol::{Hello, Magnets, StatusFlags};
 use drivers::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
 use ipc::{LinkErrorKind, State};
 
@@ -43,6 +43,14 @@ impl<'r> ReplayBoard<'r> {
 
     fn current(&self) -> Option<&State> {
         self.next.checked_sub(1).and_then(|i| self.states.get(i))
+    }
+}
+
+/// The command a recorded cycle wrote (its wire duty and magnet byte).
+pub fn recorded_command(s: &State) -> RawCommand {
+    RawCommand {
+        duty: s.cmd_duty,
+        magnets: Magnets::from_bits(s.magnets),
     }
 }
 

@@ -3,8 +3,7 @@
 //! matches the robot (or, on a run recorded from the simulator with the same
 //! seed, that it reproduces it exactly).
 
-use super::board::recorded_sample;
-use drivers::protocol::Magnets;
+use super::board::{recorded_command, recorded_sample};
 use drivers::{Board, Calibration, RawCommand, SimHooks};
 use ipc::State;
 use sim::{SimBoard, SimParams, SimRobot};
@@ -95,13 +94,7 @@ pub fn play_into_sim(
     let (mut compared, mut identical) = (0, 0);
     // Commands the recorded loop wrote, host seq = index + 1; how many the
     // simulated board has been given.
-    let commands: Vec<RawCommand> = states
-        .iter()
-        .map(|s| RawCommand {
-            duty: s.cmd_duty,
-            magnets: Magnets::from_bits(s.magnets),
-        })
-        .collect();
+    let commands: Vec<RawCommand> = states.iter().map(recorded_command).collect();
     let mut given: u32 = 0;
     let (mut guessed, mut after_first_guess) = (0, false);
     // Ticks from the earliest a command could reach the board to the one it
@@ -238,13 +231,7 @@ mod tests {
     fn recorded(cycles: usize, late: &[usize], slow_link: &[usize]) -> Vec<State> {
         let mut board = board();
         let mut states: Vec<State> = Vec::with_capacity(cycles);
-        let write = |board: &mut SimBoard, s: &State| {
-            let cmd = RawCommand {
-                duty: s.cmd_duty,
-                magnets: Magnets::from_bits(s.magnets),
-            };
-            board.write(&cmd).unwrap();
-        };
+        let write = |board: &mut SimBoard, s: &State| board.write(&recorded_command(s)).unwrap();
         for i in 0..cycles {
             if late.contains(&i) || slow_link.contains(&i) {
                 board.step_ms(1);
@@ -300,10 +287,7 @@ mod tests {
                 board.write(&cmd).unwrap();
             }
             let state = state(i, &s);
-            let cmd = RawCommand {
-                duty: state.cmd_duty,
-                magnets: Magnets::from_bits(state.magnets),
-            };
+            let cmd = recorded_command(&state);
             if i >= prompt_from {
                 board.write(&cmd).unwrap();
             } else {

@@ -172,6 +172,15 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         daemon::replay::play_recording_into_sim(&recording, cli.sim_config.as_deref(), cli.seed)?;
     let c = &comparison;
     let deg = |a: [f64; 3]| format!("{:.3}°, {:.3}°, {:.3}°", a[0], a[1], a[2]);
+    let timing = match c.commands_timed_by_guess {
+        0 => "every command on the board tick the recording gives".to_string(),
+        n => format!(
+            "{n} command{} guessed (the loop took several samples at once); before the first, {} of {} samples identical",
+            if n == 1 { "" } else { "s" },
+            c.identical_before_first_guess,
+            c.compared_before_first_guess
+        ),
+    };
     say!(
         "rdbd replay into the simulator of run {} ({})\n  cycles              {} played, {} samples compared, {} identical{}\n  command timing      {}\n  joint error         RMS {}  max {}\n  current error RMS   motor {:.4} A, magnets {:.4} A\n  rolling angle error {}",
         recording.run_id,
@@ -180,19 +189,7 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         c.compared,
         c.identical_samples,
         if c.exact() { ": the simulator reproduces the run exactly" } else { "" },
-        if c.commands_timed_by_guess == 0 {
-            "every command on the board tick the recording gives".to_string()
-        } else {
-            format!(
-                "{} guessed (the loop took several samples at once); before the first, {} of {} samples identical",
-                match c.commands_timed_by_guess {
-                    1 => "1 command".to_string(),
-                    n => format!("{n} commands"),
-                },
-                c.identical_before_first_guess,
-                c.compared_before_first_guess
-            )
-        },
+        timing,
         deg(c.joint_error_rms_deg),
         deg(c.joint_error_max_deg),
         c.motor_current_error_rms_a,
