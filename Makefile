@@ -3,6 +3,10 @@
 
 CARGO ?= cargo
 OUT   ?= out
+# The programs `make build` builds. The targets below run them from here
+# instead of `cargo run -p`, which resolves features for one package and so
+# compiles part of the dependency tree again.
+BIN   := target/release
 
 .PHONY: all build run paths experiments test fuzz bench bench-deps soak log mon lint fmt clean
 
@@ -21,8 +25,8 @@ run: build
 	OUT=$(OUT) scripts/run-with-logger.sh --loopback --traj 8mm_10dps --seed 3
 
 # The paper's four joint paths as CSV and a Fig. 4-style plot.
-paths:
-	$(CARGO) run --release --locked -p rdb-traj-cli --bin rdb-traj -- gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
+paths: build
+	$(BIN)/rdb-traj gen --out-dir $(OUT)/paths --plot $(OUT)/fig4.png
 
 # The paper's experiments on the simulated robot: `rdbd experiment --grid
 # paper` runs the rolling grid (2, 4, 6, 8 mm x 10, 20, 30 °/s, five runs each)
@@ -32,9 +36,9 @@ paths:
 # 6 and Table 5's energy (README.md, "Reproducing the paper's tables").
 # EXPERIMENT_ARGS adds flags, e.g. EXPERIMENT_ARGS="--runs 2 --seed 7".
 EXPERIMENT_ARGS ?=
-experiments:
-	$(CARGO) run --release --locked -p rdbd --bin rdbd -- experiment --grid paper --out $(OUT)/experiments --no-plots $(EXPERIMENT_ARGS)
-	$(CARGO) run --release --locked -p rdb-traj-cli --bin rdb-traj -- plot-experiments $(OUT)/experiments
+experiments: build
+	$(BIN)/rdbd experiment --grid paper --out $(OUT)/experiments --no-plots $(EXPERIMENT_ARGS)
+	$(BIN)/rdb-traj plot-experiments $(OUT)/experiments
 
 # The end-to-end tests (tests/) run the workspace's binaries as separate
 # processes, so build those first.
@@ -77,15 +81,14 @@ bench: bench-deps
 # (docs/operating.md, "Soak"). SOAK_SEED=N replays a plan, SOAK_KEEP=1 keeps
 # its directory.
 SOAK_MINUTES ?= 10
-soak:
-	$(CARGO) build --release --locked --bins -p rdbd -p rdb-sim -p rdb-log -p rdb-mon
+soak: build
 	SOAK_MINUTES=$(SOAK_MINUTES) $(CARGO) bench --locked -p rdb-e2e --bench soak
 
 # Live tools for a run started elsewhere (e.g. `make run` in another terminal).
-log:
-	$(CARGO) run --release --locked -p rdb-log -- --out-dir $(OUT)/runs
-mon:
-	$(CARGO) run --release --locked -p rdb-mon
+log: build
+	$(BIN)/rdb-log --out-dir $(OUT)/runs
+mon: build
+	$(BIN)/rdb-mon
 
 bench-deps:
 	@command -v cyclictest >/dev/null && command -v stress-ng >/dev/null || \

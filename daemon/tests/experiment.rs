@@ -7,22 +7,26 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// `target/<profile>/rdb-traj`, beside the rdbd under test, where `rdbd
-/// experiment` looks for its plotter: built (same profile) so that it is
-/// there and up to date (cargo does nothing when it is).
-fn plotter() -> PathBuf {
+/// `target/<profile>/<dir>/<name>`, beside the rdbd under test: a binary
+/// `make test` builds in its first step (`--workspace --bins`) or an example
+/// `cargo test` builds beside the tests. No test runs cargo: `cargo build -p`
+/// here resolved features for one package and rebuilt part of the
+/// dependency tree (5 minutes on a fresh clone).
+fn built(dir: &str, name: &str) -> PathBuf {
     let rdbd = PathBuf::from(env!("CARGO_BIN_EXE_rdbd"));
-    let dir = rdbd.parent().expect("target/<profile>");
-    let mut build = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-    build.args(["build", "-p", "rdb-traj-cli", "--bin", "rdb-traj"]);
-    if dir.file_name().is_some_and(|n| n == "release") {
-        build.arg("--release");
-    }
-    let status = build.status().expect("cargo runs");
-    assert!(status.success(), "building rdb-traj failed");
-    let exe = dir.join("rdb-traj");
-    assert!(exe.exists(), "{} not built", exe.display());
+    let target = rdbd.parent().expect("target/<profile>");
+    let exe = target.join(dir).join(name);
+    assert!(
+        exe.exists(),
+        "{} is not built: run `make test` (or `cargo build --workspace --bins --examples`) first",
+        exe.display()
+    );
     exe
+}
+
+/// rdb-traj, where `rdbd experiment` looks for its plotter.
+fn plotter() -> PathBuf {
+    built("", "rdb-traj")
 }
 
 /// Splits a CSV line, honouring double quotes.
@@ -555,15 +559,7 @@ fn a_bad_selection_is_refused_naming_the_flag() {
 /// and scorecard as `rdbd experiment`, and its one-line summary is rdbd's.
 #[test]
 fn paper_grid_prints_what_rdbd_experiment_prints() {
-    let rdbd = PathBuf::from(env!("CARGO_BIN_EXE_rdbd"));
-    let target = rdbd.parent().expect("target/<profile>");
-    let mut build = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-    build.args(["build", "-p", "rdbd", "--example", "paper_grid"]);
-    if target.file_name().is_some_and(|n| n == "release") {
-        build.arg("--release");
-    }
-    assert!(build.status().expect("cargo runs").success());
-    let paper_grid = target.join("examples").join("paper_grid");
+    let paper_grid = built("examples", "paper_grid");
     let selection = [
         "--lengths",
         "2,8",
