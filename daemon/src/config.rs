@@ -14,6 +14,17 @@ pub enum MagnetPolicy {
     Release,
 }
 
+/// What rdbd does when the servo was off for more than
+/// `safety.stall_periods` (the loop stalled, or the link went stale).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AfterStall {
+    /// Approach the frozen playback point again from the measured pose.
+    Reapproach,
+    /// End the run with a fault.
+    Fault,
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControlConfig {
@@ -23,6 +34,9 @@ pub struct ControlConfig {
     pub approach_speed_dps: f64,
     pub approach_tolerance_deg: f64,
     pub approach_timeout_s: f64,
+    /// |duty| never exceeds this while approaching (at the start and after
+    /// a stall).
+    pub approach_max_duty: f64,
     pub hold_s: f64,
 }
 
@@ -35,6 +49,10 @@ pub struct SafetyConfig {
     pub motor_current_limit_a: f64,
     pub motor_current_time_ms: u32,
     pub max_consecutive_overruns: u32,
+    /// More periods than this without a command (a late wake-up) or without
+    /// a sample (a stale link) is a stall: see `after_stall`.
+    pub stall_periods: u32,
+    pub after_stall: AfterStall,
     pub magnets_on_stop: MagnetPolicy,
 }
 
@@ -152,6 +170,12 @@ impl Config {
             k.approach_timeout_s,
             "must be > 0",
         )?;
+        check(
+            k.approach_max_duty > 0.0 && k.approach_max_duty <= 1.0,
+            "control.approach_max_duty",
+            k.approach_max_duty,
+            "must be in (0, 1]",
+        )?;
         check(k.hold_s >= 0.0, "control.hold_s", k.hold_s, "must be >= 0")?;
         let s = &self.safety;
         check(
@@ -171,6 +195,12 @@ impl Config {
             "safety.motor_current_limit_a",
             s.motor_current_limit_a,
             "must be > 0",
+        )?;
+        check(
+            s.stall_periods >= 1 && s.stall_periods < s.link_fault_ms,
+            "safety.stall_periods",
+            s.stall_periods,
+            "must be >= 1 and below safety.link_fault_ms (a longer silence of the link is a fault)",
         )?;
         check(
             s.max_consecutive_overruns >= 1,

@@ -3,8 +3,8 @@
 //! measurement, cycle index): no clock, no I/O, no allocation — which is what
 //! makes replay exact and these tests cheap.
 
-use crate::config::{Config, MagnetPolicy};
-use model::{Robot, Trajectory};
+use crate::config::{AfterStall, Config, MagnetPolicy};
+use model::{Robot, Setpoint, Trajectory};
 
 /// Cycle period (s): the loop runs at 1 kHz.
 pub const DT: f64 = 0.001;
@@ -34,8 +34,10 @@ pub enum Fault {
     ApproachTimeout,
     /// Too many consecutive overrun wake-ups (reported by the loop).
     Overrun,
-    /// E-stop requested (Ctrl-C twice, or rdb-mon).
+    /// E-stop requested (Ctrl-C twice, SIGUSR1, or rdb-mon).
     EStop,
+    /// A stall (`safety.stall_periods`) with `safety.after_stall = "fault"`.
+    Stall,
 }
 
 impl Fault {
@@ -50,6 +52,8 @@ impl Fault {
             Fault::ApproachTimeout => fault::TRACKING_ERROR,
             Fault::Overrun => fault::DEADLINE,
             Fault::EStop => fault::ESTOP,
+            // A stall is a deadline missed by far, as an overrun.
+            Fault::Stall => fault::DEADLINE,
         }
     }
 
@@ -65,6 +69,10 @@ impl Fault {
             Fault::ApproachTimeout => "the robot did not reach the path's start in time",
             Fault::Overrun => "too many consecutive overruns of the 1 kHz loop",
             Fault::EStop => "e-stop",
+            Fault::Stall => {
+                "stall: no command or no sample for more than safety.stall_periods \
+                 (safety.after_stall = \"fault\")"
+            }
         }
     }
 }
@@ -140,6 +148,9 @@ struct State {
     paused: bool,
     approach_from: [f64; 3],
     approach_cycles: u64,
+    /// Where an approach ends: Running (at the start, or a stall while
+    /// playing; playback resumes where it froze) or Holding.
+    approach_then: Mode,
     playback: u64,
     stale: u32,
     overcurrent: u32,
@@ -159,7 +170,10 @@ struct Params {
     approach_speed: f64,
     approach_tolerance: f64,
     approach_timeout: u64,
+    approach_max_duty: f64,
     hold: u64,
+    stall_periods: u64,
+    fault_on_stall: bool,
     link_stale: u32,
     link_fault: u32,
     joint_min: [f64; 3],
@@ -193,7 +207,10 @@ impl<'t> Controller<'t> {
             approach_speed: c.approach_speed_dps.to_radians(),
             approach_tolerance: c.approach_tolerance_deg.to_radians(),
             approach_timeout: cycles(c.approach_timeout_s),
+            approach_max_duty: c.approach_max_duty,
             hold: cycles(c.hold_s),
+            stall_periods: u64::from(s.stall_periods),
+            fault_on_stall: s.after_stall == AfterStall::Fault,
             link_stale: s.link_stale_cycles,
             link_fault: s.link_fault_ms,
             joint_min: robot.joint_min.map(|v| v - margin),
@@ -214,6 +231,7 @@ impl<'t> Controller<'t> {
                 paused: false,
                 approach_from: [0.0; 3],
                 approach_cycles: 0,
+                approach_then: Mode::Running,
                 playback: 0,
                 stale: u32::MAX / 2,
                 overcurrent: 0,
@@ -308,6 +326,47 @@ impl<'t> Controller<'t> {
         self.s.playback as f64 * DT
     }
 
+    /// Where the approach under way leads: the path's point where playback
+    /// stands (its start, before playback), or its end for Holding.
+    fn approach_target(&self) -> Setpoint {
+        match self.s.approach_then {
+            Mode::Holding => self.trajectory.setpoint(self.trajectory.duration()),
+            _ => self.trajectory.setpoint(self.playback_time()),
+        }
+    }
+
+    /// Starts an approach from the measured pose `from` to the path's point
+    /// where playback stands, ending in `then`.
+    fn approach(&mut self, from: [f64; 3], then: Mode, cycle: u64) {
+        self.s.approach_then = then;
+        let to = self.approach_target().theta;
+        let travel = (0..3).map(|j| (to[j] - from[j]).abs()).fold(0.0, f64::max);
+        self.s.approach_from = from;
+        self.s.approach_cycles = cycles(travel / self.p.approach_speed).max(1);
+        self.enter(Mode::Approach, cycle);
+    }
+
+    /// After a stall the robot is off the path (PWM was zero: the board's
+    /// watchdog, or a stale link): approach it again from where it is
+    /// instead of jumping back on, or fault, by `safety.after_stall`.
+    /// `skipped`: periods this wake-up skipped (no command went out);
+    /// `silence`: periods without a sample before this one (0 if none came).
+    fn on_stall(&mut self, skipped: u64, silence: u64, theta: [f64; 3], cycle: u64) {
+        let then = match self.s.mode {
+            Mode::Approach => self.s.approach_then,
+            m @ (Mode::Running | Mode::Holding) => m,
+            _ => return,
+        };
+        if skipped.max(silence) <= self.p.stall_periods {
+            return;
+        }
+        if self.p.fault_on_stall {
+            self.fail(Fault::Stall, cycle);
+        } else {
+            self.approach(theta, then, cycle);
+        }
+    }
+
     /// One cycle. `cycle` is the deadline index (1 kHz ticks since the start):
     /// it advances by more than one after a stall that skipped periods.
     pub fn update(&mut self, m: &Measurement, cycle: u64) -> Output {
@@ -316,6 +375,7 @@ impl<'t> Controller<'t> {
             .last_tick
             .map_or(1, |t| cycle.saturating_sub(t).max(1));
         self.s.last_tick = Some(cycle);
+        let silence = if m.fresh { u64::from(self.s.stale) } else { 0 };
         if m.fresh {
             self.s.stale = 0;
             self.s.last_theta = m.theta;
@@ -331,32 +391,29 @@ impl<'t> Controller<'t> {
         if !is_final(self.s.mode) {
             self.check_safety(m, cycle);
         }
-        let start = self.trajectory.setpoint(0.0);
-        let mut reference = start;
+        self.on_stall(ticks - 1, silence, theta, cycle);
+        let mut reference = self.trajectory.setpoint(0.0);
         match self.s.mode {
             Mode::Idle => {
                 if m.fresh {
-                    let travel = (0..3)
-                        .map(|j| (start.theta[j] - theta[j]).abs())
-                        .fold(0.0, f64::max);
-                    self.s.approach_from = theta;
-                    self.s.approach_cycles = cycles(travel / self.p.approach_speed).max(1);
-                    self.enter(Mode::Approach, cycle);
+                    self.approach(theta, Mode::Running, cycle);
                 }
                 reference.theta = theta;
             }
             Mode::Approach => {
+                let target = self.approach_target();
+                reference = target;
                 let elapsed = cycle - self.s.entered;
                 let f = (elapsed as f64 / self.s.approach_cycles as f64).min(1.0);
                 for j in 0..3 {
                     reference.theta[j] =
-                        self.s.approach_from[j] + f * (start.theta[j] - self.s.approach_from[j]);
+                        self.s.approach_from[j] + f * (target.theta[j] - self.s.approach_from[j]);
                 }
                 let there =
-                    (0..3).all(|j| (start.theta[j] - theta[j]).abs() < self.p.approach_tolerance);
+                    (0..3).all(|j| (target.theta[j] - theta[j]).abs() < self.p.approach_tolerance);
                 if f >= 1.0 && there && link_ok && !self.s.paused {
-                    self.s.playback = 0;
-                    self.enter(Mode::Running, cycle);
+                    // Playback goes on where it stood (0 at the start).
+                    self.enter(self.s.approach_then, cycle);
                 } else if elapsed > self.s.approach_cycles + self.p.approach_timeout {
                     self.fail(Fault::ApproachTimeout, cycle);
                 }
@@ -386,10 +443,15 @@ impl<'t> Controller<'t> {
         let servo =
             link_ok && matches!(self.s.mode, Mode::Approach | Mode::Running | Mode::Holding);
         let mut duty = [0.0; 3];
+        let limit = if self.s.mode == Mode::Approach {
+            self.p.approach_max_duty
+        } else {
+            1.0
+        };
         if servo {
             for j in 0..3 {
-                duty[j] =
-                    (self.s.kp[j] * (reference.theta[j] - theta[j]).to_degrees()).clamp(-1.0, 1.0);
+                duty[j] = (self.s.kp[j] * (reference.theta[j] - theta[j]).to_degrees())
+                    .clamp(-limit, limit);
             }
         }
         if is_final(self.s.mode) {
@@ -582,6 +644,98 @@ mod tests {
             );
         }
         assert_eq!((c.mode(), c.fault()), (Mode::Fault, Fault::LinkLost));
+    }
+
+    /// Issue 18 item 2: after a stall the controller approaches the path
+    /// again from the measured pose, at most `approach_max_duty`, and plays
+    /// on from where playback froze; a short late wake-up changes nothing.
+    #[test]
+    fn a_stall_reapproaches_from_the_measured_pose_and_playback_goes_on_where_it_froze() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let mut c = Controller::new(&traj, &cfg, &robot());
+        let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+        assert_eq!(out.last().unwrap().mode, Mode::Running);
+        let mut k = out.len() as u64 - 1;
+        let on_path = out.last().unwrap().theta_ref;
+        // Late by stall_periods: no stall, playback follows real time.
+        let late = u64::from(cfg.safety.stall_periods) + 1;
+        let before = c.playback_time();
+        k += late;
+        let o = c.update(&meas(on_path), k);
+        assert_eq!(o.mode, Mode::Running);
+        assert!((c.playback_time() - before - late as f64 * DT).abs() < 1e-9);
+        // 2 s without a cycle; the robot sagged 25° on every joint.
+        let frozen = c.playback_time();
+        let sagged = on_path.map(|t| t - 25f64.to_radians());
+        k += 2000;
+        let o = c.update(&meas(sagged), k);
+        assert_eq!(
+            (o.mode, o.duty),
+            (Mode::Approach, [0.0; 3]),
+            "from the measured pose"
+        );
+        assert_eq!(o.theta_ref, sagged);
+        let mut theta = sagged;
+        let mut max_duty: f64 = 0.0;
+        let mut outs = Vec::new();
+        for _ in 0..5000 {
+            k += 1;
+            // A sluggish robot: a tenth of the way to the reference per cycle.
+            let o = c.update(&meas(theta), k);
+            max_duty = o.duty.iter().fold(max_duty, |m, d| m.max(d.abs()));
+            theta = [0, 1, 2].map(|j| theta[j] + 0.1 * (o.theta_ref[j] - theta[j]));
+            outs.push(o);
+            if o.mode == Mode::Running {
+                break;
+            }
+        }
+        assert_eq!(
+            outs.last().unwrap().mode,
+            Mode::Running,
+            "the approach ends"
+        );
+        assert!(max_duty <= cfg.control.approach_max_duty, "{max_duty}");
+        assert!(max_duty > 0.0);
+        assert!(
+            (c.playback_time() - frozen).abs() < 2.0 * DT,
+            "playback froze"
+        );
+        assert_eq!(c.fault(), Fault::None);
+        // A robot that does not follow: the duty stops at the approach's limit.
+        k += 5000;
+        let o = (0..1000).fold(c.update(&meas(sagged), k), |_, i| {
+            c.update(&meas(sagged), k + 1 + i)
+        });
+        assert_eq!(o.mode, Mode::Approach);
+        assert_eq!(o.duty, [cfg.control.approach_max_duty; 3]);
+    }
+
+    #[test]
+    fn a_silent_link_longer_than_stall_periods_reapproaches_or_faults_by_configuration() {
+        let traj = rolling(30.0);
+        let mut cfg = Config::default_config();
+        for (policy, expect) in [
+            (AfterStall::Reapproach, (Mode::Approach, Fault::None)),
+            (AfterStall::Fault, (Mode::Fault, Fault::Stall)),
+        ] {
+            cfg.safety.after_stall = policy;
+            let mut c = Controller::new(&traj, &cfg, &robot());
+            let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+            let theta = out.last().unwrap().theta_ref;
+            let mut k = out.len() as u64;
+            let stale = Measurement {
+                fresh: false,
+                ..meas(theta)
+            };
+            for _ in 0..=cfg.safety.stall_periods {
+                k += 1;
+                assert_eq!(c.update(&stale, k).mode, Mode::Running);
+            }
+            k += 1;
+            let o = c.update(&meas(theta), k);
+            assert_eq!((o.mode, o.fault), expect, "{policy:?}");
+        }
     }
 
     #[test]

@@ -94,6 +94,12 @@ pub struct Link {
     /// (`safety.link_stale_cycles`), and the longest, ms.
     pub stalls: u64,
     pub longest_stall_ms: f64,
+    /// Times the board's watchdog tripped (it zeroed PWM because commands
+    /// stopped: the host stalled or the link broke).
+    pub watchdog_trips: u64,
+    /// Times rdbd left the path after a stall (`safety.stall_periods`) and
+    /// approached it again from the measured pose.
+    pub reapproaches: u64,
     pub read_failures: ReadFailures,
     pub write_failures: u64,
 }
@@ -397,6 +403,8 @@ impl RunReport {
                 reconnects: link.reconnects,
                 stalls: link.stalls,
                 longest_stall_ms: link.longest_stall_periods as f64 * period_s * 1e3,
+                watchdog_trips: link.watchdog_trips,
+                reapproaches: stats.reapproaches,
                 read_failures: ReadFailures {
                     timeout: link.read_timeouts,
                     disconnected: link.read_disconnected,
@@ -587,9 +595,11 @@ impl fmt::Display for RunReport {
         let r = &l.read_failures;
         writeln!(
             f,
-            "                      stalls {} (longest {:.0} ms without a sample); failed reads: timeout {}, disconnected {}, protocol {}, other {}; failed writes {}",
+            "                      stalls {} (longest {:.0} ms without a sample); board watchdog trips {}; re-approaches {}; failed reads: timeout {}, disconnected {}, protocol {}, other {}; failed writes {}",
             l.stalls,
             l.longest_stall_ms,
+            l.watchdog_trips,
+            l.reapproaches,
             r.timeout,
             r.disconnected,
             r.protocol,
@@ -653,6 +663,8 @@ mod tests {
         (l.board_resets, l.crc_errors, l.frame_errors, l.reconnects) = (1, 4, 3, 2);
         (l.read_timeouts, l.read_disconnected, l.read_protocol) = (480, 7, 1);
         (l.stalls, l.longest_stall_periods, l.write_failures) = (5, 512, 9);
+        l.watchdog_trips = 6;
+        stats.reapproaches = 8;
         let report = RunReport::new(
             &stats,
             ReportContext {
@@ -673,6 +685,8 @@ mod tests {
             "frame errors 3",
             "reconnects 2",
             "stalls 5 (longest 512 ms",
+            "board watchdog trips 6",
+            "re-approaches 8",
             "timeout 480, disconnected 7, protocol 1",
             "failed writes 9",
         ] {

@@ -37,9 +37,13 @@ pub struct LinkStats {
     /// What the first failed read of the stall going on said, if a read
     /// failed in it: the cause to name if the link is then given up.
     pub stall_cause: Option<LinkErrorKind>,
+    /// Times the board's watchdog tripped (it zeroed PWM after commands
+    /// stopped coming): samples whose WATCHDOG_TRIPPED status rose.
+    pub watchdog_trips: u64,
     /// Deadline tick of the newest sample.
     last_sample_tick: Option<u64>,
     in_stall: bool,
+    watchdog_tripped: bool,
 }
 
 impl LinkStats {
@@ -61,6 +65,12 @@ impl LinkStats {
             self.write_failures += 1;
         }
         if read == Some(ReadOutcome::Fresh) {
+            let tripped =
+                state.board_status & drivers::protocol::StatusFlags::WATCHDOG_TRIPPED.bits() != 0;
+            if tripped && !self.watchdog_tripped {
+                self.watchdog_trips += 1;
+            }
+            self.watchdog_tripped = tripped;
             self.last_sample_tick = Some(tick);
             self.in_stall = false;
             self.stall_cause = None;
@@ -97,6 +107,9 @@ pub struct RunStats {
     pub write: Histogram,
     pub publish: Histogram,
     pub running_cycles: u64,
+    /// Approaches begun after a stall (`safety.stall_periods`): from
+    /// Running or Holding back to Approach.
+    pub reapproaches: u64,
     /// First and last deadline tick seen in Running.
     pub running_ticks: Option<(u64, u64)>,
     pub joint_error_sq: [f64; 3],
@@ -157,6 +170,13 @@ impl RunStats {
         self.update.record(timing.update_ns);
         self.write.record(timing.write_ns);
         self.publish.record(timing.publish_ns);
+        let was_on_path = matches!(
+            self.final_mode,
+            Some(Mode::Running | Mode::Paused | Mode::Holding)
+        );
+        if was_on_path && out.mode == Mode::Approach {
+            self.reapproaches += 1;
+        }
         self.final_mode = Some(out.mode);
         self.final_output = Some(*out);
         let tick = state.t_run_ns / self.period_ns.max(1);

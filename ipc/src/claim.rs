@@ -110,6 +110,37 @@ pub fn claim_prefix_in(dir: &IpcDir, prefix: &ServicePrefix) -> Result<PrefixCla
     }
 }
 
+/// The signal rdbd takes as an e-stop (`kill -USR1 <pid>`): the path no
+/// number of attached clients can block, for when `<prefix>/control` is full
+/// or does not answer. rdb-mon sends it to [`prefix_owner`].
+pub const ESTOP_SIGNAL: nix::sys::signal::Signal = nix::sys::signal::Signal::SIGUSR1;
+
+/// The pid of the living rdbd that holds `prefix` ([`claim_prefix`]), if
+/// any: the pid in its lock file, when that process is alive and is an
+/// rdbd (a lock file left by a killed rdbd names a dead pid, perhaps one
+/// reused since, which must not get rdbd's signals).
+pub fn prefix_owner(prefix: &ServicePrefix) -> Result<Option<u32>, IpcError> {
+    let path = IpcDir::from_env()?.path().join(lock_name(prefix));
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => {
+            return Err(IpcError::Io {
+                what: "reading the publisher lock",
+                path,
+                source,
+            })
+        }
+    };
+    let Ok(pid) = text.trim().parse::<u32>() else {
+        return Ok(None);
+    };
+    // /proc/<pid>/comm is the main thread's name: the executable's, as rdbd
+    // never renames its main thread. A stopped process is still alive.
+    let comm = std::fs::read_to_string(format!("/proc/{pid}/comm")).unwrap_or_default();
+    Ok((comm.trim_end() == "rdbd").then_some(pid))
+}
+
 /// The pid the owner wrote, waiting briefly for an owner that has just
 /// taken the lock; `None` if it never shows.
 fn owner_pid(file: &File) -> Option<u32> {

@@ -28,7 +28,7 @@ pub mod logging;
 mod payload;
 mod service;
 
-pub use claim::{claim_prefix, claim_prefix_in, PrefixClaim};
+pub use claim::{claim_prefix, claim_prefix_in, prefix_owner, PrefixClaim, ESTOP_SIGNAL};
 pub use domain::{IpcDir, DIR_ENV};
 pub use gap::{GapTracker, Observation};
 pub use payload::*;

@@ -84,7 +84,8 @@ fn lower_priority() {
 enum Input {
     State(State),
     Event(Box<Event>),
-    Tick(u64),
+    /// Time passes; whether the daemon publishing is alive.
+    Tick(u64, bool),
     Shutdown(&'static str),
 }
 
@@ -185,7 +186,10 @@ fn receive(
         let now = ipc::monotonic_ns();
         if now.saturating_sub(last_tick) >= 50_000_000 {
             last_tick = now;
-            if tx.send(Input::Tick(now)).is_err() {
+            // The rdbd holding the prefix, alive if stopped: its run goes
+            // on through a stall however long.
+            let alive = matches!(ipc::prefix_owner(&opts.prefix), Ok(Some(_)));
+            if tx.send(Input::Tick(now, alive)).is_err() {
                 break;
             }
         }
@@ -227,7 +231,10 @@ fn writer_thread(
         let r = match input {
             Input::State(s) => rec.on_state(&s, now),
             Input::Event(e) => rec.on_event(&e, now),
-            Input::Tick(t) => rec.on_tick(t),
+            Input::Tick(t, alive) => {
+                rec.set_publisher_alive(alive);
+                rec.on_tick(t)
+            }
             Input::Shutdown(reason) => {
                 let r = rec.shutdown(reason);
                 for s in rec.take_finished() {

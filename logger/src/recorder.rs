@@ -2,12 +2,17 @@
 //!
 //! Rules (docs/ipc.md, "rdb-log"):
 //! * A fresh `RunStart` (younger than `stale`) opens a new file.
-//! * A state of another run id, a cycle index that went backwards, or a state
-//!   more than `gap` after the previous one closes the current file and opens
-//!   a new one. States with run id 0 (no run loaded) are not recorded.
+//! * A state of another run id or a cycle index that went backwards closes
+//!   the current file and opens a new one. States with run id 0 (no run
+//!   loaded) are not recorded.
+//! * A state more than `gap` after the previous one of its run (the daemon
+//!   stalled: SIGSTOP, a hypervisor pause) stays in the run's file; the
+//!   silence is written as a `Gap` event with no cycle missing.
 //! * `RunEnd` closes the file once its last cycle is written (or after
 //!   `end_grace`); later states of that run are ignored.
-//! * No state for `stale` closes the file (daemon gone).
+//! * No state for `stale` closes the file (daemon gone), unless the daemon
+//!   is known to be alive ([`Recorder::set_publisher_alive`]): a stalled
+//!   run is still one run.
 //! * Each cycle-index gap is counted and written as a `Gap` event.
 //! * A chunk not full after [`CHUNK_MAX_AGE_NS`] is flushed on a tick.
 //! * A failed write abandons the file (it stays a `.part`, readable up to
@@ -35,7 +40,8 @@ use crate::writer::{
 pub struct RecorderConfig {
     /// Directory of the run files.
     pub out_dir: PathBuf,
-    /// A state this long after the previous one starts a new file, ns.
+    /// A state this long after the previous one is a silence of the
+    /// daemon, recorded as a `Gap` event, ns.
     pub gap_ns: u64,
     /// No state for this long ends the run (daemon gone), ns.
     pub stale_ns: u64,
@@ -89,6 +95,11 @@ struct Current {
     pending_end: Option<(u64, u64, Event)>, // (end cycle, deadline ns, event)
     events_seen: Option<u32>,
     events_lost: u64,
+    /// Silences of the daemon longer than `gap_ns`, and the longest, ns.
+    silences: u64,
+    longest_silence_ns: u64,
+    /// Logged that the daemon is quiet but alive (once per silence).
+    told_quiet: bool,
     /// When the first bytes of the chunk being filled came, ns.
     chunk_since: Option<u64>,
 }
@@ -114,6 +125,9 @@ pub struct Recorder {
     /// Info of runs seen from event history but not (yet) recording.
     pending_info: BTreeMap<u64, (Option<String>, RunInfoAssembler)>,
     finished: Vec<RunSummary>,
+    /// The daemon that publishes is alive (maybe stopped): no state for
+    /// `stale` does not end its run.
+    publisher_alive: bool,
     /// Total cycles lost across runs.
     pub total_lost: u64,
 }
@@ -140,8 +154,16 @@ impl Recorder {
             ended_run: None,
             pending_info: BTreeMap::new(),
             finished: Vec::new(),
+            publisher_alive: false,
             total_lost: 0,
         }
+    }
+
+    /// Whether the daemon that publishes is alive (its process exists, if
+    /// stopped): while it is, no state for `stale` keeps the run's file
+    /// open, and the silence becomes a `Gap` event when states return.
+    pub fn set_publisher_alive(&mut self, alive: bool) {
+        self.publisher_alive = alive;
     }
 
     /// Runs finished since the last call.
@@ -186,6 +208,9 @@ impl Recorder {
             pending_end: None,
             events_seen: None,
             events_lost: 0,
+            silences: 0,
+            longest_silence_ns: 0,
+            told_quiet: false,
             chunk_since: None,
         });
         Ok(())
@@ -250,6 +275,11 @@ impl Recorder {
         md.insert("lost_cycles".into(), c.tracker.lost.to_string());
         md.insert("gaps".into(), c.tracker.gaps.to_string());
         md.insert("events_lost".into(), c.events_lost.to_string());
+        md.insert("silences".into(), c.silences.to_string());
+        md.insert(
+            "longest_silence_ms".into(),
+            (c.longest_silence_ns / 1_000_000).to_string(),
+        );
         if let Some(f) = c.first_cycle {
             md.insert("first_cycle".into(), f.to_string());
         }
@@ -313,9 +343,8 @@ impl Recorder {
         let reopen = match &self.cur {
             None => Some("state"),
             Some(c) if c.run_id != s.run_id => Some("new run id"),
-            Some(c) => match (c.tracker.last(), c.last_t_ns) {
-                (Some((_, last)), _) if s.cycle < last => Some("cycle index reset"),
-                (_, Some(t)) if s.t_ns > t + self.cfg.gap_ns => Some("state after a gap > 1 s"),
+            Some(c) => match c.tracker.last() {
+                Some((_, last)) if s.cycle < last => Some("cycle index reset"),
                 _ => None,
             },
         };
@@ -327,6 +356,24 @@ impl Recorder {
         }
         let c = self.cur.as_mut().expect("open");
         c.last_rx_ns = now_ns;
+        c.told_quiet = false;
+        if let Some(t) = c.last_t_ns.filter(|&t| s.t_ns > t + self.cfg.gap_ns) {
+            let silence = s.t_ns - t;
+            c.silences += 1;
+            c.longest_silence_ns = c.longest_silence_ns.max(silence);
+            let ms = silence / 1_000_000;
+            tracing::warn!(
+                run_id = s.run_id,
+                cycle = s.cycle,
+                silence_ms = ms,
+                "no state for more than 1 s (the daemon stalled); the run goes on in its file"
+            );
+            let mut g = Event::new(EventKind::Gap, s.run_id, s.cycle, s.t_ns)
+                .with_text("rdb-log: no state for a while (the daemon stalled); no cycle missing");
+            g.aux = s.cycle;
+            g.values = [s.cycle as f64, 0.0, ms as f64, 0.0];
+            c.file.write_event(&g, Source::RdbLog)?;
+        }
         match c.tracker.observe(s.run_id, s.cycle) {
             Observation::Duplicate => return Ok(()),
             Observation::Gap { first, count } => {
@@ -465,7 +512,16 @@ impl Recorder {
             }
         }
         if now_ns.saturating_sub(c.last_rx_ns) >= self.cfg.stale_ns {
-            return self.close("stale: no state for 2 s");
+            if !self.publisher_alive {
+                return self.close("stale: no state for 2 s");
+            }
+            if !c.told_quiet {
+                c.told_quiet = true;
+                tracing::warn!(
+                    run_id = c.run_id,
+                    "no state for 2 s, but the daemon is alive (stopped?): the run's file stays open"
+                );
+            }
         }
         Ok(())
     }

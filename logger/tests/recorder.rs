@@ -47,7 +47,7 @@ fn gaps_are_counted_and_recorded_as_events() {
 }
 
 #[test]
-fn reset_pause_and_new_run_id_split_files() {
+fn reset_and_new_run_id_split_files_and_a_pause_does_not() {
     let d = dir("split");
     let mut r = Recorder::new(RecorderConfig::new(d.clone()));
     let mut t = 10_000 * MS;
@@ -59,7 +59,7 @@ fn reset_pause_and_new_run_id_split_files() {
     };
     feed(&mut r, 1, 0..100, &mut t);
     feed(&mut r, 1, 0..100, &mut t); // cycle index reset
-    t += 1500 * MS; // pause > 1 s
+    t += 1500 * MS; // pause > 1 s: the daemon stalled, the run goes on
     feed(&mut r, 1, 100..200, &mut t);
     feed(&mut r, 2, 0..10, &mut t); // new run id
     feed(&mut r, 0, 0..10, &mut t); // no run: ignored
@@ -73,8 +73,7 @@ fn reset_pause_and_new_run_id_split_files() {
         reasons,
         vec![
             ("state", "cycle index reset", 100),
-            ("cycle index reset", "state after a gap > 1 s", 100),
-            ("state after a gap > 1 s", "new run id", 100),
+            ("cycle index reset", "new run id", 200),
             ("new run id", "stale: no state for 2 s", 10),
         ]
     );

@@ -188,10 +188,11 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
     };
     let (node, _) = ipc::create_node("rdb-mon")?;
     if let Some(req) = &cli.send {
-        let mut client = ipc::control_client(&node, &prefix)?;
-        return send_one(&mut client, req);
+        let request = parse_send(req)?;
+        return send_one(ipc::control_client(&node, &prefix), &prefix, req, request);
     }
-    let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR)?;
+    let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR)
+        .map_err(|e| format!("{e}; `rdb-mon --send estop` still stops the run"))?;
     info!(prefix = prefix.as_str(), "attached");
     if cli.print {
         let stop = Arc::new(AtomicBool::new(false));
@@ -233,8 +234,11 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
         return Ok(ExitCode::SUCCESS);
     }
     let events = ipc::event_subscriber(&node, &prefix, SubscribeOptions::EVENTS)?;
-    let mut client = ipc::control_client(&node, &prefix)?;
-    tui(&cli, &prefix, &states, &events, &mut client)?;
+    // Without a control client the monitor still watches, and still e-stops.
+    let client = ipc::control_client(&node, &prefix)
+        .inspect_err(|e| warn!("{}", control_unavailable(&prefix, e)))
+        .map_err(|e| control_unavailable(&prefix, &e));
+    tui(&cli, &prefix, &states, &events, client)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -270,11 +274,71 @@ fn parse_send(s: &str) -> Result<ControlRequest, String> {
     })
 }
 
-fn send_one(client: &mut ControlClient, s: &str) -> Result<ExitCode, Box<dyn std::error::Error>> {
-    let req = parse_send(s)?;
+/// Why this monitor has no control client: the status line and the log
+/// say so, and that the e-stop still works.
+fn control_unavailable(prefix: &ServicePrefix, e: &ipc::IpcError) -> String {
+    let why = if e.to_string().contains("ExceedsMaxSupportedClients") {
+        format!(
+            "control is full: {} already has its {} clients (monitors, tools); pause, \
+             resume, stop and Kp need one of them closed",
+            prefix.control(),
+            ipc::control_qos::MAX_CLIENTS
+        )
+    } else {
+        format!("control is unavailable ({e})")
+    };
+    format!("{why}; the e-stop still works (sent to rdbd as SIGUSR1)")
+}
+
+/// The e-stop that no number of control clients can block: SIGUSR1 to the
+/// rdbd that holds `prefix`. Returns its pid.
+fn estop_by_signal(prefix: &ServicePrefix) -> Result<u32, String> {
+    let pid = ipc::prefix_owner(prefix)
+        .map_err(|e| e.to_string())?
+        .ok_or_else(|| {
+            format!("no rdbd holds prefix {prefix} (is it running, as this user, on this prefix?)")
+        })?;
+    let target = nix::unistd::Pid::from_raw(pid as i32);
+    nix::sys::signal::kill(target, ipc::ESTOP_SIGNAL)
+        .map_err(|e| format!("signalling rdbd (pid {pid}): {e}"))?;
+    Ok(pid)
+}
+
+/// Falls back on the signal for an e-stop that control could not deliver.
+fn estop_fallback(
+    prefix: &ServicePrefix,
+    why: &str,
+) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let pid = estop_by_signal(prefix)?;
+    warn!(pid, why, "e-stop sent as SIGUSR1");
+    println!("estop: sent to rdbd (pid {pid}) as SIGUSR1 ({why})");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn send_one(
+    client: Result<ControlClient, ipc::IpcError>,
+    prefix: &ServicePrefix,
+    s: &str,
+    req: ControlRequest,
+) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let estop = req.kind() == Some(ControlKind::EStop);
+    let mut client = match client {
+        Ok(c) => c,
+        Err(e) if estop => return estop_fallback(prefix, &control_unavailable(prefix, &e)),
+        Err(e) => {
+            return Err(format!(
+                "{s}: {}",
+                control_unavailable(prefix, &e).replace("the e-stop", "`rdb-mon --send estop`")
+            )
+            .into())
+        }
+    };
     debug!(request = s, id = req.id, "sending");
-    match client.request(req, Duration::from_secs(1))? {
-        Some(r) => {
+    match client.request(req, Duration::from_secs(1)) {
+        Ok(Some(r)) if estop && !r.is_accepted() && r.reason == ipc::RejectReason::Busy as u8 => {
+            estop_fallback(prefix, &describe(s, &r))
+        }
+        Ok(Some(r)) => {
             println!("{}", describe(s, &r));
             Ok(if r.is_accepted() {
                 ExitCode::SUCCESS
@@ -282,10 +346,13 @@ fn send_one(client: &mut ControlClient, s: &str) -> Result<ExitCode, Box<dyn std
                 ExitCode::from(1)
             })
         }
-        None => {
+        Ok(None) if estop => estop_fallback(prefix, "control gave no answer within 1 s"),
+        Ok(None) => {
             println!("{s}: no answer within 1 s (is rdbd running on this prefix?)");
             Ok(ExitCode::from(2))
         }
+        Err(e) if estop => estop_fallback(prefix, &e.to_string()),
+        Err(e) => Err(e.into()),
     }
 }
 
@@ -293,6 +360,21 @@ struct Pending {
     label: &'static str,
     handle: PendingControl,
     sent: Instant,
+    estop: bool,
+}
+
+/// The TUI's e-stop by signal, as its status line tells it.
+fn estop_status(prefix: &ServicePrefix, why: &str) -> String {
+    match estop_by_signal(prefix) {
+        Ok(pid) => {
+            warn!(pid, why, "e-stop sent as SIGUSR1");
+            format!("E-STOP: sent to rdbd (pid {pid}) as SIGUSR1 ({why})")
+        }
+        Err(e) => {
+            error!("E-STOP not sent: {e}");
+            format!("E-STOP NOT SENT: {e}")
+        }
+    }
 }
 
 fn tui(
@@ -300,13 +382,13 @@ fn tui(
     prefix: &ServicePrefix,
     states: &ipc::StateSubscriber,
     events: &ipc::EventSubscriber,
-    client: &mut ControlClient,
+    mut client: Result<ControlClient, String>,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let mut model = Model::new(cli.window);
     let mut watch = Watch::default();
     let mut keys = Keys::new(cli.kp_step);
     let mut pending: Vec<Pending> = Vec::new();
-    let mut status = String::new();
+    let mut status = client.as_ref().err().cloned().unwrap_or_default();
     let mut terminal = ratatui::init();
     let result = (|| -> Result<(), Box<dyn std::error::Error>> {
         loop {
@@ -327,10 +409,16 @@ fn tui(
                 if let Some(r) = try_response(&p.handle) {
                     status = describe(p.label, &r);
                     info!(request = p.label, accepted = r.is_accepted(), "{status}");
+                    if p.estop && r.reason == ipc::RejectReason::Busy as u8 {
+                        status = estop_status(prefix, &status);
+                    }
                     false
                 } else if p.sent.elapsed() > Duration::from_secs(1) {
                     status = format!("{}: no answer within 1 s (no rdbd?)", p.label);
                     warn!(request = p.label, "no answer within 1 s");
+                    if p.estop {
+                        status = estop_status(prefix, "control gave no answer within 1 s");
+                    }
                     false
                 } else {
                     true
@@ -367,15 +455,22 @@ fn tui(
                         Action::None => {}
                         Action::Send(label, reqs) => {
                             for r in reqs {
-                                match client.send(r) {
+                                let estop = r.kind() == Some(ControlKind::EStop);
+                                let sent = match client.as_mut() {
+                                    Ok(c) => c.send(r).map_err(|e| e.to_string()),
+                                    Err(why) => Err(why.clone()),
+                                };
+                                match sent {
                                     Ok(handle) => {
                                         debug!(request = label, id = r.id, "sent");
                                         pending.push(Pending {
                                             label,
                                             handle,
                                             sent: Instant::now(),
+                                            estop,
                                         })
                                     }
+                                    Err(e) if estop => status = estop_status(prefix, &e),
                                     Err(e) => {
                                         warn!(request = label, error = %e, "not sent");
                                         status = format!("{label}: {e}")

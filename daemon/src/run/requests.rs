@@ -47,6 +47,35 @@ impl StopSignal {
     }
 }
 
+/// The stop signal that [`ipc::ESTOP_SIGNAL`] (SIGUSR1) raises to
+/// [`StopLevel::Now`]. A signal handler can reach nothing else.
+static ESTOP_TARGET: std::sync::OnceLock<std::sync::Arc<StopSignal>> = std::sync::OnceLock::new();
+
+extern "C" fn on_estop_signal(_: nix::libc::c_int) {
+    // Async-signal-safe: an atomic load and an atomic fetch_max.
+    if let Some(stop) = ESTOP_TARGET.get() {
+        stop.raise(StopLevel::Now);
+    }
+}
+
+/// Makes [`ipc::ESTOP_SIGNAL`] an e-stop of `stop`: the e-stop that no
+/// number of `<prefix>/control` clients can lock out (rdb-mon sends it when
+/// control is full or silent; `kill -USR1 <rdbd pid>` by hand). The loop
+/// takes it as the stop signal's e-stop, recorded like one. Once per
+/// process; a second call keeps the first target.
+pub fn install_estop_signal(stop: std::sync::Arc<StopSignal>) -> nix::Result<()> {
+    use nix::sys::signal::{sigaction, SaFlags, SigAction, SigHandler, SigSet};
+    let _ = ESTOP_TARGET.set(stop);
+    let action = SigAction::new(
+        SigHandler::Handler(on_estop_signal),
+        SaFlags::SA_RESTART,
+        SigSet::empty(),
+    );
+    // SAFETY: the handler only loads a OnceLock that is set before the
+    // handler is installed and raises an atomic: async-signal-safe.
+    unsafe { sigaction(ipc::ESTOP_SIGNAL, &action) }.map(|_| ())
+}
+
 /// Where the loop's operator requests come from, asked once per cycle.
 pub trait Operator {
     /// Hands each request due at `cycle` to `take` with its source, and

@@ -437,9 +437,12 @@ fn write_json(dir: &Path, name: &str, text: &str) -> Result<PathBuf, CliError> {
 }
 
 /// Ctrl-C (and SIGTERM) once: an orderly stop; twice: stop at once; a
-/// third time: exit.
+/// third time: exit. SIGUSR1: stop at once (rdb-mon's e-stop when control
+/// is full).
 fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
     let stop = Arc::new(StopSignal::new());
+    daemon::run::requests::install_estop_signal(stop.clone())
+        .map_err(|e| ctrlc::Error::System(e.into()))?;
     let presses = AtomicU8::new(0);
     let signal = stop.clone();
     ctrlc::set_handler(move || match presses.fetch_add(1, Ordering::SeqCst) {
