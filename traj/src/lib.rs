@@ -120,14 +120,24 @@ impl PathCache {
                 }
             }
         }
-        let path = generate(robot, spec, progress);
+        let generated = generate(robot, spec, progress);
+        let text = to_csv(robot, &generated);
         if let Some(f) = &file {
             // A cache that cannot be written only costs time next start.
-            if let Err(e) = write_atomically(f, &to_csv(robot, &path)) {
+            if let Err(e) = write_atomically(f, &text) {
                 tracing::warn!(file = %f.display(), error = %e, "cannot write the path cache");
             }
         }
-        path
+        // The path as the cache file holds it (its text rounds the samples),
+        // not as generated: a run on a cold cache plays exactly what its
+        // replay, on the warm cache, will read.
+        match format::from_csv(&text) {
+            Ok((path, _)) => path,
+            Err(e) => {
+                tracing::warn!(error = %e, "the generated path does not read back from its file text; a replay of this run will not verify");
+                generated
+            }
+        }
     }
 }
 
@@ -150,14 +160,19 @@ pub fn read_path_file(file: &Path) -> Result<JointPath, CatalogueError> {
         })
 }
 
-/// Writes via a temporary file and a rename, so a reader never sees half a file.
+/// Writes via a temporary file beside `file` and a rename, so a reader never
+/// sees half a file; a write that fails (a full disk) removes its temporary
+/// file and leaves `file` as it was.
 pub fn write_atomically(file: &Path, text: &str) -> io::Result<()> {
     if let Some(dir) = file.parent() {
         std::fs::create_dir_all(dir)?;
     }
     let tmp = file.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, file)
+    let written = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, file));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// A named trajectory, ready to play, with the joint path it plays (rolling).
@@ -291,9 +306,8 @@ mod tests {
         let second = cache.get(&robot, &spec, |_, _| calls_again += 1);
         assert_eq!(calls_again, 0, "second get must come from the cache");
         assert_eq!(first.samples.len(), second.samples.len());
-        for (a, b) in first.samples.iter().zip(&second.samples) {
-            assert!((a.theta[1] - b.theta[1]).abs() < 1e-9);
-        }
+        // Exactly: a run on a cold cache plays what a replay reads back.
+        assert_eq!(first, second);
         // Corrupt the entry: it is regenerated, not trusted.
         let file = std::fs::read_dir(&dir)
             .unwrap()

@@ -10,6 +10,8 @@
 //! runs/<cell>-run<N>.json   every run's report (a simulated rolling run's with
 //!                      the still frames Table 2 is computed from)
 //! state.json           a hardware grid's finished runs, for resuming it
+//! manifest.txt         every file a grid wrote here ([`MANIFEST`]): only these
+//!                      are ever replaced or removed by a later grid
 //! fig4_paths.png, fig6_rolling_angle.png, table5_energy.png
 //!                      the plots ([`PLOTS`], drawn by `rdb-traj plot-experiments DIR`)
 //! ```
@@ -45,8 +47,11 @@ pub fn report_file(key: &str) -> String {
 }
 
 /// Writes `text` into `dir/rel` (creating the directories), atomically: a
-/// reader (or an interrupted grid) never sees half a file.
+/// reader (or an interrupted grid) never sees half a file. The file is
+/// claimed in the manifest first, so a grid stopped between the two leaves
+/// nothing unlisted behind.
 pub fn write(dir: &Path, rel: &str, text: &str) -> Result<PathBuf, ExperimentError> {
+    claim(dir, &[rel])?;
     let file = dir.join(rel);
     if let Some(parent) = file.parent() {
         std::fs::create_dir_all(parent).map_err(|source| ExperimentError::Io {
@@ -68,28 +73,132 @@ pub const PLOTS: [&str; 3] = [
     "table5_energy.png",
 ];
 
-/// Removes what an earlier simulated grid left in `dir` (its reports,
-/// joint paths and plots), so that nothing there is from another grid.
-pub fn clear_earlier_grid(dir: &Path) -> Result<(), ExperimentError> {
-    let remove = |p: PathBuf| match std::fs::remove_file(&p) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-            Err(ExperimentError::Io { path: p, source: e })
+/// The list of every file a grid wrote into its directory, one path
+/// relative to it per line: what a later grid may replace or remove.
+pub const MANIFEST: &str = "manifest.txt";
+
+const MANIFEST_HEADING: &str =
+    "# rdbd experiment: the files a grid wrote into this directory (a later grid replaces only these)";
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ExperimentError + '_ {
+    move |source| ExperimentError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// The files `dir`'s manifest lists (none when it has no manifest).
+pub fn manifest(dir: &Path) -> Result<Vec<String>, ExperimentError> {
+    let path = dir.join(MANIFEST);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => Ok(text
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty() && !l.starts_with('#'))
+            .map(String::from)
+            .collect()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(io_error(&path)(e)),
+    }
+}
+
+fn save_manifest(dir: &Path, files: &[String]) -> Result<(), ExperimentError> {
+    let mut text = format!("{MANIFEST_HEADING}\n");
+    for f in files {
+        let _ = writeln!(text, "{f}");
+    }
+    let path = dir.join(MANIFEST);
+    traj::write_atomically(&path, &text).map_err(io_error(&path))
+}
+
+/// Adds `rels` to `dir`'s manifest (those not yet there).
+pub fn claim(dir: &Path, rels: &[&str]) -> Result<(), ExperimentError> {
+    let mut listed = manifest(dir)?;
+    let before = listed.len();
+    for rel in rels {
+        if !listed.iter().any(|l| l == rel) {
+            listed.push((*rel).to_string());
         }
-        _ => Ok(()),
+    }
+    if listed.len() == before {
+        return Ok(());
+    }
+    save_manifest(dir, &listed)
+}
+
+/// Refuses `dir` (flag `--out`) when it holds a file no grid wrote there: one
+/// its manifest does not list (a leftover temporary file of a listed one,
+/// from a grid stopped mid-write, is the grid's too). Nothing is removed.
+pub fn check_only_grid_files(dir: &Path) -> Result<(), ExperimentError> {
+    let listed = manifest(dir)?;
+    let ours = |rel: &str| {
+        std::iter::once(MANIFEST)
+            .chain(listed.iter().map(String::as_str))
+            .any(|l| l == rel || is_temporary_of(rel, l))
     };
-    for (sub, ext) in [(RUNS_DIR, "json"), (PATHS_DIR, "csv")] {
-        let Ok(entries) = std::fs::read_dir(dir.join(sub)) else {
+    let foreign = |rel: String| ExperimentError::ForeignFile {
+        dir: dir.to_owned(),
+        file: dir.join(rel),
+    };
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(io_error(dir)(e)),
+    };
+    for entry in entries {
+        let entry = entry.map_err(io_error(dir))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_dir = entry.file_type().map_err(io_error(dir))?.is_dir();
+        if !is_dir {
+            if !ours(&name) {
+                return Err(foreign(name));
+            }
             continue;
-        };
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.extension().is_some_and(|x| x == ext) {
-                remove(p)?;
+        }
+        if name != RUNS_DIR && name != PATHS_DIR {
+            return Err(foreign(name));
+        }
+        let sub = entry.path();
+        for inner in std::fs::read_dir(&sub).map_err(io_error(&sub))? {
+            let inner = inner.map_err(io_error(&sub))?;
+            let rel = format!("{name}/{}", inner.file_name().to_string_lossy());
+            if inner.file_type().map_err(io_error(&sub))?.is_dir() || !ours(&rel) {
+                return Err(foreign(rel));
             }
         }
     }
-    for png in PLOTS {
-        remove(dir.join(png))?;
+    Ok(())
+}
+
+/// Whether `rel` is the temporary file [`traj::write_atomically`] writes
+/// `of` through (`runs/x.tmp<pid>` for `runs/x.json`).
+fn is_temporary_of(rel: &str, of: &str) -> bool {
+    let (rel, of) = (Path::new(rel), Path::new(of));
+    rel.parent() == of.parent()
+        && rel.file_stem() == of.file_stem()
+        && rel
+            .extension()
+            .and_then(|x| x.to_str()?.strip_prefix("tmp")?.parse::<u32>().ok())
+            .is_some()
+}
+
+/// Removes what an earlier simulated grid wrote into `dir` (the files its
+/// manifest lists: reports, joint paths, plots…), so that nothing there is
+/// from another grid; refused, with nothing removed, when `dir` holds any
+/// file no grid wrote ([`check_only_grid_files`]).
+pub fn clear_earlier_grid(dir: &Path) -> Result<(), ExperimentError> {
+    check_only_grid_files(dir)?;
+    for rel in manifest(dir)? {
+        let p = dir.join(&rel);
+        match std::fs::remove_file(&p) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(ExperimentError::Io { path: p, source: e })
+            }
+            _ => {}
+        }
+    }
+    if dir.join(MANIFEST).exists() {
+        save_manifest(dir, &[])?;
     }
     Ok(())
 }
@@ -247,6 +356,9 @@ pub fn write_tables(
     outcomes: &[RunOutcome],
     from: &Provenance,
 ) -> Result<(), ExperimentError> {
+    // The plots are drawn from these files (by rdbd or `rdb-traj
+    // plot-experiments`): they are this grid's to replace too.
+    claim(dir, &PLOTS)?;
     write(dir, "tables.md", &tables_markdown(tables, card, from))?;
     for g in Grid::ALL {
         write(

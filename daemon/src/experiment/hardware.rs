@@ -529,14 +529,16 @@ pub fn live_run(
 /// Refuses `dir` for a grid on the robot with `setup` when a simulated grid
 /// is there (its experiment.json without a state file: its reports, paths
 /// and plots would stand beside the robot's runs), or a robot's grid started
-/// with another set-up. Before anything is written.
+/// with another set-up, or any file no grid wrote there. Before anything is
+/// written.
 pub fn check_dir(dir: &Path, setup: &GridSetup) -> Result<(), ExperimentError> {
     if dir.join(EXPERIMENT_FILE).exists() && state_file(dir).is_none() {
         return Err(ExperimentError::SimulatedDir {
             dir: dir.to_owned(),
         });
     }
-    HardwareState::load_for(dir, setup).map(|_| ())
+    HardwareState::load_for(dir, setup)?;
+    super::files::check_only_grid_files(dir)
 }
 
 /// The state file of `dir`, if a hardware grid was started there.
@@ -890,8 +892,7 @@ mod tests {
         assert!(!out.contains("resumes the grid ("), "{out}");
         assert!(state_file(&dir).is_none());
         check_dir(&dir, &setup()).unwrap();
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(dir.join(EXPERIMENT_FILE), "{}").unwrap();
+        write(&dir, EXPERIMENT_FILE, "{}").unwrap();
         let e = check_dir(&dir, &setup()).unwrap_err().to_string();
         assert!(
             e.contains("holds a simulated grid (experiment.json, no state.json)"),
@@ -910,6 +911,14 @@ mod tests {
             .save(&dir)
             .unwrap();
         check_dir(&dir, &setup()).unwrap();
+        // A file no grid wrote is refused by name, and left alone.
+        std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+        let e = check_dir(&dir, &setup()).unwrap_err().to_string();
+        assert!(e.contains("notes.txt, which no grid"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("notes.txt")).unwrap(),
+            "mine"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

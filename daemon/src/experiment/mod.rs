@@ -74,6 +74,12 @@ pub enum ExperimentError {
         dir.display(), files::EXPERIMENT_FILE, files::STATE_FILE
     )]
     SimulatedDir { dir: PathBuf },
+    /// `--out` holds a file no grid wrote there: nothing is removed.
+    #[error(
+        "--out {}: holds {}, which no grid of rdbd experiment wrote there (it is not in {}); a grid replaces only its own files, so nothing was removed or written: give another --out, or move that file away",
+        dir.display(), file.display(), files::MANIFEST
+    )]
+    ForeignFile { dir: PathBuf, file: PathBuf },
     /// Reading the operator's answers or writing the prompts failed.
     #[error("terminal: {0}")]
     Terminal(std::io::Error),

@@ -113,12 +113,17 @@ pub struct ReplaySummary {
     /// Recorded run time over the replay's wall time.
     pub realtime_factor: f64,
     /// `--verify`: whether every compared value was equal, and the first
-    /// that was not.
+    /// that was not. An interrupted replay is not verified; without a
+    /// divergence before the interruption, it is verified up to (before)
+    /// `interrupted_at_cycle`.
     pub verified: Option<bool>,
     pub divergence: Option<Divergence>,
     /// A what-if: what was changed, and per signal how much it changed.
     pub what_if: Option<String>,
     pub signals: Vec<SignalDiff>,
+    /// The cycle at which the replay's own stop signal (Ctrl-C, SIGTERM)
+    /// stopped it, if it did.
+    pub interrupted_at_cycle: Option<u64>,
 }
 
 impl ReplayOutcome {
@@ -138,11 +143,15 @@ impl ReplayOutcome {
             speed: options.speed.to_string(),
             wall_s: self.wall_s,
             realtime_factor: self.realtime_factor,
-            verified: self.verification.as_ref().map(Option::is_none),
+            verified: self
+                .verification
+                .as_ref()
+                .map(|d| d.is_none() && self.interrupted_at.is_none()),
             divergence,
             what_if: options.what_if.any().then(|| options.what_if.describe()),
             signals: self.what_if.as_ref().map_or_else(Vec::new, |w| w.1.clone()),
         }
+            interrupted_at_cycle: self.interrupted_at,
     }
 }
 
@@ -156,11 +165,15 @@ pub struct ReplayOutcome {
     pub wall_s: f64,
     /// Recorded run time over replay wall time.
     pub realtime_factor: f64,
-    /// `--verify`: the first difference (`None`: verified).
+    /// `--verify`: the first difference (`None`: verified; up to
+    /// `interrupted_at` when that is set).
     pub verification: Option<Option<Divergence>>,
     /// What-if: the first command that differs, and the per-signal figures.
     pub what_if: Option<(Option<Divergence>, Vec<SignalDiff>)>,
     /// The replayed run's trajectory duration and distance (for its report).
+    /// The cycle at which the replay's own stop signal reached the loop:
+    /// only the cycles before it are compared.
+    pub interrupted_at: Option<u64>,
     pub trajectory_duration_s: f64,
     pub distance_m: f64,
     /// How the replayed run ended.
@@ -365,9 +378,28 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         t.finish()?;
     }
 
-    let verification = options.verify.then(|| {
-        compare::first_state_divergence(&recording.states, &replayed)
-            .or_else(|| compare::first_event_divergence(&recording.events, &events))
+    let interrupted_at = operator.interrupted_at();
+    let verification = options.verify.then(|| match interrupted_at {
+        None => compare::first_state_divergence(&recording.states, &replayed)
+            .or_else(|| compare::first_event_divergence(&recording.events, &events)),
+        // Stopped here by the user, not by the recording: what follows the
+        // stop differs by design, what came before must still be equal.
+        Some(at) => {
+            let states_before = |s: &[State]| s.iter().take_while(|s| s.cycle < at).count();
+            let events_before = |e: &[Event]| -> Vec<Event> {
+                e.iter().filter(|e| e.cycle < at).copied().collect()
+            };
+            compare::first_state_divergence(
+                &recording.states[..states_before(&recording.states)],
+                &replayed[..states_before(&replayed)],
+            )
+            .or_else(|| {
+                compare::first_event_divergence(
+                    &events_before(&recording.events),
+                    &events_before(&events),
+                )
+            })
+        }
     });
     let what_if = options.what_if.any().then(|| {
         let signals = compare::signal_diffs(&recording.states, &replayed);
@@ -398,6 +430,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
 /// simulator document (or `sim_config`), robot, calibration and seed (or
 /// `seed`).
 pub fn play_recording_into_sim(
+        interrupted_at,
     recording: &Recording,
     sim_config: Option<&std::path::Path>,
     seed: Option<u64>,

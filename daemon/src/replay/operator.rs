@@ -14,6 +14,7 @@ pub struct ReplayOperator<'a> {
     live: Option<RingControl>,
     stop: &'a StopSignal,
     seen: StopLevel,
+    interrupted_at: Option<u64>,
 }
 
 impl<'a> ReplayOperator<'a> {
@@ -30,7 +31,15 @@ impl<'a> ReplayOperator<'a> {
             live,
             stop,
             seen: StopLevel::None,
+            interrupted_at: None,
         }
+    }
+
+    /// The cycle at which the replay's own stop signal (Ctrl-C, SIGTERM)
+    /// first reached the loop: from it on the replay no longer follows the
+    /// recording.
+    pub fn interrupted_at(&self) -> Option<u64> {
+        self.interrupted_at
     }
 }
 
@@ -47,6 +56,7 @@ impl Operator for ReplayOperator<'_> {
         let level = self.stop.level();
         if level > self.seen {
             self.seen = level;
+            self.interrupted_at.get_or_insert(cycle);
             if let Some(request) = signal_request(level) {
                 take(&request, RequestSource::Signal);
             }

@@ -154,6 +154,8 @@ fn simulated(
         }
         .into());
     }
+    // Refused before the runs, not after them.
+    files::check_only_grid_files(&args.out)?;
     let (sim, sim_name) = sim_params(args)?;
     let specs = grid.runs();
     let started = std::time::Instant::now();

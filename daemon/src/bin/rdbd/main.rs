@@ -124,7 +124,7 @@ struct Cli {
 }
 
 /// `println!` that does not panic when stdout is gone (`rdbd … | head`): the
-/// run's report is also in its JSON file, written first.
+/// run's report is also in its JSON file.
 macro_rules! say {
     ($($arg:tt)*) => {{
         use std::io::Write;
@@ -251,9 +251,11 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         duration_s: plan.live.trajectory.duration(),
     };
     let outcome = daemon::live::run_live(plan.live, board, options, stop)?;
-    report(&cli, &run, &outcome)?;
+    let written = report(&cli, &run, &outcome);
     let final_mode = outcome.stats.final_mode.unwrap_or(ipc::Mode::Idle);
-    Ok(if outcome.fault == Fault::None && is_final(final_mode) {
+    Ok(if !written {
+        ExitCode::from(REPORT_NOT_WRITTEN)
+    } else if outcome.fault == Fault::None && is_final(final_mode) {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -424,15 +426,19 @@ fn new_run_id() -> u64 {
         .map_or(1, |d| d.as_millis() as u64)
 }
 
-/// Writes `text` into `dir/name` (creating `dir`), returns the path.
+/// Exit status of a run (or replay) whose report was printed but could not
+/// be written into `--out-dir` (a full disk, a file size limit).
+const REPORT_NOT_WRITTEN: u8 = 4;
+
+/// Writes `text` into `dir/name` (creating `dir`), returns the path. Through
+/// a temporary file in `dir` and a rename: a write that fails (a full disk)
+/// leaves no file, never half of one.
 fn write_json(dir: &Path, name: &str, text: &str) -> Result<PathBuf, CliError> {
-    let write = |path: &Path, source| CliError::Write {
-        path: path.to_owned(),
-        source,
-    };
-    std::fs::create_dir_all(dir).map_err(|e| write(dir, e))?;
     let file = dir.join(name);
-    std::fs::write(&file, text).map_err(|e| write(&file, e))?;
+    traj::write_atomically(&file, text).map_err(|source| CliError::Write {
+        path: file.clone(),
+        source,
+    })?;
     Ok(file)
 }
 
@@ -442,6 +448,22 @@ fn write_json(dir: &Path, name: &str, text: &str) -> Result<PathBuf, CliError> {
 fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
     let stop = Arc::new(StopSignal::new());
     daemon::run::requests::install_estop_signal(stop.clone())
+/// Prints where the report went, or that it could not be written and why
+/// (the report itself is printed above it); whether it was written.
+fn say_report_file(written: Result<PathBuf, CliError>) -> bool {
+    match written {
+        Ok(file) => {
+            say!("  report              {}", file.display());
+            true
+        }
+        Err(e) => {
+            say!("  report              NOT WRITTEN: {e} (the report above is all there is)");
+            tracing::error!("the run report could not be written: {e}");
+            false
+        }
+    }
+}
+
         .map_err(|e| ctrlc::Error::System(e.into()))?;
     let presses = AtomicU8::new(0);
     let signal = stop.clone();
@@ -463,8 +485,9 @@ struct RunFacts {
     duration_s: f64,
 }
 
-/// Prints the run report and writes it as JSON into `--out-dir`.
-fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> Result<(), CliError> {
+/// Prints the run report, then writes it as JSON into `--out-dir`; whether
+/// the file was written (the report is printed either way).
+fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> bool {
     let context = ReportContext {
         trajectory: trajectory_name(cli),
         board: run.board.clone(),
@@ -476,12 +499,10 @@ fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> Result<(), CliErr
         realtime: outcome.realtime.clone(),
     };
     let report = RunReport::new(&outcome.stats, context);
-    let file = write_json(
+    say!("{report}");
+    say_report_file(write_json(
         &cli.out_dir,
         &format!("rdbd-{}-report.json", report.run_id),
         &report.to_json(),
-    )?;
-    say!("{report}");
-    say!("  report              {}", file.display());
-    Ok(())
+    ))
 }

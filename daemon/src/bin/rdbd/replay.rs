@@ -1,7 +1,10 @@
 //! `rdbd --replay RUN.mcap`: the command line of a replay, a what-if and
 //! `--into-sim`, and how each reports.
 
-use super::{install_stop_handler, new_run_id, objective, write_json, Cli, CliError};
+use super::{
+    install_stop_handler, new_run_id, objective, say_report_file, write_json, Cli, CliError,
+    REPORT_NOT_WRITTEN,
+};
 use daemon::replay::compare::{comparison_csv, SignalDiff};
 use daemon::replay::recording::Recording;
 use daemon::replay::{ReplayOptions, ReplayOutcome, WhatIf};
@@ -9,8 +12,13 @@ use daemon::report::{ReportContext, RunReport};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Runs the replay the flags ask for; exit code 0, or 1 when `--verify`
-/// found a divergence.
+/// Exit status of a `--verify` replay stopped by Ctrl-C or SIGTERM before
+/// its end without a divergence before the stop: verified up to there only.
+const VERIFY_INTERRUPTED: u8 = 3;
+
+/// Runs the replay the flags ask for; exit code 0, 1 when `--verify` found a
+/// divergence, [`VERIFY_INTERRUPTED`] when it was stopped before the end,
+/// [`REPORT_NOT_WRITTEN`] when the report could not be written.
 pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
     if cli.into_sim {
         return into_sim(cli, file);
@@ -54,19 +62,20 @@ pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         },
     );
     report.replay = Some(summary);
-    let json = write_json(
-        &cli.out_dir,
-        &format!("rdbd-{}-replay.json", options.run_id),
-        &report.to_json(),
-    )?;
     say!("{}", replay_lines(&outcome, &options));
     say!("{report}");
     if options.what_if.any() {
         what_if_files(cli, &outcome, options.run_id)?;
     }
-    say!("  report              {}", json.display());
-    Ok(match outcome.verification {
-        Some(Some(_)) => ExitCode::from(1),
+    let written = say_report_file(write_json(
+        &cli.out_dir,
+        &format!("rdbd-{}-replay.json", options.run_id),
+        &report.to_json(),
+    ));
+    Ok(match (&outcome.verification, outcome.interrupted_at) {
+        _ if !written => ExitCode::from(REPORT_NOT_WRITTEN),
+        (Some(Some(_)), _) => ExitCode::from(1),
+        (Some(None), Some(_)) => ExitCode::from(VERIFY_INTERRUPTED),
         _ => ExitCode::SUCCESS,
     })
 }
@@ -92,12 +101,15 @@ fn replay_lines(outcome: &ReplayOutcome, options: &ReplayOptions) -> String {
     if let Some(cut) = &rec.cut {
         out.push_str(&format!("\n  stopped early       {cut}"));
     }
-    match &outcome.verification {
-        Some(None) => out.push_str(
+    match (&outcome.verification, outcome.interrupted_at) {
+        (Some(None), None) => out.push_str(
             "\n  verify              OK: every command, mode change, request and state equal to the recording, bit for bit",
         ),
-        Some(Some(d)) => out.push_str(&format!("\n  verify              DIVERGED at {d}")),
-        None => {}
+        (Some(None), Some(at)) => out.push_str(&format!(
+            "\n  verify              INTERRUPTED at cycle {at} (Ctrl-C or SIGTERM): verified up to cycle {at}, bit for bit; the cycles from there on not verified",
+        )),
+        (Some(Some(d)), _) => out.push_str(&format!("\n  verify              DIVERGED at {d}")),
+        (None, _) => {}
     }
     if let Some((first, signals)) = &outcome.what_if {
         out.push_str(&format!(
@@ -203,11 +215,14 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         say!("  stopped early       {cut}");
     }
     let json = serde_json::to_string_pretty(&comparison).expect("serialises");
-    let path = write_json(
+    let written = say_report_file(write_json(
         &cli.out_dir,
         &format!("rdbd-{}-into-sim.json", recording.run_id),
         &json,
-    )?;
-    say!("  report              {}", path.display());
-    Ok(ExitCode::SUCCESS)
+    ));
+    Ok(if written {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(REPORT_NOT_WRITTEN)
+    })
 }
