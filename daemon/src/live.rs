@@ -73,6 +73,8 @@ pub enum LiveError {
     Spawn(std::io::Error),
     #[error("the loop thread panicked")]
     Panicked,
+    #[error("the run cannot start: {0}")]
+    Document(#[from] ipc::DocumentTooLarge),
 }
 
 /// How the run ended, as RunEnd says it.
@@ -92,16 +94,20 @@ pub fn run_live(
     options: LiveOptions,
     stop: Arc<StopSignal>,
 ) -> Result<LiveOutcome, LiveError> {
+    // Before the loop thread starts: a document too large to publish is
+    // refused here, not found on the real-time thread.
+    let documents = document_events(&plan)?;
     let thread = std::thread::Builder::new()
         .name("rdbd-loop".into())
         .stack_size(8 << 20)
-        .spawn(move || loop_thread(plan, board, options, &stop))
+        .spawn(move || loop_thread(plan, &documents, board, options, &stop))
         .map_err(LiveError::Spawn)?;
     thread.join().map_err(|_| LiveError::Panicked)?
 }
 
 fn loop_thread(
     plan: LivePlan,
+    documents: &[Event],
     mut board: OpenBoard,
     options: LiveOptions,
     stop: &StopSignal,
@@ -128,7 +134,7 @@ fn loop_thread(
         tracing::warn!(%problems, "running without real-time scheduling: expect late cycles");
     }
     rt::prefault_stack(1 << 20);
-    publish_start(bus.as_mut(), &plan, &realtime);
+    publish_start(bus.as_mut(), &plan, documents, &realtime);
 
     let mut controller = Controller::new(&plan.trajectory, &plan.config, &plan.robot);
     let params = LoopParams {
@@ -177,15 +183,9 @@ fn loop_thread(
     })
 }
 
-/// RunStart, the run's documents as RunInfo, and a warning Message when the
-/// loop is not real-time (so monitors show it too).
-fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, realtime: &RtStatus) {
+/// The run's documents as RunInfo events.
+fn document_events(plan: &LivePlan) -> Result<Vec<Event>, ipc::DocumentTooLarge> {
     let t = ipc::monotonic_ns;
-    let mut start =
-        Event::new(EventKind::RunStart, plan.run_id, 0, t()).with_text(&plan.trajectory_name);
-    start.aux = u64::from(ipc::IPC_VERSION);
-    start.values[0] = DT;
-    bus.publish_event(&start);
     let documents = [
         (RunInfoKey::Trajectory, plan.trajectory_name.clone()),
         (RunInfoKey::Config, plan.config_text.clone()),
@@ -201,10 +201,24 @@ fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, realtime: &RtStatus) {
         .simulator
         .iter()
         .map(|s| (RunInfoKey::Simulator, s.clone()));
+    let mut events = Vec::new();
     for (key, doc) in documents.iter().cloned().chain(simulator) {
-        for e in Event::run_info(plan.run_id, 0, t(), key, &doc) {
-            bus.publish_event(&e);
-        }
+        events.extend(Event::try_run_info(plan.run_id, 0, t(), key, &doc)?);
+    }
+    Ok(events)
+}
+
+/// RunStart, the run's `documents` (RunInfo), and a warning Message when the
+/// loop is not real-time (so monitors show it too).
+fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, documents: &[Event], realtime: &RtStatus) {
+    let t = ipc::monotonic_ns;
+    let mut start =
+        Event::new(EventKind::RunStart, plan.run_id, 0, t()).with_text(&plan.trajectory_name);
+    start.aux = u64::from(ipc::IPC_VERSION);
+    start.values[0] = DT;
+    bus.publish_event(&start);
+    for e in documents {
+        bus.publish_event(e);
     }
     if !realtime.is_realtime() {
         let mut m = Event::new(EventKind::Message, plan.run_id, 0, t()).with_text(&format!(

@@ -62,8 +62,10 @@ pub enum SetupError {
     },
 }
 
+/// A configuration, robot description or simulator file: a regular file
+/// within [`files::CONFIG`] (not a FIFO, not /dev/zero).
 fn read(flag: &'static str, path: &Path) -> Result<String, SetupError> {
-    std::fs::read_to_string(path).map_err(|source| SetupError::Read {
+    files::read_to_string(path, files::CONFIG).map_err(|source| SetupError::Read {
         flag,
         path: path.to_owned(),
         source,

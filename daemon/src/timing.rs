@@ -94,9 +94,29 @@ pub struct Pacer {
     consecutive_overruns: u32,
 }
 
+/// The loop periods a [`Pacer`] paces, ns: 1 µs to 1 s. rdbd's own is
+/// `run::PERIOD_NS` (1 ms); one read from a file (a recording's plan) is
+/// checked with [`check_period_ns`] first: 0 divides by zero in
+/// [`Pacer::wait`], and a huge one overflows the deadlines.
+pub const PERIOD_RANGE_NS: std::ops::RangeInclusive<u64> = 1_000..=1_000_000_000;
+
+/// Whether `period_ns` is one a [`Pacer`] can keep; the error says why not.
+pub fn check_period_ns(period_ns: u64) -> Result<(), String> {
+    if PERIOD_RANGE_NS.contains(&period_ns) {
+        return Ok(());
+    }
+    Err(format!(
+        "period_ns = {period_ns} is not a loop period (the loop paces {}..={} ns; rdbd runs at 1000000)",
+        PERIOD_RANGE_NS.start(),
+        PERIOD_RANGE_NS.end()
+    ))
+}
+
 impl Pacer {
-    /// The first deadline is one period after `start_ns`.
+    /// The first deadline is one period after `start_ns`; `period_ns` is
+    /// within [`PERIOD_RANGE_NS`].
     pub fn new(period_ns: u64, start_ns: u64) -> Pacer {
+        debug_assert!(check_period_ns(period_ns).is_ok(), "period {period_ns} ns");
         Pacer {
             period_ns,
             next_ns: start_ns + period_ns,
@@ -243,6 +263,21 @@ impl Histogram {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    /// Issue 18: a recording's plan of `period_ns = 0` divided by zero in
+    /// `Pacer::wait`; such a period is refused where it is read.
+    #[test]
+    fn periods_the_pacer_cannot_keep_are_refused_naming_the_field() {
+        assert_eq!(check_period_ns(crate::run::PERIOD_NS), Ok(()));
+        assert_eq!(check_period_ns(1_000), Ok(()));
+        for bad in [0, 999, 1_000_000_001, u64::MAX] {
+            let e = check_period_ns(bad).unwrap_err();
+            assert!(
+                e.starts_with(&format!("period_ns = {bad} is not a loop period")),
+                "{e}"
+            );
+        }
+    }
 
     #[test]
     fn a_187_ms_stall_counts_missed_cycles_and_fires_no_burst() {

@@ -43,20 +43,20 @@ pub const CONFIG: Bound = Bound {
 };
 
 /// A joint path file (the path cache's entries, `rdb-traj show FILE`):
-/// about 90 bytes per sample, 3601 samples at the default 0.1° step (about
-/// 330 KiB), 36 001 at the finest `rdb-traj gen --step` that anyone would
-/// use (0.01°: about 3.3 MiB). 32 MiB is ten times that.
+/// about 150 bytes per sample, 3601 samples at the default 0.1° step (0.5
+/// MiB). 64 MiB holds a path at the finest step anyone would ask `rdb-traj
+/// gen --step` for (0.005°: 72 001 samples, about 11 MiB) with room to spare.
 pub const PATH_FILE: Bound = Bound {
     what: "path file",
-    max_bytes: 32 * MIB,
+    max_bytes: 64 * MIB,
 };
 
 /// A run recording (MCAP, zstd chunks) as `rdbd --replay`, `rdb-log
-/// export` and `rdb-log recover` read it: whole into memory, and a replay
-/// decodes every cycle. A 1 kHz run takes about 45 bytes per cycle on disk
-/// (160 KiB per second of the run), so 2 GiB is about 3.7 hours of run
-/// (37 rolling revolutions at 10 °/s) while a replay's memory stays within
-/// a few GiB.
+/// export` and `rdb-log recover` read it: whole, into memory. rdb-log writes
+/// about 320 bytes per cycle of a 1 kHz run, so 2 GiB is 1.9 hours of run:
+/// the longest the default trajectory plays (`--revolutions 100` of
+/// 8mm_10dps, one hour, 1.1 GiB) fits, and a replay of a file at the bound
+/// needs about 9 GiB (the file and about 1 KiB per decoded cycle).
 pub const RECORDING: Bound = Bound {
     what: "recording",
     max_bytes: 2048 * MIB,

@@ -627,24 +627,23 @@ impl Event {
 
     /// Splits `doc` into `RunInfo` events of at most [`EVENT_TEXT_MAX`] bytes
     /// each, split on char boundaries. An empty document is one empty part.
-    /// Allocates (a Vec): call at run start, not in the loop.
-    ///
-    /// # Panics
-    /// If `doc` needs more than 65535 parts (64 MiB).
-    pub fn run_info(run_id: u64, cycle: u64, t_ns: u64, key: RunInfoKey, doc: &str) -> Vec<Event> {
-        let mut chunks = Vec::new();
-        let mut rest = doc;
-        loop {
-            let p = utf8_prefix(rest, EVENT_TEXT_MAX);
-            chunks.push(p);
-            rest = &rest[p.len()..];
-            if rest.is_empty() {
-                break;
-            }
-        }
-        let parts = u16::try_from(chunks.len()).expect("run document larger than 64 MiB");
-        chunks
-            .into_iter()
+    /// A document of more than [`RUN_DOCUMENT_MAX_PARTS`] parts (64 MiB) is
+    /// refused, before anything is allocated for it. Allocates (a Vec): call
+    /// at run start, not in the loop.
+    pub fn try_run_info(
+        run_id: u64,
+        cycle: u64,
+        t_ns: u64,
+        key: RunInfoKey,
+        doc: &str,
+    ) -> Result<Vec<Event>, DocumentTooLarge> {
+        let parts = run_info_parts(doc).count();
+        let too_large = DocumentTooLarge {
+            key,
+            bytes: doc.len(),
+        };
+        let parts = u16::try_from(parts).map_err(|_| too_large)?;
+        Ok(run_info_parts(doc)
             .enumerate()
             .map(|(i, c)| {
                 let mut e = Event::new(EventKind::RunInfo, run_id, cycle, t_ns).with_text(c);
@@ -653,8 +652,47 @@ impl Event {
                 e.parts = parts;
                 e
             })
-            .collect()
+            .collect())
     }
+
+    /// [`Event::try_run_info`] for a document known to fit (tests, a fake
+    /// rdbd); rdbd itself refuses a document too large with the error.
+    ///
+    /// # Panics
+    /// If `doc` needs more than [`RUN_DOCUMENT_MAX_PARTS`] parts (64 MiB).
+    pub fn run_info(run_id: u64, cycle: u64, t_ns: u64, key: RunInfoKey, doc: &str) -> Vec<Event> {
+        Event::try_run_info(run_id, cycle, t_ns, key, doc).unwrap_or_else(|e| panic!("{e}"))
+    }
+}
+
+/// The most parts a run document has (`Event::parts` is a u16): 65535 of
+/// [`EVENT_TEXT_MAX`] bytes, 64 MiB.
+pub const RUN_DOCUMENT_MAX_PARTS: usize = u16::MAX as usize;
+
+/// A run document that does not fit in [`RUN_DOCUMENT_MAX_PARTS`] parts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "its {} document is {bytes} bytes, more than a run can publish ({RUN_DOCUMENT_MAX_PARTS} parts of {EVENT_TEXT_MAX} bytes, 64 MiB)",
+    key.name()
+)]
+pub struct DocumentTooLarge {
+    /// Which document.
+    pub key: RunInfoKey,
+    /// Its size.
+    pub bytes: usize,
+}
+
+/// `doc` in the parts of its `RunInfo` events: at most [`EVENT_TEXT_MAX`]
+/// bytes each, on char boundaries; an empty document is one empty part.
+fn run_info_parts(doc: &str) -> impl Iterator<Item = &str> {
+    let mut rest = Some(doc);
+    std::iter::from_fn(move || {
+        let r = rest?;
+        let p = utf8_prefix(r, EVENT_TEXT_MAX);
+        let left = &r[p.len()..];
+        rest = (!left.is_empty()).then_some(left);
+        Some(p)
+    })
 }
 
 /// One `RunInfo` document of the run a reader follows (the robot
@@ -973,6 +1011,41 @@ impl ControlResponse {
 #[cfg(test)]
 mod run_document_tests {
     use super::*;
+
+    /// Issue 18: a 100 MB configuration panicked the loop thread ("run
+    /// document larger than 64 MiB"); it is an error now, naming the
+    /// document and its size, and the largest document that fits still does.
+    #[test]
+    fn a_document_beyond_65535_parts_is_an_error_and_one_at_the_limit_fits() {
+        let largest = "x".repeat(RUN_DOCUMENT_MAX_PARTS * EVENT_TEXT_MAX);
+        let parts = Event::try_run_info(1, 0, 0, RunInfoKey::Config, &largest).unwrap();
+        assert_eq!(parts.len(), RUN_DOCUMENT_MAX_PARTS);
+        assert_eq!(
+            parts[parts.len() - 1].part as usize,
+            RUN_DOCUMENT_MAX_PARTS - 1
+        );
+        drop(parts);
+        let e =
+            Event::try_run_info(1, 0, 0, RunInfoKey::Config, &format!("{largest}y")).unwrap_err();
+        assert_eq!(
+            e,
+            DocumentTooLarge {
+                key: RunInfoKey::Config,
+                bytes: largest.len() + 1
+            }
+        );
+        assert!(
+            e.to_string()
+                .starts_with("its config document is 67107841 bytes"),
+            "{e}"
+        );
+        // Parts end on char boundaries: the split is the same as before.
+        let text = "é".repeat(EVENT_TEXT_MAX);
+        let parts = Event::try_run_info(1, 0, 0, RunInfoKey::Robot, &text).unwrap();
+        assert_eq!(parts.len(), 2);
+        assert_eq!(format!("{}{}", parts[0].text(), parts[1].text()), text);
+        assert_eq!(Event::run_info(1, 0, 0, RunInfoKey::Robot, "").len(), 1);
+    }
 
     #[test]
     fn a_document_is_handed_out_once_when_complete_and_forgotten_with_its_run() {

@@ -69,6 +69,8 @@ fn main() -> ExitCode {
     ipc::logging::init(cli.log_format);
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // `rdb-log export RUN --csv /dev/stdout | head`: the reader has all it wanted.
+        Err(e) if files::is_closed_pipe(e.as_ref()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!(error = %e, "rdb-log failed");
             ExitCode::FAILURE
@@ -107,10 +109,8 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         poll: Duration::from_millis(cli.poll_ms.clamp(1, 50)),
         once: cli.once,
     };
-    let stats = run_logger(opts, stop, |s| {
-        // stdout: the path alone, for scripts; the recorder logs the details.
-        println!("{}", s.path.display());
-    })?;
+    // stdout: the path alone, for scripts; the recorder logs the details.
+    let stats = run_logger(opts, stop, |s| print_path(&s.path))?;
     tracing::info!(
         states = stats.states,
         events = stats.events,
@@ -120,6 +120,17 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         "stopped"
     );
     Ok(())
+}
+
+/// Prints a finished file's path alone on stdout. The file is finished
+/// whether or not anyone reads its name: a reader that has gone (`rdb-log |
+/// head -1`) does not stop the recording, another failure is logged.
+fn print_path(path: &std::path::Path) {
+    if let Err(e) = files::outln!("{}", path.display()) {
+        if !files::is_closed_pipe(&e) {
+            tracing::warn!(error = %e, path = %path.display(), "cannot print the file's path on stdout");
+        }
+    }
 }
 
 /// `rdb-log recover`: refuses the file of a living process (it may still be
@@ -149,7 +160,7 @@ fn recover(part: &std::path::Path, out: Option<PathBuf>, keep: bool) -> Result<(
                 stopped_at = %r.stopped_at,
                 "recovered"
             );
-            println!("{}", path.display());
+            print_path(path);
         }
         None => tracing::warn!(
             from = %part.display(),

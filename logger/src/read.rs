@@ -135,7 +135,7 @@ impl std::fmt::Display for Damage {
 /// file that cannot be read at all or is not MCAP, or a message that does
 /// not decode.
 pub fn read_run_until_damage(path: &Path) -> Result<(RecordedRun, Option<Damage>), ReadError> {
-    let buf = std::fs::read(path).map_err(|source| ReadError::Io {
+    let buf = files::read(path, files::RECORDING).map_err(|source| ReadError::Io {
         path: path.to_owned(),
         source,
     })?;

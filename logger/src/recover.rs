@@ -184,7 +184,7 @@ pub fn recover(part: &Path, opts: &RecoverOptions) -> Result<Recovered, RecoverE
 
 /// [`recover`], the metadata naming the `.part` `name`.
 fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovered, RecoverError> {
-    let buf = std::fs::read(part).map_err(|source| ReadError::Io {
+    let buf = files::read(part, files::RECORDING).map_err(|source| ReadError::Io {
         path: part.to_owned(),
         source,
     })?;

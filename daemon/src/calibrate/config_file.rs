@@ -79,7 +79,7 @@ impl ConfigFile {
     /// Reads `path` (a missing file is fine) and checks its text.
     pub fn load(path: &Path) -> Result<ConfigFile, ConfigFileError> {
         let name = path.display().to_string();
-        let existing = match std::fs::read_to_string(path) {
+        let existing = match files::read_to_string(path, files::CONFIG) {
             Ok(t) => Some(t),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
             Err(source) => return Err(ConfigFileError::Read { name, source }),

@@ -3,6 +3,7 @@
 //!
 //! What a command is asked for (tables, summaries, the files it wrote) goes to
 //! stdout; diagnostics go to the log on stderr (`--log-format`, `RUST_LOG`).
+//! A reader that stops reading (`| head`) ends the command quietly.
 
 mod experiments;
 mod plot;
@@ -126,6 +127,8 @@ fn main() -> ExitCode {
     ipc::logging::init(cli.log_format);
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // `rdb-traj list | head -1`: the reader has all it wanted.
+        Err(e) if files::is_closed_pipe(e.as_ref()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e}");
             ExitCode::from(2)
@@ -138,8 +141,8 @@ type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 fn try_main(cli: Cli) -> Result<()> {
     let robot = match &cli.robot {
         Some(f) => {
-            let text =
-                std::fs::read_to_string(f).map_err(|e| format!("--robot {}: {e}", f.display()))?;
+            let text = files::read_to_string(f, files::CONFIG)
+                .map_err(|e| format!("--robot {}: {e}", f.display()))?;
             Robot::from_toml_str(&text).map_err(|e| format!("--robot {}: {e}", f.display()))?
         }
         None => Robot::default_rdb(),
@@ -168,17 +171,17 @@ fn try_main(cli: Cli) -> Result<()> {
                 .map(|w| path_of(&robot, &cache, objective, w))
                 .collect::<Result<Vec<_>>>()?;
             plot::fig4(&paths, &out).map_err(|e| format!("--out {}: {e}", out.display()))?;
-            println!("wrote {}", out.display());
+            files::outln!("wrote {}", out.display())?;
             Ok(())
         }
         Command::PlotReplay { csv, out, title } => plot_replay(&csv, out, title),
         Command::PlotExperiments { dir } => {
             let plotted = experiments::plot_dir(&dir)?;
             for (png, what) in plotted.wrote {
-                println!("wrote {} ({what})", png.display());
+                files::outln!("wrote {} ({what})", png.display())?;
             }
             for s in plotted.skipped {
-                println!("skipped {s}");
+                files::outln!("skipped {s}")?;
             }
             Ok(())
         }
@@ -198,41 +201,42 @@ fn plot_replay(csv: &std::path::Path, out: Option<PathBuf>, title: Option<String
     });
     replay::draw(&rows, &title, &out).map_err(|e| format!("--out {}: {e}", out.display()))?;
     match replay::first_difference(&rows) {
-        Some(r) => println!(
+        Some(r) => files::outln!(
             "wrote {} ({} cycles, first difference at cycle {}, t = {:.3} s)",
             out.display(),
             rows.len(),
             r.cycle,
             r.t_s
-        ),
-        None => println!(
+        )?,
+        None => files::outln!(
             "wrote {} ({} cycles, no difference)",
             out.display(),
             rows.len()
-        ),
+        )?,
     }
     Ok(())
 }
 
 fn list(robot: &Robot, _cache: &PathCache, _objective: Objective) -> Result<()> {
-    println!(
+    files::outln!(
         "{:<14} {:>9} {:>9} {:>10}  what",
-        "name", "L_max mm", "rate °/s", "duration s"
-    );
+        "name",
+        "L_max mm",
+        "rate °/s",
+        "duration s"
+    )?;
     for name in TrajectoryName::catalogue() {
         match name {
-            TrajectoryName::Rolling { l_max_mm, rate_dps } => {
-                println!(
-                    "{:<14} {:>9} {:>9} {:>10.1}  rolling, one revolution",
-                    name.to_string(),
-                    l_max_mm,
-                    rate_dps,
-                    360.0 / rate_dps
-                )
-            }
+            TrajectoryName::Rolling { l_max_mm, rate_dps } => files::outln!(
+                "{:<14} {:>9} {:>9} {:>10.1}  rolling, one revolution",
+                name.to_string(),
+                l_max_mm,
+                rate_dps,
+                360.0 / rate_dps
+            )?,
             TrajectoryName::Gait { kind, steps } => {
                 let g = model::Gait::new(robot, kind, steps);
-                println!(
+                files::outln!(
                     "{:<14} {:>9} {:>9} {:>10.1}  {} steps of {:.0} mm ({:.2} m)",
                     name.to_string(),
                     "-",
@@ -241,16 +245,18 @@ fn list(robot: &Robot, _cache: &PathCache, _objective: Objective) -> Result<()> 
                     steps,
                     g.step_length,
                     g.distance() / 1000.0
-                )
+                )?
             }
         }
     }
-    println!(
+    files::outln!(
         "\nAny <L>mm_<rate>dps works (L in (0, {}] mm, rate in (0, {}] °/s); flip_<N> and inchworm_<N> set the step count.",
         model::trajectory::MAX_LENGTH_MM,
         model::trajectory::MAX_RATE_DPS
-    );
-    println!("The paper's grid: L_max {PAPER_LENGTHS_MM:?} mm x rates {PAPER_RATES_DPS:?} °/s.");
+    )?;
+    files::outln!(
+        "The paper's grid: L_max {PAPER_LENGTHS_MM:?} mm x rates {PAPER_RATES_DPS:?} °/s."
+    )?;
     Ok(())
 }
 
@@ -308,22 +314,30 @@ fn gen(
     let elapsed = started.elapsed();
     std::fs::create_dir_all(out_dir)
         .map_err(|e| format!("--out-dir {}: {e}", out_dir.display()))?;
+    // Every file first: a reader that stops reading the summaries (`| head`)
+    // ends the listing, not the work.
+    let mut written = Vec::with_capacity(paths.len());
     for path in &paths {
-        println!("{}", PathSummary::of(path, robot.theta_nom));
         let file = out_dir.join(format!("path_{}mm.csv", path.spec.l_max));
         traj::write_atomically(&file, &traj::to_csv(robot, path))
             .map_err(|e| format!("{}: {e}", file.display()))?;
-        println!("  wrote {}\n", file.display());
+        written.push(file);
     }
-    println!(
+    if let Some(png) = &plot {
+        plot::fig4(&paths, png).map_err(|e| format!("--plot {}: {e}", png.display()))?;
+    }
+    for (path, file) in paths.iter().zip(&written) {
+        files::outln!("{}", PathSummary::of(path, robot.theta_nom))?;
+        files::outln!("  wrote {}\n", file.display())?;
+    }
+    files::outln!(
         "{} paths ({}) in {:.2} s",
         paths.len(),
         objective.name(),
         elapsed.as_secs_f64()
-    );
+    )?;
     if let Some(png) = plot {
-        plot::fig4(&paths, &png).map_err(|e| format!("--plot {}: {e}", png.display()))?;
-        println!("wrote {}", png.display());
+        files::outln!("wrote {}", png.display())?;
     }
     Ok(())
 }
@@ -395,7 +409,7 @@ fn show(robot: &Robot, cache: &PathCache, objective: Objective, what: &str) -> R
         let Trajectory::Gait(g) = loaded.trajectory else {
             unreachable!("a gait name loads a gait")
         };
-        println!(
+        files::outln!(
             "{}: {} steps, step {:.1} mm (free foot travels {:.1} mm), {:.2} m in {:.1} s",
             what,
             g.steps,
@@ -403,14 +417,17 @@ fn show(robot: &Robot, cache: &PathCache, objective: Objective, what: &str) -> R
             g.free_foot_travel,
             g.distance() / 1000.0,
             g.duration()
-        );
-        println!(
+        )?;
+        files::outln!(
             "{:>4} {:>9} {:>9} {:>9}  magnets  dwell s",
-            "#", "θ1 °", "θ2 °", "θ3 °"
-        );
+            "#",
+            "θ1 °",
+            "θ2 °",
+            "θ3 °"
+        )?;
         for (i, k) in g.keyframes.iter().enumerate() {
             let m = |on: bool| if on { "on " } else { "off" };
-            println!(
+            files::outln!(
                 "{:>4} {:>9.2} {:>9.2} {:>9.2}  {} {}  {:.2}",
                 i,
                 k.theta[0].to_degrees(),
@@ -419,12 +436,12 @@ fn show(robot: &Robot, cache: &PathCache, objective: Objective, what: &str) -> R
                 m(k.magnets[0]),
                 m(k.magnets[1]),
                 k.dwell
-            );
+            )?;
         }
         return Ok(());
     }
     let path = path_of(robot, cache, objective, what)?;
-    println!("{}", PathSummary::of(&path, robot.theta_nom));
+    files::outln!("{}", PathSummary::of(&path, robot.theta_nom))?;
     if let Ok(TrajectoryName::Rolling { rate_dps, .. }) = TrajectoryName::parse(what) {
         let max_rate = path
             .samples
@@ -434,12 +451,12 @@ fn show(robot: &Robot, cache: &PathCache, objective: Objective, what: &str) -> R
             })
             .fold(0.0, f64::max)
             * rate_dps;
-        println!(
+        files::outln!(
             "  played at {rate_dps} °/s: {:.1} s per revolution, fastest joint {:.1} °/s (robot limit {:.0} °/s)",
             360.0 / rate_dps,
             max_rate,
             robot.joint_max_speed.to_degrees()
-        );
+        )?;
     }
     Ok(())
 }

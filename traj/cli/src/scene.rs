@@ -101,7 +101,7 @@ pub fn run(
         &args.out,
     )
     .map_err(|e| format!("--out {}: {e}", args.out.display()))?;
-    println!(
+    files::outln!(
         "wrote {} (θ = {:.2}° {:.2}° {:.2}°, ψ = {:.2}°, L = {:.3} mm)",
         args.out.display(),
         picture.theta[0].to_degrees(),
@@ -109,7 +109,7 @@ pub fn run(
         picture.theta[2].to_degrees(),
         drawn.offset.angle.to_degrees(),
         drawn.offset.length
-    );
+    )?;
     Ok(())
 }
 

@@ -194,7 +194,7 @@ fn sim_params(path: Option<&Path>) -> Result<SimParams, String> {
     let Some(path) = path else {
         return Ok(SimParams::default());
     };
-    let text = std::fs::read_to_string(path)
+    let text = files::read_to_string(path, files::CONFIG)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     SimParams::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }

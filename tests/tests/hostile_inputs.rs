@@ -1,0 +1,289 @@
+//! Issue 18, items 8 and 9, with the real binaries: input files that are not
+//! regular files (/dev/zero, /dev/urandom, a FIFO) or are too large are
+//! refused at once, naming the file and what it is, by every program that
+//! reads one, under a memory limit that turns a blow-up into a failure; a
+//! replay of a FIFO answers SIGTERM; a path cache entry symlinked to
+//! /dev/zero is generated again; and output into a closed pipe (`| head`,
+//! `| true`) ends quietly instead of panicking.
+
+use kit::dir::temp_dir;
+use kit::process::{bin, wait_with_limit};
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// Far more than any of these programs needs to refuse a file, far less
+/// than reading /dev/zero takes before the fix (it grew by gigabytes).
+const ADDRESS_SPACE_KIB: u64 = 1 << 20;
+
+const LIMIT: Duration = Duration::from_secs(20);
+
+/// `program args…` under `ulimit -v` (RLIMIT_AS): memory that grows without
+/// bound fails the allocation instead of swapping the machine.
+fn limited(program: &str, args: &[&str], cache: &Path) -> Command {
+    let mut c = Command::new("sh");
+    c.arg("-c")
+        .arg(format!(
+            "ulimit -v {ADDRESS_SPACE_KIB} && exec \"$0\" \"$@\""
+        ))
+        .arg(bin(program))
+        .args(args)
+        .env("RDBD_CACHE_DIR", cache)
+        .env(
+            "RDB_IPC_PREFIX",
+            ipc::ServicePrefix::unique("hostile").as_str(),
+        )
+        .stdin(Stdio::null());
+    c
+}
+
+/// Runs `command` to its end within [`LIMIT`].
+fn output(mut command: Command) -> Output {
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    wait_with_limit(&mut child, LIMIT);
+    child.wait_with_output().expect("output")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+fn fifo(dir: &Path, name: &str) -> PathBuf {
+    let path = dir.join(name);
+    nix::unistd::mkfifo(&path, nix::sys::stat::Mode::S_IRWXU).expect("mkfifo");
+    path
+}
+
+#[test]
+fn devices_and_fifos_are_refused_at_once_by_every_reader_naming_the_file() {
+    let dir = temp_dir("hostile-devices");
+    let d = dir.path();
+    let fifo = fifo(d, "run.mcap");
+    let fifo = fifo.to_str().unwrap();
+    let csv = d.join("out.csv");
+    let csv = csv.to_str().unwrap();
+    let out_dir = d.join("runs");
+    let out_dir = out_dir.to_str().unwrap();
+    let (zero, random) = ("/dev/zero", "/dev/urandom");
+    let device = "is a character device, not a regular file";
+    let pipe = "is a FIFO (named pipe), not a regular file";
+    let cases: &[(&str, &[&str], &str, &str)] = &[
+        ("rdbd", &["--config", zero, "--dry-run"], zero, device),
+        ("rdbd", &["--robot", random, "--dry-run"], random, device),
+        ("rdbd", &["--sim-config", fifo, "--dry-run"], fifo, pipe),
+        (
+            "rdbd",
+            &["--replay", zero, "--no-ipc", "--out-dir", out_dir],
+            zero,
+            device,
+        ),
+        (
+            "rdbd",
+            &["--replay", fifo, "--no-ipc", "--out-dir", out_dir],
+            fifo,
+            pipe,
+        ),
+        ("rdb-log", &["export", random, "--csv", csv], random, device),
+        ("rdb-log", &["recover", fifo], fifo, pipe),
+        ("rdb-sim", &["--pty", "--sim-config", zero], zero, device),
+        ("rdb-traj", &["--robot", zero, "list"], zero, device),
+    ];
+    for (program, args, file, what) in cases {
+        let started = Instant::now();
+        let o = output(limited(program, args, d));
+        let err = stderr(&o);
+        let run = format!("{program} {}", args.join(" "));
+        assert!(
+            !o.status.success() && o.status.signal().is_none(),
+            "{run}: {}\n{err}",
+            o.status
+        );
+        assert!(err.contains(&format!("{file}: {what}")), "{run}:\n{err}");
+        assert!(!err.contains("panicked"), "{run}:\n{err}");
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{run} took {:?}",
+            started.elapsed()
+        );
+    }
+    assert!(!Path::new(csv).exists(), "no CSV from /dev/urandom");
+}
+
+/// Waits up to `limit` for `child` to end; `None` if it is still running.
+fn exited_within(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let started = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return Some(status);
+        }
+        if started.elapsed() > limit {
+            return None;
+        }
+        std::thread::sleep(kit::wait::POLL);
+    }
+}
+
+/// Before: rdbd opened the FIFO and waited for a writer for ever, its
+/// handler catching SIGTERM and SIGINT as a stop that nothing looked at.
+#[test]
+fn a_fifo_as_replay_is_refused_and_rdbd_answers_sigterm_within_a_second() {
+    let dir = temp_dir("hostile-fifo");
+    let fifo = fifo(dir.path(), "run.mcap");
+    let out_dir = dir.path().join("runs");
+    let mut child = limited(
+        "rdbd",
+        &[
+            "--replay",
+            fifo.to_str().unwrap(),
+            "--no-ipc",
+            "--out-dir",
+            out_dir.to_str().unwrap(),
+        ],
+        dir.path(),
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    // By now rdbd has its handler: SIGTERM is its to answer, not the
+    // default action's.
+    let status = match exited_within(&mut child, Duration::from_secs(1)) {
+        Some(status) => status,
+        None => {
+            nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(child.id() as i32),
+                nix::sys::signal::Signal::SIGTERM,
+            )
+            .unwrap();
+            exited_within(&mut child, Duration::from_secs(1)).unwrap_or_else(|| {
+                let _ = child.kill();
+                panic!("rdbd --replay FIFO did not answer SIGTERM within a second")
+            })
+        }
+    };
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(status.code(), Some(2), "{status}: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("is a FIFO (named pipe)"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+/// Before: a 100 MB configuration loaded and panicked the loop thread ("run
+/// document larger than 64 MiB", "loop thread panicked"); now a file over
+/// 1 MiB is refused before it is read, with both sizes.
+#[test]
+fn a_config_larger_than_its_bound_is_refused_before_it_is_read_with_both_sizes() {
+    let dir = temp_dir("hostile-big");
+    let shipped = Command::new(bin("rdbd"))
+        .arg("--print-config")
+        .output()
+        .unwrap();
+    assert!(shipped.status.success());
+    let mut text = String::from_utf8(shipped.stdout).unwrap();
+    while text.len() <= 2 << 20 {
+        text.push_str("# a comment line that makes the file larger than a configuration may be\n");
+    }
+    let big = dir.path().join("big.toml");
+    std::fs::write(&big, &text).unwrap();
+    let o = output(limited(
+        "rdbd",
+        &["--config", big.to_str().unwrap(), "--dry-run"],
+        dir.path(),
+    ));
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{}: {err}", o.status);
+    assert!(
+        err.contains(&format!(
+            "--config {}: is 2.0 MiB ({} bytes), more than the 1.0 MiB a configuration file may have",
+            big.display(),
+            text.len()
+        )),
+        "{err}"
+    );
+}
+
+/// Before: the cache entry was read whole, so a symlink to /dev/zero grew
+/// rdbd by gigabytes (to the memory limit here, then silently regenerated);
+/// now it is refused unread, said, and generated again, and the generated
+/// path replaces the link.
+#[test]
+fn a_cache_entry_symlinked_to_dev_zero_is_generated_again() {
+    let dir = temp_dir("hostile-cache");
+    let cache = dir.path();
+    let args = ["--traj", "8mm_30dps", "--dry-run"];
+    let first = output(limited("rdbd", &args, cache));
+    assert!(first.status.success(), "{}", stderr(&first));
+    let entry = std::fs::read_dir(cache)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "csv"))
+        .expect("the cached path");
+    std::fs::remove_file(&entry).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", &entry).unwrap();
+    let again = output(limited("rdbd", &args, cache));
+    let err = stderr(&again);
+    assert!(again.status.success(), "{err}");
+    assert!(
+        err.contains("cannot read the cache entry; regenerating")
+            && err.contains(&*entry.to_string_lossy())
+            && err.contains("is a character device, not a regular file"),
+        "{err}"
+    );
+    let meta = std::fs::symlink_metadata(&entry).unwrap();
+    assert!(meta.is_file(), "the link is replaced by the generated path");
+}
+
+/// `program args…` with stdout a pipe whose reader is already gone (as
+/// `| true`, or `| head` once it has its lines): every write fails with
+/// EPIPE, deterministically.
+fn into_closed_pipe(program: &str, args: &[&str], cache: &Path) -> Output {
+    let (reader, writer) = nix::unistd::pipe().expect("pipe");
+    drop(reader);
+    let mut child = Command::new(bin(program))
+        .args(args)
+        .env("RDBD_CACHE_DIR", cache)
+        .stdin(Stdio::null())
+        .stdout(Stdio::from(writer))
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    wait_with_limit(&mut child, LIMIT);
+    child.wait_with_output().unwrap()
+}
+
+/// Before: `rdbd --print-config | true` and `rdb-traj list | head -1`
+/// panicked ("failed printing to stdout: Broken pipe", exit 101).
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    let dir = temp_dir("hostile-pipe");
+    let out_dir = dir.path().join("paths");
+    let cases: &[(&str, &[&str])] = &[
+        ("rdbd", &["--print-config"]),
+        ("rdb-traj", &["list"]),
+        ("rdb-traj", &["show", "8mm_30dps"]),
+        ("rdb-traj", &["show", "flip"]),
+        (
+            "rdb-traj",
+            &["gen", "8", "--out-dir", out_dir.to_str().unwrap()],
+        ),
+    ];
+    for (program, args) in cases {
+        let o = into_closed_pipe(program, args, dir.path());
+        let run = format!("{program} {}", args.join(" "));
+        assert!(o.status.success(), "{run}: {}\n{}", o.status, stderr(&o));
+        let err = stderr(&o);
+        assert!(
+            !err.contains("panicked") && !err.contains("ERROR"),
+            "{run}:\n{err}"
+        );
+    }
+    // The reader going away ends the listing, not the work.
+    assert!(out_dir.join("path_8mm.csv").is_file());
+}
