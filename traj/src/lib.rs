@@ -103,7 +103,15 @@ impl PathCache {
     ) -> JointPath {
         let file = self.file_for(robot, spec);
         if let Some(f) = &file {
-            if let Ok(text) = std::fs::read_to_string(f) {
+            // A symlink to /dev/zero or a huge entry is refused unread, and
+            // generated again as a missing one is.
+            let read = files::read_to_string(f, files::PATH_FILE);
+            if let Err(e) = &read {
+                if e.kind() != io::ErrorKind::NotFound {
+                    tracing::warn!(file = %f.display(), error = %e, "cannot read the cache entry; regenerating");
+                }
+            }
+            if let Ok(text) = read {
                 match format::from_csv(&text) {
                     Ok((path, header))
                         if header.robot_hash == robot_hash(robot) && path.spec == *spec =>
@@ -148,10 +156,11 @@ pub fn to_csv(robot: &Robot, path: &JointPath) -> String {
 
 /// Reads a path file.
 pub fn read_path_file(file: &Path) -> Result<JointPath, CatalogueError> {
-    let text = std::fs::read_to_string(file).map_err(|source| CatalogueError::Io {
-        path: file.into(),
-        source,
-    })?;
+    let text =
+        files::read_to_string(file, files::PATH_FILE).map_err(|source| CatalogueError::Io {
+            path: file.into(),
+            source,
+        })?;
     format::from_csv(&text)
         .map(|(p, _)| p)
         .map_err(|source| CatalogueError::Format {
