@@ -1,6 +1,7 @@
 //! Files a replay must refuse or cut, each with a message that says what is
 //! wrong: another IPC version, states without the raw board fields, a gap of
-//! lost cycles, a recording that starts mid-run. Written with rdb-log's own
+//! lost cycles, a recording that starts mid-run, a plan's loop period the
+//! pacer cannot keep. Written with rdb-log's own
 //! writer (or by hand where rdb-log would never write such a file).
 
 use daemon::plan::PlanDoc;
@@ -28,12 +29,29 @@ fn plan() -> PlanDoc {
 
 /// A file with a RunStart of `version`, the plan, and states of `cycles`.
 fn write(dir: &Path, version: u32, cycles: impl Iterator<Item = u64>) -> PathBuf {
+    write_documents(
+        dir,
+        version,
+        &[(RunInfoKey::Plan, plan().to_toml())],
+        cycles,
+    )
+}
+
+/// A file with a RunStart of `version`, `documents`, and states of `cycles`.
+fn write_documents(
+    dir: &Path,
+    version: u32,
+    documents: &[(RunInfoKey, String)],
+    cycles: impl Iterator<Item = u64>,
+) -> PathBuf {
     let mut f = RunFile::create(dir, "run").unwrap();
     let mut start = Event::new(EventKind::RunStart, 5, 0, 0).with_text("8mm_30dps");
     start.aux = u64::from(version);
     f.write_event(&start, Source::Rdbd).unwrap();
-    for e in Event::run_info(5, 0, 0, RunInfoKey::Plan, &plan().to_toml()) {
-        f.write_event(&e, Source::Rdbd).unwrap();
+    for (key, doc) in documents {
+        for e in Event::run_info(5, 0, 0, *key, doc) {
+            f.write_event(&e, Source::Rdbd).unwrap();
+        }
     }
     for cycle in cycles {
         f.write_state(&State {
@@ -142,5 +160,53 @@ fn a_recording_without_a_plan_says_so() {
     let file = f.finish(Default::default(), "run").unwrap();
     let e = Recording::load(&file).unwrap_err().to_string();
     assert!(e.contains("no plan document"), "{e}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Issue 18: a plan of `period_ns = 0` divided by zero in `Pacer::wait`
+/// and rdbd panicked; such a period (and one that overflows the deadlines)
+/// is refused by the real rdbd, naming the file and the field.
+#[test]
+fn a_plan_with_a_period_of_zero_is_refused_naming_the_file_and_field() {
+    let d = dir("period");
+    for period_ns in [0, u64::MAX] {
+        let documents = [
+            (RunInfoKey::Trajectory, "8mm_30dps".to_string()),
+            (RunInfoKey::Config, daemon::setup::shipped_config_text()),
+            (
+                RunInfoKey::Robot,
+                model::Robot::default_rdb().to_toml_string(),
+            ),
+            (
+                RunInfoKey::Plan,
+                PlanDoc {
+                    period_ns,
+                    ..plan()
+                }
+                .to_toml(),
+            ),
+        ];
+        let file = write_documents(&d, ipc::IPC_VERSION, &documents, 0..50);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rdbd"))
+            .arg("--replay")
+            .arg(&file)
+            .args(["--no-ipc", "--speed", "max", "--out-dir"])
+            .arg(d.join("runs"))
+            .env("RDBD_CACHE_DIR", d.join("cache"))
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}: {err}", o.status);
+        assert!(
+            err.contains(&format!(
+                "{}: its plan: period_ns = {period_ns} is not a loop period",
+                file.display()
+            )),
+            "{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+        std::fs::remove_file(&file).unwrap();
+    }
     let _ = std::fs::remove_dir_all(&d);
 }
