@@ -150,6 +150,14 @@ fn recover(part: &std::path::Path, out: Option<PathBuf>, keep: bool) -> Result<(
         keep_part: keep,
     };
     let r = rdb_log::recover::recover(part, &opts)?;
+    if let Some(aside) = &r.set_aside {
+        tracing::error!(
+            from = %part.display(),
+            set_aside = %aside.display(),
+            damage = %r.stopped_at,
+            "the file is damaged: what could be read is recovered, the file is set aside whole"
+        );
+    }
     match &r.out {
         Some(path) => {
             tracing::info!(

@@ -1,9 +1,14 @@
 //! Reading run files back: for replay, tests and the CSV export.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use ipc::State;
+use mcap::read::ChannelAccumulator;
+use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::McapResult;
 use serde::de::{MapAccess, Visitor};
 use serde_json::Value;
 
@@ -34,6 +39,15 @@ pub enum ReadError {
         path: PathBuf,
         /// mcap's error.
         source: mcap::McapError,
+    },
+    /// The file is damaged (a CRC that does not match, a length beyond the
+    /// file, cut short).
+    #[error("{}: {damage}", path.display())]
+    Damaged {
+        /// File.
+        path: PathBuf,
+        /// Where, and what the reader found.
+        damage: Damage,
     },
     /// Writing the CSV file failed.
     #[error("{path}: {source}")]
@@ -88,14 +102,14 @@ pub struct RecordedRun {
     pub state_sequences: Vec<u32>,
 }
 
-/// Reads a finished run file.
+/// Reads a finished run file: any damage is an error.
 pub fn read_run(path: &Path) -> Result<RecordedRun, ReadError> {
     let (run, damage) = read_run_until_damage(path)?;
     match damage {
         None => Ok(run),
-        Some(d) => Err(ReadError::Mcap {
+        Some(damage) => Err(ReadError::Damaged {
             path: path.to_owned(),
-            source: d.source,
+            damage,
         }),
     }
 }
@@ -124,57 +138,306 @@ impl std::fmt::Display for Damage {
                 "the file is damaged before its first state ({} messages read): {}",
                 self.messages_read, self.source
             ),
+        }?;
+        if is_checksum_error(&self.source) {
+            f.write_str(" (its bytes were altered after they were written)")?;
+        }
+        Ok(())
+    }
+}
+
+/// Whether `e` is a CRC that does not match its bytes.
+pub fn is_checksum_error(e: &mcap::McapError) -> bool {
+    use mcap::McapError as E;
+    matches!(
+        e,
+        E::BadChunkCrc { .. } | E::BadDataCrc { .. } | E::BadSummaryCrc { .. }
+    )
+}
+
+/// Reads the whole file at `path`. Every reader of run files opens them here.
+pub fn read_file(path: &Path) -> Result<Vec<u8>, ReadError> {
+    files::read(path, files::RECORDING).map_err(|source| ReadError::Io {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+/// A record can be no larger than this, or the file, whichever is larger:
+/// rdb-log's chunks hold [`crate::writer::CHUNK_SIZE`] bytes plus one message,
+/// so a larger length is damage, not something to allocate.
+pub const RECORD_LIMIT_FLOOR: usize = 16 << 20;
+
+/// The records of an MCAP file that a reader of run files uses.
+#[derive(Debug)]
+pub enum Item {
+    /// The header record: the library that wrote the file (`rdb-log 0.1.0`).
+    Header {
+        /// Its `library` field.
+        library: String,
+    },
+    /// A message, linked to its channel.
+    Message(mcap::Message<'static>),
+    /// A metadata record.
+    Metadata(mcap::records::Metadata),
+}
+
+/// The records of an MCAP file's bytes in file order, every length checked
+/// against the file and every CRC against its bytes: a chunk's before any
+/// of its messages is yielded, the data and summary sections' at their end.
+///
+/// A damaged chunk (bad CRC, data that does not decompress or parse) is one
+/// error, and reading goes on with the record after it; damage to the
+/// records between chunks (a length, the magic, a section CRC, the file
+/// cut short) is the last item.
+pub struct Records<'a> {
+    /// The whole file.
+    buf: &'a [u8],
+    /// Bytes of `buf` handed to `outer` so far.
+    fed: usize,
+    /// Where the next record between chunks starts in `buf`.
+    offset: usize,
+    /// The records between chunks; chunks whole.
+    outer: LinearReader,
+    /// The records of the chunk being read, and its bytes.
+    chunk: Option<(LinearReader, &'a [u8])>,
+    channels: ChannelAccumulator<'static>,
+    done: bool,
+}
+
+impl<'a> Records<'a> {
+    /// Reads `buf`, the bytes of an MCAP file.
+    pub fn new(buf: &'a [u8]) -> Self {
+        let outer = LinearReader::new_with_options(
+            reader_options(buf)
+                .with_emit_chunks(true)
+                .with_validate_data_section_crc(true)
+                .with_validate_summary_section_crc(true),
+        );
+        Records {
+            buf,
+            fed: 0,
+            offset: mcap::MAGIC.len(),
+            outer,
+            chunk: None,
+            channels: ChannelAccumulator::default(),
+            done: false,
+        }
+    }
+
+    /// Where the last whole record between chunks ends in the file: where a
+    /// file cut short stopped being readable.
+    pub fn whole_until(&self) -> usize {
+        self.offset.min(self.buf.len())
+    }
+
+    /// The next record of the chunk being read, if one is.
+    fn next_in_chunk(&mut self) -> Option<McapResult<Item>> {
+        loop {
+            let (reader, bytes) = self.chunk.as_mut()?;
+            let event = match reader.next_event() {
+                None => {
+                    self.chunk = None;
+                    return None;
+                }
+                Some(Err(e)) => {
+                    self.chunk = None;
+                    return Some(Err(e));
+                }
+                Some(Ok(event)) => event,
+            };
+            match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(bytes.len());
+                    reader.insert(n).copy_from_slice(&bytes[..n]);
+                    reader.notify_read(n);
+                    *bytes = &bytes[n..];
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    match link(&mut self.channels, opcode, data) {
+                        Ok(None) => {}
+                        Ok(Some(item)) => return Some(Ok(item)),
+                        Err(e) => {
+                            self.chunk = None;
+                            return Some(Err(e));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn next_outer(&mut self) -> Option<McapResult<Item>> {
+        loop {
+            let event = match self.outer.next_event() {
+                Some(Ok(event)) => event,
+                // Past damage between chunks nothing can be told apart.
+                Some(Err(e)) => {
+                    self.done = true;
+                    return Some(Err(unfinished_is_cut(e)));
+                }
+                None => {
+                    self.done = true;
+                    return None;
+                }
+            };
+            let (opcode, data) = match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let n = need.min(self.buf.len() - self.fed);
+                    let from = self.fed;
+                    self.outer
+                        .insert(n)
+                        .copy_from_slice(&self.buf[from..from + n]);
+                    self.outer.notify_read(n);
+                    self.fed += n;
+                    continue;
+                }
+                LinearReadEvent::Record { opcode, data } => (opcode, data),
+            };
+            let start = self.offset;
+            self.offset += RECORD_HEAD + data.len();
+            if opcode == mcap::records::op::CHUNK {
+                // Whole and checked before its first record (a chunk
+                // that declares CRC 0 has none to check).
+                let reader = LinearReader::new_with_options(
+                    reader_options(self.buf)
+                        .with_skip_start_magic(true)
+                        .with_skip_end_magic(true)
+                        .with_prevalidate_chunk_crcs(true),
+                );
+                self.chunk = Some((reader, &self.buf[start..self.offset]));
+                match self.next_in_chunk() {
+                    None => continue,
+                    item => return item,
+                }
+            }
+            match link(&mut self.channels, opcode, data) {
+                Ok(None) => {}
+                Ok(Some(item)) => return Some(Ok(item)),
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(e));
+                }
+            }
         }
     }
 }
 
+impl Iterator for Records<'_> {
+    type Item = McapResult<Item>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        match self.next_in_chunk() {
+            Some(item) => Some(item),
+            None => self.next_outer(),
+        }
+    }
+}
+
+/// A chunk record whose length is still the writer's placeholder (all
+/// ones) is the chunk rdb-log was writing when it stopped: the file is cut
+/// there.
+fn unfinished_is_cut(e: mcap::McapError) -> mcap::McapError {
+    match e {
+        mcap::McapError::RecordTooLarge {
+            opcode: mcap::records::op::CHUNK,
+            len: u64::MAX,
+        } => mcap::McapError::UnexpectedEof,
+        e => e,
+    }
+}
+
+/// An MCAP record's opcode and length.
+const RECORD_HEAD: usize = 9;
+
+/// The limits every reader of `buf` keeps.
+fn reader_options(buf: &[u8]) -> LinearReaderOptions {
+    LinearReaderOptions::default().with_record_length_limit(buf.len().max(RECORD_LIMIT_FLOOR))
+}
+
+/// The record `opcode`/`data` as an [`Item`], channels and schemas linked.
+fn link(
+    channels: &mut ChannelAccumulator<'static>,
+    opcode: u8,
+    data: &[u8],
+) -> McapResult<Option<Item>> {
+    Ok(match mcap::parse_record(opcode, data)? {
+        Record::Header(h) => Some(Item::Header { library: h.library }),
+        Record::Schema { header, data } => {
+            channels.add_schema_from_slice(header, &data)?;
+            None
+        }
+        Record::Channel(c) => {
+            channels.add_channel(c)?;
+            None
+        }
+        Record::Message { header, data } => {
+            let channel =
+                channels
+                    .get(header.channel_id)
+                    .ok_or(mcap::McapError::UnknownChannel(
+                        header.sequence,
+                        header.channel_id,
+                    ))?;
+            Some(Item::Message(mcap::Message {
+                channel,
+                sequence: header.sequence,
+                log_time: header.log_time,
+                publish_time: header.publish_time,
+                data: Cow::Owned(data.into_owned()),
+            }))
+        }
+        Record::Metadata(m) => Some(Item::Metadata(m)),
+        _ => None,
+    })
+}
+
 /// Reads a run file as far as it is readable: a file cut short (rdb-log
-/// killed, a full disk) yields what came before the damage, and where it
+/// killed, a full disk) or damaged (a CRC that does not match, a length
+/// beyond the file) yields what came before the damage, and where it
 /// stopped. The metadata record is written last, so a cut file has none;
 /// its run documents are still in the RunInfo events. An error only for a
 /// file that cannot be read at all or is not MCAP, or a message that does
 /// not decode.
 pub fn read_run_until_damage(path: &Path) -> Result<(RecordedRun, Option<Damage>), ReadError> {
-    let buf = files::read(path, files::RECORDING).map_err(|source| ReadError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
-    let mc = |source| ReadError::Mcap {
-        path: path.to_owned(),
-        source,
-    };
+    read_run_from_bytes(path, &read_file(path)?)
+}
+
+/// [`read_run_until_damage`] on the bytes of the file `path`.
+pub fn read_run_from_bytes(
+    path: &Path,
+    buf: &[u8],
+) -> Result<(RecordedRun, Option<Damage>), ReadError> {
     if !buf.starts_with(mcap::MAGIC) {
         return Err(ReadError::NotMcap {
             path: path.to_owned(),
         });
-    }
-    let mut run = RecordedRun::default();
-    // A cut file has no summary (or an unreadable one): its metadata is lost.
-    if let Ok(Some(summary)) = mcap::read::Summary::read(&buf) {
-        for idx in &summary.metadata_indexes {
-            if idx.name == RUN_METADATA {
-                let m = mcap::read::metadata(&buf, idx).map_err(mc)?;
-                run.metadata = m.metadata;
-            }
-        }
     }
     let version_error = |found: u64| ReadError::IpcVersion {
         path: path.to_owned(),
         found,
         expected: ipc::IPC_VERSION,
     };
-    if let Some(v) = run.metadata.get("ipc_version") {
-        match v.parse::<u64>() {
-            Ok(found) if found == u64::from(ipc::IPC_VERSION) => {}
-            Ok(found) => return Err(version_error(found)),
-            Err(_) => return Err(version_error(0)),
-        }
-    }
+    let mut run = RecordedRun::default();
     let mut by_cycle: HashMap<u64, usize> = HashMap::new();
     let mut damage = None;
-    for (index, msg) in mcap::MessageStream::new(&buf).map_err(mc)?.enumerate() {
-        let msg = match msg {
-            Ok(m) => m,
+    // A message of another build may not decode: its metadata, written
+    // last, then says so better.
+    let mut undecodable = None;
+    let mut index = 0;
+    for item in Records::new(buf) {
+        let msg = match item {
+            Ok(Item::Message(m)) => m,
+            Ok(Item::Metadata(m)) => {
+                if m.name == RUN_METADATA {
+                    run.metadata = m.metadata;
+                }
+                continue;
+            }
+            Ok(Item::Header { .. }) => continue,
             Err(source) => {
                 damage = Some(Damage {
                     messages_read: index,
@@ -184,49 +447,82 @@ pub fn read_run_until_damage(path: &Path) -> Result<(RecordedRun, Option<Damage>
                 break;
             }
         };
-        let bad = |detail: String| ReadError::Message {
-            path: path.to_owned(),
-            topic: msg.channel.topic.clone(),
-            index,
-            detail,
-        };
-        match msg.channel.topic.as_str() {
-            StateMessage::TOPIC => {
-                let m: StateMessage =
-                    schema::from_json(&msg.data).map_err(|e| bad(e.to_string()))?;
-                let s = State::from(&m);
-                by_cycle.insert(s.cycle, run.states.len());
-                run.states.push(s);
-                run.state_sequences.push(msg.sequence);
+        index += 1;
+        if undecodable.is_some() {
+            continue;
+        }
+        match take_message(&mut run, &mut by_cycle, &msg) {
+            Ok(()) => {}
+            Err(Bad::Version(found)) => return Err(version_error(found)),
+            Err(Bad::Message(detail)) => {
+                undecodable = Some(ReadError::Message {
+                    path: path.to_owned(),
+                    topic: msg.channel.topic.clone(),
+                    index: index - 1,
+                    detail,
+                })
             }
-            TimingMessage::TOPIC => {
-                let m: TimingMessage =
-                    schema::from_json(&msg.data).map_err(|e| bad(e.to_string()))?;
-                if let Some(&i) = by_cycle.get(&m.cycle) {
-                    run.states[i].timing = (&m).into();
-                }
-            }
-            EventMessage::TOPIC => {
-                let m: EventMessage =
-                    schema::from_json(&msg.data).map_err(|e| bad(e.to_string()))?;
-                let e = ipc::Event::from(&m);
-                // A cut file has no metadata: its RunStart says the version.
-                if e.kind() == Some(ipc::EventKind::RunStart)
-                    && e.aux != u64::from(ipc::IPC_VERSION)
-                {
-                    return Err(version_error(e.aux));
-                }
-                match m.source {
-                    schema::Source::Rdbd => run.rdbd_events.push(e),
-                    schema::Source::RdbLog => run.gaps.push(e),
-                }
-                let v = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
-                run.events.push(v);
-            }
-            _ => {}
         }
     }
-    Ok((run, damage))
+    if let Some(v) = run.metadata.get("ipc_version") {
+        match v.parse::<u64>() {
+            Ok(found) if found == u64::from(ipc::IPC_VERSION) => {}
+            Ok(found) => return Err(version_error(found)),
+            Err(_) => return Err(version_error(0)),
+        }
+    }
+    match undecodable {
+        Some(e) => Err(e),
+        None => Ok((run, damage)),
+    }
+}
+
+/// Why a message cannot be taken.
+enum Bad {
+    /// Recorded by rdbd of this IPC version.
+    Version(u64),
+    /// Not the JSON its schema says: what is wrong.
+    Message(String),
+}
+
+/// Adds `msg` to `run`.
+fn take_message(
+    run: &mut RecordedRun,
+    by_cycle: &mut HashMap<u64, usize>,
+    msg: &mcap::Message<'_>,
+) -> Result<(), Bad> {
+    let bad = |e: &dyn std::fmt::Display| Bad::Message(e.to_string());
+    match msg.channel.topic.as_str() {
+        StateMessage::TOPIC => {
+            let m: StateMessage = schema::from_json(&msg.data).map_err(|e| bad(&e))?;
+            let s = State::from(&m);
+            by_cycle.insert(s.cycle, run.states.len());
+            run.states.push(s);
+            run.state_sequences.push(msg.sequence);
+        }
+        TimingMessage::TOPIC => {
+            let m: TimingMessage = schema::from_json(&msg.data).map_err(|e| bad(&e))?;
+            if let Some(&i) = by_cycle.get(&m.cycle) {
+                run.states[i].timing = (&m).into();
+            }
+        }
+        EventMessage::TOPIC => {
+            let m: EventMessage = schema::from_json(&msg.data).map_err(|e| bad(&e))?;
+            let e = ipc::Event::from(&m);
+            // A cut file has no metadata: its RunStart says the version.
+            if e.kind() == Some(ipc::EventKind::RunStart) && e.aux != u64::from(ipc::IPC_VERSION) {
+                return Err(Bad::Version(e.aux));
+            }
+            match m.source {
+                schema::Source::Rdbd => run.rdbd_events.push(e),
+                schema::Source::RdbLog => run.gaps.push(e),
+            }
+            let v = serde_json::from_slice(&msg.data).map_err(|e| bad(&e))?;
+            run.events.push(v);
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 /// The fields of one JSON object in written order, arrays flattened into

@@ -16,9 +16,11 @@ use std::path::{Path, PathBuf};
 
 use ipc::{EventKind, RunEndReason, RunInfoAssembler, State};
 
-use crate::read::{Damage, ReadError};
+use crate::read::{read_file, Damage, Item, ReadError, Records};
 use crate::schema::{self, EventMessage, Message, Source, StateMessage};
-use crate::writer::{move_to_free_name, reserve_name, sanitize, utc_stamp, RUN_METADATA};
+use crate::writer::{
+    move_to_free_name, move_to_free_name_with, reserve_name, sanitize, utc_stamp, RUN_METADATA,
+};
 
 /// The run id and the writer's pid in a `.part` file's name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,6 +106,9 @@ pub struct Recovered {
     pub last_cycle: Option<u64>,
     /// Where the `.part` stopped being readable (the `recovered_stopped_at` text).
     pub stopped_at: String,
+    /// Where the `.part` was set aside, kept whole, because it is damaged
+    /// beyond a cut end (what could be read is in `out`).
+    pub set_aside: Option<PathBuf>,
 }
 
 /// How to recover.
@@ -130,6 +135,10 @@ struct RunFacts {
     gaps: u64,
     lost: u64,
     first_log_time: Option<u64>,
+    /// The header's `library` (`rdb-log 0.1.0`).
+    library: Option<String>,
+    /// The `.part`'s own `rdb_run` record (killed between finishing and renaming).
+    own_metadata: Option<BTreeMap<String, String>>,
 }
 
 impl RunFacts {
@@ -184,10 +193,17 @@ pub fn recover(part: &Path, opts: &RecoverOptions) -> Result<Recovered, RecoverE
 
 /// [`recover`], the metadata naming the `.part` `name`.
 fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovered, RecoverError> {
-    let buf = files::read(part, files::RECORDING).map_err(|source| ReadError::Io {
-        path: part.to_owned(),
-        source,
-    })?;
+    let buf = read_file(part)?;
+    recover_bytes(part, &buf, name, opts)
+}
+
+/// [`recover`] from the bytes of the `.part` `part`.
+pub fn recover_bytes(
+    part: &Path,
+    buf: &[u8],
+    name: &str,
+    opts: &RecoverOptions,
+) -> Result<Recovered, RecoverError> {
     if !buf.starts_with(mcap::MAGIC) {
         return Err(ReadError::NotMcap {
             path: part.to_owned(),
@@ -204,18 +220,28 @@ fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovere
         None => part.parent().unwrap_or(Path::new(".")).to_owned(),
     };
     let tmp = dir.join(temp_name(std::process::id(), part));
-    let copied = copy_messages(&buf, part, &tmp);
-    let (w, facts, messages, damage) = match copied {
+    let copied = copy_messages(buf, &tmp);
+    let Copied {
+        writer: w,
+        facts,
+        messages,
+        damage,
+        damaged,
+    } = match copied {
         Ok(c) => c,
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             return Err(e);
         }
     };
-    let stopped_at = damage
-        .as_ref()
-        .map(|d| d.to_string())
-        .unwrap_or_else(|| "the end of the file (nothing was cut)".into());
+    let stopped_at = match &damage {
+        None => "the end of the file (nothing was cut)".into(),
+        Some(d) if messages > d.messages_read => format!(
+            "{d}; the damaged part skipped, read on to cycle {}",
+            facts.last_state().map_or(0, |s| s.cycle)
+        ),
+        Some(d) => d.to_string(),
+    };
     let last = facts.last_state();
     let mut result = Recovered {
         out: None,
@@ -223,16 +249,25 @@ fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovere
         states: facts.states,
         last_cycle: last.map(|s| s.cycle),
         stopped_at,
+        set_aside: None,
+    };
+    // A `.part` damaged beyond its cut end is kept whole: something after
+    // the damage may still be of use to someone with other tools.
+    let done_with_part = |result: &mut Recovered| match (damaged, opts.keep_part) {
+        (_, true) => Ok(()),
+        (false, false) => remove(part),
+        (true, false) => {
+            result.set_aside = Some(set_aside(part)?);
+            Ok(())
+        }
     };
     if messages == 0 {
         drop(w);
         let _ = std::fs::remove_file(&tmp);
-        if !opts.keep_part {
-            remove(part)?;
-        }
+        done_with_part(&mut result)?;
         return Ok(result);
     }
-    let md = metadata(&buf, name, &facts, last.as_ref(), &result.stopped_at);
+    let md = metadata(name, &facts, last.as_ref(), &result.stopped_at);
     let stem = format!(
         "{}_{}_{}",
         utc_stamp(facts.first_log_time.unwrap_or(0)),
@@ -255,11 +290,27 @@ fn recover_as(part: &Path, name: &str, opts: &RecoverOptions) -> Result<Recovere
             return Err(e);
         }
     };
-    if !opts.keep_part {
-        remove(part)?;
-    }
     result.out = Some(out);
+    done_with_part(&mut result)?;
     Ok(result)
+}
+
+/// Renames the unusable `.part` `part` (maybe under a claim name) to the
+/// visible `run_<id>_<pid>.mcap.part.damaged` beside it, never over
+/// another file, so no start tries it again.
+pub fn set_aside(part: &Path) -> Result<PathBuf, RecoverError> {
+    let name = part.file_name().and_then(|n| n.to_str()).unwrap_or("part");
+    let original = parse_claim(name).map_or(name, |(_, original)| original);
+    let stem = original
+        .trim_start_matches('.')
+        .trim_end_matches(".mcap.part");
+    let dir = part.parent().unwrap_or(Path::new("."));
+    move_to_free_name_with(part, dir, stem, ".mcap.part.damaged").map_err(|source| {
+        RecoverError::Io {
+            path: part.to_owned(),
+            source,
+        }
+    })
 }
 
 /// Moves `from` to `out` unless `out` exists (no file is replaced).
@@ -296,15 +347,28 @@ fn temp_name(pid: u32, part: &Path) -> String {
 
 type TmpWriter = mcap::Writer<BufWriter<File>>;
 
-type Copied = (TmpWriter, RunFacts, usize, Option<Damage>);
+/// What [`copy_messages`] copied, and what it found wrong.
+struct Copied {
+    writer: TmpWriter,
+    facts: RunFacts,
+    messages: usize,
+    /// The first damage.
+    damage: Option<Damage>,
+    /// Damage beyond a cut end: a damaged chunk, a length beyond the file, a
+    /// cut far before the end.
+    damaged: bool,
+}
+
+/// The most a `.part` holds after its last whole record when rdb-log is
+/// killed: the chunk being written (its compressed bytes, at most about
+/// [`crate::writer::CHUNK_SIZE`]) or the records of closing the file. More
+/// is damage.
+const MAX_CUT_TAIL: usize = 1 << 20;
 
 /// Copies the readable messages of `buf` into a new MCAP writer on `tmp`,
-/// returned unfinished (see [`finish`]).
-fn copy_messages(buf: &[u8], part: &Path, tmp: &Path) -> Result<Copied, RecoverError> {
-    let read_err = |source| ReadError::Mcap {
-        path: part.to_owned(),
-        source,
-    };
+/// returned unfinished (see [`finish`]). A damaged chunk is skipped; the
+/// copy stops at damage between chunks.
+fn copy_messages(buf: &[u8], tmp: &Path) -> Result<Copied, RecoverError> {
     let mc = |source| RecoverError::Mcap {
         path: tmp.to_owned(),
         source,
@@ -319,24 +383,39 @@ fn copy_messages(buf: &[u8], part: &Path, tmp: &Path) -> Result<Copied, RecoverE
         .compression_threads(0)
         .chunk_size(Some(crate::writer::CHUNK_SIZE))
         .profile("")
-        .library(library.unwrap_or_else(|| concat!("rdb-log ", env!("CARGO_PKG_VERSION")).into()))
+        .library(
+            library
+                .clone()
+                .unwrap_or_else(|| concat!("rdb-log ", env!("CARGO_PKG_VERSION")).into()),
+        )
         .create(BufWriter::with_capacity(1 << 16, file))
         .map_err(mc)?;
     let mut channels: HashMap<u16, u16> = HashMap::new();
-    let mut facts = RunFacts::default();
+    let mut facts = RunFacts {
+        library,
+        ..RunFacts::default()
+    };
     let mut messages = 0;
     let mut first_log_time = None;
     let mut damage = None;
-    for msg in mcap::MessageStream::new(buf).map_err(read_err)? {
-        let msg = match msg {
-            Ok(m) => m,
+    let mut errors = 0;
+    let mut records = Records::new(buf);
+    for item in records.by_ref() {
+        let msg = match item {
+            Ok(Item::Message(m)) => m,
+            Ok(Item::Metadata(m)) if m.name == RUN_METADATA => {
+                facts.own_metadata = Some(m.metadata);
+                continue;
+            }
+            Ok(_) => continue,
             Err(source) => {
-                damage = Some(Damage {
+                errors += 1;
+                damage.get_or_insert(Damage {
                     messages_read: messages,
                     last_cycle: facts.last_state().map(|s| s.cycle),
                     source,
                 });
-                break;
+                continue;
             }
         };
         let id = match channels.get(&msg.channel.id) {
@@ -369,8 +448,19 @@ fn copy_messages(buf: &[u8], part: &Path, tmp: &Path) -> Result<Copied, RecoverE
             _ => {}
         }
     }
+    let cut_end = errors == 1
+        && damage
+            .as_ref()
+            .is_some_and(|d| matches!(d.source, mcap::McapError::UnexpectedEof))
+        && buf.len() - records.whole_until() <= MAX_CUT_TAIL;
     facts.first_log_time = facts.first_log_time.or(first_log_time);
-    Ok((w, facts, messages, damage))
+    Ok(Copied {
+        writer: w,
+        facts,
+        messages,
+        damage,
+        damaged: errors > 0 && !cut_end,
+    })
 }
 
 /// Writes the metadata record and the summary into the file
@@ -403,10 +493,8 @@ fn finish(
 
 /// The `library` of the file's header record (`rdb-log 0.1.0`).
 fn header_library(buf: &[u8]) -> Option<String> {
-    let opts = mcap::read::Options::IgnoreEndMagic.into();
-    let mut records = mcap::read::LinearReader::new_with_options(buf, opts).ok()?;
-    match records.next()? {
-        Ok(mcap::records::Record::Header(h)) => Some(h.library),
+    match Records::new(buf).next()? {
+        Ok(Item::Header { library }) => Some(library),
         _ => None,
     }
 }
@@ -414,24 +502,12 @@ fn header_library(buf: &[u8]) -> Option<String> {
 /// The `rdb_run` record of a recovered file: the `.part`'s own if it got
 /// one (killed between finishing and renaming), else what its messages say.
 fn metadata(
-    buf: &[u8],
     name: &str,
     facts: &RunFacts,
     last: Option<&State>,
     stopped_at: &str,
 ) -> BTreeMap<String, String> {
-    let mut md = BTreeMap::new();
-    if let Ok(Some(summary)) = mcap::read::Summary::read(buf) {
-        for idx in summary
-            .metadata_indexes
-            .iter()
-            .filter(|i| i.name == RUN_METADATA)
-        {
-            if let Ok(m) = mcap::read::metadata(buf, idx) {
-                md = m.metadata;
-            }
-        }
-    }
+    let mut md = facts.own_metadata.clone().unwrap_or_default();
     if md.is_empty() {
         md.extend(facts.info.documents());
         if let Some(t) = &facts.trajectory {
@@ -445,8 +521,8 @@ fn metadata(
         if let Some(id) = run_id {
             md.insert("run_id".into(), id.to_string());
         }
-        let library = header_library(buf);
-        let writer_version = library
+        let writer_version = facts
+            .library
             .as_deref()
             .and_then(|l| l.strip_prefix("rdb-log "))
             .map(str::to_owned);
@@ -527,8 +603,8 @@ pub fn recover_dead_parts(dir: &Path) -> Vec<Recovered> {
         let path = dir.join(&original);
         match recover_as(&claimed, &original, &RecoverOptions::default()) {
             Ok(r) => {
-                match &r.out {
-                    Some(out) => tracing::info!(
+                match (&r.out, &r.set_aside) {
+                    (Some(out), None) => tracing::info!(
                         from = %path.display(),
                         path = %out.display(),
                         states = r.states,
@@ -536,13 +612,46 @@ pub fn recover_dead_parts(dir: &Path) -> Vec<Recovered> {
                         stopped_at = %r.stopped_at,
                         "recovered a run file a stopped rdb-log left unfinished"
                     ),
-                    None => tracing::warn!(
+                    (Some(out), Some(aside)) => tracing::error!(
+                        from = %path.display(),
+                        path = %out.display(),
+                        set_aside = %aside.display(),
+                        states = r.states,
+                        damage = %r.stopped_at,
+                        "an unfinished run file is damaged: what could be read is recovered, \
+                         the file itself set aside whole"
+                    ),
+                    (None, Some(aside)) => tracing::error!(
+                        from = %path.display(),
+                        set_aside = %aside.display(),
+                        damage = %r.stopped_at,
+                        "cannot read an unfinished run file: set aside, nothing recovered from it"
+                    ),
+                    (None, None) => tracing::warn!(
                         from = %path.display(),
                         stopped_at = %r.stopped_at,
                         "removed an unfinished run file that held no complete message"
                     ),
                 }
                 done.push(r);
+            }
+            // Unreadable: set aside once, so no later start tries it again.
+            Err(RecoverError::Read(e)) => {
+                // Named as the user knows it, not by its claim.
+                let e = e
+                    .to_string()
+                    .replace(&claimed.display().to_string(), &path.display().to_string());
+                match set_aside(&claimed) {
+                    Ok(aside) => tracing::error!(
+                        error = %e,
+                        set_aside = %aside.display(),
+                        "cannot read an unfinished run file: set aside, nothing recovered from it"
+                    ),
+                    Err(aside) => {
+                        let _ = std::fs::rename(&claimed, &path);
+                        tracing::error!(error = %e, set_aside = %aside, "cannot read an unfinished run file");
+                    }
+                }
             }
             Err(e) => {
                 // Back under its own name, for a later start or `rdb-log recover`.

@@ -609,10 +609,20 @@ impl RunFile {
 /// under the same name): a hard link, which fails if the name exists, then
 /// the old name removed. A plain rename where hard links are not supported.
 pub fn move_to_free_name(from: &Path, dir: &Path, stem: &str) -> std::io::Result<PathBuf> {
+    move_to_free_name_with(from, dir, stem, ".mcap")
+}
+
+/// [`move_to_free_name`] to names that end in `suffix` instead of `.mcap`.
+pub fn move_to_free_name_with(
+    from: &Path,
+    dir: &Path,
+    stem: &str,
+    suffix: &str,
+) -> std::io::Result<PathBuf> {
     for n in 0u32.. {
         let path = match n {
-            0 => dir.join(format!("{stem}.mcap")),
-            n => dir.join(format!("{stem}-{n}.mcap")),
+            0 => dir.join(format!("{stem}{suffix}")),
+            n => dir.join(format!("{stem}-{n}{suffix}")),
         };
         match std::fs::hard_link(from, &path) {
             Ok(()) => {

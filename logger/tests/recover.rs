@@ -277,3 +277,266 @@ fn a_start_recovers_the_parts_of_dead_processes_and_leaves_the_living_alone() {
     assert_eq!(run.metadata["run_id"], "80");
     assert!(err.contains("recovered"), "{err}");
 }
+
+/// The files in `d` whose names contain `part`.
+fn named(d: &Path, part: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_str().unwrap().contains(part))
+        .collect();
+    v.sort();
+    v
+}
+
+/// States that are the original's (indexed by cycle) bit for bit: a
+/// recovery may lose cycles, never alter one. A cycle's timing message may
+/// be lost with the chunk after its state's.
+fn assert_unaltered(states: &[State], original: &[State], what: &str) {
+    for s in states {
+        let mut o = original[s.cycle as usize];
+        if s.timing == Default::default() {
+            o.timing = Default::default();
+        }
+        assert_eq!(*s, o, "{what}: cycle {}", s.cycle);
+    }
+}
+
+/// 60 bit flips anywhere in a file of `len` bytes after its magic, the same
+/// every run (a linear congruential sequence).
+fn seeded_flips(len: usize) -> Vec<(usize, u32)> {
+    let mut x: u64 = 18;
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        x >> 33
+    };
+    (0..60)
+        .map(|_| (8 + next() as usize % (len - 8), next() as u32 % 8))
+        .collect()
+}
+
+#[test]
+fn a_bit_flipped_in_a_part_is_recovered_around_and_never_aborts() {
+    let d = temp_dir("log-recover-flips");
+    let pid = dead_pid();
+    // Five chunks of states after the schemas' (a chunk holds ~65 cycles).
+    let part = part_of_a_killed_logger(&d, 90, pid, 400);
+    let bytes = std::fs::read(&part).unwrap();
+    let (original, _) = read_run_until_damage(&part).unwrap();
+    let fields = kit::mcap_bytes::length_fields(&bytes);
+    assert!(fields.len() > 20, "{} length fields", fields.len());
+    // Every length field: low bits misalign what follows, high bits claim
+    // more than the file. Then flips anywhere, chunk data most of them (a
+    // record length inside a chunk made rdb-log abort allocating 3e18 bytes).
+    let mut flips: Vec<(usize, u32)> = fields
+        .iter()
+        .flat_map(|&(offset, width)| {
+            [0, 13, 30, 40, 62]
+                .into_iter()
+                .filter(move |&bit| bit < 8 * width as u32)
+                .map(move |bit| (offset + bit as usize / 8, bit % 8))
+        })
+        .collect();
+    flips.extend(seeded_flips(bytes.len()));
+    let records = kit::mcap_bytes::records(&bytes);
+    let mut set_aside = 0;
+    for (offset, bit) in flips {
+        let what = format!("bit {bit} of byte {offset}");
+        // What lies wholly before the damaged record must survive.
+        let before = records
+            .iter()
+            .rev()
+            .find(|r| r.offset <= offset)
+            .map_or(8, |r| r.offset);
+        let whole_before = {
+            let cut = d.join("cut.mcap.part");
+            std::fs::write(&cut, &bytes[..before]).unwrap();
+            let (run, _) = read_run_until_damage(&cut).unwrap();
+            run.states.len()
+        };
+        let flipped = d.join(format!(".run_90_{pid}.mcap.part"));
+        std::fs::write(&flipped, kit::mcap_bytes::flipped(&bytes, offset, bit)).unwrap();
+        let out = d.join("out.mcap");
+        let opts = rdb_log::recover::RecoverOptions {
+            out: Some(out.clone()),
+            keep_part: false,
+        };
+        match rdb_log::recover::recover(&flipped, &opts) {
+            Ok(r) => {
+                let states = match &r.out {
+                    Some(out) => read_run(out).unwrap().states,
+                    None => Vec::new(),
+                };
+                assert_unaltered(&states, &original.states, &what);
+                assert!(
+                    states.len() >= whole_before,
+                    "{what}: {} of {whole_before}",
+                    states.len()
+                );
+                if let Some(aside) = &r.set_aside {
+                    assert_eq!(
+                        std::fs::read(aside).unwrap().len(),
+                        bytes.len(),
+                        "{what}: kept whole"
+                    );
+                    std::fs::remove_file(aside).unwrap();
+                    set_aside += 1;
+                }
+            }
+            Err(e) => {
+                assert!(e.to_string().contains(s(&flipped)), "{what}: {e}");
+                assert_eq!(whole_before, 0, "{what}: {e}");
+            }
+        }
+        let _ = std::fs::remove_file(&out);
+        let _ = std::fs::remove_file(&flipped);
+        assert_eq!(named(&d, "recovering"), Vec::<PathBuf>::new(), "{what}");
+    }
+    assert!(set_aside > 0, "some flips are damage beyond a cut end");
+}
+
+#[test]
+fn a_start_sets_aside_the_parts_it_cannot_read_once_and_records_on() {
+    let d = temp_dir("log-start-damaged");
+    let pid = dead_pid();
+    let good = part_of_a_killed_logger(&d, 91, pid, 3000);
+    let bytes = std::fs::read(&good).unwrap();
+    let records = kit::mcap_bytes::records(&bytes);
+    // The header record's length claims most of the file system: unreadable.
+    let header = d.join(format!(".run_92_{pid}.mcap.part"));
+    std::fs::write(
+        &header,
+        kit::mcap_bytes::flipped(&bytes, records[0].offset + 8, 6),
+    )
+    .unwrap();
+    // A chunk in the middle claims 2^40 bytes more: what is before it is whole.
+    let chunks: Vec<_> = records.iter().filter(|r| r.opcode == 0x06).collect();
+    assert!(chunks.len() >= 4, "{chunks:?}");
+    let middle = d.join(format!(".run_93_{pid}.mcap.part"));
+    std::fs::write(
+        &middle,
+        kit::mcap_bytes::flipped(&bytes, chunks[chunks.len() / 2].offset + 6, 0),
+    )
+    .unwrap();
+    let junk = d.join(format!(".run_94_{pid}.mcap.part"));
+    std::fs::write(&junk, b"not mcap").unwrap();
+    std::fs::remove_file(&good).unwrap();
+
+    let start = |tag: &str| {
+        let prefix = ServicePrefix::unique(tag);
+        let mut log = KillOnDrop(
+            Command::new(env!("CARGO_BIN_EXE_rdb-log"))
+                .args(["--out-dir", s(&d), "--prefix", prefix.as_str()])
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap(),
+        );
+        wait::attached(&prefix, "rdb-log attached", Duration::from_secs(30), |a| {
+            a.state_subscribers >= 1 && a.event_subscribers >= 1
+        });
+        interrupt(&log);
+        let status = wait_with_limit(&mut log, Duration::from_secs(30));
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut log.stderr.take().unwrap(), &mut err).unwrap();
+        assert!(status.success(), "{err}");
+        err
+    };
+    let err = start("log_start_damaged");
+    for (id, what) in [(92, "cannot read"), (93, "damaged"), (94, "cannot read")] {
+        let aside = d.join(format!("run_{id}_{pid}.mcap.part.damaged"));
+        assert!(aside.exists(), "{id} set aside\n{err}");
+        assert_eq!(
+            err.lines()
+                .filter(|l| l.contains("ERROR") && l.contains(&format!("run_{id}_")))
+                .count(),
+            1,
+            "one error for {id} ({what})\n{err}"
+        );
+    }
+    assert_eq!(
+        std::fs::read(d.join(format!("run_93_{pid}.mcap.part.damaged")))
+            .unwrap()
+            .len(),
+        bytes.len()
+    );
+    let recovered: Vec<PathBuf> = named(&d, "_93.mcap");
+    assert_eq!(recovered.len(), 1, "{:?}\n{err}", named(&d, ""));
+    let run = read_run(&recovered[0]).unwrap();
+    let (original, _) =
+        read_run_until_damage(&d.join(format!("run_93_{pid}.mcap.part.damaged"))).unwrap();
+    assert!(!run.states.is_empty());
+    assert_eq!(run.states, original.states, "the chunks before the damage");
+    assert_eq!(
+        named(&d, ".part").len(),
+        3,
+        "only the damaged files: {:?}",
+        named(&d, "")
+    );
+    assert_eq!(named(&d, "recovering"), Vec::<PathBuf>::new());
+    assert_eq!(named(&d, ".reserve"), Vec::<PathBuf>::new());
+
+    // Set aside once: the next start neither tries them again nor says a word.
+    let again = start("log_start_damaged2");
+    assert!(
+        !again.contains("ERROR") && !again.contains("WARN"),
+        "{again}"
+    );
+    assert_eq!(named(&d, ".damaged").len(), 3);
+}
+
+#[test]
+fn a_bit_flipped_in_a_chunks_data_is_damage_not_altered_cycles() {
+    let d = temp_dir("log-crc");
+    let mut f = RunFile::create(&d, "run").unwrap();
+    for c in 0..1000 {
+        f.write_state(&state(95, c)).unwrap();
+    }
+    let file = f.finish(Default::default(), "run").unwrap();
+    let bytes = std::fs::read(&file).unwrap();
+    let original = read_run(&file).unwrap().states;
+    // Chunk 0 holds the schemas; 1 and 2, states.
+    let (offset, bit) = kit::mcap_bytes::silently_altering_flip(&bytes, 2)
+        .expect("a flip in chunk 2 that reads without error when no CRC is checked");
+    let damaged = d.join("damaged.mcap");
+    std::fs::write(&damaged, kit::mcap_bytes::flipped(&bytes, offset, bit)).unwrap();
+
+    let e = read_run(&damaged).unwrap_err().to_string();
+    assert!(
+        e.contains(s(&damaged)) && e.contains("Chunk CRC failed"),
+        "{e}"
+    );
+    let (run, damage) = read_run_until_damage(&damaged).unwrap();
+    let damage = damage.expect("damage");
+    assert!(damage.to_string().contains("altered"), "{damage}");
+    assert!(!run.states.is_empty());
+    assert_unaltered(&run.states, &original, "before the damage");
+
+    let csv = d.join("out.csv");
+    let o = rdb_log(&["export", s(&damaged), "--csv", s(&csv)]);
+    assert!(!o.status.success());
+    let err = text(&o.stderr);
+    assert!(
+        err.contains(s(&damaged)) && err.contains("damaged after cycle"),
+        "{err}"
+    );
+
+    // Recovery skips the damaged chunk and keeps every other.
+    let part = d.join(format!(".run_95_{}.mcap.part", dead_pid()));
+    std::fs::copy(&damaged, &part).unwrap();
+    let out = d.join("recovered.mcap");
+    let o = rdb_log(&["recover", s(&part), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let recovered = read_run(&out).unwrap().states;
+    assert_unaltered(&recovered, &original, "recovered");
+    assert!(
+        recovered.len() > run.states.len(),
+        "chunks after the damaged one"
+    );
+    assert!(recovered.len() < original.len(), "not the damaged chunk");
+    assert!(text(&o.stderr).contains("damaged"), "{}", text(&o.stderr));
+    assert!(!part.exists());
+    assert_eq!(named(&d, ".part.damaged").len(), 1, "kept whole, aside");
+}

@@ -9,6 +9,8 @@
 //! * [`wait`]: wait for a condition (a port attached, a state published, a
 //!   file written) with a deadline that fails the test, instead of sleeping.
 //! * [`dir`]: a directory per test, kept when the test fails.
+//! * [`mcap_bytes`]: where an MCAP file's lengths and chunk data lie, and
+//!   bit flips in them (damaged recordings).
 //! * [`linkfault`]: link faults in a stream of States and how fast rdbd
 //!   zeroed PWM after each (the soak's measure).
 
@@ -18,6 +20,7 @@ pub mod conformance;
 pub mod dir;
 pub mod fake;
 pub mod linkfault;
+pub mod mcap_bytes;
 pub mod process;
 pub mod rig;
 pub mod wait;
