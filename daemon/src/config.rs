@@ -78,7 +78,7 @@ pub enum ConfigError {
     Value {
         key: &'static str,
         value: String,
-        why: &'static str,
+        why: String,
     },
 }
 
@@ -86,7 +86,7 @@ fn check(
     ok: bool,
     key: &'static str,
     value: impl std::fmt::Debug,
-    why: &'static str,
+    why: impl Into<String>,
 ) -> Result<(), ConfigError> {
     if ok {
         Ok(())
@@ -94,9 +94,134 @@ fn check(
         Err(ConfigError::Value {
             key,
             value: format!("{value:?}"),
-            why,
+            why: why.into(),
         })
     }
+}
+
+/// The finite, physically sensible range of a numeric key: `[lo, hi]`, or
+/// `(lo, hi]` when `lo` itself is refused (a zero that would mean no limit,
+/// no motion or a division by zero).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Range {
+    pub lo: f64,
+    pub lo_open: bool,
+    pub hi: f64,
+    pub unit: &'static str,
+}
+
+impl Range {
+    const fn closed(lo: f64, hi: f64, unit: &'static str) -> Range {
+        Range {
+            lo,
+            lo_open: false,
+            hi,
+            unit,
+        }
+    }
+
+    const fn above(lo: f64, hi: f64, unit: &'static str) -> Range {
+        Range {
+            lo,
+            lo_open: true,
+            hi,
+            unit,
+        }
+    }
+
+    /// NaN and infinities lie in no range.
+    pub fn contains(&self, v: f64) -> bool {
+        (if self.lo_open {
+            v > self.lo
+        } else {
+            v >= self.lo
+        }) && v <= self.hi
+    }
+}
+
+/// `[0, 10] duty per degree`, as the error messages and the shipped file's
+/// comments state it.
+impl std::fmt::Display for Range {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let open = if self.lo_open { '(' } else { '[' };
+        write!(f, "{open}{}, {}]", self.lo, self.hi)?;
+        if !self.unit.is_empty() {
+            write!(f, " {}", self.unit)?;
+        }
+        Ok(())
+    }
+}
+
+/// Every numeric key and its range. Keys of other tables than these three
+/// (the calibration) are checked by their owners.
+pub const RANGES: [(&str, Range); 16] = [
+    (
+        "control.kp_per_deg",
+        Range::closed(0.0, 10.0, "duty per degree"),
+    ),
+    (
+        "control.kp_min",
+        Range::closed(0.0, 10.0, "duty per degree"),
+    ),
+    (
+        "control.kp_max",
+        Range::closed(0.0, 10.0, "duty per degree"),
+    ),
+    (
+        "control.approach_speed_dps",
+        Range::above(0.0, 180.0, "°/s"),
+    ),
+    (
+        "control.approach_tolerance_deg",
+        Range::above(0.0, 30.0, "°"),
+    ),
+    ("control.approach_timeout_s", Range::above(0.0, 600.0, "s")),
+    ("control.approach_max_duty", Range::above(0.0, 1.0, "")),
+    ("control.hold_s", Range::closed(0.0, 600.0, "s")),
+    (
+        "safety.link_stale_cycles",
+        Range::closed(1.0, 100.0, "cycles"),
+    ),
+    ("safety.link_fault_ms", Range::closed(10.0, 10_000.0, "ms")),
+    (
+        "safety.joint_limit_margin_deg",
+        Range::closed(0.0, 30.0, "°"),
+    ),
+    ("safety.motor_current_limit_a", Range::above(0.0, 50.0, "A")),
+    (
+        "safety.motor_current_time_ms",
+        Range::closed(0.0, 10_000.0, "ms"),
+    ),
+    (
+        "safety.max_consecutive_overruns",
+        Range::closed(1.0, 100_000.0, ""),
+    ),
+    (
+        "safety.stall_periods",
+        Range::closed(1.0, 10_000.0, "periods"),
+    ),
+    ("supply.voltage_v", Range::above(0.0, 100.0, "V")),
+];
+
+/// The range of `key` in [`RANGES`].
+pub fn range_of(key: &str) -> Range {
+    RANGES
+        .iter()
+        .find(|(k, _)| *k == key)
+        .map(|(_, r)| *r)
+        .unwrap_or_else(|| panic!("{key} has no range in config::RANGES"))
+}
+
+/// Refuses `value` of `key` outside `range`, stated in the error.
+fn in_range(key: &'static str, range: Range, value: f64, shown: String) -> Result<(), ConfigError> {
+    if range.contains(value) {
+        return Ok(());
+    }
+    Err(ConfigError::Value {
+        key,
+        value: shown,
+        why: format!("must be within {range}"),
+    })
 }
 
 impl Config {
@@ -120,7 +245,7 @@ impl Config {
                 return Err(ConfigError::Value {
                     key: "top level",
                     value: key.clone(),
-                    why: "unknown table (expected [control], [safety], [supply], [calibration])",
+                    why: "unknown table (expected [control], [safety], [supply], [calibration])".into(),
                 });
             }
         }
@@ -136,13 +261,51 @@ impl Config {
         Ok(c)
     }
 
+    /// Every numeric key of the file and its value, gains one by one.
+    fn numeric_values(&self) -> Vec<(&'static str, f64, String)> {
+        let (k, s) = (&self.control, &self.safety);
+        let real = |key, v: f64| (key, v, format!("{v:?}"));
+        let whole = |key, v: u32| (key, f64::from(v), v.to_string());
+        let mut values: Vec<_> = k
+            .kp_per_deg
+            .iter()
+            .map(|&g| real("control.kp_per_deg", g))
+            .collect();
+        values.extend([
+            real("control.kp_min", k.kp_min),
+            real("control.kp_max", k.kp_max),
+            real("control.approach_speed_dps", k.approach_speed_dps),
+            real("control.approach_tolerance_deg", k.approach_tolerance_deg),
+            real("control.approach_timeout_s", k.approach_timeout_s),
+            real("control.approach_max_duty", k.approach_max_duty),
+            real("control.hold_s", k.hold_s),
+            whole("safety.link_stale_cycles", s.link_stale_cycles),
+            whole("safety.link_fault_ms", s.link_fault_ms),
+            real("safety.joint_limit_margin_deg", s.joint_limit_margin_deg),
+            real("safety.motor_current_limit_a", s.motor_current_limit_a),
+            whole("safety.motor_current_time_ms", s.motor_current_time_ms),
+            whole(
+                "safety.max_consecutive_overruns",
+                s.max_consecutive_overruns,
+            ),
+            whole("safety.stall_periods", s.stall_periods),
+            real("supply.voltage_v", self.supply.voltage_v),
+        ]);
+        values
+    }
+
+    /// Every numeric key within its range ([`RANGES`]), then what keys
+    /// require of each other.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        for (key, value, shown) in self.numeric_values() {
+            in_range(key, range_of(key), value, shown)?;
+        }
         let k = &self.control;
         check(
-            k.kp_min >= 0.0 && k.kp_min <= k.kp_max && k.kp_max.is_finite(),
+            k.kp_min <= k.kp_max,
             "control.kp_min/kp_max",
             (k.kp_min, k.kp_max),
-            "need 0 <= kp_min <= kp_max, finite",
+            "need kp_min <= kp_max",
         )?;
         check(
             k.kp_per_deg
@@ -152,69 +315,44 @@ impl Config {
             k.kp_per_deg,
             "each gain must lie in [kp_min, kp_max]",
         )?;
-        check(
-            k.approach_speed_dps > 0.0 && k.approach_speed_dps <= 180.0,
-            "control.approach_speed_dps",
-            k.approach_speed_dps,
-            "must be in (0, 180]",
-        )?;
-        check(
-            k.approach_tolerance_deg > 0.0,
-            "control.approach_tolerance_deg",
-            k.approach_tolerance_deg,
-            "must be > 0",
-        )?;
-        check(
-            k.approach_timeout_s > 0.0,
-            "control.approach_timeout_s",
-            k.approach_timeout_s,
-            "must be > 0",
-        )?;
-        check(
-            k.approach_max_duty > 0.0 && k.approach_max_duty <= 1.0,
-            "control.approach_max_duty",
-            k.approach_max_duty,
-            "must be in (0, 1]",
-        )?;
-        check(k.hold_s >= 0.0, "control.hold_s", k.hold_s, "must be >= 0")?;
         let s = &self.safety;
+        // At 1 kHz a cycle is a millisecond: the board's watchdog must fit
+        // between the stale link and the fault (docs/protocol.md).
         check(
-            s.link_stale_cycles >= 1,
+            s.link_stale_cycles < s.link_fault_ms,
             "safety.link_stale_cycles",
             s.link_stale_cycles,
-            "must be >= 1",
+            format!(
+                "must be below safety.link_fault_ms ({} ms; a cycle is 1 ms): the board's watchdog must fit between the two",
+                s.link_fault_ms
+            ),
         )?;
         check(
-            s.link_fault_ms >= 10,
-            "safety.link_fault_ms",
-            s.link_fault_ms,
-            "must be >= 10 (the board's watchdog must fit below it: docs/protocol.md)",
-        )?;
-        check(
-            s.motor_current_limit_a > 0.0,
-            "safety.motor_current_limit_a",
-            s.motor_current_limit_a,
-            "must be > 0",
-        )?;
-        check(
-            s.stall_periods >= 1 && s.stall_periods < s.link_fault_ms,
+            s.stall_periods < s.link_fault_ms,
             "safety.stall_periods",
             s.stall_periods,
-            "must be >= 1 and below safety.link_fault_ms (a longer silence of the link is a fault)",
-        )?;
-        check(
-            s.max_consecutive_overruns >= 1,
-            "safety.max_consecutive_overruns",
-            s.max_consecutive_overruns,
-            "must be >= 1",
-        )?;
-        check(
-            self.supply.voltage_v > 0.0,
-            "supply.voltage_v",
-            self.supply.voltage_v,
-            "must be > 0",
+            "must be below safety.link_fault_ms (a longer silence of the link is a fault)",
         )?;
         Ok(())
+    }
+
+    /// Checks the gains a recording's plan says its run used, by the rules
+    /// of this configuration (its range, and `[kp_min, kp_max]`).
+    pub fn check_plan_gains(&self, kp_per_deg: [f64; 3]) -> Result<(), ConfigError> {
+        for g in kp_per_deg {
+            let range = range_of("control.kp_per_deg");
+            in_range("plan.kp_per_deg", range, g, format!("{kp_per_deg:?}"))?;
+        }
+        let k = &self.control;
+        check(
+            kp_per_deg.iter().all(|g| (k.kp_min..=k.kp_max).contains(g)),
+            "plan.kp_per_deg",
+            kp_per_deg,
+            format!(
+                "each gain must lie in [kp_min, kp_max] = [{}, {}] of the recorded configuration",
+                k.kp_min, k.kp_max
+            ),
+        )
     }
 }
 
@@ -287,6 +425,103 @@ mod tests {
         assert!(e.to_string().contains("hodl"), "{e}");
         let e = Config::from_toml_str(&format!("{DEFAULT_CONFIG_TOML}\n[extra]\n")).unwrap_err();
         assert!(e.to_string().contains("extra"), "{e}");
+    }
+
+    /// The shipped file with `key`'s value (each gain of an array) set to
+    /// `value`.
+    fn with_value(key: &str, value: &str) -> String {
+        let name = key.rsplit('.').next().unwrap();
+        DEFAULT_CONFIG_TOML
+            .lines()
+            .map(|l| match l.split_once('=') {
+                Some((k, v)) if k.trim() == name && v.trim().starts_with('[') => {
+                    format!("{name} = [0.1, {value}, 0.1]\n")
+                }
+                Some((k, _)) if k.trim() == name => format!("{name} = {value}\n"),
+                _ => format!("{l}\n"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_numeric_key_has_a_finite_range_stated_in_the_file_and_the_error() {
+        let numeric: Vec<String> = shipped_keys()
+            .into_iter()
+            .map(|(k, _)| k)
+            .filter(|k| !["safety.magnets_on_stop", "safety.after_stall"].contains(&k.as_str()))
+            .collect();
+        let ranged: Vec<String> = RANGES.iter().map(|(k, _)| k.to_string()).collect();
+        assert_eq!(
+            ranged, numeric,
+            "every numeric key has a range, in file order"
+        );
+        for (key, range) in RANGES {
+            let name = key.rsplit('.').next().unwrap();
+            assert!(range.lo.is_finite() && range.hi.is_finite() && range.lo < range.hi);
+            assert!(
+                DEFAULT_CONFIG_TOML.contains(&format!("{name} in {range}")),
+                "the shipped file's comment states {name} in {range}"
+            );
+            for bad in ["inf", "-inf", "nan", "1e300", "-1", "-1.0", "4294967295"] {
+                let e = Config::from_toml_str(&with_value(key, bad))
+                    .map(|_| ())
+                    .expect_err(&format!("{key} = {bad} is refused"));
+                let text = e.to_string();
+                match e {
+                    // A value of the key's type outside its range.
+                    ConfigError::Value { .. } => assert!(
+                        text.starts_with(&format!("{key} = "))
+                            && text.ends_with(&format!("must be within {range}")),
+                        "{key} = {bad}: {text}"
+                    ),
+                    // Not of its type (a float for a count, a negative count).
+                    ConfigError::Parse(_) => assert!(text.contains(name), "{key} = {bad}: {text}"),
+                }
+            }
+            // Just past either end is refused too, the ends as stated kept.
+            let above = range.hi * (1.0 + 1e-9) + 1e-9;
+            let below = if range.lo_open {
+                range.lo
+            } else {
+                range.lo - 1e-9
+            };
+            for v in [above, below] {
+                assert!(!range.contains(v), "{key}: {v}");
+            }
+            assert!(range.contains(range.hi));
+            assert_eq!(range.contains(range.lo), !range.lo_open);
+        }
+    }
+
+    #[test]
+    fn a_stale_link_longer_than_the_fault_is_refused_with_the_right_range() {
+        let e = Config::from_toml_str(&with_value("safety.link_stale_cycles", "4294967295"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "safety.link_stale_cycles = 4294967295: must be within [1, 100] cycles"
+        );
+        let e = Config::from_toml_str(
+            &with_value("safety.link_stale_cycles", "60")
+                .replace("link_fault_ms = 500", "link_fault_ms = 50"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("must be below safety.link_fault_ms (50 ms"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_plans_gains_follow_the_rules_of_the_config() {
+        let c = Config::default_config();
+        c.check_plan_gains([0.1, 0.2, 1.0]).unwrap();
+        for bad in [f64::NAN, f64::INFINITY, -0.1, 1.5] {
+            let e = c.check_plan_gains([0.1, bad, 0.1]).unwrap_err().to_string();
+            assert!(e.starts_with("plan.kp_per_deg = [0.1, "), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -37,6 +37,9 @@ use recording::{Recording, RecordingError};
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// The most revolutions a plan may ask for, as `rdbd --revolutions`.
+pub const MAX_REVOLUTIONS: u32 = 100;
+
 /// What to change in a what-if replay (all `None`: a plain replay).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WhatIf {
@@ -118,12 +121,12 @@ pub struct ReplaySummary {
     /// `interrupted_at_cycle`.
     pub verified: Option<bool>,
     pub divergence: Option<Divergence>,
-    /// A what-if: what was changed, and per signal how much it changed.
-    pub what_if: Option<String>,
-    pub signals: Vec<SignalDiff>,
     /// The cycle at which the replay's own stop signal (Ctrl-C, SIGTERM)
     /// stopped it, if it did.
     pub interrupted_at_cycle: Option<u64>,
+    /// A what-if: what was changed, and per signal how much it changed.
+    pub what_if: Option<String>,
+    pub signals: Vec<SignalDiff>,
 }
 
 impl ReplayOutcome {
@@ -148,10 +151,10 @@ impl ReplayOutcome {
                 .as_ref()
                 .map(|d| d.is_none() && self.interrupted_at.is_none()),
             divergence,
+            interrupted_at_cycle: self.interrupted_at,
             what_if: options.what_if.any().then(|| options.what_if.describe()),
             signals: self.what_if.as_ref().map_or_else(Vec::new, |w| w.1.clone()),
         }
-            interrupted_at_cycle: self.interrupted_at,
     }
 }
 
@@ -168,12 +171,12 @@ pub struct ReplayOutcome {
     /// `--verify`: the first difference (`None`: verified; up to
     /// `interrupted_at` when that is set).
     pub verification: Option<Option<Divergence>>,
-    /// What-if: the first command that differs, and the per-signal figures.
-    pub what_if: Option<(Option<Divergence>, Vec<SignalDiff>)>,
-    /// The replayed run's trajectory duration and distance (for its report).
     /// The cycle at which the replay's own stop signal reached the loop:
     /// only the cycles before it are compared.
     pub interrupted_at: Option<u64>,
+    /// What-if: the first command that differs, and the per-signal figures.
+    pub what_if: Option<(Option<Divergence>, Vec<SignalDiff>)>,
+    /// The replayed run's trajectory duration and distance (for its report).
     pub trajectory_duration_s: f64,
     pub distance_m: f64,
     /// How the replayed run ended.
@@ -200,6 +203,19 @@ fn document<'a>(
     })
 }
 
+/// The recorded plan's gains, by `config`'s rules.
+fn check_plan_gains(
+    recording: &Recording,
+    config: &crate::config::Config,
+) -> Result<(), ReplayError> {
+    config
+        .check_plan_gains(recording.plan.kp_per_deg)
+        .map_err(|e| ReplayError::Document {
+            path: recording.path.clone(),
+            what: format!("its plan: {e}"),
+        })
+}
+
 fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError> {
     let docs = &recording.documents;
     let robot = Robot::from_toml_str(document(recording, &docs.robot, "robot")?).map_err(|e| {
@@ -209,13 +225,19 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
         }
     })?;
     let mut config = match &what_if.config {
-        Some(file) => setup::load_config(Some(file))?,
+        Some(file) => {
+            let c = setup::load_config(Some(file))?;
+            check_plan_gains(recording, &c.config)?;
+            c
+        }
         None => {
             let mut c = setup::config_from_text(
                 document(recording, &docs.config, "config")?.to_string(),
                 format!("the config recorded in {}", recording.path.display()),
             )?;
-            // The gains the run used (a `--kp` is not in the config text).
+            // The gains the run used (a `--kp` is not in the config text),
+            // by the rules a run's gains follow: a NaN would play NaN duty.
+            check_plan_gains(recording, &c.config)?;
             c.config.control.kp_per_deg = recording.plan.kp_per_deg;
             c
         }
@@ -242,9 +264,28 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
             what: format!("its plan names an unknown objective {:?}", plan.objective),
         })?,
     };
+    if !(1..=MAX_REVOLUTIONS).contains(&plan.revolutions) {
+        return Err(ReplayError::Document {
+            path: recording.path.clone(),
+            what: format!(
+                "its plan: revolutions = {}: must be within [1, {MAX_REVOLUTIONS}] (as --revolutions)",
+                plan.revolutions
+            ),
+        });
+    }
     // Not checked against the robot: the recorded run happened, and a replay
     // moves nothing.
-    let trajectory = setup::load_trajectory(name, &robot, objective, plan.revolutions)?;
+    let trajectory =
+        setup::load_trajectory(name, &robot, objective, plan.revolutions).map_err(|e| {
+            match (&what_if.trajectory, e) {
+                // The recording's own trajectory: the file is what is wrong.
+                (None, SetupError::Trajectory { name, source }) => ReplayError::Document {
+                    path: recording.path.clone(),
+                    what: format!("its plan's trajectory {name:?}: {source}"),
+                },
+                (_, e) => e.into(),
+            }
+        })?;
     let replay_plan = PlanDoc {
         trajectory: name.to_string(),
         objective: objective.name().to_string(),
@@ -418,6 +459,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         stats,
         wall_s,
         verification,
+        interrupted_at,
         what_if,
         trajectory_duration_s: inputs.trajectory.duration(),
         distance_m,
@@ -430,7 +472,6 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
 /// simulator document (or `sim_config`), robot, calibration and seed (or
 /// `seed`).
 pub fn play_recording_into_sim(
-        interrupted_at,
     recording: &Recording,
     sim_config: Option<&std::path::Path>,
     seed: Option<u64>,
@@ -517,4 +558,110 @@ fn publish_end(bus: &mut CaptureBus, run_id: u64, stats: &RunStats, controller: 
         (stats.executed + stats.missed) as f64 * DT,
     ];
     bus.publish_event(&end);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use recording::Documents;
+
+    /// A recording of no cycles with the shipped documents and `plan`.
+    fn recording(plan: PlanDoc) -> Recording {
+        Recording {
+            path: "runs/bad-plan.mcap".into(),
+            run_id: 5,
+            states: Vec::new(),
+            events: Vec::new(),
+            requests: Vec::new(),
+            documents: Documents {
+                config: Some(setup::shipped_config_text()),
+                robot: Some(Robot::default_rdb().to_toml_string()),
+                plan: Some(plan.to_toml()),
+                ..Documents::default()
+            },
+            plan,
+            cycles_in_file: 0,
+            cut: None,
+        }
+    }
+
+    fn plan() -> PlanDoc {
+        PlanDoc {
+            trajectory: "flip_1".into(),
+            objective: "min-articulation".into(),
+            revolutions: 1,
+            kp_per_deg: [0.1; 3],
+            max_cycles: None,
+            period_ns: crate::run::PERIOD_NS,
+            drain_cycles: crate::run::DRAIN_CYCLES,
+            board: "loopback".into(),
+            seed: Some(1),
+            replay_of_run: None,
+            replay_of_file: None,
+        }
+    }
+
+    fn refused(plan: PlanDoc) -> String {
+        match inputs(&recording(plan), &WhatIf::default()) {
+            Ok(_) => panic!("the plan is refused"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn a_plan_with_gains_a_config_would_refuse_is_refused_naming_the_file() {
+        assert!(inputs(&recording(plan()), &WhatIf::default()).is_ok());
+        for kp in [f64::NAN, f64::INFINITY, -0.1] {
+            let e = refused(PlanDoc {
+                kp_per_deg: [0.1, kp, 0.1],
+                ..plan()
+            });
+            assert!(
+                e.starts_with("runs/bad-plan.mcap: its plan: plan.kp_per_deg = [0.1, ")
+                    && e.contains("must be within [0, 10] duty per degree"),
+                "{kp}: {e}"
+            );
+        }
+        // A damaged plan is refused whatever a what-if would replace.
+        let what_if = WhatIf {
+            kp: Some(0.2),
+            ..WhatIf::default()
+        };
+        let nan = recording(PlanDoc {
+            kp_per_deg: [f64::NAN; 3],
+            ..plan()
+        });
+        assert!(inputs(&nan, &what_if).is_err());
+        let e = refused(PlanDoc {
+            revolutions: 0,
+            ..plan()
+        });
+        assert!(
+            e.contains("its plan: revolutions = 0: must be within [1, 100]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_plans_unknown_trajectory_is_reported_against_the_file() {
+        let e = refused(PlanDoc {
+            trajectory: "9mm_fast".into(),
+            ..plan()
+        });
+        assert!(
+            e.starts_with("runs/bad-plan.mcap: its plan's trajectory \"9mm_fast\": "),
+            "{e}"
+        );
+        assert!(!e.contains("--traj"), "{e}");
+        // A what-if's trajectory is the flag's.
+        let what_if = WhatIf {
+            trajectory: Some("9mm_fast".into()),
+            ..WhatIf::default()
+        };
+        let e = inputs(&recording(plan()), &what_if)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.starts_with("--traj 9mm_fast: "), "{e}");
+    }
 }

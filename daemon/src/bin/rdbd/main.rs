@@ -74,7 +74,7 @@ struct Cli {
     #[arg(long)]
     require_rt: bool,
     /// Revolutions of a rolling path to play.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(daemon::replay::MAX_REVOLUTIONS)))]
     revolutions: u32,
     /// Stop (in order) after this many seconds.
     #[arg(long, value_name = "SECONDS")]
@@ -442,12 +442,6 @@ fn write_json(dir: &Path, name: &str, text: &str) -> Result<PathBuf, CliError> {
     Ok(file)
 }
 
-/// Ctrl-C (and SIGTERM) once: an orderly stop; twice: stop at once; a
-/// third time: exit. SIGUSR1: stop at once (rdb-mon's e-stop when control
-/// is full).
-fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
-    let stop = Arc::new(StopSignal::new());
-    daemon::run::requests::install_estop_signal(stop.clone())
 /// Prints where the report went, or that it could not be written and why
 /// (the report itself is printed above it); whether it was written.
 fn say_report_file(written: Result<PathBuf, CliError>) -> bool {
@@ -464,6 +458,12 @@ fn say_report_file(written: Result<PathBuf, CliError>) -> bool {
     }
 }
 
+/// Ctrl-C (and SIGTERM) once: an orderly stop; twice: stop at once; a
+/// third time: exit. SIGUSR1: stop at once (rdb-mon's e-stop when control
+/// is full).
+fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
+    let stop = Arc::new(StopSignal::new());
+    daemon::run::requests::install_estop_signal(stop.clone())
         .map_err(|e| ctrlc::Error::System(e.into()))?;
     let presses = AtomicU8::new(0);
     let signal = stop.clone();
