@@ -267,6 +267,55 @@ pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardE
     Ok(())
 }
 
+/// What differs between the HELLO of an earlier session and the one a
+/// board answered a reconnect with, field by field (`adc_bits 12 -> 16,
+/// board_id 0x1 -> 0x2`); empty when they are equal.
+pub fn hello_differences(before: &Hello, after: &Hello) -> String {
+    let fields = [
+        (
+            "version",
+            format!("{}.{}", before.version.major, before.version.minor),
+            format!("{}.{}", after.version.major, after.version.minor),
+        ),
+        (
+            "adc_bits",
+            before.adc_bits.to_string(),
+            after.adc_bits.to_string(),
+        ),
+        (
+            "magnet_policy",
+            format!("{:?}", before.magnet_policy),
+            format!("{:?}", after.magnet_policy),
+        ),
+        (
+            "pwm_full_scale",
+            before.pwm_full_scale.to_string(),
+            after.pwm_full_scale.to_string(),
+        ),
+        (
+            "sample_period_us",
+            before.sample_period_us.to_string(),
+            after.sample_period_us.to_string(),
+        ),
+        (
+            "watchdog_timeout_ms",
+            before.watchdog_timeout_ms.to_string(),
+            after.watchdog_timeout_ms.to_string(),
+        ),
+        (
+            "board_id",
+            format!("{:#x}", before.board_id),
+            format!("{:#x}", after.board_id),
+        ),
+    ];
+    fields
+        .iter()
+        .filter(|(_, b, a)| b != a)
+        .map(|(name, b, a)| format!("{name} {b} -> {a}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// What the host must tell the operator about a HELLO it accepted, if
 /// anything: a magnet policy it does not know (a newer minor version) means
 /// the magnets may drop when the board's watchdog trips (docs/protocol.md
@@ -445,5 +494,25 @@ mod tests {
         assert!(s.status.contains(StatusFlags::RX_CRC_ERROR));
         assert_eq!(h.take_sample(), None);
         assert_eq!(h.health.samples_lost, 2);
+    }
+
+    #[test]
+    fn a_reconnects_hello_is_told_field_by_field() {
+        let first = BoardConfig::DEFAULT.hello();
+        assert_eq!(hello_differences(&first, &first), "");
+        let other = Hello {
+            adc_bits: 16,
+            board_id: first.board_id + 1,
+            ..first
+        };
+        assert_eq!(
+            hello_differences(&first, &other),
+            format!(
+                "adc_bits {} -> 16, board_id {:#x} -> {:#x}",
+                first.adc_bits,
+                first.board_id,
+                first.board_id + 1
+            )
+        );
     }
 }

@@ -117,6 +117,9 @@ pub struct SerialBoard {
     state: State,
     host: HostLink,
     hello: Option<Hello>,
+    /// The HELLO of the last session, kept across a reconnect: a board that
+    /// answers it with another is told field by field.
+    last_session_hello: Option<Hello>,
     last_sample: Option<Instant>,
     /// Time of the first read in the current streaming session without any
     /// sample yet (for the lost-link timeout right after START).
@@ -179,6 +182,7 @@ impl SerialBoard {
             state: State::Closed { last_attempt: None },
             host: HostLink::new(),
             hello: None,
+            last_session_hello: None,
             last_sample: None,
             streaming_since: None,
             need_delimiter: false,
@@ -407,12 +411,24 @@ impl SerialBoard {
         self.drain()?;
         if let Some(h) = self.host.last_hello() {
             if let Err(e) = check_hello(&h, &self.config.expected) {
+                if let Some(before) = &self.last_session_hello {
+                    // Once: the link is failed for good from here, and the
+                    // run ends with a link fault; without this line the
+                    // loop says only "Protocol".
+                    tracing::error!(
+                        port = %self.config.path,
+                        differs = %crate::host::hello_differences(before, &h),
+                        "the board answered the reconnect with another HELLO, refused: {}",
+                        e.message()
+                    );
+                }
                 let e = self.err(e.kind(), e.message());
                 self.state = State::Failed(e.clone());
                 self.port = None;
                 return Err(e);
             }
             self.hello = Some(h);
+            self.last_session_hello = Some(h);
             self.state = State::Ready;
             self.host.health.connected = true;
             if self.sessions > 0 {
