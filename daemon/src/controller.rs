@@ -553,6 +553,14 @@ mod tests {
         out
     }
 
+    /// A controller 3 s into `traj` (Running) on a perfect servo, and its outputs.
+    fn playing<'t>(traj: &'t Trajectory, cfg: &Config) -> (Controller<'t>, Vec<Output>) {
+        let mut c = Controller::new(traj, cfg, &robot());
+        let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+        assert_eq!(out.last().unwrap().mode, Mode::Running);
+        (c, out)
+    }
+
     #[test]
     fn modes_go_idle_approach_running_holding_done() {
         let traj = rolling(30.0);
@@ -603,9 +611,7 @@ mod tests {
     fn stale_samples_zero_the_pwm_within_three_cycles_and_freeze_playback() {
         let traj = rolling(30.0);
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot());
-        let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
-        assert_eq!(out.last().unwrap().mode, Mode::Running);
+        let (mut c, out) = playing(&traj, &cfg);
         let playback = out.last().unwrap().playback_s;
         let off = [20f64.to_radians(); 3];
         let mut k = out.len() as u64;
@@ -653,9 +659,7 @@ mod tests {
     fn a_stall_reapproaches_from_the_measured_pose_and_playback_goes_on_where_it_froze() {
         let traj = rolling(30.0);
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot());
-        let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
-        assert_eq!(out.last().unwrap().mode, Mode::Running);
+        let (mut c, out) = playing(&traj, &cfg);
         let mut k = out.len() as u64 - 1;
         let on_path = out.last().unwrap().theta_ref;
         // Late by stall_periods: no stall, playback follows real time.
@@ -720,8 +724,7 @@ mod tests {
             (AfterStall::Fault, (Mode::Fault, Fault::Stall)),
         ] {
             cfg.safety.after_stall = policy;
-            let mut c = Controller::new(&traj, &cfg, &robot());
-            let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+            let (mut c, out) = playing(&traj, &cfg);
             let theta = out.last().unwrap().theta_ref;
             let mut k = out.len() as u64;
             let stale = Measurement {

@@ -7,7 +7,7 @@
 
 use crate::controller::{Controller, Rejected, Request};
 use ipc::{ControlKind, ControlRequest, ControlResponse, Event, EventKind, RejectReason};
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU8, Ordering};
 
 /// How hard the process has been asked to stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -20,26 +20,46 @@ pub enum StopLevel {
     Now = 2,
 }
 
+/// E-stop signals ([`ipc::ESTOP_SIGNAL`]) this process has received,
+/// counted by their handler ([`install_estop_signal`]).
+static ESTOP_SIGNALS: AtomicU32 = AtomicU32::new(0);
+
 /// The stop signal, set from a signal handler (or a test) and read by the
 /// loop once per cycle. An input of the loop like any other: passed in, not
-/// a global.
-#[derive(Debug, Default)]
-pub struct StopSignal(AtomicU8);
+/// a global. An e-stop signal received after it was made raises it to
+/// [`StopLevel::Now`] (so each run of a grid has its own).
+#[derive(Debug)]
+pub struct StopSignal {
+    level: AtomicU8,
+    estops_before: u32,
+}
+
+impl Default for StopSignal {
+    fn default() -> Self {
+        StopSignal::new()
+    }
+}
 
 impl StopSignal {
     /// No stop asked.
-    pub const fn new() -> StopSignal {
-        StopSignal(AtomicU8::new(0))
+    pub fn new() -> StopSignal {
+        StopSignal {
+            level: AtomicU8::new(0),
+            estops_before: ESTOP_SIGNALS.load(Ordering::SeqCst),
+        }
     }
 
     /// Raises the level to `level` (never lowers it).
     pub fn raise(&self, level: StopLevel) {
-        self.0.fetch_max(level as u8, Ordering::SeqCst);
+        self.level.fetch_max(level as u8, Ordering::SeqCst);
     }
 
     /// The current level.
     pub fn level(&self) -> StopLevel {
-        match self.0.load(Ordering::Relaxed) {
+        if ESTOP_SIGNALS.load(Ordering::Relaxed) != self.estops_before {
+            return StopLevel::Now;
+        }
+        match self.level.load(Ordering::Relaxed) {
             0 => StopLevel::None,
             1 => StopLevel::Orderly,
             _ => StopLevel::Now,
@@ -47,32 +67,24 @@ impl StopSignal {
     }
 }
 
-/// The stop signal that [`ipc::ESTOP_SIGNAL`] (SIGUSR1) raises to
-/// [`StopLevel::Now`]. A signal handler can reach nothing else.
-static ESTOP_TARGET: std::sync::OnceLock<std::sync::Arc<StopSignal>> = std::sync::OnceLock::new();
-
 extern "C" fn on_estop_signal(_: nix::libc::c_int) {
-    // Async-signal-safe: an atomic load and an atomic fetch_max.
-    if let Some(stop) = ESTOP_TARGET.get() {
-        stop.raise(StopLevel::Now);
-    }
+    // Async-signal-safe: one atomic add.
+    ESTOP_SIGNALS.fetch_add(1, Ordering::SeqCst);
 }
 
-/// Makes [`ipc::ESTOP_SIGNAL`] an e-stop of `stop`: the e-stop that no
-/// number of `<prefix>/control` clients can lock out (rdb-mon sends it when
-/// control is full or silent; `kill -USR1 <rdbd pid>` by hand). The loop
-/// takes it as the stop signal's e-stop, recorded like one. Once per
-/// process; a second call keeps the first target.
-pub fn install_estop_signal(stop: std::sync::Arc<StopSignal>) -> nix::Result<()> {
+/// Makes [`ipc::ESTOP_SIGNAL`] (SIGUSR1) an e-stop of every [`StopSignal`]
+/// made before it arrives: the e-stop that no number of `<prefix>/control`
+/// clients can lock out (rdb-mon sends it when control is full or silent;
+/// `kill -USR1 <rdbd pid>` by hand). The loop takes it as the stop signal's
+/// e-stop, recorded like one. Without it SIGUSR1 would end the process.
+pub fn install_estop_signal() -> nix::Result<()> {
     use nix::sys::signal::{sigaction, SaFlags, SigAction, SigHandler, SigSet};
-    let _ = ESTOP_TARGET.set(stop);
     let action = SigAction::new(
         SigHandler::Handler(on_estop_signal),
         SaFlags::SA_RESTART,
         SigSet::empty(),
     );
-    // SAFETY: the handler only loads a OnceLock that is set before the
-    // handler is installed and raises an atomic: async-signal-safe.
+    // SAFETY: the handler does one atomic add: async-signal-safe.
     unsafe { sigaction(ipc::ESTOP_SIGNAL, &action) }.map(|_| ())
 }
 

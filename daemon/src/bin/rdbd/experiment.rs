@@ -272,6 +272,9 @@ struct RunStops {
 
 impl RunStops {
     fn install() -> Result<Arc<RunStops>, CliError> {
+        // SIGUSR1 (rdb-mon's e-stop when control is full) e-stops the run.
+        daemon::run::requests::install_estop_signal()
+            .map_err(|e| ctrlc::Error::System(e.into()))?;
         let stops = Arc::new(RunStops::default());
         let handler = stops.clone();
         ctrlc::set_handler(move || {

@@ -463,7 +463,7 @@ fn say_report_file(written: Result<PathBuf, CliError>) -> bool {
 /// is full).
 fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
     let stop = Arc::new(StopSignal::new());
-    daemon::run::requests::install_estop_signal(stop.clone())
+    daemon::run::requests::install_estop_signal()
         .map_err(|e| ctrlc::Error::System(e.into()))?;
     let presses = AtomicU8::new(0);
     let signal = stop.clone();
