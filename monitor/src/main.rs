@@ -304,6 +304,17 @@ fn estop_by_signal(prefix: &ServicePrefix) -> Result<u32, String> {
     Ok(pid)
 }
 
+/// `--send`'s answer on stdout. What was sent is sent whether or not anyone
+/// reads the answer, and the exit status says it too: a reader that has gone
+/// (`| true`) is no error, another failure is logged.
+fn print_answer(line: &str) {
+    if let Err(e) = files::outln!("{line}") {
+        if !files::is_closed_pipe(&e) {
+            warn!(error = %e, "cannot print the answer on stdout");
+        }
+    }
+}
+
 /// Falls back on the signal for an e-stop that control could not deliver.
 fn estop_fallback(
     prefix: &ServicePrefix,
@@ -311,7 +322,9 @@ fn estop_fallback(
 ) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let pid = estop_by_signal(prefix)?;
     warn!(pid, why, "e-stop sent as SIGUSR1");
-    println!("estop: sent to rdbd (pid {pid}) as SIGUSR1 ({why})");
+    print_answer(&format!(
+        "estop: sent to rdbd (pid {pid}) as SIGUSR1 ({why})"
+    ));
     Ok(ExitCode::SUCCESS)
 }
 
@@ -339,7 +352,7 @@ fn send_one(
             estop_fallback(prefix, &describe(s, &r))
         }
         Ok(Some(r)) => {
-            println!("{}", describe(s, &r));
+            print_answer(&describe(s, &r));
             Ok(if r.is_accepted() {
                 ExitCode::SUCCESS
             } else {
@@ -348,7 +361,9 @@ fn send_one(
         }
         Ok(None) if estop => estop_fallback(prefix, "control gave no answer within 1 s"),
         Ok(None) => {
-            println!("{s}: no answer within 1 s (is rdbd running on this prefix?)");
+            print_answer(&format!(
+                "{s}: no answer within 1 s (is rdbd running on this prefix?)"
+            ));
             Ok(ExitCode::from(2))
         }
         Err(e) if estop => estop_fallback(prefix, &e.to_string()),

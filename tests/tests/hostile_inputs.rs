@@ -258,8 +258,9 @@ fn into_closed_pipe(program: &str, args: &[&str], cache: &Path) -> Output {
     child.wait_with_output().unwrap()
 }
 
-/// Before: `rdbd --print-config | true` and `rdb-traj list | head -1`
-/// panicked ("failed printing to stdout: Broken pipe", exit 101).
+/// Before: `rdbd --print-config | true`, `rdb-traj list | head -1` and
+/// `rdb-mon --send … | true` panicked ("failed printing to stdout: Broken
+/// pipe", exit 101).
 #[test]
 fn output_into_a_closed_pipe_ends_quietly() {
     let dir = temp_dir("hostile-pipe");
@@ -286,4 +287,13 @@ fn output_into_a_closed_pipe_ends_quietly() {
     }
     // The reader going away ends the listing, not the work.
     assert!(out_dir.join("path_8mm.csv").is_file());
+    // `--send`'s answer: the exit status still says it (2: no rdbd answered).
+    let prefix = ipc::ServicePrefix::unique("hostile-pipe");
+    let o = into_closed_pipe(
+        "rdb-mon",
+        &["--prefix", prefix.as_str(), "--send", "pause"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}: {}", o.status, stderr(&o));
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
 }

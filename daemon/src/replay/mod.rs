@@ -16,6 +16,7 @@ pub mod board;
 pub mod clock;
 pub mod compare;
 pub mod into_sim;
+pub mod load;
 pub mod operator;
 pub mod recording;
 
@@ -93,6 +94,8 @@ pub struct ReplayOptions {
 pub enum ReplayError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
+    #[error(transparent)]
+    Load(#[from] load::LoadError),
     #[error(transparent)]
     Setup(#[from] SetupError),
     #[error("{}: {what}", path.display())]
@@ -256,6 +259,10 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
         config.config.control.kp_per_deg = [kp; 3];
     }
     let plan = &recording.plan;
+    crate::timing::check_period_ns(plan.period_ns).map_err(|why| ReplayError::Document {
+        path: recording.path.clone(),
+        what: format!("its plan: {why}"),
+    })?;
     let name = what_if.trajectory.as_deref().unwrap_or(&plan.trajectory);
     let objective = match what_if.objective {
         Some(o) => o,
@@ -351,11 +358,16 @@ const MAX_IN_FLIGHT: usize = 256;
 
 /// Replays `options.file`. Ctrl-C (`stop`) ends it early.
 pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcome, ReplayError> {
-    let recording = Recording::load(&options.file)?;
+    let recording = load::load_unless_stopped(&options.file, stop)?;
     if let Some(cut) = &recording.cut {
         tracing::warn!(file = %recording.path.display(), "{cut}");
     }
     let inputs = inputs(&recording, &options.what_if)?;
+    let documents =
+        document_events(options, &recording, &inputs).map_err(|e| ReplayError::Document {
+            path: recording.path.clone(),
+            what: format!("the replay cannot start: {e}"),
+        })?;
     let speed = match (options.speed, &options.ipc) {
         (Speed::Max, Some(_)) => Speed::Times(MAX_SPEED_WITH_READERS),
         (s, _) => s,
@@ -372,7 +384,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         states: Vec::with_capacity(recording.states.len()),
         events: Vec::with_capacity(recording.events.len() + 64),
     };
-    publish_start(&mut bus, options, &recording, &inputs);
+    publish_start(&mut bus, options, &recording, &inputs, &documents);
 
     let params = LoopParams {
         max_cycles: inputs.plan.max_cycles,
@@ -501,16 +513,18 @@ pub fn play_recording_into_sim(
     })
 }
 
-/// RunStart, the replayed run's documents, and a Message that says what
-/// is replayed, so readers and recordings know.
-fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording, inputs: &Inputs) {
-    let run_id = options.run_id;
-    let mut start =
-        Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
-    start.aux = u64::from(ipc::IPC_VERSION);
-    start.values[0] = DT;
-    bus.publish_event(&start);
-    let board = format!("replay of run {} ({})", rec.run_id, rec.path.display());
+/// How the replay's board is named: "replay of run N (FILE)".
+fn replay_board(rec: &Recording) -> String {
+    format!("replay of run {} ({})", rec.run_id, rec.path.display())
+}
+
+/// The replay's documents as RunInfo events: the replayed run's, with this
+/// replay's plan and board.
+fn document_events(
+    options: &ReplayOptions,
+    rec: &Recording,
+    inputs: &Inputs,
+) -> Result<Vec<Event>, ipc::DocumentTooLarge> {
     let docs = [
         (RunInfoKey::Trajectory, inputs.plan.trajectory.clone()),
         (RunInfoKey::Config, inputs.config.text.clone()),
@@ -519,7 +533,7 @@ fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording,
             RunInfoKey::Version,
             concat!("rdbd ", env!("CARGO_PKG_VERSION")).to_string(),
         ),
-        (RunInfoKey::Board, board.clone()),
+        (RunInfoKey::Board, replay_board(rec)),
         (RunInfoKey::Plan, inputs.plan.to_toml()),
     ];
     let simulator = rec
@@ -527,11 +541,32 @@ fn publish_start(bus: &mut CaptureBus, options: &ReplayOptions, rec: &Recording,
         .simulator
         .iter()
         .map(|s| (RunInfoKey::Simulator, s.clone()));
+    let mut events = Vec::new();
     for (key, doc) in docs.into_iter().chain(simulator) {
-        for e in Event::run_info(run_id, 0, 0, key, &doc) {
-            bus.publish_event(&e);
-        }
+        events.extend(Event::try_run_info(options.run_id, 0, 0, key, &doc)?);
     }
+    Ok(events)
+}
+
+/// RunStart, the replayed run's `documents`, and a Message that says what
+/// is replayed, so readers and recordings know.
+fn publish_start(
+    bus: &mut CaptureBus,
+    options: &ReplayOptions,
+    rec: &Recording,
+    inputs: &Inputs,
+    documents: &[Event],
+) {
+    let run_id = options.run_id;
+    let mut start =
+        Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
+    start.aux = u64::from(ipc::IPC_VERSION);
+    start.values[0] = DT;
+    bus.publish_event(&start);
+    for e in documents {
+        bus.publish_event(e);
+    }
+    let board = replay_board(rec);
     let what = if options.what_if.any() {
         format!("what-if {board} with {}", options.what_if.describe())
     } else {

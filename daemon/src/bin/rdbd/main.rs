@@ -197,8 +197,14 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         None => {}
     }
     if cli.print_config {
-        print!("{}", setup::shipped_config_text());
-        return Ok(ExitCode::SUCCESS);
+        // `rdbd --print-config | head`: a reader that has gone ends it quietly.
+        return match files::out!("{}", setup::shipped_config_text()) {
+            Err(e) if !files::is_closed_pipe(&e) => Err(CliError::Write {
+                path: "stdout".into(),
+                source: e,
+            }),
+            _ => Ok(ExitCode::SUCCESS),
+        };
     }
     if cli.list_traj {
         list_trajectories();
@@ -463,8 +469,7 @@ fn say_report_file(written: Result<PathBuf, CliError>) -> bool {
 /// is full).
 fn install_stop_handler() -> Result<Arc<StopSignal>, CliError> {
     let stop = Arc::new(StopSignal::new());
-    daemon::run::requests::install_estop_signal()
-        .map_err(|e| ctrlc::Error::System(e.into()))?;
+    daemon::run::requests::install_estop_signal().map_err(|e| ctrlc::Error::System(e.into()))?;
     let presses = AtomicU8::new(0);
     let signal = stop.clone();
     ctrlc::set_handler(move || match presses.fetch_add(1, Ordering::SeqCst) {
