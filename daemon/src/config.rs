@@ -122,10 +122,8 @@ impl Range {
 
     const fn above(lo: f64, hi: f64, unit: &'static str) -> Range {
         Range {
-            lo,
             lo_open: true,
-            hi,
-            unit,
+            ..Range::closed(lo, hi, unit)
         }
     }
 
@@ -245,7 +243,8 @@ impl Config {
                 return Err(ConfigError::Value {
                     key: "top level",
                     value: key.clone(),
-                    why: "unknown table (expected [control], [safety], [supply], [calibration])".into(),
+                    why: "unknown table (expected [control], [safety], [supply], [calibration])"
+                        .into(),
                 });
             }
         }

@@ -33,6 +33,17 @@ fn under_file_size_limit(cmd: &mut Command) -> &mut Command {
     }
 }
 
+/// A 0.3 s loopback run of flip_1, its report into `out`.
+fn short_run(out: &Path, cache: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_rdbd"));
+    cmd.args(["--loopback", "--traj", "flip_1", "--duration", "0.3"])
+        .arg("--no-ipc")
+        .arg("--out-dir")
+        .arg(out)
+        .env("RDBD_CACHE_DIR", cache);
+    cmd
+}
+
 fn files_in(dir: &Path) -> Vec<String> {
     std::fs::read_dir(dir)
         .unwrap()
@@ -48,22 +59,9 @@ fn stdout(o: &Output) -> String {
 fn a_report_that_cannot_be_written_is_printed_and_no_partial_file_is_left() {
     let dir = temp_dir("rdbd-report-efbig");
     let out = dir.join("runs");
-    let o = under_file_size_limit(
-        Command::new(env!("CARGO_BIN_EXE_rdbd"))
-            .args([
-                "--loopback",
-                "--traj",
-                "flip_1",
-                "--duration",
-                "0.3",
-                "--no-ipc",
-            ])
-            .arg("--out-dir")
-            .arg(&out)
-            .env("RDBD_CACHE_DIR", dir.join("cache")),
-    )
-    .output()
-    .expect("rdbd runs");
+    let o = under_file_size_limit(&mut short_run(&out, &dir.join("cache")))
+        .output()
+        .expect("rdbd runs");
     let text = format!("{}\n{}", stdout(&o), String::from_utf8_lossy(&o.stderr));
     assert_eq!(o.status.code(), Some(4), "{text}");
     assert!(
@@ -84,18 +82,7 @@ fn a_report_that_cannot_be_written_is_printed_and_no_partial_file_is_left() {
     assert_eq!(files_in(&out), Vec::<String>::new(), "no partial file left");
 
     // The same run without the limit writes its report whole.
-    let o = Command::new(env!("CARGO_BIN_EXE_rdbd"))
-        .args([
-            "--loopback",
-            "--traj",
-            "flip_1",
-            "--duration",
-            "0.3",
-            "--no-ipc",
-        ])
-        .arg("--out-dir")
-        .arg(&out)
-        .env("RDBD_CACHE_DIR", dir.join("cache"))
+    let o = short_run(&out, &dir.join("cache"))
         .output()
         .expect("rdbd runs");
     assert_ne!(o.status.code(), Some(4), "{}", stdout(&o));

@@ -271,49 +271,25 @@ pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardE
 /// board answered a reconnect with, field by field (`adc_bits 12 -> 16,
 /// board_id 0x1 -> 0x2`); empty when they are equal.
 pub fn hello_differences(before: &Hello, after: &Hello) -> String {
-    let fields = [
-        (
-            "version",
-            format!("{}.{}", before.version.major, before.version.minor),
-            format!("{}.{}", after.version.major, after.version.minor),
-        ),
-        (
-            "adc_bits",
-            before.adc_bits.to_string(),
-            after.adc_bits.to_string(),
-        ),
-        (
-            "magnet_policy",
-            format!("{:?}", before.magnet_policy),
-            format!("{:?}", after.magnet_policy),
-        ),
-        (
-            "pwm_full_scale",
-            before.pwm_full_scale.to_string(),
-            after.pwm_full_scale.to_string(),
-        ),
-        (
-            "sample_period_us",
-            before.sample_period_us.to_string(),
-            after.sample_period_us.to_string(),
-        ),
-        (
-            "watchdog_timeout_ms",
-            before.watchdog_timeout_ms.to_string(),
-            after.watchdog_timeout_ms.to_string(),
-        ),
-        (
-            "board_id",
-            format!("{:#x}", before.board_id),
-            format!("{:#x}", after.board_id),
-        ),
-    ];
-    fields
-        .iter()
-        .filter(|(_, b, a)| b != a)
-        .map(|(name, b, a)| format!("{name} {b} -> {a}"))
-        .collect::<Vec<_>>()
-        .join(", ")
+    let field = |name: &str, show: fn(&Hello) -> String| {
+        let (b, a) = (show(before), show(after));
+        (b != a).then(|| format!("{name} {b} -> {a}"))
+    };
+    [
+        field("version", |h| {
+            format!("{}.{}", h.version.major, h.version.minor)
+        }),
+        field("adc_bits", |h| h.adc_bits.to_string()),
+        field("magnet_policy", |h| format!("{:?}", h.magnet_policy)),
+        field("pwm_full_scale", |h| h.pwm_full_scale.to_string()),
+        field("sample_period_us", |h| h.sample_period_us.to_string()),
+        field("watchdog_timeout_ms", |h| h.watchdog_timeout_ms.to_string()),
+        field("board_id", |h| format!("{:#x}", h.board_id)),
+    ]
+    .into_iter()
+    .flatten()
+    .collect::<Vec<_>>()
+    .join(", ")
 }
 
 /// What the host must tell the operator about a HELLO it accepted, if
