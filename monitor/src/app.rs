@@ -116,12 +116,43 @@ pub fn describe(label: &str, r: &ControlResponse) -> String {
     }
 }
 
+/// Why a monitor has no client of `control` (the service's name), from the
+/// error that refused it: the status line and the log say so, and that the
+/// e-stop still works (it goes to rdbd as SIGUSR1 then).
+pub fn control_unavailable(control: &str, error: &str) -> String {
+    let why = if error.contains("ExceedsMaxSupportedClients") {
+        format!(
+            "control is full: {control} already has its {} clients (monitors, tools); pause, \
+             resume, stop and Kp need one of them closed",
+            ipc::control_qos::MAX_CLIENTS
+        )
+    } else {
+        format!("control is unavailable ({error})")
+    };
+    format!("{why}; the e-stop still works (sent to rdbd as SIGUSR1)")
+}
+
 /// `JOINT_ALL` re-exported for callers building requests by hand.
 pub const ALL_JOINTS: u8 = JOINT_ALL;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_full_control_service_is_named_and_the_estop_said_to_work() {
+        let full = control_unavailable(
+            "rdb/control",
+            "creating a client on \"rdb/control\" failed: ExceedsMaxSupportedClients",
+        );
+        assert!(
+            full.starts_with("control is full: rdb/control already has its 8 clients"),
+            "{full}"
+        );
+        assert!(full.ends_with("the e-stop still works (sent to rdbd as SIGUSR1)"));
+        let other = control_unavailable("rdb/control", "no such service");
+        assert!(other.starts_with("control is unavailable (no such service)"));
+    }
 
     #[test]
     fn estop_needs_confirmation() {

@@ -274,20 +274,9 @@ fn parse_send(s: &str) -> Result<ControlRequest, String> {
     })
 }
 
-/// Why this monitor has no control client: the status line and the log
-/// say so, and that the e-stop still works.
+/// Why this monitor has no control client ([`rdb_mon::app::control_unavailable`]).
 fn control_unavailable(prefix: &ServicePrefix, e: &ipc::IpcError) -> String {
-    let why = if e.to_string().contains("ExceedsMaxSupportedClients") {
-        format!(
-            "control is full: {} already has its {} clients (monitors, tools); pause, \
-             resume, stop and Kp need one of them closed",
-            prefix.control(),
-            ipc::control_qos::MAX_CLIENTS
-        )
-    } else {
-        format!("control is unavailable ({e})")
-    };
-    format!("{why}; the e-stop still works (sent to rdbd as SIGUSR1)")
+    rdb_mon::app::control_unavailable(&prefix.control(), &e.to_string())
 }
 
 /// The e-stop that no number of control clients can block: SIGUSR1 to the
