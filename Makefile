@@ -46,17 +46,29 @@ test:
 	$(CARGO) build --workspace --bins --locked
 	$(CARGO) test --workspace --locked
 
-# Fuzzes rdb-protocol's decoder (drivers/protocol/fuzz, target `decode`) for
-# FUZZ_SECONDS (default 300). Needs a nightly toolchain and cargo-fuzz
-# (`cargo install cargo-fuzz --locked`). The corpus grows in
-# drivers/protocol/fuzz/corpus/ from run to run; a crashing input is saved in
-# fuzz/artifacts/decode/ and fails the target. No AddressSanitizer: the crate
-# has no unsafe code and no dependencies, and without it the fuzzer runs
+# Fuzzes for FUZZ_SECONDS in all (default 300): half on rdb-protocol's
+# decoder (drivers/protocol/fuzz, target `decode`), a quarter each on
+# rdb-log's run-file reader and its recovery of a `.part` (logger/fuzz,
+# targets `read_run` and `recover`, seeded with the small real recordings in
+# logger/fuzz/seeds/). Needs a nightly toolchain and cargo-fuzz (`cargo
+# install cargo-fuzz --locked`). Each corpus grows in its fuzz/corpus/ from
+# run to run; a crashing input is saved in fuzz/artifacts/<target>/ and fails
+# the target. rdb-log's targets run under a memory bound: any input that
+# makes the reader hold more than FUZZ_RSS_MB (default 512 MiB, far above
+# the 16 MiB a record may take) fails, as does a single allocation above 64
+# MiB where the sanitizer's malloc hooks exist. No AddressSanitizer: the
+# crates have no unsafe code of their own, and without it the fuzzer runs
 # more than twice as many inputs per second.
 FUZZ_SECONDS ?= 300
+FUZZ_RSS_MB ?= 512
+FUZZ_LOG_SECONDS = $(shell expr $(FUZZ_SECONDS) / 4 + 1)
+FUZZ_LIMITS = -rss_limit_mb=$(FUZZ_RSS_MB) -malloc_limit_mb=64
 fuzz:
 	@command -v cargo-fuzz >/dev/null || { echo "make fuzz needs cargo-fuzz: cargo install cargo-fuzz --locked" >&2; exit 1; }
-	cd drivers/protocol && $(CARGO) +nightly fuzz run --sanitizer none decode -- -max_total_time=$(FUZZ_SECONDS)
+	cd drivers/protocol && $(CARGO) +nightly fuzz run --sanitizer none decode -- -max_total_time=$(shell expr $(FUZZ_SECONDS) / 2 + 1)
+	cd logger && mkdir -p fuzz/corpus/read_run fuzz/corpus/recover && \
+	  $(CARGO) +nightly fuzz run --sanitizer none read_run fuzz/corpus/read_run fuzz/seeds -- -max_total_time=$(FUZZ_LOG_SECONDS) $(FUZZ_LIMITS) && \
+	  $(CARGO) +nightly fuzz run --sanitizer none recover fuzz/corpus/recover fuzz/seeds -- -max_total_time=$(FUZZ_LOG_SECONDS) $(FUZZ_LIMITS)
 
 # Benchmarks report distributions and ratios against a reference measured in
 # the same run (cyclictest for the loop): these VMs pause for 100+ ms.

@@ -193,8 +193,8 @@ pub enum Item {
 pub struct Records<'a> {
     /// The whole file.
     buf: &'a [u8],
-    /// Bytes of `buf` handed to `outer` so far.
-    fed: usize,
+    /// The bytes of `buf` not yet handed to `outer`.
+    unread: &'a [u8],
     /// Where the next record between chunks starts in `buf`.
     offset: usize,
     /// The records between chunks; chunks whole.
@@ -216,7 +216,7 @@ impl<'a> Records<'a> {
         );
         Records {
             buf,
-            fed: 0,
+            unread: buf,
             offset: mcap::MAGIC.len(),
             outer,
             chunk: None,
@@ -247,12 +247,7 @@ impl<'a> Records<'a> {
                 Some(Ok(event)) => event,
             };
             match event {
-                LinearReadEvent::ReadRequest(need) => {
-                    let n = need.min(bytes.len());
-                    reader.insert(n).copy_from_slice(&bytes[..n]);
-                    reader.notify_read(n);
-                    *bytes = &bytes[n..];
-                }
+                LinearReadEvent::ReadRequest(need) => feed(reader, bytes, need),
                 LinearReadEvent::Record { opcode, data } => {
                     match link(&mut self.channels, opcode, data) {
                         Ok(None) => {}
@@ -283,13 +278,7 @@ impl<'a> Records<'a> {
             };
             let (opcode, data) = match event {
                 LinearReadEvent::ReadRequest(need) => {
-                    let n = need.min(self.buf.len() - self.fed);
-                    let from = self.fed;
-                    self.outer
-                        .insert(n)
-                        .copy_from_slice(&self.buf[from..from + n]);
-                    self.outer.notify_read(n);
-                    self.fed += n;
+                    feed(&mut self.outer, &mut self.unread, need);
                     continue;
                 }
                 LinearReadEvent::Record { opcode, data } => (opcode, data),
@@ -348,6 +337,15 @@ fn unfinished_is_cut(e: mcap::McapError) -> mcap::McapError {
         } => mcap::McapError::UnexpectedEof,
         e => e,
     }
+}
+
+/// Hands `reader` the `need` bytes it asks for from `rest` (fewer at the
+/// end: the reader then knows the file ends).
+fn feed(reader: &mut LinearReader, rest: &mut &[u8], need: usize) {
+    let n = need.min(rest.len());
+    reader.insert(n).copy_from_slice(&rest[..n]);
+    reader.notify_read(n);
+    *rest = &rest[n..];
 }
 
 /// An MCAP record's opcode and length.

@@ -11,7 +11,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
 use ipc::{EventKind, RunEndReason, RunInfoAssembler, State};
@@ -220,30 +220,95 @@ pub fn recover_bytes(
         None => part.parent().unwrap_or(Path::new(".")).to_owned(),
     };
     let tmp = dir.join(temp_name(std::process::id(), part));
-    let copied = copy_messages(buf, &tmp);
-    let Copied {
-        writer: w,
-        facts,
-        messages,
-        damage,
-        damaged,
-    } = match copied {
-        Ok(c) => c,
+    let io = |source| RecoverError::Io {
+        path: tmp.clone(),
+        source,
+    };
+    let file = File::create(&tmp).map_err(io)?;
+    let written = recover_into(buf, name, BufWriter::with_capacity(1 << 16, file))
+        .map_err(|source| RecoverError::Mcap {
+            path: tmp.clone(),
+            source,
+        })
+        .and_then(|r| {
+            let Some(sink) = r.sink else {
+                return Ok((r.result, r.damaged, None));
+            };
+            sink.into_inner()
+                .map_err(|e| io(e.into_error()))?
+                .sync_all()
+                .map_err(io)?;
+            let out = match &opts.out {
+                Some(out) => move_to(&tmp, out).map(|()| out.clone())?,
+                None => {
+                    move_to_free_name(&tmp, &dir, &r.stem).map_err(|source| RecoverError::Io {
+                        path: dir.join(format!("{}.mcap", r.stem)),
+                        source,
+                    })?
+                }
+            };
+            Ok((r.result, r.damaged, Some(out)))
+        });
+    let (mut result, damaged, out) = match written {
+        Ok(w) => w,
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             return Err(e);
         }
     };
+    if out.is_none() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.out = out;
+    // A `.part` damaged beyond its cut end is kept whole: something after
+    // the damage may still be of use to someone with other tools.
+    match (damaged, opts.keep_part) {
+        (_, true) => {}
+        (false, false) => remove(part)?,
+        (true, false) => result.set_aside = Some(set_aside(part)?),
+    }
+    Ok(result)
+}
+
+/// A recovery written into a sink (see [`recover_into`]).
+pub struct Recovery<W: Write> {
+    /// What was recovered (`out` and `set_aside` are for [`recover`] to fill).
+    pub result: Recovered,
+    /// Damage beyond a cut end: the `.part` is worth keeping.
+    pub damaged: bool,
+    /// The name a finished run file of this run gets, without `.mcap`.
+    pub stem: String,
+    /// The sink, holding the finished MCAP file; None when the `.part`
+    /// held no complete message (nothing was written that is of use).
+    pub sink: Option<W>,
+}
+
+/// What recovery does without files: the readable messages of the bytes
+/// of the `.part` `name`, byte for byte, written into `sink` as a finished
+/// MCAP file with the `rdb_run` metadata record. Errors are the sink's;
+/// damage in `buf` is in the result.
+pub fn recover_into<W: Write + Seek>(
+    buf: &[u8],
+    name: &str,
+    sink: W,
+) -> Result<Recovery<W>, mcap::McapError> {
+    let Copied {
+        writer: mut w,
+        facts,
+        messages,
+        damage,
+        damaged,
+    } = copy_messages(buf, sink)?;
+    let last = facts.last_state();
     let stopped_at = match &damage {
         None => "the end of the file (nothing was cut)".into(),
         Some(d) if messages > d.messages_read => format!(
             "{d}; the damaged part skipped, read on to cycle {}",
-            facts.last_state().map_or(0, |s| s.cycle)
+            last.map_or(0, |s| s.cycle)
         ),
         Some(d) => d.to_string(),
     };
-    let last = facts.last_state();
-    let mut result = Recovered {
+    let result = Recovered {
         out: None,
         messages,
         states: facts.states,
@@ -251,21 +316,13 @@ pub fn recover_bytes(
         stopped_at,
         set_aside: None,
     };
-    // A `.part` damaged beyond its cut end is kept whole: something after
-    // the damage may still be of use to someone with other tools.
-    let done_with_part = |result: &mut Recovered| match (damaged, opts.keep_part) {
-        (_, true) => Ok(()),
-        (false, false) => remove(part),
-        (true, false) => {
-            result.set_aside = Some(set_aside(part)?);
-            Ok(())
-        }
-    };
     if messages == 0 {
-        drop(w);
-        let _ = std::fs::remove_file(&tmp);
-        done_with_part(&mut result)?;
-        return Ok(result);
+        return Ok(Recovery {
+            result,
+            damaged,
+            stem: String::new(),
+            sink: None,
+        });
     }
     let md = metadata(name, &facts, last.as_ref(), &result.stopped_at);
     let stem = format!(
@@ -276,23 +333,17 @@ pub fn recover_bytes(
             .unwrap_or_else(|| "run".into()),
         md.get("run_id").map(String::as_str).unwrap_or("0")
     );
-    let finished = finish(w, &tmp, md).and_then(|()| match &opts.out {
-        Some(out) => move_to(&tmp, out).map(|()| out.clone()),
-        None => move_to_free_name(&tmp, &dir, &stem).map_err(|source| RecoverError::Io {
-            path: dir.join(format!("{stem}.mcap")),
-            source,
-        }),
-    });
-    let out = match finished {
-        Ok(out) => out,
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(e);
-        }
-    };
-    result.out = Some(out);
-    done_with_part(&mut result)?;
-    Ok(result)
+    w.write_metadata(&mcap::records::Metadata {
+        name: RUN_METADATA.to_owned(),
+        metadata: md,
+    })?;
+    w.finish()?;
+    Ok(Recovery {
+        result,
+        damaged,
+        stem,
+        sink: Some(w.into_inner()),
+    })
 }
 
 /// Renames the unusable `.part` `part` (maybe under a claim name) to the
@@ -345,11 +396,9 @@ fn temp_name(pid: u32, part: &Path) -> String {
     format!(".recovering_{pid}_{}.tmp", name.trim_start_matches('.'))
 }
 
-type TmpWriter = mcap::Writer<BufWriter<File>>;
-
 /// What [`copy_messages`] copied, and what it found wrong.
-struct Copied {
-    writer: TmpWriter,
+struct Copied<W: Write + Seek> {
+    writer: mcap::Writer<W>,
     facts: RunFacts,
     messages: usize,
     /// The first damage.
@@ -365,18 +414,10 @@ struct Copied {
 /// is damage.
 const MAX_CUT_TAIL: usize = 1 << 20;
 
-/// Copies the readable messages of `buf` into a new MCAP writer on `tmp`,
-/// returned unfinished (see [`finish`]). A damaged chunk is skipped; the
-/// copy stops at damage between chunks.
-fn copy_messages(buf: &[u8], tmp: &Path) -> Result<Copied, RecoverError> {
-    let mc = |source| RecoverError::Mcap {
-        path: tmp.to_owned(),
-        source,
-    };
-    let file = File::create(tmp).map_err(|source| RecoverError::Io {
-        path: tmp.to_owned(),
-        source,
-    })?;
+/// Copies the readable messages of `buf` into a new MCAP writer on `sink`,
+/// returned unfinished. A damaged chunk is skipped; the copy stops at
+/// damage between chunks.
+fn copy_messages<W: Write + Seek>(buf: &[u8], sink: W) -> Result<Copied<W>, mcap::McapError> {
     let library = header_library(buf);
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
@@ -388,8 +429,7 @@ fn copy_messages(buf: &[u8], tmp: &Path) -> Result<Copied, RecoverError> {
                 .clone()
                 .unwrap_or_else(|| concat!("rdb-log ", env!("CARGO_PKG_VERSION")).into()),
         )
-        .create(BufWriter::with_capacity(1 << 16, file))
-        .map_err(mc)?;
+        .create(sink)?;
     let mut channels: HashMap<u16, u16> = HashMap::new();
     let mut facts = RunFacts {
         library,
@@ -422,13 +462,11 @@ fn copy_messages(buf: &[u8], tmp: &Path) -> Result<Copied, RecoverError> {
             Some(&id) => id,
             None => {
                 let schema_id = match &msg.channel.schema {
-                    Some(s) => w.add_schema(&s.name, &s.encoding, &s.data).map_err(mc)?,
+                    Some(s) => w.add_schema(&s.name, &s.encoding, &s.data)?,
                     None => 0,
                 };
                 let ch = &msg.channel;
-                let id = w
-                    .add_channel(schema_id, &ch.topic, &ch.message_encoding, &ch.metadata)
-                    .map_err(mc)?;
+                let id = w.add_channel(schema_id, &ch.topic, &ch.message_encoding, &ch.metadata)?;
                 channels.insert(ch.id, id);
                 id
             }
@@ -439,7 +477,7 @@ fn copy_messages(buf: &[u8], tmp: &Path) -> Result<Copied, RecoverError> {
             log_time: msg.log_time,
             publish_time: msg.publish_time,
         };
-        w.write_to_known_channel(&h, &msg.data).map_err(mc)?;
+        w.write_to_known_channel(&h, &msg.data)?;
         messages += 1;
         first_log_time.get_or_insert(msg.log_time);
         match msg.channel.topic.as_str() {
@@ -461,34 +499,6 @@ fn copy_messages(buf: &[u8], tmp: &Path) -> Result<Copied, RecoverError> {
         damage,
         damaged: errors > 0 && !cut_end,
     })
-}
-
-/// Writes the metadata record and the summary into the file
-/// [`copy_messages`] wrote, and syncs it.
-fn finish(
-    mut w: TmpWriter,
-    tmp: &Path,
-    metadata: BTreeMap<String, String>,
-) -> Result<(), RecoverError> {
-    let mc = |source| RecoverError::Mcap {
-        path: tmp.to_owned(),
-        source,
-    };
-    let io = |source| RecoverError::Io {
-        path: tmp.to_owned(),
-        source,
-    };
-    w.write_metadata(&mcap::records::Metadata {
-        name: RUN_METADATA.to_owned(),
-        metadata,
-    })
-    .map_err(mc)?;
-    w.finish().map_err(mc)?;
-    let file = w
-        .into_inner()
-        .into_inner()
-        .map_err(|e| io(e.into_error()))?;
-    file.sync_all().map_err(io)
 }
 
 /// The `library` of the file's header record (`rdb-log 0.1.0`).

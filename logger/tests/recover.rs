@@ -91,6 +91,18 @@ fn rdb_log(args: &[&str]) -> Output {
         .unwrap()
 }
 
+/// The real rdb-log recording into `dir` on `prefix`, its output piped.
+fn start_logger(dir: &Path, prefix: &ServicePrefix) -> KillOnDrop {
+    KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_rdb-log"))
+            .args(["--out-dir", s(dir), "--prefix", prefix.as_str()])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap(),
+    )
+}
+
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
@@ -245,14 +257,7 @@ fn a_start_recovers_the_parts_of_dead_processes_and_leaves_the_living_alone() {
     let living = part_of_a_killed_logger(&d, 81, std::process::id(), 1000);
     let living_bytes = std::fs::read(&living).unwrap();
     let prefix = ServicePrefix::unique("log_start_recover");
-    let mut log = KillOnDrop(
-        Command::new(env!("CARGO_BIN_EXE_rdb-log"))
-            .args(["--out-dir", s(&d), "--prefix", prefix.as_str()])
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
+    let mut log = start_logger(&d, &prefix);
     wait::until(
         "the dead process's .part recovered",
         Duration::from_secs(30),
@@ -302,6 +307,16 @@ fn assert_unaltered(states: &[State], original: &[State], what: &str) {
     }
 }
 
+/// In a new directory, the `.part` of a killed rdb-log (a dead pid) with
+/// `cycles` of run `run_id`, and its bytes.
+fn killed_part(tag: &str, run_id: u64, cycles: u64) -> (kit::dir::TestDir, u32, PathBuf, Vec<u8>) {
+    let d = temp_dir(tag);
+    let pid = dead_pid();
+    let part = part_of_a_killed_logger(&d, run_id, pid, cycles);
+    let bytes = std::fs::read(&part).unwrap();
+    (d, pid, part, bytes)
+}
+
 /// 60 bit flips anywhere in a file of `len` bytes after its magic, the same
 /// every run (a linear congruential sequence).
 fn seeded_flips(len: usize) -> Vec<(usize, u32)> {
@@ -319,11 +334,8 @@ fn seeded_flips(len: usize) -> Vec<(usize, u32)> {
 
 #[test]
 fn a_bit_flipped_in_a_part_is_recovered_around_and_never_aborts() {
-    let d = temp_dir("log-recover-flips");
-    let pid = dead_pid();
     // Five chunks of states after the schemas' (a chunk holds ~65 cycles).
-    let part = part_of_a_killed_logger(&d, 90, pid, 400);
-    let bytes = std::fs::read(&part).unwrap();
+    let (d, pid, part, bytes) = killed_part("log-recover-flips", 90, 400);
     let (original, _) = read_run_until_damage(&part).unwrap();
     let fields = kit::mcap_bytes::length_fields(&bytes);
     assert!(fields.len() > 20, "{} length fields", fields.len());
@@ -399,10 +411,7 @@ fn a_bit_flipped_in_a_part_is_recovered_around_and_never_aborts() {
 
 #[test]
 fn a_start_sets_aside_the_parts_it_cannot_read_once_and_records_on() {
-    let d = temp_dir("log-start-damaged");
-    let pid = dead_pid();
-    let good = part_of_a_killed_logger(&d, 91, pid, 3000);
-    let bytes = std::fs::read(&good).unwrap();
+    let (d, pid, good, bytes) = killed_part("log-start-damaged", 91, 3000);
     let records = kit::mcap_bytes::records(&bytes);
     // The header record's length claims most of the file system: unreadable.
     let header = d.join(format!(".run_92_{pid}.mcap.part"));
@@ -426,14 +435,7 @@ fn a_start_sets_aside_the_parts_it_cannot_read_once_and_records_on() {
 
     let start = |tag: &str| {
         let prefix = ServicePrefix::unique(tag);
-        let mut log = KillOnDrop(
-            Command::new(env!("CARGO_BIN_EXE_rdb-log"))
-                .args(["--out-dir", s(&d), "--prefix", prefix.as_str()])
-                .stdout(std::process::Stdio::piped())
-                .stderr(std::process::Stdio::piped())
-                .spawn()
-                .unwrap(),
-        );
+        let mut log = start_logger(&d, &prefix);
         wait::attached(&prefix, "rdb-log attached", Duration::from_secs(30), |a| {
             a.state_subscribers >= 1 && a.event_subscribers >= 1
         });
