@@ -432,3 +432,44 @@ fn into_sim_on_a_run_through_rdb_sim_on_a_pty_is_exact_until_the_first_guessed_c
         "no true φ over a pty"
     );
 }
+
+#[test]
+fn a_bit_flipped_in_a_chunks_data_is_reported_as_damage_not_as_a_divergence() {
+    let _one = one_at_a_time();
+    let rec = recorded();
+    let bytes = std::fs::read(&rec.file).unwrap();
+    // Chunk 0 holds the schemas; chunk 5, cycles a few tenths of a second in.
+    let (offset, bit) = kit::mcap_bytes::silently_altering_flip(&bytes, 5)
+        .expect("a flip that reads without error when no CRC is checked");
+    let dir = temp_dir("replay-crc");
+    let damaged = dir.join("damaged.mcap");
+    std::fs::write(&damaged, kit::mcap_bytes::flipped(&bytes, offset, bit)).unwrap();
+    let (o, json) = replay(
+        &damaged,
+        &["--verify", "--speed", "max", "--no-ipc"],
+        &dir.join("out"),
+    );
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    let text = stdout(&o);
+    assert!(
+        text.contains("stopped early")
+            && text.contains("Chunk CRC failed")
+            && !text.contains("DIVERGED"),
+        "{text}"
+    );
+    assert!(
+        stderr(&o).contains(&*damaged.to_string_lossy()),
+        "{}",
+        stderr(&o)
+    );
+    let r = json.expect("replay report");
+    assert_eq!(
+        r["replay"]["verified"], true,
+        "what is before the damage: {r:#}"
+    );
+    let replayed = r["replay"]["cycles_replayed"].as_u64().unwrap();
+    assert!(
+        replayed > 0 && replayed < 2000,
+        "{replayed} cycles before chunk 5"
+    );
+}
