@@ -26,5 +26,8 @@ fuzz_target!(|data: &[u8]| {
             Item::Header { .. } | Item::Metadata(_) => {}
         }
     }
-    assert_eq!(messages, r.result.messages, "every message recovered is in the file");
+    assert_eq!(
+        messages, r.result.messages,
+        "every message recovered is in the file"
+    );
 });
