@@ -559,6 +559,7 @@ fn a_bad_selection_is_refused_naming_the_flag() {
 /// and scorecard as `rdbd experiment`, and its one-line summary is rdbd's.
 #[test]
 fn paper_grid_prints_what_rdbd_experiment_prints() {
+    let rdbd = PathBuf::from(env!("CARGO_BIN_EXE_rdbd"));
     let paper_grid = built("examples", "paper_grid");
     let selection = [
         "--lengths",
