@@ -43,7 +43,7 @@ experiments: build
 # The end-to-end tests (tests/) run the workspace's binaries as separate
 # processes, so build those first.
 test:
-	$(CARGO) build --workspace --bins --locked
+	$(CARGO) build --workspace --bins --examples --locked
 	$(CARGO) test --workspace --locked
 
 # Fuzzes for FUZZ_SECONDS in all (default 300): half on rdb-protocol's
