@@ -411,8 +411,10 @@ impl<'t> Controller<'t> {
                 }
                 let there =
                     (0..3).all(|j| (target.theta[j] - theta[j]).abs() < self.p.approach_tolerance);
-                if f >= 1.0 && there && link_ok && !self.s.paused {
-                    // Playback goes on where it stood (0 at the start).
+                if f >= 1.0 && there && link_ok {
+                    // Playback goes on where it stood (0 at the start); a
+                    // run paused before a stall is back in Running, still
+                    // paused (only Running can be paused).
                     self.enter(self.s.approach_then, cycle);
                 } else if elapsed > self.s.approach_cycles + self.p.approach_timeout {
                     self.fail(Fault::ApproachTimeout, cycle);
@@ -713,6 +715,39 @@ mod tests {
         });
         assert_eq!(o.mode, Mode::Approach);
         assert_eq!(o.duty, [cfg.control.approach_max_duty; 3]);
+    }
+
+    /// A stall while paused: the approach ends on the frozen point and the
+    /// run is paused again, instead of timing out in Approach.
+    #[test]
+    fn a_stall_while_paused_reapproaches_and_stays_paused() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let (mut c, out) = playing(&traj, &cfg);
+        let mut k = out.len() as u64 - 1;
+        let on_path = out.last().unwrap().theta_ref;
+        c.request(Request::Pause, k).unwrap();
+        assert_eq!(c.update(&meas(on_path), k + 1).mode, Mode::Paused);
+        let frozen = c.playback_time();
+        k += 2000;
+        let sagged = on_path.map(|t| t - 10f64.to_radians());
+        assert_eq!(c.update(&meas(sagged), k).mode, Mode::Approach);
+        let mut theta = sagged;
+        let mut mode = Mode::Approach;
+        let limit = (cfg.control.approach_timeout_s * 1000.0) as u64 + 5000;
+        for _ in 0..limit {
+            k += 1;
+            let o = c.update(&meas(theta), k);
+            theta = [0, 1, 2].map(|j| theta[j] + 0.1 * (o.theta_ref[j] - theta[j]));
+            mode = o.mode;
+            if mode != Mode::Approach {
+                break;
+            }
+        }
+        assert_eq!((mode, c.fault()), (Mode::Paused, Fault::None));
+        assert!((c.playback_time() - frozen).abs() < 1e-12, "still frozen");
+        c.request(Request::Resume, k).unwrap();
+        assert_eq!(c.update(&meas(theta), k + 1).mode, Mode::Running);
     }
 
     #[test]

@@ -174,9 +174,16 @@ fn loop_thread(
         }
         t.finish()?;
     }
+    let health = board.health();
+    if let Some(r) = health.refused_hello {
+        tracing::error!(
+            differs = %drivers::host::hello_differences(&r.before, &r.after),
+            "the board answered a reconnect with another HELLO, which was refused"
+        );
+    }
     Ok(LiveOutcome {
         stats,
-        health: board.health(),
+        health,
         realtime,
         fault,
         stopped,

@@ -83,6 +83,19 @@ pub struct LinkHealth {
     /// Time since the newest SAMPLE was decoded (SimBoard: in simulated
     /// time), `None` before the first.
     pub last_sample_age: Option<Duration>,
+    /// A reconnect the host refused because the board answered with
+    /// another HELLO: the last session's and the refused one. Kept here for
+    /// the thread that reports the run, since the loop thread logs nothing.
+    pub refused_hello: Option<RefusedHello>,
+}
+
+/// The HELLOs of a refused reconnect (`LinkHealth::refused_hello`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RefusedHello {
+    /// The HELLO of the last session the host accepted.
+    pub before: Hello,
+    /// The one the board answered the reconnect with.
+    pub after: Hello,
 }
 
 /// What only a simulator knows: the true state of the robot.

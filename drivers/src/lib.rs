@@ -24,8 +24,8 @@ mod low_latency;
 pub mod serial;
 
 pub use board::{
-    Board, BoardError, ErrorKind, LinkHealth, Plant, RawCommand, RawSample, SimHooks, SimTruth,
-    SimulatedBoard,
+    Board, BoardError, ErrorKind, LinkHealth, Plant, RawCommand, RawSample, RefusedHello, SimHooks,
+    SimTruth, SimulatedBoard,
 };
 pub use calibration::{Calibration, CalibrationError, DEFAULT_CALIBRATION_TOML};
 pub use host::ExpectedBoard;

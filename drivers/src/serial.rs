@@ -39,7 +39,7 @@
 //! and ptys have no such setting and need none ([`SerialBoard::low_latency`]
 //! says which case it was).
 
-use crate::board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample};
+use crate::board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, RefusedHello};
 use crate::host::RxEvents;
 use crate::host::{check_hello, ExpectedBoard, HostLink};
 use nix::errno::Errno;
@@ -411,16 +411,10 @@ impl SerialBoard {
         self.drain()?;
         if let Some(h) = self.host.last_hello() {
             if let Err(e) = check_hello(&h, &self.config.expected) {
-                if let Some(before) = &self.last_session_hello {
-                    // Once: the link is failed for good from here, and the
-                    // run ends with a link fault; without this line the
-                    // loop says only "Protocol".
-                    tracing::error!(
-                        port = %self.config.path,
-                        differs = %crate::host::hello_differences(before, &h),
-                        "the board answered the reconnect with another HELLO, refused: {}",
-                        e.message()
-                    );
+                if let Some(before) = self.last_session_hello {
+                    // Without this the run says only "Protocol"; what
+                    // differed is logged by whoever reports the run.
+                    self.host.health.refused_hello = Some(RefusedHello { before, after: h });
                 }
                 let e = self.err(e.kind(), e.message());
                 self.state = State::Failed(e.clone());

@@ -213,14 +213,13 @@ fn another_user_can_neither_open_our_shared_memory_nor_stop_our_run() {
         c.args(["--send", "estop", "--prefix", prefix.as_str()]);
         c
     };
+    // Nor does its fallback, the SIGUSR1 e-stop: it looks for the rdbd of
+    // the prefix in its own domain and finds none (and the kernel would
+    // refuse nobody's signal to our rdbd anyway).
     let o = output(as_nobody(&mut estop()));
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "an answer: {}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "an answer: {log}");
+    assert!(log.contains("no rdbd holds prefix"), "{log}");
     // Pointed at our directory, it is refused before iceoryx2 is asked.
     let o = output(as_nobody(&mut estop()).env("RDB_IPC_DIR", ours.path()));
     let log = String::from_utf8_lossy(&o.stderr);

@@ -87,18 +87,44 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ExperimentError + '_ 
     }
 }
 
-/// The files `dir`'s manifest lists (none when it has no manifest).
+/// The files `dir`'s manifest lists (none when it has no manifest). Every
+/// entry must be a file a grid writes: one name, in `dir` or in its `runs/`
+/// or `paths/`; a manifest naming anything else (`../x`, `/etc/x`: a copied
+/// or edited folder) is refused, so that clearing a grid never reaches
+/// outside its folder.
 pub fn manifest(dir: &Path) -> Result<Vec<String>, ExperimentError> {
     let path = dir.join(MANIFEST);
-    match std::fs::read_to_string(&path) {
-        Ok(text) => Ok(text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty() && !l.starts_with('#'))
-            .map(String::from)
-            .collect()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
-        Err(e) => Err(io_error(&path)(e)),
+    let text = match files::read_to_string(&path, files::CONFIG) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io_error(&path)(e)),
+    };
+    let mut listed = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        if !is_grid_file(line) {
+            return Err(io_error(&path)(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "line {}: {line:?} is not a file of a grid's folder (a name, or {RUNS_DIR}/NAME or {PATHS_DIR}/NAME): nothing was removed",
+                    n + 1
+                ),
+            )));
+        }
+        listed.push(line.to_string());
+    }
+    Ok(listed)
+}
+
+/// `name`, `runs/name` or `paths/name`, with `name` a plain file name.
+fn is_grid_file(rel: &str) -> bool {
+    let plain = |name: &str| !name.is_empty() && name != "." && name != ".." && !name.contains('/');
+    match rel.split_once('/') {
+        Some((sub, name)) => (sub == RUNS_DIR || sub == PATHS_DIR) && plain(name),
+        None => plain(rel),
     }
 }
 
@@ -390,4 +416,52 @@ pub fn write_tables(
     let json = serde_json::to_string_pretty(&doc).expect("the experiment serialises");
     write(dir, EXPERIMENT_FILE, &json)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A manifest is the folder's own file: one copied in or edited must not
+    /// make a grid delete outside its folder.
+    #[test]
+    fn a_manifest_naming_a_file_outside_the_grid_folder_is_refused_and_nothing_removed() {
+        let root = std::env::temp_dir().join(format!("rdbd-manifest-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let grid = root.join("grid");
+        std::fs::create_dir_all(grid.join(RUNS_DIR)).unwrap();
+        let outside = root.join("precious.txt");
+        std::fs::write(&outside, "mine").unwrap();
+        std::fs::write(grid.join(RUNS_DIR).join("a.json"), "{}").unwrap();
+        for bad in [
+            "../precious.txt",
+            "runs/../../precious.txt",
+            outside.to_str().unwrap(),
+            "runs/",
+            "other/a.json",
+        ] {
+            std::fs::write(
+                grid.join(MANIFEST),
+                format!("{MANIFEST_HEADING}\nruns/a.json\n{bad}\n"),
+            )
+            .unwrap();
+            let e = clear_earlier_grid(&grid).unwrap_err().to_string();
+            assert!(
+                e.contains("line 3") && e.contains("nothing was removed"),
+                "{bad}: {e}"
+            );
+            assert!(outside.exists(), "{bad}");
+            assert!(grid.join(RUNS_DIR).join("a.json").exists(), "{bad}");
+        }
+        // The grid's own entries are cleared.
+        std::fs::write(
+            grid.join(MANIFEST),
+            format!("{MANIFEST_HEADING}\nruns/a.json\n"),
+        )
+        .unwrap();
+        clear_earlier_grid(&grid).unwrap();
+        assert!(!grid.join(RUNS_DIR).join("a.json").exists());
+        assert!(outside.exists());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 }

@@ -124,6 +124,7 @@ impl Board for ReplayBoard<'_> {
             commands_sent: self.written.len() as u64,
             reconnects: u64::from(s.link_reconnects),
             last_sample_age: None,
+            refused_hello: None,
         }
     }
 

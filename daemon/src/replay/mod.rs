@@ -219,6 +219,53 @@ fn check_plan_gains(
         })
 }
 
+/// Keys an rdbd before the stall handling (issue 18) did not record, each
+/// with a placeholder that passes validation and the value that rdbd ran
+/// with, so its recordings replay as they ran: no duty cap on the approach
+/// and no re-approach after a stall, however long.
+const KEYS_BEFORE_STALL_HANDLING: [(&str, &str); 3] = [
+    ("control", "approach_max_duty"),
+    ("safety", "stall_periods"),
+    ("safety", "after_stall"),
+];
+
+fn placeholder(key: &str) -> toml::Value {
+    match key {
+        "approach_max_duty" => toml::Value::Float(1.0),
+        "stall_periods" => toml::Value::Integer(1),
+        _ => toml::Value::String("reapproach".into()),
+    }
+}
+
+/// A recorded configuration. One an earlier rdbd wrote, without the stall
+/// keys, gets the behaviour of that rdbd; the text stays as recorded.
+fn recorded_config(text: &str, name: String) -> Result<LoadedConfig, SetupError> {
+    let mut table: toml::Table = match toml::from_str(text) {
+        Ok(t) => t,
+        // Not TOML: the usual error names what is wrong.
+        Err(_) => return setup::config_from_text(text.to_string(), name),
+    };
+    let mut added = Vec::new();
+    for (section, key) in KEYS_BEFORE_STALL_HANDLING {
+        if let Some(toml::Value::Table(t)) = table.get_mut(section) {
+            if !t.contains_key(key) {
+                t.insert(key.to_string(), placeholder(key));
+                added.push(key);
+            }
+        }
+    }
+    if added.is_empty() {
+        return setup::config_from_text(text.to_string(), name);
+    }
+    let mut c = setup::config_from_text(table.to_string(), name)?;
+    if added.contains(&"stall_periods") {
+        // Beyond the range a file may give: that rdbd never re-approached.
+        c.config.safety.stall_periods = u32::MAX;
+    }
+    c.text = text.to_string();
+    Ok(c)
+}
+
 fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError> {
     let docs = &recording.documents;
     let robot = Robot::from_toml_str(document(recording, &docs.robot, "robot")?).map_err(|e| {
@@ -234,8 +281,8 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
             c
         }
         None => {
-            let mut c = setup::config_from_text(
-                document(recording, &docs.config, "config")?.to_string(),
+            let mut c = recorded_config(
+                document(recording, &docs.config, "config")?,
                 format!("the config recorded in {}", recording.path.display()),
             )?;
             // The gains the run used (a `--kp` is not in the config text),
@@ -675,6 +722,36 @@ mod tests {
             e.contains("its plan: revolutions = 0: must be within [1, 100]"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_config_recorded_before_the_stall_keys_replays_as_that_rdbd_ran() {
+        let shipped = setup::shipped_config_text();
+        let without: String = shipped
+            .lines()
+            .filter(|l| {
+                !["approach_max_duty", "stall_periods", "after_stall"]
+                    .iter()
+                    .any(|k| l.starts_with(k))
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert!(
+            setup::config_from_text(without.clone(), "old".into()).is_err(),
+            "a config file without the keys is refused"
+        );
+        let old = recorded_config(&without, "old".into()).unwrap();
+        assert_eq!(old.config.control.approach_max_duty, 1.0);
+        assert_eq!(old.config.safety.stall_periods, u32::MAX);
+        assert_eq!(old.text, without, "the text stays as recorded");
+        // Everything else is the file's.
+        let new = recorded_config(&shipped, "new".into()).unwrap();
+        assert_eq!(
+            new.config,
+            setup::config_from_text(shipped, "f".into()).unwrap().config
+        );
+        assert_eq!(old.config.control.kp_per_deg, new.config.control.kp_per_deg);
+        assert_eq!(old.calibration, new.calibration);
     }
 
     #[test]

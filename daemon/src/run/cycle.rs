@@ -295,6 +295,7 @@ mod tests {
         commands_sent: 1200,
         reconnects: 6,
         last_sample_age: None,
+        refused_hello: None,
     };
 
     fn record<'a>(
