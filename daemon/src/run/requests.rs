@@ -25,9 +25,11 @@ pub enum StopLevel {
 static ESTOP_SIGNALS: AtomicU32 = AtomicU32::new(0);
 
 /// The stop signal, set from a signal handler (or a test) and read by the
-/// loop once per cycle. An input of the loop like any other: passed in, not
-/// a global. An e-stop signal received after it was made raises it to
-/// [`StopLevel::Now`] (so each run of a grid has its own).
+/// loop once per cycle, passed in like the loop's other inputs. One global
+/// stands behind it: the count of e-stop signals the process received
+/// ([`ESTOP_SIGNALS`], the only thing a handler may safely touch); one that
+/// arrived after this stop signal was made raises it to [`StopLevel::Now`]
+/// (so each run of a grid has its own).
 #[derive(Debug)]
 pub struct StopSignal {
     level: AtomicU8,

@@ -259,12 +259,14 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
     let outcome = daemon::live::run_live(plan.live, board, options, stop)?;
     let written = report(&cli, &run, &outcome);
     let final_mode = outcome.stats.final_mode.unwrap_or(ipc::Mode::Idle);
-    Ok(if !written {
-        ExitCode::from(REPORT_NOT_WRITTEN)
-    } else if outcome.fault == Fault::None && is_final(final_mode) {
-        ExitCode::SUCCESS
-    } else {
+    // The run's own outcome first: a script that looks for 1 sees a fault
+    // whether or not its report could be written.
+    Ok(if outcome.fault != Fault::None || !is_final(final_mode) {
         ExitCode::from(1)
+    } else if !written {
+        ExitCode::from(REPORT_NOT_WRITTEN)
+    } else {
+        ExitCode::SUCCESS
     })
 }
 

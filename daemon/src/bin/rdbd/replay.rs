@@ -72,9 +72,11 @@ pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         &format!("rdbd-{}-replay.json", options.run_id),
         &report.to_json(),
     ));
+    // The replay's own outcome first (as a run's): DIVERGED is 1 whether or
+    // not the report could be written.
     Ok(match (&outcome.verification, outcome.interrupted_at) {
-        _ if !written => ExitCode::from(REPORT_NOT_WRITTEN),
         (Some(Some(_)), _) => ExitCode::from(1),
+        _ if !written => ExitCode::from(REPORT_NOT_WRITTEN),
         (Some(None), Some(_)) => ExitCode::from(VERIFY_INTERRUPTED),
         _ => ExitCode::SUCCESS,
     })
