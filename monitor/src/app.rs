@@ -132,6 +132,38 @@ pub fn control_unavailable(control: &str, error: &str) -> String {
     format!("{why}; the e-stop still works (sent to rdbd as SIGUSR1)")
 }
 
+/// Why a monitor has no reader of `state` (the service's name), from the
+/// error that refused it, when the reason is that the service is full: then
+/// the UI still starts, e-stop only ([`estop_only_lines`]). `None`: another
+/// error, which ends the monitor.
+pub fn state_full(state: &str, error: &str) -> Option<String> {
+    error.contains("ExceedsMaxSupportedSubscribers").then(|| {
+        format!(
+            "{state} is full: it already has its {} readers (rdb-log, monitors, the bridge), so \
+             this monitor cannot show the run; close one of them to watch",
+            ipc::state_qos::MAX_SUBSCRIBERS
+        )
+    })
+}
+
+/// The screen of a monitor that cannot read the state (`state_full`'s text):
+/// that, what control allows (`control`: the [`control_unavailable`] text
+/// when there is no client), and that its e-stop key still works.
+pub fn estop_only_lines(state_full: &str, control: Result<(), &str>) -> Vec<String> {
+    let control = match control {
+        Ok(()) => "control is available: e sends the e-stop through control (as SIGUSR1 if \
+                   control refuses it); p, r and s work too, unseen here"
+            .to_owned(),
+        Err(why) => why.to_owned(),
+    };
+    vec![
+        "E-STOP ONLY".to_owned(),
+        state_full.to_owned(),
+        control,
+        "Press e, then y, to e-stop the run (the same key as always); q quits.".to_owned(),
+    ]
+}
+
 /// `JOINT_ALL` re-exported for callers building requests by hand.
 pub const ALL_JOINTS: u8 = JOINT_ALL;
 
@@ -152,6 +184,34 @@ mod tests {
         assert!(full.ends_with("the e-stop still works (sent to rdbd as SIGUSR1)"));
         let other = control_unavailable("rdb/control", "no such service");
         assert!(other.starts_with("control is unavailable (no such service)"));
+    }
+
+    #[test]
+    fn a_full_state_service_means_estop_only_and_other_errors_do_not() {
+        let full = state_full(
+            "rdb/state",
+            "creating a subscriber on \"rdb/state\" failed: ExceedsMaxSupportedSubscribers",
+        )
+        .expect("full is e-stop only");
+        assert!(
+            full.starts_with("rdb/state is full: it already has its 8 readers"),
+            "{full}"
+        );
+        assert!(full.contains("cannot show the run"), "{full}");
+        assert_eq!(
+            state_full("rdb/state", "opening \"rdb/state\": shm gone"),
+            None
+        );
+
+        let with_client = estop_only_lines(&full, Ok(()));
+        assert_eq!(with_client[0], "E-STOP ONLY");
+        assert_eq!(with_client[1], full);
+        assert!(with_client[2].starts_with("control is available"));
+        assert!(with_client[3].contains("Press e, then y"));
+        let why = control_unavailable("rdb/control", "ExceedsMaxSupportedClients");
+        let without = estop_only_lines(&full, Err(&why));
+        assert!(without[2].starts_with("control is full"), "{}", without[2]);
+        assert!(without[2].ends_with("(sent to rdbd as SIGUSR1)"));
     }
 
     #[test]

@@ -191,10 +191,25 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
         let request = parse_send(req)?;
         return send_one(ipc::control_client(&node, &prefix), &prefix, req, request);
     }
-    let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR)
-        .map_err(|e| format!("{e}; `rdb-mon --send estop` still stops the run"))?;
-    info!(prefix = prefix.as_str(), "attached");
-    if cli.print {
+    // A full state service leaves the UI its e-stop (issue 18): it starts
+    // without the state; --print, which has no e-stop, fails.
+    let (states, state_full) =
+        match ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR) {
+            Ok(s) => (Some(s), None),
+            Err(e) => match rdb_mon::app::state_full(&prefix.state(), &e.to_string()) {
+                Some(why) if ui => {
+                    warn!("{why}: e-stop only");
+                    (None, Some(why))
+                }
+                why => {
+                    let why = why.unwrap_or_else(|| e.to_string());
+                    return Err(format!("{why}; `rdb-mon --send estop` still stops the run").into());
+                }
+            },
+        };
+    // --print always has the state here: a refusal ended it above.
+    if let Some(states) = states.as_ref().filter(|_| cli.print) {
+        info!(prefix = prefix.as_str(), "attached");
         let stop = Arc::new(AtomicBool::new(false));
         {
             let stop = stop.clone();
@@ -238,7 +253,20 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
     let client = ipc::control_client(&node, &prefix)
         .inspect_err(|e| warn!("{}", control_unavailable(&prefix, e)))
         .map_err(|e| control_unavailable(&prefix, &e));
-    tui(&cli, &prefix, &states, &events, client)?;
+    let estop_only = state_full.map(|why| {
+        rdb_mon::app::estop_only_lines(&why, client.as_ref().map(|_| ()).map_err(String::as_str))
+    });
+    if estop_only.is_none() {
+        info!(prefix = prefix.as_str(), "attached");
+    }
+    tui(
+        &cli,
+        &prefix,
+        states.as_ref(),
+        estop_only.as_deref(),
+        &events,
+        client,
+    )?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -384,7 +412,8 @@ fn estop_status(prefix: &ServicePrefix, why: &str) -> String {
 fn tui(
     cli: &Cli,
     prefix: &ServicePrefix,
-    states: &ipc::StateSubscriber,
+    states: Option<&ipc::StateSubscriber>,
+    estop_only: Option<&[String]>,
     events: &ipc::EventSubscriber,
     mut client: Result<ControlClient, String>,
 ) -> Result<(), Box<dyn std::error::Error>> {
@@ -392,11 +421,17 @@ fn tui(
     let mut watch = Watch::default();
     let mut keys = Keys::new(cli.kp_step);
     let mut pending: Vec<Pending> = Vec::new();
-    let mut status = client.as_ref().err().cloned().unwrap_or_default();
+    // An e-stop-only screen says it already.
+    let mut status = match estop_only {
+        Some(_) => String::new(),
+        None => client.as_ref().err().cloned().unwrap_or_default(),
+    };
     let mut terminal = ratatui::init();
     let result = (|| -> Result<(), Box<dyn std::error::Error>> {
         loop {
-            states.drain(|s| model.push(s))?;
+            if let Some(states) = states {
+                states.drain(|s| model.push(s))?;
+            }
             events.drain(|e| {
                 model.on_event(e);
                 log_event(e);
@@ -429,7 +464,9 @@ fn tui(
                 }
             });
             let now = ipc::monotonic_ns();
-            log_changes(&mut watch, &model, now);
+            if states.is_some() {
+                log_changes(&mut watch, &model, now);
+            }
             terminal.draw(|f| {
                 ui::draw(
                     f,
@@ -440,6 +477,7 @@ fn tui(
                         status: &status,
                         confirm_estop: keys.confirm_estop,
                         joint: keys.joint,
+                        estop_only,
                     },
                 )
             })?;

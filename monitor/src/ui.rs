@@ -28,6 +28,9 @@ pub struct View<'a> {
     pub confirm_estop: bool,
     /// Joint selected for +/- (None: all).
     pub joint: Option<usize>,
+    /// The state cannot be read (its service is full): these lines
+    /// ([`crate::app::estop_only_lines`]) instead of the run.
+    pub estop_only: Option<&'a [String]>,
 }
 
 const COLORS: [Color; 3] = [Color::Cyan, Color::Yellow, Color::Magenta];
@@ -102,6 +105,11 @@ fn draw_plot(f: &mut Frame, area: Rect, p: Plot) {
 /// Draws one frame.
 pub fn draw(f: &mut Frame, v: &View) {
     let area = f.area();
+    if let Some(lines) = v.estop_only {
+        draw_estop_only(f, v, lines);
+        draw_confirm_estop(f, v);
+        return;
+    }
     let rows = Layout::default()
         .direction(Direction::Vertical)
         .constraints([
@@ -312,7 +320,49 @@ pub fn draw(f: &mut Frame, v: &View) {
         v.status
     );
     f.render_widget(Paragraph::new(help), rows[4]);
+    draw_confirm_estop(f, v);
+}
 
+/// A monitor without the state: what it cannot show and what still works.
+fn draw_estop_only(f: &mut Frame, v: &View, lines: &[String]) {
+    let rows = Layout::default()
+        .direction(Direction::Vertical)
+        .constraints([Constraint::Min(3), Constraint::Length(1)])
+        .split(f.area());
+    let mut text = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        text.push(if i == 0 {
+            Line::styled(
+                format!(" {l} "),
+                Style::default()
+                    .fg(Color::White)
+                    .bg(Color::Red)
+                    .add_modifier(Modifier::BOLD),
+            )
+        } else {
+            Line::raw(l.as_str())
+        });
+        text.push(Line::raw(""));
+    }
+    f.render_widget(
+        Paragraph::new(text)
+            .wrap(ratatui::widgets::Wrap { trim: true })
+            .block(
+                Block::default()
+                    .borders(Borders::ALL)
+                    .title(format!(" rdb-mon [{}] ", v.prefix)),
+            ),
+        rows[0],
+    );
+    f.render_widget(
+        Paragraph::new(format!(" e E-STOP  q quit   {}", v.status)),
+        rows[1],
+    );
+}
+
+/// The y/n question after `e`.
+fn draw_confirm_estop(f: &mut Frame, v: &View) {
+    let area = f.area();
     if v.confirm_estop {
         let w = 40.min(area.width);
         let r = Rect::new(area.width.saturating_sub(w) / 2, area.height / 2, w, 3);

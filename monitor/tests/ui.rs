@@ -7,6 +7,10 @@ use rdb_mon::model::Model;
 use rdb_mon::ui::{draw, View};
 
 fn screen(model: &Model, now_ns: u64, confirm: bool) -> String {
+    screen_of(model, now_ns, confirm, None)
+}
+
+fn screen_of(model: &Model, now_ns: u64, confirm: bool, estop_only: Option<&[String]>) -> String {
     let mut t = Terminal::new(TestBackend::new(160, 48)).unwrap();
     t.draw(|f| {
         draw(
@@ -18,6 +22,7 @@ fn screen(model: &Model, now_ns: u64, confirm: bool) -> String {
                 status: "pause: accepted",
                 confirm_estop: confirm,
                 joint: None,
+                estop_only,
             },
         )
     })
@@ -54,6 +59,25 @@ fn model_with(n: u64, has_truth: bool) -> Model {
         });
     }
     m
+}
+
+#[test]
+fn a_monitor_without_the_state_shows_why_and_its_estop_key() {
+    let full = rdb_mon::app::state_full("rdb/state", "ExceedsMaxSupportedSubscribers").unwrap();
+    let lines = rdb_mon::app::estop_only_lines(&full, Ok(()));
+    let s = screen_of(&Model::new(10.0), 0, false, Some(&lines));
+    let flat = s.replace('│', " ");
+    let flat = flat.split_whitespace().collect::<Vec<_>>().join(" ");
+    for l in &lines {
+        assert!(flat.contains(l.as_str()), "{l:?} not on the screen:\n{s}");
+    }
+    assert!(s.contains("e E-STOP  q quit"), "{s}");
+    assert!(
+        !s.contains("ref vs meas"),
+        "no plots without the state:\n{s}"
+    );
+    let s = screen_of(&Model::new(10.0), 0, true, Some(&lines));
+    assert!(s.contains("Send? y/n"), "{s}");
 }
 
 #[test]
