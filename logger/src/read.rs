@@ -85,6 +85,22 @@ pub enum ReadError {
     },
 }
 
+impl ReadError {
+    /// Whether the file's bytes are wrong (not MCAP, damaged records or
+    /// chunks), as opposed to the file not being readable now (an I/O
+    /// error, permissions, larger than [`files::RECORDING`]): only a
+    /// damaged file is worth setting aside for good.
+    pub fn is_damage(&self) -> bool {
+        match self {
+            ReadError::NotMcap { .. }
+            | ReadError::Mcap { .. }
+            | ReadError::Damaged { .. }
+            | ReadError::Message { .. } => true,
+            ReadError::Io { .. } | ReadError::Csv { .. } | ReadError::IpcVersion { .. } => false,
+        }
+    }
+}
+
 /// A run read back.
 #[derive(Debug, Default)]
 pub struct RecordedRun {

@@ -84,7 +84,7 @@ fn lower_priority() {
 enum Input {
     State(State),
     Event(Box<Event>),
-    /// Time passes; whether the daemon publishing is alive.
+    /// Time passes; whether the daemon publishing is stopped (SIGSTOP).
     Tick(u64, bool),
     Shutdown(&'static str),
 }
@@ -186,10 +186,11 @@ fn receive(
         let now = ipc::monotonic_ns();
         if now.saturating_sub(last_tick) >= 50_000_000 {
             last_tick = now;
-            // The rdbd holding the prefix, alive if stopped: its run goes
-            // on through a stall however long.
-            let alive = matches!(ipc::prefix_owner(&opts.prefix), Ok(Some(_)));
-            if tx.send(Input::Tick(now, alive)).is_err() {
+            // Only a stopped rdbd's run goes on through a silence however
+            // long; a running one that publishes nothing is wedged.
+            let stopped =
+                matches!(ipc::prefix_owner(&opts.prefix), Ok(Some(pid)) if process_stopped(pid));
+            if tx.send(Input::Tick(now, stopped)).is_err() {
                 break;
             }
         }
@@ -217,6 +218,20 @@ fn receive(
     Ok(stats)
 }
 
+/// Whether process `pid` is stopped by a signal or a tracer (state `T`
+/// or `t` in `/proc/<pid>/stat`): it will go on when continued. A process
+/// that is gone, or a system without `/proc`, is not stopped.
+pub fn process_stopped(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // `pid (comm) S …`: comm may hold spaces and parentheses.
+    let state = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next());
+    matches!(state, Some("T" | "t"))
+}
+
 fn writer_thread(
     mut rec: Recorder,
     rx: mpsc::Receiver<Input>,
@@ -231,8 +246,8 @@ fn writer_thread(
         let r = match input {
             Input::State(s) => rec.on_state(&s, now),
             Input::Event(e) => rec.on_event(&e, now),
-            Input::Tick(t, alive) => {
-                rec.set_publisher_alive(alive);
+            Input::Tick(t, stopped) => {
+                rec.set_publisher_stopped(stopped);
                 rec.on_tick(t)
             }
             Input::Shutdown(reason) => {

@@ -10,9 +10,10 @@
 //!   silence is written as a `Gap` event with no cycle missing.
 //! * `RunEnd` closes the file once its last cycle is written (or after
 //!   `end_grace`); later states of that run are ignored.
-//! * No state for `stale` closes the file (daemon gone), unless the daemon
-//!   is known to be alive ([`Recorder::set_publisher_alive`]): a stalled
-//!   run is still one run.
+//! * No state for `stale` closes the file (daemon gone, or alive but no
+//!   longer publishing: a wedged loop, a lost RunEnd), unless the daemon is
+//!   known to be stopped ([`Recorder::set_publisher_stopped`]: SIGSTOP): a
+//!   stalled run is still one run.
 //! * Each cycle-index gap is counted and written as a `Gap` event.
 //! * A chunk not full after [`CHUNK_MAX_AGE_NS`] is flushed on a tick.
 //! * A failed write abandons the file (it stays a `.part`, readable up to
@@ -89,6 +90,9 @@ struct Current {
     start_reason: &'static str,
     opened_wall_ns: u64,
     last_rx_ns: u64,
+    /// The last tick that found the daemon stopped, ns: its silence counts
+    /// toward `stale` only from when it was continued.
+    stopped_seen_ns: u64,
     last_t_ns: Option<u64>,
     first_cycle: Option<u64>,
     last_state: Option<State>,
@@ -125,9 +129,9 @@ pub struct Recorder {
     /// Info of runs seen from event history but not (yet) recording.
     pending_info: BTreeMap<u64, (Option<String>, RunInfoAssembler)>,
     finished: Vec<RunSummary>,
-    /// The daemon that publishes is alive (maybe stopped): no state for
+    /// The daemon that publishes is stopped (SIGSTOP): no state for
     /// `stale` does not end its run.
-    publisher_alive: bool,
+    publisher_stopped: bool,
     /// Total cycles lost across runs.
     pub total_lost: u64,
 }
@@ -154,16 +158,18 @@ impl Recorder {
             ended_run: None,
             pending_info: BTreeMap::new(),
             finished: Vec::new(),
-            publisher_alive: false,
+            publisher_stopped: false,
             total_lost: 0,
         }
     }
 
-    /// Whether the daemon that publishes is alive (its process exists, if
-    /// stopped): while it is, no state for `stale` keeps the run's file
-    /// open, and the silence becomes a `Gap` event when states return.
-    pub fn set_publisher_alive(&mut self, alive: bool) {
-        self.publisher_alive = alive;
+    /// Whether the daemon that publishes is stopped (SIGSTOP: it will go
+    /// on when continued): while it is, no state for `stale` keeps the
+    /// run's file open, and the silence becomes a `Gap` event when states
+    /// return. A running daemon that publishes nothing for `stale` (a
+    /// wedged loop, a lost RunEnd) ends the file as a gone one does.
+    pub fn set_publisher_stopped(&mut self, stopped: bool) {
+        self.publisher_stopped = stopped;
     }
 
     /// Runs finished since the last call.
@@ -202,6 +208,7 @@ impl Recorder {
             start_reason: reason,
             opened_wall_ns: wall_ns(),
             last_rx_ns: now_ns,
+            stopped_seen_ns: 0,
             last_t_ns: None,
             first_cycle: None,
             last_state: None,
@@ -511,15 +518,19 @@ impl Recorder {
                 return self.end_run("RunEnd");
             }
         }
+        if self.publisher_stopped {
+            c.stopped_seen_ns = now_ns;
+        }
         if now_ns.saturating_sub(c.last_rx_ns) >= self.cfg.stale_ns {
-            if !self.publisher_alive {
+            let quiet_since = c.last_rx_ns.max(c.stopped_seen_ns);
+            if now_ns.saturating_sub(quiet_since) >= self.cfg.stale_ns {
                 return self.close("stale: no state for 2 s");
             }
-            if !c.told_quiet {
+            if self.publisher_stopped && !c.told_quiet {
                 c.told_quiet = true;
                 tracing::warn!(
                     run_id = c.run_id,
-                    "no state for 2 s, but the daemon is alive (stopped?): the run's file stays open"
+                    "no state for 2 s, but the daemon is stopped (SIGSTOP): the run's file stays open"
                 );
             }
         }

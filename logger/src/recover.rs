@@ -134,6 +134,10 @@ struct RunFacts {
     states: u64,
     gaps: u64,
     lost: u64,
+    /// Silences of the daemon (rdb-log's Gap events with no cycle missing),
+    /// and the longest, ms: as the live file counts them.
+    silences: u64,
+    longest_silence_ms: u64,
     first_log_time: Option<u64>,
     /// The header's `library` (`rdb-log 0.1.0`).
     library: Option<String>,
@@ -163,6 +167,15 @@ impl RunFacts {
         let e = ipc::Event::from(&m);
         self.run_id.get_or_insert(e.run_id);
         match (m.source, e.kind()) {
+            // The recorder writes a silence with no cycle missing (code 0,
+            // its length in ms in values[2]), a subscription gap with its count.
+            (Source::RdbLog, Some(EventKind::Gap)) if e.code == 0 => {
+                self.silences += 1;
+                let ms = e.values[2];
+                if ms.is_finite() && ms > 0.0 {
+                    self.longest_silence_ms = self.longest_silence_ms.max(ms as u64);
+                }
+            }
             (Source::RdbLog, Some(EventKind::Gap)) => {
                 self.gaps += 1;
                 self.lost += u64::from(e.code);
@@ -551,6 +564,11 @@ fn metadata(
         md.insert("states".into(), facts.states.to_string());
         md.insert("lost_cycles".into(), facts.lost.to_string());
         md.insert("gaps".into(), facts.gaps.to_string());
+        md.insert("silences".into(), facts.silences.to_string());
+        md.insert(
+            "longest_silence_ms".into(),
+            facts.longest_silence_ms.to_string(),
+        );
         if let Some(f) = &facts.first_state {
             md.insert("first_cycle".into(), f.cycle.to_string());
         }
@@ -645,28 +663,33 @@ pub fn recover_dead_parts(dir: &Path) -> Vec<Recovered> {
                 }
                 done.push(r);
             }
-            // Unreadable: set aside once, so no later start tries it again.
-            Err(RecoverError::Read(e)) => {
+            Err(e) => {
                 // Named as the user knows it, not by its claim.
-                let e = e
+                let error = e
                     .to_string()
                     .replace(&claimed.display().to_string(), &path.display().to_string());
-                match set_aside(&claimed) {
-                    Ok(aside) => tracing::error!(
-                        error = %e,
-                        set_aside = %aside.display(),
-                        "cannot read an unfinished run file: set aside, nothing recovered from it"
-                    ),
-                    Err(aside) => {
-                        let _ = std::fs::rename(&claimed, &path);
-                        tracing::error!(error = %e, set_aside = %aside, "cannot read an unfinished run file");
+                if matches!(&e, RecoverError::Read(r) if r.is_damage()) {
+                    // Damaged: set aside once, so no later start tries it again.
+                    match set_aside(&claimed) {
+                        Ok(aside) => tracing::error!(
+                            error,
+                            set_aside = %aside.display(),
+                            "cannot read an unfinished run file: set aside, nothing recovered from it"
+                        ),
+                        Err(aside) => {
+                            let _ = std::fs::rename(&claimed, &path);
+                            tracing::error!(error, set_aside = %aside, "cannot read an unfinished run file");
+                        }
                     }
+                } else {
+                    // Not readable now (I/O, permissions, too large): back
+                    // under its own name, for a later start or `rdb-log recover`.
+                    let _ = std::fs::rename(&claimed, &path);
+                    tracing::warn!(
+                        error,
+                        "cannot recover an unfinished run file now; left as it is"
+                    );
                 }
-            }
-            Err(e) => {
-                // Back under its own name, for a later start or `rdb-log recover`.
-                let _ = std::fs::rename(&claimed, &path);
-                tracing::warn!(error = %e, "cannot recover an unfinished run file; left as it is");
             }
         }
     }

@@ -103,6 +103,22 @@ fn start_logger(dir: &Path, prefix: &ServicePrefix) -> KillOnDrop {
     )
 }
 
+/// Starts the real rdb-log on `dir` (its start-up recovery runs), stops it
+/// with SIGINT once attached, and returns what it logged; it must succeed.
+fn start_and_stop_logger(dir: &Path, tag: &str) -> String {
+    let prefix = ServicePrefix::unique(tag);
+    let mut log = start_logger(dir, &prefix);
+    wait::attached(&prefix, "rdb-log attached", Duration::from_secs(30), |a| {
+        a.state_subscribers >= 1 && a.event_subscribers >= 1
+    });
+    interrupt(&log);
+    let status = wait_with_limit(&mut log, Duration::from_secs(30));
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut log.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(status.success(), "{err}");
+    err
+}
+
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
@@ -433,19 +449,7 @@ fn a_start_sets_aside_the_parts_it_cannot_read_once_and_records_on() {
     std::fs::write(&junk, b"not mcap").unwrap();
     std::fs::remove_file(&good).unwrap();
 
-    let start = |tag: &str| {
-        let prefix = ServicePrefix::unique(tag);
-        let mut log = start_logger(&d, &prefix);
-        wait::attached(&prefix, "rdb-log attached", Duration::from_secs(30), |a| {
-            a.state_subscribers >= 1 && a.event_subscribers >= 1
-        });
-        interrupt(&log);
-        let status = wait_with_limit(&mut log, Duration::from_secs(30));
-        let mut err = String::new();
-        std::io::Read::read_to_string(&mut log.stderr.take().unwrap(), &mut err).unwrap();
-        assert!(status.success(), "{err}");
-        err
-    };
+    let start = |tag: &str| start_and_stop_logger(&d, tag);
     let err = start("log_start_damaged");
     for (id, what) in [(92, "cannot read"), (93, "damaged"), (94, "cannot read")] {
         let aside = d.join(format!("run_{id}_{pid}.mcap.part.damaged"));
@@ -541,4 +545,68 @@ fn a_bit_flipped_in_a_chunks_data_is_damage_not_altered_cycles() {
     assert!(text(&o.stderr).contains("damaged"), "{}", text(&o.stderr));
     assert!(!part.exists());
     assert_eq!(named(&d, ".part.damaged").len(), 1, "kept whole, aside");
+}
+
+#[test]
+fn only_damage_sets_a_part_aside_not_an_error_reading_it() {
+    use rdb_log::read::ReadError;
+    let path = PathBuf::from("d/.run_1_2.mcap.part");
+    let io = |source| ReadError::Io {
+        path: path.clone(),
+        source,
+    };
+    for e in [
+        io(std::io::Error::from(std::io::ErrorKind::PermissionDenied)),
+        io(std::io::Error::from_raw_os_error(5)), // EIO
+        io(std::io::Error::from(std::io::ErrorKind::FileTooLarge)),
+    ] {
+        assert!(!e.is_damage(), "{e}");
+    }
+    for e in [
+        ReadError::NotMcap { path: path.clone() },
+        ReadError::Mcap {
+            path: path.clone(),
+            source: mcap::McapError::UnexpectedEof,
+        },
+    ] {
+        assert!(e.is_damage(), "{e}");
+    }
+}
+
+#[test]
+fn a_start_leaves_a_part_it_cannot_read_now_where_it_is_and_records_on() {
+    let d = temp_dir("log-start-unreadable");
+    let pid = dead_pid();
+    // Longer than the bound a recording is read within (a long run), and
+    // sparse: 2 GiB that take no room. Root reads it as anyone would.
+    let big = d.join(format!(".run_95_{pid}.mcap.part"));
+    let f = std::fs::File::create(&big).unwrap();
+    f.set_len(files::RECORDING.max_bytes + 1).unwrap();
+    drop(f);
+    // Not a file: an I/O error (EISDIR) for root too.
+    let dir = d.join(format!(".run_96_{pid}.mcap.part"));
+    std::fs::create_dir(&dir).unwrap();
+
+    let start = |tag: &str| start_and_stop_logger(&d, tag);
+    // Each start tries again, and says why it could not, once per file.
+    for tag in ["log_start_unreadable", "log_start_unreadable2"] {
+        let err = start(tag);
+        assert!(!err.contains("ERROR"), "{err}");
+        for (id, why) in [(95, "more than"), (96, "directory")] {
+            let warned: Vec<&str> = err
+                .lines()
+                .filter(|l| l.contains("WARN") && l.contains(&format!(".run_{id}_{pid}.mcap.part")))
+                .collect();
+            assert_eq!(warned.len(), 1, "one warning for {id}\n{err}");
+            assert!(warned[0].contains(why), "{id}: {}", warned[0]);
+        }
+        assert_eq!(
+            std::fs::metadata(&big).unwrap().len(),
+            files::RECORDING.max_bytes + 1,
+            "{err}"
+        );
+        assert!(dir.is_dir(), "{err}");
+        assert_eq!(named(&d, ".damaged"), Vec::<PathBuf>::new(), "{err}");
+        assert_eq!(named(&d, "claimed"), Vec::<PathBuf>::new(), "{err}");
+    }
 }
