@@ -97,7 +97,8 @@ impl HardwareState {
     /// The state in `dir`, or an empty one if there is none yet.
     pub fn load(dir: &Path) -> Result<HardwareState, ExperimentError> {
         let path = dir.join(STATE_FILE);
-        let text = match std::fs::read_to_string(&path) {
+        // Bounded and a regular file: a FIFO or /dev/zero here must not hang.
+        let text = match files::read_to_string(&path, files::PATH_FILE) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Ok(HardwareState {

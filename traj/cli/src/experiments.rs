@@ -445,7 +445,7 @@ pub struct Plotted {
 pub fn plot_dir(dir: &Path) -> Result<Plotted, String> {
     let read = |name: &str| {
         let f = dir.join(name);
-        std::fs::read_to_string(&f).map_err(|e| {
+        files::read_to_string(&f, files::RECORDING).map_err(|e| {
             format!(
                 "{}: {e} (not a directory written by `rdbd experiment`?)",
                 f.display()
