@@ -117,8 +117,9 @@ pub struct SerialBoard {
     state: State,
     host: HostLink,
     hello: Option<Hello>,
-    /// The HELLO of the last session, kept across a reconnect: a board that
-    /// answers it with another is told field by field.
+    /// The HELLO of the last session, kept across a reconnect (`hello` is
+    /// cleared with the port): a board that answers with another is kept in
+    /// `LinkHealth::refused_hello`, for the reporting side to name.
     last_session_hello: Option<Hello>,
     last_sample: Option<Instant>,
     /// Time of the first read in the current streaming session without any

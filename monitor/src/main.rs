@@ -308,8 +308,9 @@ fn control_unavailable(prefix: &ServicePrefix, e: &ipc::IpcError) -> String {
 }
 
 /// The e-stop that no number of control clients can block: SIGUSR1 to the
-/// rdbd that holds `prefix`. Returns its pid.
-fn estop_by_signal(prefix: &ServicePrefix) -> Result<u32, String> {
+/// rdbd that holds `prefix`, logged with `why` control could not carry it.
+/// Returns its pid.
+fn estop_by_signal(prefix: &ServicePrefix, why: &str) -> Result<u32, String> {
     let pid = ipc::prefix_owner(prefix)
         .map_err(|e| e.to_string())?
         .ok_or_else(|| {
@@ -318,6 +319,7 @@ fn estop_by_signal(prefix: &ServicePrefix) -> Result<u32, String> {
     let target = nix::unistd::Pid::from_raw(pid as i32);
     nix::sys::signal::kill(target, ipc::ESTOP_SIGNAL)
         .map_err(|e| format!("signalling rdbd (pid {pid}): {e}"))?;
+    warn!(pid, why, "e-stop sent as SIGUSR1");
     Ok(pid)
 }
 
@@ -337,8 +339,7 @@ fn estop_fallback(
     prefix: &ServicePrefix,
     why: &str,
 ) -> Result<ExitCode, Box<dyn std::error::Error>> {
-    let pid = estop_by_signal(prefix)?;
-    warn!(pid, why, "e-stop sent as SIGUSR1");
+    let pid = estop_by_signal(prefix, why)?;
     print_answer(&format!(
         "estop: sent to rdbd (pid {pid}) as SIGUSR1 ({why})"
     ));
@@ -397,9 +398,8 @@ struct Pending {
 
 /// The TUI's e-stop by signal, as its status line tells it.
 fn estop_status(prefix: &ServicePrefix, why: &str) -> String {
-    match estop_by_signal(prefix) {
+    match estop_by_signal(prefix, why) {
         Ok(pid) => {
-            warn!(pid, why, "e-stop sent as SIGUSR1");
             format!("E-STOP: sent to rdbd (pid {pid}) as SIGUSR1 ({why})")
         }
         Err(e) => {

@@ -176,12 +176,31 @@ pub fn write_atomically(file: &Path, text: &str) -> io::Result<()> {
     if let Some(dir) = file.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let tmp = file.with_extension(format!("tmp{}", std::process::id()));
+    let tmp = file.with_extension(format!("{TEMPORARY_EXTENSION}{}", std::process::id()));
     let written = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, file));
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     written
+}
+
+/// [`write_atomically`] writes `x.json` through `x.tmp<pid>`.
+const TEMPORARY_EXTENSION: &str = "tmp";
+
+/// Whether `candidate` is a temporary file [`write_atomically`] (of any
+/// process) writes `file` through: left behind by one stopped mid-write.
+pub fn is_temporary_file_of(candidate: &Path, file: &Path) -> bool {
+    candidate.parent() == file.parent()
+        && candidate.file_stem() == file.file_stem()
+        && candidate
+            .extension()
+            .and_then(|x| {
+                x.to_str()?
+                    .strip_prefix(TEMPORARY_EXTENSION)?
+                    .parse::<u32>()
+                    .ok()
+            })
+            .is_some()
 }
 
 /// A named trajectory, ready to play, with the joint path it plays (rolling).
@@ -273,6 +292,23 @@ pub fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(usize, &T) -> R + 
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_temporary_file_of_write_atomically_is_known_whatever_its_pid() {
+        let of = Path::new("runs/x.json");
+        assert!(is_temporary_file_of(Path::new("runs/x.tmp4242"), of));
+        let own = of.with_extension(format!("tmp{}", std::process::id()));
+        assert!(is_temporary_file_of(&own, of));
+        for other in [
+            "runs/x.tmp",
+            "runs/x.tmpa",
+            "paths/x.tmp1",
+            "runs/y.tmp1",
+            "runs/x.json",
+        ] {
+            assert!(!is_temporary_file_of(Path::new(other), of), "{other}");
+        }
+    }
+
     use super::*;
 
     #[test]

@@ -160,7 +160,7 @@ pub fn check_only_grid_files(dir: &Path) -> Result<(), ExperimentError> {
     let ours = |rel: &str| {
         std::iter::once(MANIFEST)
             .chain(listed.iter().map(String::as_str))
-            .any(|l| l == rel || is_temporary_of(rel, l))
+            .any(|l| l == rel || traj::is_temporary_file_of(Path::new(rel), Path::new(l)))
     };
     let foreign = |rel: String| ExperimentError::ForeignFile {
         dir: dir.to_owned(),
@@ -194,18 +194,6 @@ pub fn check_only_grid_files(dir: &Path) -> Result<(), ExperimentError> {
         }
     }
     Ok(())
-}
-
-/// Whether `rel` is the temporary file [`traj::write_atomically`] writes
-/// `of` through (`runs/x.tmp<pid>` for `runs/x.json`).
-fn is_temporary_of(rel: &str, of: &str) -> bool {
-    let (rel, of) = (Path::new(rel), Path::new(of));
-    rel.parent() == of.parent()
-        && rel.file_stem() == of.file_stem()
-        && rel
-            .extension()
-            .and_then(|x| x.to_str()?.strip_prefix("tmp")?.parse::<u32>().ok())
-            .is_some()
 }
 
 /// Removes what an earlier simulated grid wrote into `dir` (the files its
