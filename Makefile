@@ -77,8 +77,8 @@ fuzz:
 bench: bench-deps
 	$(CARGO) build --release --workspace --bins --locked
 	$(CARGO) bench --locked -p rdb-model --bench pathgen
-	$(CARGO) bench --locked -p rdbd --bench controller
-	$(CARGO) bench --locked -p rdbd --bench loop_latency
+	$(CARGO) bench --locked -p rdb-daemon --bench controller
+	$(CARGO) bench --locked -p rdb-daemon --bench loop_latency
 	$(CARGO) bench --locked -p rdb-ipc --bench publish
 	$(CARGO) bench --locked -p rdb-log --bench logging_rate
 	$(CARGO) bench --locked -p rdb-sim --bench sim_speed

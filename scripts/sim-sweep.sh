@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Calibration sweep of the simulator (docs/simulator.md, "Calibration"): runs
 # the paper's rolling grid as `rdbd experiment` runs it (same runs, seeds,
-# measures and scorecard; daemon/examples/paper_grid.rs is a front end of
+# measures and scorecard; experiment/examples/paper_grid.rs is a front end of
 # daemon::experiment) once per parameter set and prints one scorecard line
 # each: the set, `rdbd experiment`'s one-line scorecard, the time, and
-# `pinned ok/FAIL` (daemon/tests/paper_outcomes.rs's runs with these values).
+# `pinned ok/FAIL` (experiment/tests/paper_outcomes.rs's runs with these values).
 #
 #   scripts/sim-sweep.sh [-g] 'rolling.static_torque_nm=0.001 rolling.viscous_nm_s=0.002' '...'
 #
@@ -18,7 +18,7 @@ if [[ "${1:-}" == "-g" ]]; then
     gaits=
     shift
 fi
-cargo build --quiet --release -p rdbd --example paper_grid
+cargo build --quiet --release -p rdb-experiment --example paper_grid
 for set in "$@"; do
     args=()
     for kv in $set; do

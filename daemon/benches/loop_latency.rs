@@ -108,7 +108,7 @@ fn rdbd_dist(report: &serde_json::Value) -> Dist {
 
 fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
     let _ = std::fs::remove_dir_all(dir);
-    let child = Command::new(env!("CARGO_BIN_EXE_rdbd"))
+    let child = Command::new(kit::process::bin("rdbd"))
         .args(["--loopback", "--traj", "8mm_10dps", "--revolutions", "10"])
         .arg("--duration")
         .arg(seconds.to_string())

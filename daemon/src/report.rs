@@ -251,7 +251,7 @@ pub struct RunReport {
     pub peak_rss_mib: Option<f64>,
     /// A replay's own findings (`rdbd --replay`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub replay: Option<crate::replay::ReplaySummary>,
+    pub replay: Option<ReplaySummary>,
 }
 
 /// VmHWM of this process from /proc/self/status, MiB.
@@ -831,4 +831,70 @@ mod tests {
             &serde_json::json!([[19, 2], [21, 1], [35, 1], [10000, 1]])
         );
     }
+}
+
+// The replay's section of the report: data only, filled by the rdb-replay
+// crate, which re-exports these types.
+
+/// The replay's part of the run report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ReplaySummary {
+    /// The recorded run and its file.
+    pub of_run: u64,
+    pub file: String,
+    pub cycles_replayed: usize,
+    pub cycles_in_file: usize,
+    /// Why the replay ended before the recorded run did.
+    pub cut: Option<String>,
+    pub speed: String,
+    pub wall_s: f64,
+    /// Recorded run time over the replay's wall time.
+    pub realtime_factor: f64,
+    /// `--verify`: whether every compared value was equal, and the first
+    /// that was not. An interrupted replay is not verified; without a
+    /// divergence before the interruption, it is verified up to (before)
+    /// `interrupted_at_cycle`.
+    pub verified: Option<bool>,
+    pub divergence: Option<Divergence>,
+    /// The cycle at which the replay's own stop signal (Ctrl-C, SIGTERM)
+    /// stopped it, if it did.
+    pub interrupted_at_cycle: Option<u64>,
+    /// A what-if: what was changed, and per signal how much it changed.
+    pub what_if: Option<String>,
+    pub signals: Vec<SignalDiff>,
+}
+
+/// The first difference between a recorded and a replayed run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Divergence {
+    pub cycle: u64,
+    /// The field (`duty[1]`), or the event (`event ModeChange`).
+    pub field: String,
+    pub recorded: String,
+    pub replayed: String,
+}
+
+impl fmt::Display for Divergence {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "cycle {}: {} recorded {} replayed {}",
+            self.cycle, self.field, self.recorded, self.replayed
+        )
+    }
+}
+
+/// How one command signal differs between the recording and a what-if.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SignalDiff {
+    /// `duty[1]`, `theta_ref[0]`, `magnets`, `mode`.
+    pub signal: String,
+    /// Unit of `max_abs` and `rms`: `%` (duty), `deg`, `cycles`.
+    pub unit: &'static str,
+    /// The first cycle where it differs, `None` if never.
+    pub first_cycle: Option<u64>,
+    /// Largest |recorded − replayed|.
+    pub max_abs: f64,
+    /// RMS of recorded − replayed over every cycle compared.
+    pub rms: f64,
 }
