@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::Parser;
-use ipc::logging::LogFormat;
+use logging::LogFormat;
 use rdb_bridge::run::{run_bridge, BridgeOptions, DEFAULT_LISTEN};
 
 /// What `--help` adds about the address.
@@ -61,7 +61,8 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    ipc::logging::init(cli.log_format);
+    logging::init(cli.log_format);
+    ipc::route_iceoryx2_log();
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

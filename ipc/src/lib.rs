@@ -13,8 +13,8 @@
 //! * [`claim_prefix`]: one publisher (rdbd) per prefix.
 //! * Ports are `!Send`: create them on the thread that uses them.
 //!
-//! * [`logging::init`]: how every rdb process logs (tracing; iceoryx2's own
-//!   log routed into it).
+//! * [`route_iceoryx2_log`]: iceoryx2's own log into `tracing` (the
+//!   subscriber is rdb-logging's, which every rdb process installs).
 //!
 //! Publishing never blocks: a slow or dead reader loses its oldest samples and
 //! counts the loss itself ([`GapTracker`]).
@@ -24,13 +24,14 @@
 mod claim;
 pub mod domain;
 mod gap;
-pub mod logging;
+mod log_route;
 mod payload;
 mod service;
 
 pub use claim::{claim_prefix, claim_prefix_in, prefix_owner, PrefixClaim, ESTOP_SIGNAL};
 pub use domain::{IpcDir, DIR_ENV};
 pub use gap::{GapTracker, Observation};
+pub use log_route::route_iceoryx2_log;
 pub use payload::*;
 pub use service::*;
 

@@ -11,7 +11,7 @@
 //! * [`receive`]: the receive loop the binary runs.
 //!
 //! Diagnostics go through `tracing` (once per run, per error, per gap; never
-//! per cycle); the binary installs `ipc::logging`.
+//! per cycle); the binary installs rdb-logging's subscriber.
 
 #![warn(missing_docs)]
 

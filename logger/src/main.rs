@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use ipc::logging::LogFormat;
+use logging::LogFormat;
 use rdb_log::receive::{run_logger, LogOptions};
 use rdb_log::recorder::RecorderConfig;
 use rdb_log::recover::{parse_part_name, process_alive, RecoverError, RecoverOptions};
@@ -66,7 +66,8 @@ enum Cmd {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    ipc::logging::init(cli.log_format);
+    logging::init(cli.log_format);
+    ipc::route_iceoryx2_log();
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // `rdb-log export RUN --csv /dev/stdout | head`: the reader has all it wanted.

@@ -1,7 +1,7 @@
 //! rdb-mon: `rdb-mon` (terminal UI), `rdb-mon --print` (one line per 100 ms),
 //! `rdb-mon --send pause|resume|stop|estop|kp=VALUE[@JOINT]` (one request).
 //!
-//! It logs through `ipc::logging` (stderr; [`LOGGING_HELP`] says where the
+//! It logs through rdb-logging (stderr; [`LOGGING_HELP`] says where the
 //! UI's log goes): its own losses and staleness, its control requests and
 //! their answers. rdbd's events are rdbd's log; here they are debug lines.
 
@@ -15,11 +15,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use ipc::logging::LogFormat;
 use ipc::{
     try_response, ControlClient, ControlKind, ControlRequest, EventKind, Mode, PendingControl,
     RunEndReason, ServicePrefix, SubscribeOptions, JOINT_ALL,
 };
+use logging::LogFormat;
 use nix::sys::memfd::{memfd_create, MFdFlags};
 use nix::unistd::{dup, dup2_stderr};
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
@@ -177,7 +177,8 @@ fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
     // fails, the subscriber still writes to the real stderr, which then shows
     // the error.
     let aside = (ui && on_terminal).then(|| StderrAside::new(cli.log_file.as_deref()));
-    ipc::logging::init(cli.log_format);
+    logging::init(cli.log_format);
+    ipc::route_iceoryx2_log();
     let _aside = aside.transpose()?;
     if ui && !on_terminal {
         return Err("the UI needs a terminal on stdout: use --print or --send in scripts".into());

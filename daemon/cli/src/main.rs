@@ -10,7 +10,7 @@ use daemon::plan::PlanDoc;
 use daemon::report::{ReportContext, RunReport};
 use daemon::run::requests::{StopLevel, StopSignal};
 use daemon::setup::{self, BoardSource, LoadedConfig};
-use ipc::logging::LogFormat;
+use logging::LogFormat;
 use model::{Objective, Robot, Trajectory, TrajectoryName};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -177,7 +177,8 @@ impl From<experiment::GridError> for CliError {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    ipc::logging::init(cli.log_format);
+    logging::init(cli.log_format);
+    ipc::route_iceoryx2_log();
     match try_main(cli) {
         Ok(code) => code,
         Err(e) => {

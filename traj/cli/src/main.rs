@@ -12,7 +12,7 @@ mod scene;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use ipc::logging::LogFormat;
+use logging::LogFormat;
 use model::trajectory::{PAPER_LENGTHS_MM, PAPER_RATES_DPS};
 use model::{Objective, PathSpec, PathSummary, Robot, Trajectory, TrajectoryName};
 use std::path::PathBuf;
@@ -124,7 +124,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    ipc::logging::init(cli.log_format);
+    logging::init(cli.log_format);
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
         // `rdb-traj list | head -1`: the reader has all it wanted.

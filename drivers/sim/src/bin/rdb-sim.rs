@@ -20,7 +20,7 @@
 use clap::Parser;
 use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint, MagnetPolicy};
 use drivers::{Calibration, SimTruth};
-use ipc::logging::LogFormat;
+use logging::LogFormat;
 use nix::sys::time::TimeSpec;
 use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
 use sim::pty::Pty;
@@ -109,7 +109,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    ipc::logging::init(args.log_format);
+    logging::init(args.log_format);
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -1,11 +1,18 @@
-//! How every rdb process logs: through `tracing`, to stderr, filtered by
-//! `RUST_LOG` (default `info`), as text (coloured on a terminal) or as one
-//! JSON object per line (`--log-format json`, for journald and scripts).
-//! iceoryx2's own messages are routed into the same subscriber (target
-//! `iceoryx2`).
+//! rdb-logging: how every rdb process logs: through `tracing`, to stderr,
+//! filtered by `RUST_LOG` (default `info`), as text (coloured on a terminal)
+//! or as one JSON object per line (`--log-format json`, for journald and
+//! scripts).
+//!
+//! It may depend on tracing-subscriber and nothing of the workspace, above
+//! all not on iceoryx2: rdb-sim and rdb-traj log through it without linking
+//! shared memory. The processes that use iceoryx2 also call
+//! `ipc::route_iceoryx2_log`, which sends iceoryx2's own messages into the
+//! subscriber installed here (target `iceoryx2`).
 //!
 //! rdbd's loop thread never logs: its bus thread turns the loop's counters
 //! and events into log lines.
+
+#![warn(missing_docs)]
 
 use std::io::IsTerminal;
 use std::str::FromStr;
@@ -42,38 +49,9 @@ impl std::fmt::Display for LogFormat {
     }
 }
 
-/// Forwards iceoryx2's log into tracing.
-struct IceoryxToTracing;
-
-impl iceoryx2_log::Log for IceoryxToTracing {
-    fn log(
-        &self,
-        level: iceoryx2_log::LogLevel,
-        origin: std::fmt::Arguments,
-        message: std::fmt::Arguments,
-    ) {
-        use iceoryx2_log::LogLevel as L;
-        match level {
-            L::Trace => tracing::trace!(target: "iceoryx2", origin = %origin, "{message}"),
-            L::Debug => tracing::debug!(target: "iceoryx2", origin = %origin, "{message}"),
-            L::Info => tracing::info!(target: "iceoryx2", origin = %origin, "{message}"),
-            L::Warn => tracing::warn!(target: "iceoryx2", origin = %origin, "{message}"),
-            L::Error | L::Fatal => {
-                tracing::error!(target: "iceoryx2", origin = %origin, "{message}")
-            }
-        }
-    }
-}
-
 /// Installs the process's log subscriber (call first thing in `main`). A
 /// second call, or a subscriber installed before, is left as it is.
-///
-/// iceoryx2 logs below `Error` only when `IOX2_LOG_LEVEL` asks (it otherwise
-/// warns at every start that no config file exists).
 pub fn init(format: LogFormat) {
-    static TO_TRACING: IceoryxToTracing = IceoryxToTracing;
-    iceoryx2_log::set_logger(&TO_TRACING);
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
