@@ -13,7 +13,7 @@ BIN   := target/release
 all: build
 
 build:
-	$(CARGO) build --release --workspace --locked
+	$(CARGO) build --release --workspace --bins --locked
 
 # The main job on the embedded defaults: rdbd plays 8mm_10dps (Max. CG Offset
 # Length 8 mm at 10 °/s) on the simulated robot, rdb-log records the run into
@@ -41,10 +41,13 @@ experiments: build
 	$(BIN)/rdb-traj plot-experiments $(OUT)/experiments
 
 # The end-to-end tests (tests/) run the workspace's binaries as separate
-# processes, so build those first.
+# processes, so build those first. In the release profile, as `make build`:
+# the dependency tree is compiled once for every target here (one feature
+# set: Cargo.toml's workspace dependencies list every feature a member uses),
+# and the simulator-heavy tests run optimised.
 test:
-	$(CARGO) build --workspace --bins --examples --locked
-	$(CARGO) test --workspace --locked
+	$(CARGO) build --release --workspace --bins --examples --locked
+	$(CARGO) test --release --workspace --locked
 
 # Fuzzes for FUZZ_SECONDS in all (default 300): half on rdb-protocol's
 # decoder (drivers/protocol/fuzz, target `decode`), a quarter each on
