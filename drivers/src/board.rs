@@ -167,6 +167,9 @@ impl fmt::Display for ErrorKind {
 pub struct BoardError {
     kind: ErrorKind,
     message: Message,
+    /// The OS error behind it (`errno`), shown after the message: lets a
+    /// prebuilt message carry the errno of the failure without formatting.
+    os_error: Option<i32>,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -182,6 +185,7 @@ impl BoardError {
         BoardError {
             kind,
             message: Message::Shared(Arc::from(message.into())),
+            os_error: None,
         }
     }
 
@@ -190,6 +194,7 @@ impl BoardError {
         BoardError {
             kind,
             message: Message::Static(message),
+            os_error: None,
         }
     }
 
@@ -198,7 +203,22 @@ impl BoardError {
         BoardError {
             kind,
             message: Message::Shared(Arc::clone(message)),
+            os_error: None,
         }
+    }
+
+    /// The same error, caused by the OS error `errno` (never allocates; the
+    /// errno is rendered only when the error is displayed).
+    pub fn with_os_error(self, errno: i32) -> Self {
+        BoardError {
+            os_error: Some(errno),
+            ..self
+        }
+    }
+
+    /// The OS error behind this one, if any.
+    pub fn os_error(&self) -> Option<i32> {
+        self.os_error
     }
 
     /// The class of the error.
@@ -206,7 +226,7 @@ impl BoardError {
         self.kind
     }
 
-    /// What was wrong.
+    /// What was wrong (without the OS error, which `Display` appends).
     pub fn message(&self) -> &str {
         match &self.message {
             Message::Static(s) => s,
@@ -217,7 +237,11 @@ impl BoardError {
 
 impl fmt::Display for BoardError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.kind, self.message())
+        write!(f, "{}: {}", self.kind, self.message())?;
+        match self.os_error {
+            Some(errno) => write!(f, ": {}", nix::errno::Errno::from_raw(errno)),
+            None => Ok(()),
+        }
     }
 }
 
@@ -335,5 +359,23 @@ impl<B: Board + ?Sized> Board for Box<B> {
     }
     fn hello(&self) -> Option<Hello> {
         (**self).hello()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_os_error_is_shown_after_the_message_but_not_in_it() {
+        let msg: Arc<str> = Arc::from("/dev/ttyACM0: read failed");
+        let e = BoardError::shared(ErrorKind::Disconnected, &msg).with_os_error(nix::libc::EIO);
+        assert_eq!(e.message(), "/dev/ttyACM0: read failed");
+        assert_eq!(e.os_error(), Some(nix::libc::EIO));
+        let shown = e.to_string();
+        assert!(
+            shown.starts_with("disconnected: /dev/ttyACM0: read failed: EIO: "),
+            "{shown}"
+        );
     }
 }

@@ -210,17 +210,53 @@ impl HostLink {
 /// parameters the host's configuration assumes. A mismatch is a Protocol
 /// error naming the parameter, the board's value and the expected one.
 pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardError> {
+    match hello_mismatch(hello, expected) {
+        Some(m) => Err(BoardError::new(ErrorKind::Protocol, m.to_string())),
+        None => Ok(()),
+    }
+}
+
+/// Why a HELLO does not fit the host's configuration ([`hello_mismatch`]);
+/// its `Display` is [`check_hello`]'s message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HelloMismatch {
+    /// The board's major protocol version is not the host's.
+    Version {
+        /// The board's major version.
+        major: u8,
+        /// The board's minor version.
+        minor: u8,
+    },
+    /// A parameter the configuration assumes has another value.
+    Parameter {
+        /// The HELLO field.
+        name: &'static str,
+        /// The board's value.
+        got: u32,
+        /// The configuration's value.
+        want: u32,
+        /// What the parameter is for, ` (…)`.
+        what: &'static str,
+    },
+    /// The board's watchdog is outside the accepted range.
+    Watchdog {
+        /// The board's `watchdog_timeout_ms`.
+        got: u16,
+        /// Shortest accepted.
+        min: u16,
+        /// Longest accepted.
+        max: u16,
+    },
+}
+
+/// [`check_hello`]'s check without building its message: allocation-free,
+/// for a HELLO answered on the loop's thread (a reconnect).
+pub fn hello_mismatch(hello: &Hello, expected: &ExpectedBoard) -> Option<HelloMismatch> {
     if !hello.version.is_compatible_with(ProtocolVersion::CURRENT) {
-        return Err(BoardError::new(
-            ErrorKind::Protocol,
-            format!(
-                "board speaks protocol {}.{}, host speaks {}.{}: major versions differ",
-                hello.version.major,
-                hello.version.minor,
-                ProtocolVersion::CURRENT.major,
-                ProtocolVersion::CURRENT.minor
-            ),
-        ));
+        return Some(HelloMismatch::Version {
+            major: hello.version.major,
+            minor: hello.version.minor,
+        });
     }
     let checks = [
         (
@@ -244,27 +280,45 @@ pub fn check_hello(hello: &Hello, expected: &ExpectedBoard) -> Result<(), BoardE
     ];
     for (name, got, want, what) in checks {
         if got != want {
-            return Err(BoardError::new(
-                ErrorKind::Protocol,
-                format!(
-                    "board announces {name} = {got}, the host's configuration expects {want}{what}"
-                ),
-            ));
+            return Some(HelloMismatch::Parameter {
+                name,
+                got,
+                want,
+                what,
+            });
         }
     }
     let (min, max) = (expected.watchdog_min_ms, expected.watchdog_max_ms);
-    let wd = hello.watchdog_timeout_ms;
-    if !(min..=max).contains(&wd) {
-        return Err(BoardError::new(
-            ErrorKind::Protocol,
-            format!(
-                "board announces watchdog_timeout_ms = {wd}, the host's configuration accepts \
+    let got = hello.watchdog_timeout_ms;
+    (!(min..=max).contains(&got)).then_some(HelloMismatch::Watchdog { got, min, max })
+}
+
+impl std::fmt::Display for HelloMismatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            HelloMismatch::Version { major, minor } => write!(
+                f,
+                "board speaks protocol {major}.{minor}, host speaks {}.{}: major versions differ",
+                ProtocolVersion::CURRENT.major,
+                ProtocolVersion::CURRENT.minor
+            ),
+            HelloMismatch::Parameter {
+                name,
+                got,
+                want,
+                what,
+            } => write!(
+                f,
+                "board announces {name} = {got}, the host's configuration expects {want}{what}"
+            ),
+            HelloMismatch::Watchdog { got, min, max } => write!(
+                f,
+                "board announces watchdog_timeout_ms = {got}, the host's configuration accepts \
                  {min}..={max}: a shorter watchdog trips whenever the host's loop wakes a few ms \
                  late, a longer one drives the motors on after the host has given the link up"
             ),
-        ));
+        }
     }
-    Ok(())
 }
 
 /// What differs between the HELLO of an earlier session and the one a

@@ -13,12 +13,20 @@
 //!   `O_NONBLOCK` and polled with a zero timeout. A `read()` drains every
 //!   pending byte (`poll` with a zero timeout and `read`, 4 KiB at a time) and
 //!   keeps the newest SAMPLE.
-//! - While disconnected, a `read()` tries to reopen the port at most once per
-//!   [`SerialConfig::reopen_interval`] (100 ms); one attempt is an `open()`
-//!   plus termios set-up and one write, well under 1 ms on a local tty. The
-//!   handshake then proceeds over the following `read()` calls (no waiting
-//!   inside any call), and `read()` returns `Err(Disconnected)` until it is
-//!   done; the next `read()` or `write()` sends START.
+//! - While disconnected, a `read()` asks the board's reopen thread
+//!   (`rdb-serial-reopen`, started by [`SerialBoard::open`] when
+//!   [`SerialConfig::reconnect`]) for an attempt at most once per
+//!   [`SerialConfig::reopen_interval`] (100 ms). That thread does the
+//!   `open()`, termios and ASYNC_LOW_LATENCY set-up, and logs a failure; the
+//!   calling thread only pushes the request and polls for the opened port
+//!   through wait-free rings ([`reopen`]). Once it is there, a `read()` sends
+//!   HELLO_REQUEST and the handshake proceeds over the following `read()`
+//!   calls (no waiting inside any call); `read()` returns `Err(Disconnected)`
+//!   until it is done, and the next `read()` or `write()` sends START.
+//! - `read()` and `write()` allocate nothing on any path after `open()`, the
+//!   errors included: each error they return is built at open (its OS error,
+//!   if any, is a number rendered only when displayed). A dropped port's
+//!   descriptor is closed by the reopen thread too.
 //!
 //! # Link rules (docs/protocol.md section 6)
 //!
@@ -39,14 +47,17 @@
 //! and ptys have no such setting and need none ([`SerialBoard::low_latency`]
 //! says which case it was).
 
+mod reopen;
+
 use crate::board::{Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, RefusedHello};
 use crate::host::RxEvents;
-use crate::host::{check_hello, ExpectedBoard, HostLink};
+use crate::host::{hello_mismatch, ExpectedBoard, HostLink};
 use nix::errno::Errno;
 use nix::poll::{poll, PollFd, PollFlags, PollTimeout};
 use rdb_protocol::{Frame, Hello, MAX_WIRE_LEN};
-use serialport::{DataBits, FlowControl, Parity, SerialPort, StopBits, TTYPort};
-use std::os::fd::{AsRawFd, BorrowedFd};
+use reopen::{open_port, Port, Reopener};
+use serialport::TTYPort;
+use std::os::fd::{AsFd, AsRawFd, BorrowedFd, OwnedFd};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -113,7 +124,9 @@ enum State {
 #[derive(Debug)]
 pub struct SerialBoard {
     config: SerialConfig,
-    port: Option<TTYPort>,
+    port: Option<OwnedFd>,
+    /// The reopen thread (with [`SerialConfig::reconnect`]).
+    reopen: Option<Reopener>,
     state: State,
     host: HostLink,
     hello: Option<Hello>,
@@ -133,27 +146,62 @@ pub struct SerialBoard {
     msg: Messages,
 }
 
-/// The errors `read()`/`write()` return on every call while a link is down,
-/// built once at open so that those calls do not allocate.
+/// Every error `read()`/`write()` return, built once at open so that those
+/// calls do not allocate (an OS error rides along as a number).
 #[derive(Debug)]
 struct Messages {
     closed: Arc<str>,
+    reopen_failed: Arc<str>,
     handshaking: Arc<str>,
     not_streaming: Arc<str>,
     lost_link: Arc<str>,
+    no_hello: Arc<str>,
+    refused_reconnect: Arc<str>,
+    reset_hello: Arc<str>,
+    reset_backwards: Arc<str>,
+    poll_failed: Arc<str>,
+    hung_up: Arc<str>,
+    closed_by_peer: Arc<str>,
+    read_failed: Arc<str>,
+    write_failed: Arc<str>,
+    output_full: Arc<str>,
 }
 
 impl Messages {
     fn new(config: &SerialConfig) -> Messages {
-        let p = &config.path;
+        let on_port = |what: &str| Arc::from(format!("{}: {what}", config.path));
         Messages {
-            closed: Arc::from(format!("{p}: port closed, reconnect pending")),
-            handshaking: Arc::from(format!("{p}: port reopened, handshake in progress")),
-            not_streaming: Arc::from(format!("{p}: not streaming, COMMAND dropped")),
-            lost_link: Arc::from(format!(
-                "{p}: no SAMPLE for {} ms or more: link lost",
+            closed: on_port("port closed, reconnect pending"),
+            reopen_failed: on_port(&format!(
+                "cannot open the port (the reopen thread logs why), trying again every {} ms",
+                config.reopen_interval.as_millis()
+            )),
+            handshaking: on_port("port reopened, handshake in progress"),
+            not_streaming: on_port("not streaming, COMMAND dropped"),
+            lost_link: on_port(&format!(
+                "no SAMPLE for {} ms or more: link lost",
                 config.lost_link_timeout.as_millis()
             )),
+            no_hello: on_port(&format!(
+                "no HELLO within {} ms of HELLO_REQUEST: is a board (or rdb-sim) on this port?",
+                config.handshake_timeout.as_millis()
+            )),
+            refused_reconnect: on_port(
+                "the board answered the reconnect with a HELLO that does not fit the \
+                 configuration: refused (LinkHealth::refused_hello holds both HELLOs)",
+            ),
+            reset_hello: on_port(
+                "unsolicited HELLO: the board reset (outputs off, magnets released)",
+            ),
+            reset_backwards: on_port(
+                "SAMPLE seq went backwards: the board reset (outputs off, magnets released)",
+            ),
+            poll_failed: on_port("poll failed"),
+            hung_up: on_port("port hung up"),
+            closed_by_peer: on_port("read returned 0 bytes: the other end closed"),
+            read_failed: on_port("read failed"),
+            write_failed: on_port("write failed"),
+            output_full: on_port("output buffer full, frame dropped"),
         }
     }
 }
@@ -168,8 +216,13 @@ fn fd_of(port: &TTYPort) -> BorrowedFd<'_> {
 }
 
 /// The open port's descriptor, if a port is open.
-fn port_fd(port: &Option<TTYPort>) -> Option<BorrowedFd<'_>> {
-    port.as_ref().map(fd_of)
+fn port_fd(port: &Option<OwnedFd>) -> Option<BorrowedFd<'_>> {
+    port.as_ref().map(AsFd::as_fd)
+}
+
+/// A prebuilt error caused by the OS error `errno`.
+fn os_error(kind: ErrorKind, message: &Arc<str>, errno: Errno) -> BoardError {
+    BoardError::shared(kind, message).with_os_error(errno as i32)
 }
 
 impl SerialBoard {
@@ -180,6 +233,7 @@ impl SerialBoard {
     pub fn open(config: SerialConfig) -> Result<SerialBoard, BoardError> {
         let mut board = SerialBoard {
             port: None,
+            reopen: None,
             state: State::Closed { last_attempt: None },
             host: HostLink::new(),
             hello: None,
@@ -193,14 +247,27 @@ impl SerialBoard {
             msg: Messages::new(&config),
             config,
         };
-        board.try_open()?;
+        let port = open_port(&board.config.path, board.config.baud)
+            .map_err(|e| board.err(ErrorKind::Disconnected, format!("cannot open: {e}")))?;
+        board.adopt(port)?;
         loop {
             board.poll_handshake()?;
             if matches!(board.state, State::Ready) {
-                return Ok(board);
+                break;
             }
             std::thread::sleep(Duration::from_millis(1));
         }
+        if board.config.reconnect {
+            let reopen =
+                Reopener::spawn(board.config.path.clone(), board.config.baud).map_err(|e| {
+                    board.err(
+                        ErrorKind::Io,
+                        format!("cannot start its reopen thread: {e}"),
+                    )
+                })?;
+            board.reopen = Some(reopen);
+        }
+        Ok(board)
     }
 
     /// Sends STOP (PWM to zero, magnets unchanged, board idle) if streaming,
@@ -220,6 +287,8 @@ impl SerialBoard {
             Ok(()) // never started: the board is idle already
         };
         self.port = None;
+        // Ends the reopen thread, with any port it opened meanwhile.
+        self.reopen = None;
         self.host.health.connected = false;
         self.state = State::Failed(BoardError::from_static(
             ErrorKind::Disconnected,
@@ -243,25 +312,12 @@ impl SerialBoard {
         BoardError::new(kind, format!("{}: {what}", self.config.path))
     }
 
-    /// Opens the port and sends 0x00 + HELLO_REQUEST.
-    fn try_open(&mut self) -> Result<(), BoardError> {
+    /// Takes an opened port and sends 0x00 + HELLO_REQUEST: the handshake
+    /// begins.
+    fn adopt(&mut self, port: Port) -> Result<(), BoardError> {
         let now = Instant::now();
-        self.state = State::Closed {
-            last_attempt: Some(now),
-        };
-        let port = serialport::new(&self.config.path, self.config.baud)
-            .data_bits(DataBits::Eight)
-            .parity(Parity::None)
-            .stop_bits(StopBits::One)
-            .flow_control(FlowControl::None)
-            .timeout(Duration::ZERO)
-            .open_native()
-            .map_err(|e| self.err(ErrorKind::Disconnected, format!("cannot open: {e}")))?;
-        // Stale bytes of an earlier session would only be dropped later.
-        let _ = port.clear(serialport::ClearBuffer::Input);
-        // Best effort: a failure only costs latency, never correctness.
-        self.low_latency = crate::low_latency::set_low_latency(fd_of(&port)).unwrap_or(false);
-        self.port = Some(port);
+        self.low_latency = port.low_latency;
+        self.port = Some(port.fd);
         self.host.reset_session();
         self.hello = None;
         self.state = State::Handshaking {
@@ -269,6 +325,44 @@ impl SerialBoard {
             last_request: now,
         };
         self.send_hello_request()
+    }
+
+    /// Closes the port, on the reopen thread if there is one.
+    fn close_port(&mut self) {
+        if let Some(fd) = self.port.take() {
+            match &mut self.reopen {
+                Some(reopen) => reopen.close(fd),
+                None => drop(fd),
+            }
+        }
+    }
+
+    /// While the port is closed: takes a port the reopen thread opened, or
+    /// asks it for one if an attempt is due. Never waits; returns what
+    /// `read()` returns meanwhile.
+    fn poll_reopen(&mut self, last_attempt: Option<Instant>) -> BoardError {
+        let Some(reopen) = self.reopen.as_mut() else {
+            return BoardError::shared(ErrorKind::Disconnected, &self.msg.closed);
+        };
+        match reopen.poll() {
+            Some(Some(port)) => {
+                return match self.adopt(port) {
+                    Ok(()) => BoardError::shared(ErrorKind::Disconnected, &self.msg.handshaking),
+                    Err(e) => e,
+                }
+            }
+            Some(None) => {
+                return BoardError::shared(ErrorKind::Disconnected, &self.msg.reopen_failed)
+            }
+            None => {}
+        }
+        let due = last_attempt.is_none_or(|t| t.elapsed() >= self.config.reopen_interval);
+        if due && reopen.request() {
+            self.state = State::Closed {
+                last_attempt: Some(Instant::now()),
+            };
+        }
+        BoardError::shared(ErrorKind::Disconnected, &self.msg.closed)
     }
 
     fn send_hello_request(&mut self) -> Result<(), BoardError> {
@@ -313,23 +407,20 @@ impl SerialBoard {
         }
         if let Some(e) = failure {
             self.drop_port();
-            return Err(self.err(ErrorKind::Disconnected, format!("write failed: {e}")));
+            return Err(os_error(ErrorKind::Disconnected, &self.msg.write_failed, e));
         }
         if off < bytes.len() {
             self.need_delimiter = off > 0;
-            return Err(self.err(
+            return Err(BoardError::shared(
                 ErrorKind::Timeout,
-                format!(
-                    "output buffer full: wrote {off} of {} bytes, frame dropped",
-                    bytes.len()
-                ),
+                &self.msg.output_full,
             ));
         }
         Ok(())
     }
 
     fn drop_port(&mut self) {
-        self.port = None;
+        self.close_port();
         self.host.health.connected = false;
         self.streaming_since = None;
         self.state = State::Closed {
@@ -340,13 +431,13 @@ impl SerialBoard {
     /// Reads every pending byte into the host decoder. Returns the events.
     ///
     /// `poll(0)` then `read()` on the non-blocking descriptor, repeated while
-    /// a read fills the whole buffer. Allocation-free on every path but the
-    /// error ones (serialport's own `Read` boxes an `io::Error` for every
-    /// empty read, so it is not used here).
+    /// a read fills the whole buffer. Allocation-free on every path, the
+    /// failures included (serialport's own `Read` boxes an `io::Error` for
+    /// every empty read, so it is not used here).
     fn drain(&mut self) -> Result<(bool, RxEvents), BoardError> {
         let mut got = false;
         let mut events = RxEvents::default();
-        let failure: String = loop {
+        let failure = loop {
             let Some(fd) = port_fd(&self.port) else {
                 return Err(BoardError::shared(
                     ErrorKind::Disconnected,
@@ -358,14 +449,17 @@ impl SerialBoard {
                 Ok(0) => return Ok((got, events)),
                 Ok(_) => {}
                 Err(Errno::EINTR) => continue,
-                Err(e) => break format!("poll failed: {e}"),
+                Err(e) => break os_error(ErrorKind::Disconnected, &self.msg.poll_failed, e),
             }
             let revents = pfd[0].revents().unwrap_or(PollFlags::empty());
             if !revents.contains(PollFlags::POLLIN) {
-                break format!("port hung up (poll revents {revents:?})");
+                // POLLHUP, POLLERR or POLLNVAL without data.
+                break BoardError::shared(ErrorKind::Disconnected, &self.msg.hung_up);
             }
             match nix::unistd::read(fd, &mut self.buf[..]) {
-                Ok(0) => break "read returned 0 bytes: the other end closed".to_string(),
+                Ok(0) => {
+                    break BoardError::shared(ErrorKind::Disconnected, &self.msg.closed_by_peer)
+                }
                 Ok(n) => {
                     let (g, ev) = self.host.on_bytes(&self.buf[..n]);
                     got |= g;
@@ -378,11 +472,11 @@ impl SerialBoard {
                 Err(Errno::EAGAIN) => return Ok((got, events)),
                 Err(Errno::EINTR) => {}
                 // EIO (a pty whose master closed), ENODEV/ENXIO (USB unplugged).
-                Err(e) => break format!("read failed: {e}"),
+                Err(e) => break os_error(ErrorKind::Disconnected, &self.msg.read_failed, e),
             }
         };
         self.drop_port();
-        Err(self.err(ErrorKind::Disconnected, failure))
+        Err(failure)
     }
 
     /// After the handshake: sends START and begins the session. Called by
@@ -411,15 +505,20 @@ impl SerialBoard {
         };
         self.drain()?;
         if let Some(h) = self.host.last_hello() {
-            if let Err(e) = check_hello(&h, &self.config.expected) {
-                if let Some(before) = self.last_session_hello {
-                    // Without this the run says only "Protocol"; what
-                    // differed is logged by whoever reports the run.
-                    self.host.health.refused_hello = Some(RefusedHello { before, after: h });
-                }
-                let e = self.err(e.kind(), e.message());
+            if let Some(mismatch) = hello_mismatch(&h, &self.config.expected) {
+                let e = match self.last_session_hello {
+                    Some(before) => {
+                        // A reconnect, on the loop's thread: the prebuilt
+                        // error; what differed is logged by whoever reports
+                        // the run.
+                        self.host.health.refused_hello = Some(RefusedHello { before, after: h });
+                        BoardError::shared(ErrorKind::Protocol, &self.msg.refused_reconnect)
+                    }
+                    // At open: the message names the parameter and values.
+                    None => self.err(ErrorKind::Protocol, mismatch),
+                };
                 self.state = State::Failed(e.clone());
-                self.port = None;
+                self.close_port();
                 return Err(e);
             }
             self.hello = Some(h);
@@ -435,13 +534,7 @@ impl SerialBoard {
         let now = Instant::now();
         if now.duration_since(started) >= self.config.handshake_timeout {
             self.drop_port();
-            return Err(self.err(
-                ErrorKind::Timeout,
-                format!(
-                    "no HELLO within {} ms of HELLO_REQUEST: is a board (or rdb-sim) on this port?",
-                    self.config.handshake_timeout.as_millis()
-                ),
-            ));
+            return Err(BoardError::shared(ErrorKind::Timeout, &self.msg.no_hello));
         }
         if now.duration_since(last_request) >= self.config.hello_retry {
             self.state = State::Handshaking {
@@ -462,24 +555,11 @@ impl Drop for SerialBoard {
 
 impl Board for SerialBoard {
     /// Never blocks; see the module docs. While the link is down, returns
-    /// `Err(Disconnected)` (and retries opening at most every 100 ms).
+    /// `Err(Disconnected)` (and has the port reopened at most every 100 ms).
     fn read(&mut self) -> Result<Option<RawSample>, BoardError> {
         match &self.state {
             State::Failed(e) => return Err(e.clone()),
-            State::Closed { last_attempt } => {
-                let due = last_attempt.is_none_or(|t| t.elapsed() >= self.config.reopen_interval);
-                if !self.config.reconnect || !due {
-                    return Err(BoardError::shared(
-                        ErrorKind::Disconnected,
-                        &self.msg.closed,
-                    ));
-                }
-                self.try_open()?;
-                return Err(BoardError::shared(
-                    ErrorKind::Disconnected,
-                    &self.msg.handshaking,
-                ));
-            }
+            &State::Closed { last_attempt } => return Err(self.poll_reopen(last_attempt)),
             State::Handshaking { .. } => {
                 self.poll_handshake()?;
                 return Err(BoardError::shared(
@@ -508,14 +588,12 @@ impl Board for SerialBoard {
                 };
                 self.send_hello_request()?;
             }
-            return Err(self.err(
-                ErrorKind::Protocol,
-                if events.unsolicited_hello {
-                    "unsolicited HELLO: the board reset (outputs off, magnets released)"
-                } else {
-                    "SAMPLE seq went backwards: the board reset (outputs off, magnets released)"
-                },
-            ));
+            let reset = if events.unsolicited_hello {
+                &self.msg.reset_hello
+            } else {
+                &self.msg.reset_backwards
+            };
+            return Err(BoardError::shared(ErrorKind::Protocol, reset));
         }
         if let Some(s) = self.host.take_sample() {
             return Ok(Some(s));

@@ -236,6 +236,7 @@ fn serial_reconnects_after_the_board_returns() {
     let h = b.health();
     assert_eq!(h.reconnects, 1, "{h:?}");
     assert!(h.connected, "{h:?}");
+    drop(b); // within the simulator's turn (serial_drop_ends_the_reopen_thread counts)
     drop(sim);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -408,4 +409,33 @@ fn serial_drop_sends_stop() {
     drop(f);
     let mut again = sim.board();
     common::samples_arrive_in_order(&mut again, &mut pace, 50);
+}
+
+/// The threads of this process named like SerialBoard's reopen thread
+/// (`rdb-serial-reopen`, cut to the kernel's 15 characters).
+fn reopen_threads() -> usize {
+    std::fs::read_dir("/proc/self/task")
+        .unwrap()
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
+        .filter(|name| name.trim() == "rdb-serial-reop")
+        .count()
+}
+
+/// A reconnecting board has its reopen thread; dropping the board ends it,
+/// so no thread outlives the board with a tty open. (Every other test drops
+/// its boards before its `Sim`, so while this one holds the simulator's turn
+/// the only such thread is its board's.)
+#[test]
+fn serial_drop_ends_the_reopen_thread() {
+    let sim = Sim::start(&[]);
+    let b = sim.board();
+    // The thread names itself once it runs, and leaves /proc just after join.
+    let limit = Duration::from_secs(5);
+    kit::wait::until("the reopen thread", limit, || {
+        (reopen_threads() == 1).then_some(())
+    });
+    drop(b);
+    kit::wait::until("the reopen thread to end with its board", limit, || {
+        (reopen_threads() == 0).then_some(())
+    });
 }

@@ -1,15 +1,16 @@
 //! The hot path does not allocate: `read()` + `write()` per cycle on SimBoard
 //! and on SerialBoard (streaming over a pty to rdb-sim), counted by
 //! allocation-counter's global allocator, which counts on the calling thread
-//! only. Also the repeated errors of a lost link (Timeout) and of a closed
-//! port (Disconnected).
+//! only. Also every error of a failing link: lost (Timeout), dropped
+//! (Disconnected, from the failing read through the failed reopen attempts),
+//! and a drop the board comes back from (the reopen and the handshake).
 
 use drivers::{Board, ErrorKind, RawCommand, SerialBoard, SerialConfig, SimHooks};
 use sim::SimBoard;
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-use std::time::Duration;
-
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 /// Allocations (a realloc counts as one) made by `f` on this thread.
 fn allocations(f: impl FnOnce()) -> u64 {
     allocation_counter::measure(f).count_total
@@ -37,59 +38,146 @@ fn simboard_cycles_do_not_allocate() {
     assert_eq!(n, 0, "{n} allocations in 2000 cycles");
 }
 
-#[test]
-fn serialboard_cycles_do_not_allocate() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rdb-sim"))
-        .args(["--pty", "--exit-on-stdin-eof", "--disconnect-after-s", "4"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start rdb-sim");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let path = line
-        .trim()
-        .strip_prefix("PTY ")
-        .expect("PTY line")
-        .to_string();
-    let mut cfg = SerialConfig::new(&path);
-    cfg.reconnect = false; // a failing open() formats its error: once per 100 ms
-    let mut b = SerialBoard::open(cfg).expect("open");
-    let cmd = RawCommand::default();
+/// One simulator at a time: two 1 kHz simulators and test loops at once on a
+/// 2-vCPU VM starve each other into lost links of their own.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// An `rdb-sim --pty` child and the pty path it printed; killed on drop. Its
+/// stdout stays open, for the `PTY` line of a reopened pty.
+struct Sim {
+    _one_at_a_time: MutexGuard<'static, ()>,
+    child: Child,
+    _stdout: BufReader<ChildStdout>,
+    path: String,
+}
+
+impl Sim {
+    fn start(extra: &[&str]) -> Sim {
+        let guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+        let mut child = Command::new(env!("CARGO_BIN_EXE_rdb-sim"))
+            .args(["--pty", "--exit-on-stdin-eof"])
+            .args(extra)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start rdb-sim");
+        let mut stdout = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        let path = line
+            .trim()
+            .strip_prefix("PTY ")
+            .expect("PTY line")
+            .to_string();
+        Sim {
+            _one_at_a_time: guard,
+            child,
+            _stdout: stdout,
+            path,
+        }
+    }
+}
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Opens `path` (reconnecting, the default) and streams 50 cycles, so
+/// that what is measured after is the steady state.
+fn streaming_board(path: &str) -> SerialBoard {
+    let mut b = SerialBoard::open(SerialConfig::new(path)).expect("open");
     for _ in 0..50 {
         let _ = b.read();
-        let _ = b.write(&cmd);
-        std::thread::sleep(Duration::from_millis(1));
+        let _ = b.write(&RawCommand::default());
+        pace();
     }
+    b
+}
+
+fn pace() {
+    std::thread::sleep(Duration::from_millis(1));
+}
+
+#[test]
+fn serialboard_cycles_do_not_allocate() {
+    let sim = Sim::start(&["--disconnect-after-s", "2"]);
+    let mut b = streaming_board(&sim.path);
+    let cmd = RawCommand::default();
     let n = allocations(|| {
         for _ in 0..500 {
             let _ = b.read(); // Ok, or a Timeout when the VM pauses
             let _ = b.write(&cmd);
             let _ = b.health();
-            std::thread::sleep(Duration::from_millis(1));
+            pace();
         }
     });
     assert_eq!(n, 0, "{n} allocations in 500 streaming cycles");
-    // After the simulator closes the pty: the first Disconnected carries
-    // the OS error (allocates once); the repeated ones do not.
+    // The simulator closes the pty and exits: the failing read, then the
+    // reopen attempts of a vanished pty, each failing.
     let mut disconnected = false;
-    for _ in 0..20_000 {
-        if matches!(b.read(), Err(e) if e.kind() == ErrorKind::Disconnected) {
-            disconnected = true;
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    assert!(disconnected, "rdb-sim never disconnected");
+    let mut reopen_failures = 0;
     let n = allocations(|| {
-        for _ in 0..200 {
-            assert_eq!(b.read().unwrap_err().kind(), ErrorKind::Disconnected);
+        let t0 = Instant::now();
+        while !disconnected && t0.elapsed() < Duration::from_secs(20) {
+            disconnected = matches!(b.read(), Err(e) if e.kind() == ErrorKind::Disconnected);
+            let _ = b.write(&cmd);
+            pace();
+        }
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_millis(500) {
+            let e = b.read().unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::Disconnected);
+            reopen_failures += usize::from(e.message().contains("cannot open"));
             assert_eq!(b.write(&cmd).unwrap_err().kind(), ErrorKind::Disconnected);
+            let _ = b.health();
+            pace();
         }
     });
-    assert_eq!(n, 0, "{n} allocations in 200 disconnected cycles");
-    let _ = child.kill();
-    let _ = child.wait();
+    assert!(disconnected, "rdb-sim never disconnected");
+    assert!(reopen_failures > 0, "no reopen attempt failed in 500 ms");
+    assert_eq!(n, 0, "{n} allocations from the disconnect on");
+}
+
+/// The link drops, the port is gone for 300 ms (reopen attempts fail), then
+/// a fresh board is on the same (symlinked) path: from the last streaming
+/// cycle before the drop to 200 samples after the reconnect, the loop's
+/// calls allocate nothing.
+#[test]
+fn serialboard_reconnect_does_not_allocate() {
+    let dir = kit::dir::temp_dir("no-alloc-reconnect");
+    let link = dir.join("board");
+    let link = link.to_str().unwrap();
+    let sim = Sim::start(&[
+        "--link",
+        link,
+        "--disconnect-after-s",
+        "1",
+        "--reopen-after-ms",
+        "300",
+    ]);
+    let mut b = streaming_board(link);
+    let cmd = RawCommand::default();
+    let mut disconnected = 0;
+    let mut samples_after = 0;
+    let n = allocations(|| {
+        let t0 = Instant::now();
+        while samples_after < 200 && t0.elapsed() < Duration::from_secs(20) {
+            match b.read() {
+                Ok(Some(_)) if b.health().reconnects > 0 => samples_after += 1,
+                Err(e) if e.kind() == ErrorKind::Disconnected => disconnected += 1,
+                _ => {}
+            }
+            let _ = b.write(&cmd);
+            pace();
+        }
+    });
+    let h = b.health();
+    assert!(disconnected > 0, "the link never dropped: {h:?}");
+    assert_eq!(samples_after, 200, "no samples after a reconnect: {h:?}");
+    assert_eq!(h.reconnects, 1, "{h:?}");
+    assert_eq!(n, 0, "{n} allocations over the drop and the reconnect");
+    drop(sim);
 }
