@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Calibration sweep of the simulator (docs/simulator.md, "Calibration"): runs
 # the paper's rolling grid as `rdbd experiment` runs it (same runs, seeds,
-# measures and scorecard; experiment/examples/paper_grid.rs is a front end of
-# daemon::experiment) once per parameter set and prints one scorecard line
+# measures and scorecard; `rdbd experiment sim-sweep` is a front end of the
+# experiment crate) once per parameter set and prints one scorecard line
 # each: the set, `rdbd experiment`'s one-line scorecard, the time, and
 # `pinned ok/FAIL` (experiment/tests/paper_outcomes.rs's runs with these values).
 #
@@ -10,7 +10,8 @@
 #
 # Each argument is one set: space-separated TABLE.KEY=VALUE overrides of
 # drivers/sim/config/sim.toml. -g also runs the gaits (Table 5).
-# PAPER_GRID_ARGS adds paper_grid flags, e.g. PAPER_GRID_ARGS="--seed 2".
+# SWEEP_ARGS adds `rdbd experiment sim-sweep` flags (--help lists them), e.g.
+# SWEEP_ARGS="--seed 2".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 gaits=--no-gaits
@@ -18,12 +19,14 @@ if [[ "${1:-}" == "-g" ]]; then
     gaits=
     shift
 fi
-cargo build --quiet --release -p rdb-experiment --example paper_grid
+# `make build`'s build (the workspace's one feature set): after it, nothing
+# is compiled.
+cargo build --quiet --release --workspace --bins --locked
 for set in "$@"; do
     args=()
     for kv in $set; do
         args+=(--set "$kv")
     done
-    # shellcheck disable=SC2086 # gaits and PAPER_GRID_ARGS split on purpose
-    ./target/release/examples/paper_grid --summary $gaits ${PAPER_GRID_ARGS:-} "${args[@]}"
+    # shellcheck disable=SC2086 # gaits and SWEEP_ARGS split on purpose
+    ./target/release/rdbd experiment sim-sweep --summary $gaits ${SWEEP_ARGS:-} "${args[@]}"
 done

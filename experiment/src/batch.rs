@@ -141,8 +141,8 @@ pub struct SimulatedRun {
 /// The loop of a batch run on `board`, publishing to `bus`: the
 /// controller, loop parameters and simulated clock of
 /// [`daemon::run::run_simulated`], with `calibration`. What every batch run
-/// (and `paper_grid --trace`, over a board that keeps the simulator's
-/// internals) goes through. Returns the statistics and the controller's
+/// (and `rdbd experiment sim-sweep --trace`, over a board that keeps the
+/// simulator's internals) goes through. Returns the statistics and the controller's
 /// fault and stop.
 #[allow(clippy::too_many_arguments)]
 pub fn run_on_board<X: Bus + ?Sized>(

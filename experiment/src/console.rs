@@ -1,5 +1,5 @@
 //! What a simulated grid prints (pure): the same text from `rdbd
-//! experiment` and from `examples/paper_grid.rs`, so that the two never
+//! experiment` and from `rdbd experiment sim-sweep`, so that the two never
 //! show different numbers for the same runs.
 
 use super::files::describe;

@@ -20,7 +20,7 @@ use super::batch::{Prepared, TracePoint};
 use super::grid::{Cell, GridSpec};
 use super::outcome::{EnergyWindow, RunOutcome};
 use super::score::Scorecard;
-use super::tables::{index_csv, Grid, Tables};
+use super::tables::{csv_text, index_csv, Grid, Tables};
 use super::ExperimentError;
 use model::Robot;
 use std::fmt::Write as _;
@@ -220,22 +220,32 @@ pub fn clear_earlier_grid(dir: &Path) -> Result<(), ExperimentError> {
 /// `l_max_mm,rate_dps,run,t_s,phi_deg,phi_ref_deg`: one row per traced
 /// instant of every rolling run; `phi_ref_deg` empty after playback.
 pub fn rolling_angle_csv(runs: &[(Cell, u32, &[TracePoint])]) -> String {
-    let mut out = String::from("l_max_mm,rate_dps,run,t_s,phi_deg,phi_ref_deg\n");
+    let header = [
+        "l_max_mm",
+        "rate_dps",
+        "run",
+        "t_s",
+        "phi_deg",
+        "phi_ref_deg",
+    ]
+    .map(String::from);
+    let mut records = vec![header];
     for (cell, run, points) in runs {
         let Cell::Rolling { l_max_mm, rate_dps } = cell else {
             continue;
         };
-        for p in *points {
-            let _ = writeln!(
-                out,
-                "{l_max_mm},{rate_dps},{run},{:.3},{:.3},{}",
-                p.t_s,
-                p.phi_deg,
-                p.phi_ref_deg.map_or(String::new(), |r| format!("{r:.3}"))
-            );
-        }
+        records.extend(points.iter().map(|p| {
+            [
+                l_max_mm.to_string(),
+                rate_dps.to_string(),
+                run.to_string(),
+                format!("{:.3}", p.t_s),
+                format!("{:.3}", p.phi_deg),
+                p.phi_ref_deg.map_or(String::new(), |r| format!("{r:.3}")),
+            ]
+        }));
     }
-    out
+    csv_text(records)
 }
 
 /// The joint path of every rolling L_max in `cells`, as `rdb-traj gen`

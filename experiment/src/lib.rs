@@ -13,7 +13,7 @@
 //! - `tables`: the runs aggregated into Tables 2-5, as markdown and CSV (pure);
 //! - `score`: the scorecard against the paper (pure);
 //! - `console`: what a simulated grid prints (`rdbd experiment` and
-//!   `examples/paper_grid.rs` alike);
+//!   `rdbd experiment sim-sweep` alike);
 //! - `sweep`: what the simulator's calibration sweeps add (`--set`, the
 //!   pinned outcomes);
 //! - `batch`: the grid on the simulated robot, over every core;
@@ -89,6 +89,9 @@ pub enum ExperimentError {
     /// Reading the operator's answers or writing the prompts failed.
     #[error("terminal: {0}")]
     Terminal(std::io::Error),
+    /// A calibration sweep's flags (`rdbd experiment sim-sweep`).
+    #[error(transparent)]
+    Sweep(#[from] sweep::SweepError),
 }
 
 /// What a finished simulated grid produced.
@@ -100,7 +103,7 @@ pub struct BatchOutcome {
 
 /// What the tables take from each of a simulated grid's runs (their
 /// reports named as [`write_batch`] keeps them), the tables and the
-/// scorecard: what `rdbd experiment` and `paper_grid` both show.
+/// scorecard: what `rdbd experiment` and `rdbd experiment sim-sweep` both show.
 pub fn assess(grid: &GridSpec, runs: &[BatchRun]) -> (Vec<RunOutcome>, Tables, Scorecard) {
     let outcomes: Vec<RunOutcome> = runs
         .iter()

@@ -82,8 +82,8 @@ impl fmt::Display for Scorecard {
     }
 }
 
-/// The scorecard in one line, for calibration sweeps (`paper_grid
-/// --summary`, scripts/sim-sweep.sh) and the end of `rdbd experiment`'s
+/// The scorecard in one line, for calibration sweeps (`rdbd experiment
+/// sim-sweep --summary`, scripts/sim-sweep.sh) and the end of `rdbd experiment`'s
 /// output: `T3 agree/compared | T4 rho ρ worst F× | T2 worst F× | T5 …`,
 /// then Table 3's successes per rate (`30:5555` at 2, 4, 6, 8 mm; `-` for a
 /// cell not run). "Worst" is the largest factor either way off the paper.

@@ -1,10 +1,11 @@
 //! What the simulator's calibration sweeps add to a grid
-//! (`examples/paper_grid.rs`, scripts/sim-sweep.sh; docs/simulator.md,
+//! (`rdbd experiment sim-sweep`, scripts/sim-sweep.sh; docs/simulator.md,
 //! "Calibration"): one key of the simulator's TOML changed at a time, and
 //! the check of the outcomes a test pins.
 
 use daemon::config::Config;
 use model::{Objective, Robot};
+use std::path::PathBuf;
 
 /// Why a `--set TABLE.KEY=VALUE` cannot be applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -17,6 +18,33 @@ pub enum SetError {
         table: String,
         key: String,
     },
+}
+
+/// Why `rdbd experiment sim-sweep` could not run; each names the flag or file.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error(transparent)]
+    Set(#[from] SetError),
+    #[error("--sim {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("--sim/--set: {0}")]
+    Params(#[from] sim::SimError),
+    #[error("--only {cell}: not a cell of the selected grid ({cells})")]
+    Only { cell: String, cells: String },
+    #[error("--trace {0}: not a cell of the grid")]
+    TraceCell(String),
+    #[error(
+        "--trace with --seed: give --run K (run K of the cell under that base seed) \
+         or --trace-seed S (seed S itself)"
+    )]
+    TraceSeed,
+    #[error(transparent)]
+    Catalogue(#[from] traj::CatalogueError),
+    #[error("stdout: {0}")]
+    Stdout(std::io::Error),
 }
 
 /// `text` (a TOML document) with `key = …` of `[table]` replaced, as

@@ -326,13 +326,21 @@ fn csv_num(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x}"))
 }
 
-/// A CSV field, quoted when it must be.
-pub fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+/// Records as CSV text, through the csv crate (which quotes a field only
+/// when it must). Every record has the header's length: another length is a
+/// bug of the table's, not a property of the runs.
+pub fn csv_text<R>(records: impl IntoIterator<Item = R>) -> String
+where
+    R: IntoIterator,
+    R::Item: AsRef<[u8]>,
+{
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in records {
+        w.write_record(r)
+            .expect("a table's rows have its header's length");
     }
+    let bytes = w.into_inner().expect("writing into memory");
+    String::from_utf8(bytes).expect("the fields are UTF-8")
 }
 
 /// Which of Tables 2-4.
@@ -431,28 +439,23 @@ impl Tables {
     /// value and the paper's (`2mm`, `2mm_paper`; Table 3 also `2mm_runs`,
     /// Table 2 also rdbd's per-cycle RMS, `2mm_per_cycle`).
     pub fn grid_csv(&self, which: Grid) -> String {
-        let mut out = String::from("rate_dps");
+        let mut header = vec!["rate_dps".to_string()];
         for l in &self.lengths_mm {
             let l = short(*l);
-            match which {
-                Grid::Successes => {
-                    let _ = write!(out, ",{l}mm,{l}mm_runs,{l}mm_paper");
-                }
-                Grid::Rms => {
-                    let _ = write!(out, ",{l}mm,{l}mm_paper,{l}mm_per_cycle");
-                }
-                _ => {
-                    let _ = write!(out, ",{l}mm,{l}mm_paper");
-                }
-            }
+            let suffixes: &[&str] = match which {
+                Grid::Successes => &["", "_runs", "_paper"],
+                Grid::Rms => &["", "_paper", "_per_cycle"],
+                _ => &["", "_paper"],
+            };
+            header.extend(suffixes.iter().map(|x| format!("{l}mm{x}")));
         }
-        out.push('\n');
+        let mut records = vec![header];
         for &r in &self.rates_dps {
-            out.push_str(&short(r));
+            let mut record = vec![short(r)];
             for &l in &self.lengths_mm {
                 let s = self.rolling_cell(l, r);
                 let p = paper::rolling_values(l, r);
-                let fields = match which {
+                record.extend(match which {
                     Grid::Rms => vec![
                         csv_num(s.and_then(|s| s.still_frame_rms_deg)),
                         csv_num(p.map(|p| p.rms_deg)),
@@ -468,15 +471,11 @@ impl Tables {
                         csv_num(s.and_then(|s| s.motor_j_per_m)),
                         csv_num(p.map(|p| p.motor_j_per_m)),
                     ],
-                };
-                for f in fields {
-                    out.push(',');
-                    out.push_str(&f);
-                }
+                });
             }
-            out.push('\n');
+            records.push(record);
         }
-        out
+        csv_text(records)
     }
 
     /// Table 5 as markdown, with the walking runs' steps and distance.
@@ -582,20 +581,16 @@ impl Tables {
     /// the paper's (`flipping`, `flipping_paper`, …); the first row names
     /// the cells.
     pub fn table5_csv(&self) -> String {
-        let mut out = String::from("quantity");
+        let mut header = vec!["quantity".to_string()];
+        let mut cells = vec!["cell".to_string()];
         for c in &self.table5 {
-            let _ = write!(out, ",{0},{0}_paper", c.id);
-        }
-        out.push_str("\ncell");
-        for c in &self.table5 {
-            let _ = write!(
-                out,
-                ",{},{}",
+            header.extend([c.id.to_string(), format!("{}_paper", c.id)]);
+            cells.extend([
                 c.measured.as_ref().map_or(String::new(), |m| m.cell.name()),
-                c.paper_cell
-            );
+                c.paper_cell.to_string(),
+            ]);
         }
-        out.push('\n');
+        let mut records = vec![header, cells];
         type Row = (
             &'static str,
             fn(&CellSummary) -> Option<f64>,
@@ -620,29 +615,26 @@ impl Tables {
             ("speed_m_s", |m| m.speed_m_s, |p| Some(p.speed_m_s)),
         ];
         for (name, measured, paper) in rows {
-            out.push_str(name);
+            let mut record = vec![name.to_string()];
             for c in &self.table5 {
-                let _ = write!(
-                    out,
-                    ",{},{}",
+                record.extend([
                     csv_num(c.measured.as_ref().and_then(measured)),
-                    csv_num(paper(&c.paper))
-                );
+                    csv_num(paper(&c.paper)),
+                ]);
             }
-            out.push('\n');
+            records.push(record);
         }
-        out
+        csv_text(records)
     }
 }
 
 /// The index: one row per run, saying which cell it made and where its
 /// report is.
 pub fn index_csv(outcomes: &[RunOutcome]) -> String {
-    let mut out = String::from(
-        "key,cell,kind,l_max_mm,rate_dps,gait,run,seed,report,end,success,max_rolling_angle_deg,angle_source,\
+    let header = "key,cell,kind,l_max_mm,rate_dps,gait,run,seed,report,end,success,max_rolling_angle_deg,angle_source,\
          rolling_angle_error_rms_deg,still_frame_error_rms_deg,energy_window,motor_j_per_m,magnet_j_per_m,total_j_per_m,speed_m_s,steps,steps_completed,\
-         distance_m,distance_true_m\n",
-    );
+         distance_m,distance_true_m";
+    let mut records: Vec<Vec<String>> = vec![header.split(',').map(str::to_string).collect()];
     for o in outcomes {
         let (kind, l, r, g) = match o.cell {
             Cell::Rolling { l_max_mm, rate_dps } => {
@@ -683,11 +675,9 @@ pub fn index_csv(outcomes: &[RunOutcome]) -> String {
             csv_num(Some(o.distance_m)),
             csv_num(o.distance_true_m),
         ];
-        let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
-        out.push_str(&line.join(","));
-        out.push('\n');
+        records.push(fields.into());
     }
-    out
+    csv_text(records)
 }
 
 #[cfg(test)]

@@ -7,57 +7,26 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// `target/<profile>/<dir>/<name>`, beside the rdbd under test: a binary
-/// `make test` builds in its first step (`--workspace --bins`) or an example
-/// `cargo test` builds beside the tests. No test runs cargo: `cargo build -p`
-/// here resolved features for one package and rebuilt part of the
-/// dependency tree (5 minutes on a fresh clone).
-fn built(dir: &str, name: &str) -> PathBuf {
-    let rdbd = kit::process::bin("rdbd");
-    let target = rdbd.parent().expect("target/<profile>");
-    let exe = target.join(dir).join(name);
-    assert!(
-        exe.exists(),
-        "{} is not built: run `make test` (or `cargo build --workspace --bins --examples`) first",
-        exe.display()
-    );
-    exe
-}
-
 /// rdb-traj, where `rdbd experiment` looks for its plotter.
 fn plotter() -> PathBuf {
-    built("", "rdb-traj")
+    kit::process::bin("rdb-traj")
 }
 
-/// Splits a CSV line, honouring double quotes.
-fn fields(line: &str) -> Vec<String> {
-    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match c {
-            '"' if quoted && chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            '"' => quoted = !quoted,
-            ',' if !quoted => out.push(std::mem::take(&mut cur)),
-            c => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
-/// A CSV file as rows of (column name → value).
+/// A CSV file as rows of (column name → value), read by the csv crate
+/// (every row with the header's number of fields).
 fn csv(file: &Path) -> Vec<std::collections::HashMap<String, String>> {
-    let text = std::fs::read_to_string(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
-    let mut lines = text.lines();
-    let header = fields(lines.next().expect("a header"));
-    lines
-        .map(|l| {
-            let f = fields(l);
-            assert_eq!(f.len(), header.len(), "{}: {l}", file.display());
-            header.iter().cloned().zip(f).collect()
+    let mut reader =
+        ::csv::Reader::from_path(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let header = reader.headers().expect("a header").clone();
+    reader
+        .records()
+        .map(|r| {
+            let r = r.unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            header
+                .iter()
+                .map(String::from)
+                .zip(r.iter().map(String::from))
+                .collect()
         })
         .collect()
 }
@@ -554,13 +523,13 @@ fn a_bad_selection_is_refused_naming_the_flag() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `examples/paper_grid.rs` (the simulator's calibration tool) is a front
-/// end of the same module: for the same selection it prints the same cells
-/// and scorecard as `rdbd experiment`, and its one-line summary is rdbd's.
+/// `rdbd experiment sim-sweep` (the simulator's calibration tool) is a
+/// front end of the same module: for the same selection it prints the same
+/// cells and scorecard as `rdbd experiment`, and its one-line summary is
+/// rdbd's.
 #[test]
-fn paper_grid_prints_what_rdbd_experiment_prints() {
+fn sim_sweep_prints_what_rdbd_experiment_prints() {
     let rdbd = kit::process::bin("rdbd");
-    let paper_grid = built("examples", "paper_grid");
     let selection = [
         "--lengths",
         "2,8",
@@ -592,7 +561,7 @@ fn paper_grid_prints_what_rdbd_experiment_prints() {
         &rdbd,
         &["experiment", "--no-plots", "--out", dir.to_str().unwrap()],
     );
-    let theirs = run(&paper_grid, &[]);
+    let theirs = run(&rdbd, &["experiment", "sim-sweep"]);
     // From the cells to the one-line scorecard (the file lines are rdbd's own).
     let block = |text: &str| -> String {
         text.lines()
@@ -605,14 +574,14 @@ fn paper_grid_prints_what_rdbd_experiment_prints() {
     let b = block(&ours);
     assert!(b.contains("2mm_10dps    rolled"), "{ours}");
     assert!(b.contains("in one line: T3 "), "{ours}");
-    assert_eq!(block(&theirs), b, "paper_grid:\n{theirs}\nrdbd:\n{ours}");
+    assert_eq!(block(&theirs), b, "sim-sweep:\n{theirs}\nrdbd:\n{ours}");
     let pinned = format!(
         "pinned (experiment/tests/paper_outcomes.rs, seed {}): ",
         experiment::sweep::PINNED_SEED
     );
     assert!(theirs.contains(&pinned), "{theirs}");
 
-    let summary = run(&paper_grid, &["--summary"]);
+    let summary = run(&rdbd, &["experiment", "sim-sweep", "--summary"]);
     let line = b
         .lines()
         .find_map(|l| l.trim().strip_prefix("in one line: "))
@@ -625,4 +594,68 @@ fn paper_grid_prints_what_rdbd_experiment_prints() {
     // The shipped parameters keep experiment/tests/paper_outcomes.rs's runs.
     assert!(summary.trim_end().ends_with("pinned ok"), "{summary}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `rdbd experiment sim-sweep`'s flags are clap's: a bad one is refused
+/// with the flag named (exit 2), before anything runs, and the mode stays
+/// out of `rdbd experiment --help`; `--trace` prints one run's series at
+/// the interval asked for.
+#[test]
+fn sim_sweep_refuses_bad_flags_by_name_and_traces_one_run() {
+    let sweep = |args: &[&str]| {
+        Command::new(kit::process::bin("rdbd"))
+            .args(["experiment", "sim-sweep"])
+            .args(args)
+            .output()
+            .expect("rdbd runs")
+    };
+    for (args, says) in [
+        (&["--seeds", "0"][..], "invalid value '0' for '--seeds <N>'"),
+        (
+            &["--trace", "8mm_30dps", "--every", "0"],
+            "invalid value '0' for '--every <MS>'",
+        ),
+        (&["--kp", "strong"], "invalid value 'strong' for '--kp"),
+        (&["--run", "2"], "--trace <CELL>"),
+        (&["--summary", "--trace", "flip"], "cannot be used with"),
+        (&["--no-gaits", "--gaits", "flip"], "cannot be used with"),
+        (&["--sets", "x"], "unexpected argument '--sets'"),
+        (
+            &["--summary", "--set", "rolling.no_such_key=1"],
+            "no key no_such_key in [rolling]",
+        ),
+        (
+            &["--only", "9mm_10dps", "--runs", "1"],
+            "--only 9mm_10dps: not a cell of the selected grid",
+        ),
+    ] {
+        let out = sweep(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?}: nothing ran");
+    }
+    let help = Command::new(kit::process::bin("rdbd"))
+        .args(["experiment", "--help"])
+        .output()
+        .unwrap();
+    assert!(help.status.success());
+    assert!(!String::from_utf8_lossy(&help.stdout).contains("sim-sweep"));
+
+    let out = sweep(&["--trace", "8mm_30dps", "--every", "500"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    let mut lines = text.lines();
+    let head = lines.next().unwrap();
+    assert!(
+        head.starts_with("# 8mm_30dps, seed ") && head.contains("(run 1 under base seed 1)"),
+        "{head}"
+    );
+    assert!(lines.next().unwrap().starts_with("t_s mode phi_ref"));
+    let times: Vec<f64> = lines.map(|l| num(l.split(' ').next().unwrap())).collect();
+    assert!(times.len() > 10, "{text}");
+    assert!(
+        times.windows(2).all(|w| close(w[1] - w[0], 0.5)),
+        "every 500 ms: {times:?}"
+    );
 }

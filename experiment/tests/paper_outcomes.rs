@@ -1,13 +1,13 @@
 //! The calibrated simulator against the paper's key outcomes (Table 3 of
 //! Phipps & Minor 2007): the real loop in batch mode, shipped simulator
 //! parameters (drivers/sim/config/sim.toml) and shipped gains
-//! (daemon/config/rdbd.toml). `examples/paper_grid.rs` prints the full grid.
+//! (daemon/config/rdbd.toml). `rdbd experiment sim-sweep` prints the full grid.
 //!
 //! - 8 mm rolls a full revolution at the slowest and the fastest rate;
 //! - 2 mm at 10 °/s does not (paper: 0 of 5).
 //!
 //! The list is `experiment::sweep::PINNED`, which the calibration's
-//! sweeps check too (`paper_grid --summary`: "pinned ok").
+//! sweeps check too (`rdbd experiment sim-sweep --summary`: "pinned ok").
 
 use daemon::config::Config;
 use daemon::run::run_simulated;

@@ -2,6 +2,8 @@
 //! robot in batch (the default) or on the robot with `--port`
 //! (docs/operating.md, "Reproducing the paper's experiments").
 
+mod sim_sweep;
+
 use super::CliError;
 use daemon::live::LiveOptions;
 use daemon::run::requests::{StopLevel, StopSignal};
@@ -12,6 +14,7 @@ use experiment::{
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use model::Objective;
+use sim_sweep::SimSweepArgs;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -34,11 +37,54 @@ use std::sync::{Arc, Mutex};
 /// every finished run is saved at once, and the same command resumes a grid
 /// that was quit or interrupted.
 #[derive(clap::Args, Debug, Clone)]
-#[command(verbatim_doc_comment)]
+#[command(verbatim_doc_comment, args_conflicts_with_subcommands = true)]
 pub struct ExperimentArgs {
+    /// The simulator's calibration tool, hidden from --help (it is not the
+    /// paper's experiments): `rdbd experiment sim-sweep --help`.
+    #[command(subcommand)]
+    pub mode: Option<ExperimentMode>,
     /// The grid to start from; --runs, --lengths, --rates and --gaits narrow it.
     #[arg(long, default_value = "paper", value_parser = ["paper"])]
     pub grid: String,
+    #[command(flatten)]
+    pub selection: SelectionArgs,
+    /// Where the tables, reports, index and plots go.
+    #[arg(long, default_value = "out/experiments", value_name = "DIR")]
+    pub out: PathBuf,
+    /// Run the grid on the robot behind this serial port, one run at a time with the operator.
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<String>,
+    /// Configuration file (gains, limits, calibration); default: the shipped one.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Robot description (TOML); default: the shipped robots/rdb.toml.
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Simulator parameters (TOML); default: the shipped drivers/sim/config/sim.toml.
+    #[arg(long, value_name = "FILE", conflicts_with = "port")]
+    pub sim_config: Option<PathBuf>,
+    /// Path objective: least articulation at L_max, or the paper's plain max-L.
+    #[arg(long, default_value = "min-articulation", value_parser = ["min-articulation", "paper"])]
+    pub objective: String,
+    /// Do not draw the plots (the series are written all the same).
+    #[arg(long)]
+    pub no_plots: bool,
+    /// With --port: do not publish over shared memory (no rdb-log / rdb-mon).
+    #[arg(long, requires = "port")]
+    pub no_ipc: bool,
+}
+
+/// `rdbd experiment`'s other modes.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum ExperimentMode {
+    #[command(hide = true)]
+    SimSweep(Box<SimSweepArgs>),
+}
+
+/// Which runs of the paper's grid (`rdbd experiment`'s and its
+/// `sim-sweep`'s: the same flags select the same runs with the same seeds).
+#[derive(clap::Args, Debug, Clone)]
+pub struct SelectionArgs {
     /// Runs per cell (1 to 100), rolling and gaits alike [default: 5 per rolling cell, 10 per gait].
     #[arg(
         long,
@@ -69,34 +115,10 @@ pub struct ExperimentArgs {
     /// Base seed: every run's simulator seed is derived from it, the cell and the run [default: 1].
     #[arg(long, value_name = "SEED", allow_negative_numbers = true)]
     pub seed: Option<u64>,
-    /// Where the tables, reports, index and plots go.
-    #[arg(long, default_value = "out/experiments", value_name = "DIR")]
-    pub out: PathBuf,
-    /// Run the grid on the robot behind this serial port, one run at a time with the operator.
-    #[arg(long, value_name = "PATH")]
-    pub port: Option<String>,
-    /// Configuration file (gains, limits, calibration); default: the shipped one.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// Robot description (TOML); default: the shipped robots/rdb.toml.
-    #[arg(long, value_name = "FILE")]
-    pub robot: Option<PathBuf>,
-    /// Simulator parameters (TOML); default: the shipped drivers/sim/config/sim.toml.
-    #[arg(long, value_name = "FILE", conflicts_with = "port")]
-    pub sim_config: Option<PathBuf>,
-    /// Path objective: least articulation at L_max, or the paper's plain max-L.
-    #[arg(long, default_value = "min-articulation", value_parser = ["min-articulation", "paper"])]
-    pub objective: String,
-    /// Do not draw the plots (the series are written all the same).
-    #[arg(long)]
-    pub no_plots: bool,
-    /// With --port: do not publish over shared memory (no rdb-log / rdb-mon).
-    #[arg(long, requires = "port")]
-    pub no_ipc: bool,
 }
 
-impl ExperimentArgs {
-    fn selection(&self) -> Selection {
+impl SelectionArgs {
+    pub fn selection(&self) -> Selection {
         Selection {
             runs: self.runs,
             lengths: self.lengths.clone(),
@@ -105,7 +127,9 @@ impl ExperimentArgs {
             seed: self.seed,
         }
     }
+}
 
+impl ExperimentArgs {
     fn objective(&self) -> Objective {
         match self.objective.as_str() {
             "paper" => Objective::MaxLength,
@@ -118,7 +142,10 @@ impl ExperimentArgs {
 /// scorecard is a finding, not a failure); 1 when a hardware grid stopped
 /// with runs not done.
 pub fn run(args: &ExperimentArgs) -> Result<ExitCode, CliError> {
-    let grid = args.selection().apply(GridSpec::paper())?;
+    if let Some(ExperimentMode::SimSweep(sweep)) = &args.mode {
+        return sim_sweep::run(sweep);
+    }
+    let grid = args.selection.selection().apply(GridSpec::paper())?;
     setup::check_dir_of("--out", &args.out)?;
     let robot = setup::load_robot(args.robot.as_deref())?;
     let config = setup::load_config(args.config.as_deref())?;

@@ -51,28 +51,9 @@ type Rows = Vec<(usize, Vec<String>)>;
 
 /// A CSV's header and rows, blank lines skipped; errors name the line.
 fn csv_rows(text: &str) -> Result<(Vec<String>, Rows), String> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty());
-    let (_, header) = lines
-        .next()
-        .ok_or("empty file: expected a header line".to_string())?;
-    let names: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
-    let mut rows = Vec::new();
-    for (line, l) in lines {
-        let fields: Vec<String> = l.split(',').map(|s| s.trim().to_string()).collect();
-        if fields.len() != names.len() {
-            return Err(format!(
-                "line {line} has {} fields, the header has {}",
-                fields.len(),
-                names.len()
-            ));
-        }
-        rows.push((line, fields));
-    }
-    Ok((names, rows))
+    let table = crate::csv_table::read(text).map_err(|e| e.to_string())?;
+    table.check_lengths().map_err(|e| e.to_string())?;
+    Ok((table.names, table.rows))
 }
 
 fn column(names: &[String], name: &str) -> Result<usize, String> {
@@ -541,6 +522,19 @@ mod tests {
         assert_eq!(m[1].paper_cell, "2mm_30dps");
         let e = parse_table5(&TABLE5.replace("magnets_j_per_m", "magnets")).unwrap_err();
         assert_eq!(e, "no row `magnets_j_per_m`");
+    }
+
+    #[test]
+    fn quoted_fields_read_as_the_values_they_quote() {
+        let quoted = TABLE5
+            .replace("cell,flip,flip,", "\"cell\",\"flip\",flip,")
+            .replace("motors_j_per_m,168,", "motors_j_per_m,\"168\",");
+        assert_eq!(parse_table5(&quoted), parse_table5(TABLE5));
+        let quoted = ANGLES.replace(
+            "8,30,1,0.100,2.500,3.000",
+            "8,30,\"1\",0.100,\"2.500\",3.000",
+        );
+        assert_eq!(parse_angles(&quoted), parse_angles(ANGLES));
     }
 
     fn png_size(file: &Path) -> (u32, u32) {

@@ -5,6 +5,7 @@
 //! stdout; diagnostics go to the log on stderr (`--log-format`, `RUST_LOG`).
 //! A reader that stops reading (`| head`) ends the command quietly.
 
+mod csv_table;
 mod experiments;
 mod plot;
 mod replay;

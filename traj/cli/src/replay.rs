@@ -1,6 +1,7 @@
 //! `plot-replay`: the recorded-vs-what-if CSV that `rdbd --replay RUN.mcap
 //! --kp …` writes, parsed and drawn as one PNG (duty and θ_ref per joint).
 
+use crate::csv_table::{self, TableError};
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -123,34 +124,40 @@ impl fmt::Display for ParseError {
 
 impl std::error::Error for ParseError {}
 
-/// Parses the CSV text (plain comma-separated numbers under a header, blank
-/// lines skipped, CRLF accepted).
+impl From<TableError> for ParseError {
+    fn from(e: TableError) -> ParseError {
+        match e {
+            TableError::Empty => ParseError::Empty,
+            TableError::FieldCount {
+                line,
+                found,
+                expected,
+            } => ParseError::FieldCount {
+                line,
+                found,
+                expected,
+            },
+        }
+    }
+}
+
+/// Parses the CSV text (comma-separated numbers under a header, read by the
+/// csv crate: quoted fields and CRLF accepted, blank lines skipped).
 pub fn parse(text: &str) -> Result<Vec<Row>, ParseError> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim()))
-        .filter(|(_, l)| !l.is_empty());
-    let (_, header) = lines.next().ok_or(ParseError::Empty)?;
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let table = csv_table::read(text)?;
     let mut index = [0usize; COLUMNS.len()];
     for (slot, &column) in index.iter_mut().zip(&COLUMNS) {
-        *slot = names
+        *slot = table
+            .names
             .iter()
-            .position(|&n| n == column)
+            .position(|n| n == column)
             .ok_or(ParseError::MissingColumn(column))?;
     }
+    table.check_lengths()?;
     let mut rows = Vec::new();
-    for (line, l) in lines {
-        let fields: Vec<&str> = l.split(',').map(str::trim).collect();
-        if fields.len() != names.len() {
-            return Err(ParseError::FieldCount {
-                line,
-                found: fields.len(),
-                expected: names.len(),
-            });
-        }
-        let field = |k: usize| fields[index[k]];
+    for (line, fields) in &table.rows {
+        let line = *line;
+        let field = |k: usize| fields[index[k]].as_str();
         let number = |k: usize| {
             field(k).parse::<f64>().map_err(|_| ParseError::NotANumber {
                 line,
@@ -423,6 +430,22 @@ mod tests {
         // θ_ref alone differs at cycle 1.
         assert_eq!(first_difference(&rows).map(|r| r.cycle), Some(1));
         assert_eq!(first_difference(&rows[..1]), None);
+    }
+
+    #[test]
+    fn a_series_saved_again_by_a_spreadsheet_with_every_field_quoted_reads_the_same() {
+        let plain = format!(
+            "{HEADER}\n0,0.001,0.1,0.2,0.3,0.1,0.2,0.3,1,2,3,1,2,3\n1,0.002,0.1,0.2,0.3,0.1,0.2,0.3,1,2,3,1,2,3.5\n"
+        );
+        let quoted: String = plain
+            .lines()
+            .map(|l| {
+                let fields: Vec<String> = l.split(',').map(|f| format!("\"{f}\"")).collect();
+                fields.join(",") + "\r\n"
+            })
+            .collect();
+        assert_eq!(parse(&quoted), parse(&plain));
+        assert_eq!(parse(&quoted).unwrap().len(), 2);
     }
 
     #[test]

@@ -1,54 +1,100 @@
-//! The simulator's calibration tool: `rdbd experiment`'s simulated grid
-//! (`experiment`: the same runs, seeds, measures, tables and
-//! scorecard), with what the calibration sweeps need on top: the
-//! simulator's parameters changed key by key, a one-line scorecard, single
-//! cells, and a trace of one run with what only the simulator knows
-//! (docs/simulator.md, "Calibration"; scripts/sim-sweep.sh).
-//!
-//! ```text
-//! cargo run --release -p rdb-experiment --example paper_grid -- [--runs N] [--lengths MM,...]
-//!     [--rates DPS,...] [--gaits GAIT,...|--no-gaits] [--seed BASE] [--out DIR]
-//!     [--sim FILE] [--set TABLE.KEY=VALUE]... [--config FILE] [--kp K]
-//!     [--only CELL,...] [--summary]
-//! cargo run --release -p rdb-experiment --example paper_grid -- --trace NAME [--run K | --trace-seed S]
-//!     [--seed BASE] [--every MS] [--sim FILE] [--set ...] [--config FILE] [--kp K]
-//! ```
-//!
-//! - `--runs`, `--lengths`, `--rates`, `--gaits`, `--seed`, `--out` are
-//!   `rdbd experiment`'s: for the same flags and parameters this prints what
-//!   `rdbd experiment` prints (run count and time, the cells, the scorecard
-//!   and its one-line form), after Tables 2-5 and each run's max φ − φ₀.
-//!   A run's seed depends on the base seed, its cell and its number only
-//!   (`experiment::grid::run_seed`). `--no-gaits` is `--gaits none`;
-//!   `--seeds N` and `--gait-seeds N` set the runs of rolling cells and of
-//!   gaits apart. Without `--out` nothing is written.
-//! - `--sim` replaces drivers/sim/config/sim.toml; `--set` then changes one
-//!   of its keys (repeatable), e.g. `--set rolling.static_torque_nm=0.0012`.
-//! - `--config` replaces daemon/config/rdbd.toml, `--kp` the P gain (duty per
-//!   degree, all joints).
-//! - `--only 8mm_10dps,...` runs only those cells of the selected grid (each
-//!   run keeps its seed; the scorecard judges the cells run).
-//! - `--summary` prints one line: the `--set`s, the scorecard's one-line
-//!   form, the time, and `pinned ok/FAIL`: whether the runs
-//!   experiment/tests/paper_outcomes.rs pins (seed 3, not grid runs) come out as
-//!   pinned with these parameters. The full output prints the pinned runs too.
-//! - `--trace NAME` runs run K (default 1) of cell NAME with the grid's seed
-//!   for it (or seed S) and prints its time series every `--every` ms
-//!   (default 100): mode, φ_ref, true φ − φ₀, ψ of the measured shape; the
-//!   simulator's base link, contact, true φ, φ̇, ψ and L; θ_ref, θ, duty,
-//!   motor current, distance.
+//! `rdbd experiment sim-sweep`: the simulator's calibration tool, hidden
+//! from `rdbd experiment --help` (docs/simulator.md, "Calibration";
+//! scripts/sim-sweep.sh). `rdbd experiment`'s simulated grid (the same runs,
+//! seeds, measures, tables and scorecard) with what the calibration sweeps
+//! need on top. It lives in rdbd rather than in an example so that
+//! `make build` builds it with the workspace's one feature set: a sweep
+//! after `make build` compiles nothing.
 
+use super::{CliError, SelectionArgs};
 use daemon::bus::Bus;
 use daemon::setup;
 use drivers::protocol::Hello;
 use drivers::{Board, BoardError, LinkHealth, RawCommand, RawSample};
 use drivers::{SimHooks, SimTruth};
-use experiment::{self, batch, console, files, grid, sweep, GridSpec, Selection};
+use experiment::sweep::{self, SweepError};
+use experiment::{self, batch, console, files, grid, GridSpec};
 use ipc::{Event, State};
 use model::Objective;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// The simulator's calibration tool: `rdbd experiment`'s simulated grid
+/// (the same runs, seeds, measures, tables and scorecard) with the
+/// simulator's parameters changed key by key, a one-line scorecard, single
+/// cells, and a trace of one run with what only the simulator knows
+/// (docs/simulator.md, "Calibration"; scripts/sim-sweep.sh).
+///
+/// For the same selection flags and parameters this prints what `rdbd
+/// experiment` prints (run count and time, the cells, the scorecard and its
+/// one-line form), after Tables 2-5 and each run's max φ − φ₀, then whether
+/// the runs experiment/tests/paper_outcomes.rs pins (seed 3, not grid runs)
+/// come out as pinned. Without --out nothing is written.
+///
+/// --trace NAME runs run K (--run, default 1) of cell NAME with the grid's
+/// seed for it (or --trace-seed S) and prints its time series every --every
+/// ms: mode, φ_ref, true φ − φ₀, ψ of the measured shape; the simulator's
+/// base link, contact, true φ, φ̇, ψ and L; θ_ref, θ, duty, motor current,
+/// distance.
+#[derive(clap::Args, Debug, Clone)]
+#[command(verbatim_doc_comment)]
+pub struct SimSweepArgs {
+    #[command(flatten)]
+    selection: SelectionArgs,
+    /// Runs per rolling cell (1 to 100; each still seeded by the grid) [default: --runs, or 5].
+    #[arg(long, value_name = "N", value_parser = runs_range())]
+    seeds: Option<u32>,
+    /// Runs per gait (1 to 100) [default: --runs, or 10].
+    #[arg(long, value_name = "N", value_parser = runs_range())]
+    gait_seeds: Option<u32>,
+    /// No gaits: `--gaits none`.
+    #[arg(long, conflicts_with = "gaits")]
+    no_gaits: bool,
+    /// Write the tables, reports and index here, as `rdbd experiment --out` does [default: nothing is written].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Simulator parameters (TOML) [default: the shipped drivers/sim/config/sim.toml].
+    #[arg(long, value_name = "FILE")]
+    sim: Option<PathBuf>,
+    /// Change one key of the simulator's parameters, e.g. rolling.static_torque_nm=0.0012 (repeatable; the key must exist).
+    #[arg(long = "set", value_name = "TABLE.KEY=VALUE")]
+    sets: Vec<String>,
+    /// Configuration file (gains, limits, calibration) [default: the shipped daemon/config/rdbd.toml].
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Proportional gain, PWM duty per degree of error, for all joints (overrides the config).
+    #[arg(long, value_name = "DUTY_PER_DEG")]
+    kp: Option<f64>,
+    /// Run only these cells of the selected grid, comma-separated (each run keeps its seed; the scorecard judges the cells run).
+    #[arg(
+        long,
+        value_name = "CELL,...",
+        value_delimiter = ',',
+        conflicts_with = "trace"
+    )]
+    only: Vec<String>,
+    /// Print one line: the --sets, the scorecard's one-line form, the time, and `pinned ok/FAIL`.
+    #[arg(long, conflicts_with = "trace")]
+    summary: bool,
+    /// Trace one run of this cell (8mm_10dps, flip, inchworm) instead of running the grid.
+    #[arg(long, value_name = "CELL")]
+    trace: Option<String>,
+    /// With --trace: run K of the cell under the base seed (--seed) [default: 1].
+    #[arg(long, value_name = "K", requires = "trace", value_parser = runs_range())]
+    run: Option<u32>,
+    /// With --trace: this simulator seed itself instead of the grid's.
+    #[arg(long, value_name = "S", requires = "trace", conflicts_with = "run")]
+    trace_seed: Option<u64>,
+    /// With --trace: print every this many ms.
+    #[arg(long, value_name = "MS", default_value_t = 100, requires = "trace", value_parser = clap::value_parser!(u64).range(1..))]
+    every: u64,
+}
+
+/// A number of runs, as `--runs` takes it.
+fn runs_range() -> clap::builder::RangedI64ValueParser<u32> {
+    clap::value_parser!(u32).range(1..=i64::from(grid::MAX_RUNS))
+}
 
 /// Keeps every `every`-th published state.
 struct Every {
@@ -108,128 +154,66 @@ impl SimHooks for Traced {
     }
 }
 
-/// The command line.
-#[derive(Default)]
-struct Args {
-    selection: Selection,
-    rolling_runs: Option<u32>,
-    gait_runs: Option<u32>,
-    out: Option<PathBuf>,
-    sim: Option<PathBuf>,
-    sets: Vec<String>,
-    config: Option<PathBuf>,
-    kp: Option<f64>,
-    only: Vec<String>,
-    summary: bool,
-    trace: Option<String>,
-    run: Option<u32>,
-    trace_seed: Option<u64>,
-    every: u64,
-}
-
-fn parse_args() -> Result<Args, String> {
-    let mut a = Args {
-        every: 100,
-        ..Args::default()
-    };
-    let list = |v: String| v.split(',').map(str::to_string).collect::<Vec<_>>();
-    let mut args = std::env::args().skip(1);
-    while let Some(flag) = args.next() {
-        let mut value = || args.next().ok_or(format!("{flag} needs a value"));
-        let number = |v: String| {
-            v.parse::<u64>()
-                .map_err(|_| format!("{flag} {v:?}: not a whole number"))
-        };
-        match flag.as_str() {
-            "--runs" => a.selection.runs = Some(number(value()?)? as u32),
-            "--seeds" => a.rolling_runs = Some(number(value()?)? as u32),
-            "--gait-seeds" => a.gait_runs = Some(number(value()?)? as u32),
-            "--lengths" => a.selection.lengths = Some(list(value()?)),
-            "--rates" => a.selection.rates = Some(list(value()?)),
-            "--gaits" => a.selection.gaits = Some(list(value()?)),
-            "--no-gaits" => a.selection.gaits = Some(vec!["none".into()]),
-            "--seed" => a.selection.seed = Some(number(value()?)?),
-            "--out" => a.out = Some(value()?.into()),
-            "--sim" => a.sim = Some(value()?.into()),
-            "--set" => a.sets.push(value()?),
-            "--config" => a.config = Some(value()?.into()),
-            "--kp" => {
-                let v = value()?;
-                a.kp = Some(v.parse().map_err(|_| format!("--kp {v:?}: not a number"))?);
-            }
-            "--only" => a.only = list(value()?),
-            "--summary" => a.summary = true,
-            "--trace" => a.trace = Some(value()?),
-            "--run" => a.run = Some(number(value()?)? as u32),
-            "--trace-seed" => a.trace_seed = Some(number(value()?)?),
-            "--every" => a.every = number(value()?)?.max(1),
-            other => return Err(format!("unknown argument {other} (see the example's doc)")),
-        }
+impl From<SweepError> for CliError {
+    fn from(e: SweepError) -> CliError {
+        CliError::Experiment(e.into())
     }
-    Ok(a)
 }
 
 /// The simulator's parameters: `--sim` or the shipped ones, with the `--set`s.
-fn sim_params(a: &Args) -> Result<sim::SimParams, String> {
+fn sim_params(a: &SimSweepArgs) -> Result<sim::SimParams, SweepError> {
     let mut text = match &a.sim {
-        Some(f) => std::fs::read_to_string(f).map_err(|e| format!("--sim {}: {e}", f.display()))?,
+        Some(f) => {
+            ::files::read_to_string(f, ::files::CONFIG).map_err(|source| SweepError::Read {
+                path: f.clone(),
+                source,
+            })?
+        }
         None => sim::DEFAULT_SIM_TOML.to_string(),
     };
     for s in &a.sets {
-        text = sweep::set_key(&text, s).map_err(|e| e.to_string())?;
+        text = sweep::set_key(&text, s)?;
     }
-    sim::SimParams::from_toml_str(&text).map_err(|e| format!("--sim/--set: {e}"))
+    Ok(sim::SimParams::from_toml_str(&text)?)
 }
 
-fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("paper_grid: {e}");
-            ExitCode::from(2)
-        }
-    }
-}
-
-fn run() -> Result<(), String> {
-    let a = parse_args()?;
-    let sim = sim_params(&a)?;
-    let robot = setup::load_robot(None).map_err(|e| e.to_string())?;
-    let mut config = setup::load_config(a.config.as_deref()).map_err(|e| e.to_string())?;
+/// `rdbd experiment sim-sweep`: the grid (or one traced run), printed.
+pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
+    let sim = sim_params(a)?;
+    let robot = setup::load_robot(None)?;
+    let mut config = setup::load_config(a.config.as_deref())?;
     if let Some(k) = a.kp {
         config.config.control.kp_per_deg = [k; 3];
     }
     if let Some(name) = &a.trace {
-        return trace(&a, name, &robot, &config, sim);
+        trace(a, name, &robot, &config, sim)?;
+        return Ok(ExitCode::SUCCESS);
     }
-    let mut grid = a
-        .selection
-        .apply(GridSpec::paper())
-        .map_err(|e| e.to_string())?;
-    for (flag, n, runs) in [
-        ("--seeds", a.rolling_runs, &mut grid.rolling_runs),
-        ("--gait-seeds", a.gait_runs, &mut grid.gait_runs),
-    ] {
-        match n {
-            Some(n) if (1..=grid::MAX_RUNS).contains(&n) => *runs = n,
-            Some(n) => return Err(format!("{flag} {n}: must be within 1..={}", grid::MAX_RUNS)),
-            None => {}
-        }
+    let mut selection = a.selection.selection();
+    if a.no_gaits {
+        selection.gaits = Some(vec!["none".into()]);
+    }
+    let mut grid = selection.apply(GridSpec::paper())?;
+    if let Some(n) = a.seeds {
+        grid.rolling_runs = n;
+    }
+    if let Some(n) = a.gait_seeds {
+        grid.gait_runs = n;
     }
     let names: Vec<String> = grid.cells().iter().map(|c| c.name()).collect();
     if let Some(bad) = a.only.iter().find(|c| !names.contains(c)) {
-        return Err(format!(
-            "--only {bad}: not a cell of the selected grid ({})",
-            names.join(", ")
-        ));
+        return Err(SweepError::Only {
+            cell: bad.clone(),
+            cells: names.join(", "),
+        }
+        .into());
     }
     let specs: Vec<_> = grid
         .runs()
         .into_iter()
         .filter(|s| a.only.is_empty() || a.only.contains(&s.cell.name()))
         .collect();
-    let cells = batch::prepare(&grid, &robot, &config.config, Objective::MinArticulation)
-        .map_err(|e| e.to_string())?;
+    let cells = batch::prepare(&grid, &robot, &config.config, Objective::MinArticulation)?;
     let inputs = batch::BatchInputs {
         robot: &robot,
         config: &config.config,
@@ -244,7 +228,7 @@ fn run() -> Result<(), String> {
         Some(dir) => {
             let from = files::Provenance {
                 board: format!(
-                    "batch simulator (paper_grid{}{}), a seed per run",
+                    "batch simulator (rdbd experiment sim-sweep{}{}), a seed per run",
                     a.sim
                         .as_ref()
                         .map_or(String::new(), |f| format!(" --sim {}", f.display())),
@@ -257,31 +241,30 @@ fn run() -> Result<(), String> {
                 objective: Objective::MinArticulation.name().to_string(),
                 energy_window: experiment::EnergyWindow::Playback,
             };
-            let o = experiment::write_batch(dir, &grid, &runs, &robot, &cells, &from)
-                .map_err(|e| e.to_string())?;
+            let o = experiment::write_batch(dir, &grid, &runs, &robot, &cells, &from)?;
             (o.outcomes, o.tables, o.scorecard)
         }
         None => experiment::assess(&grid, &runs),
     };
-    let pinned = sweep::pinned(&robot, &config.config, sim).map_err(|e| e.to_string())?;
+    let pinned = sweep::pinned(&robot, &config.config, sim).map_err(SweepError::from)?;
     let pinned_ok = pinned.iter().all(|p| p.2);
     if a.summary {
-        println!(
+        say!(
             "{} | {} | {ran_s:.1} s | pinned {}",
             a.sets.join(" "),
             experiment::score::line(&tables),
             if pinned_ok { "ok" } else { "FAIL" }
         );
-        return Ok(());
+        return Ok(ExitCode::SUCCESS);
     }
     // Tables 2-5 (tables.md's), each run's max φ − φ₀, then what rdbd prints.
     if !tables.rolling.is_empty() {
         for g in experiment::tables::Grid::ALL {
-            println!("{}", tables.grid_markdown(g));
+            say!("{}", tables.grid_markdown(g));
         }
     }
-    println!("{}", tables.table5_markdown());
-    println!("max φ − φ0 per run (deg):");
+    say!("{}", tables.table5_markdown());
+    say!("max φ − φ0 per run (deg):");
     for c in &tables.rolling {
         let v: Vec<String> = outcomes
             .iter()
@@ -291,34 +274,39 @@ fn run() -> Result<(), String> {
                     .map_or("?".into(), |m| format!("{m:.0}"))
             })
             .collect();
-        println!("  {}: {}", c.cell.name(), v.join(" "));
+        say!("  {}: {}", c.cell.name(), v.join(" "));
     }
-    println!();
-    println!("{}", console::ran_line(&grid, runs.len(), ran_s));
-    print!("{}", console::cells_text(&tables));
-    print!("{}", console::scorecard_text(&tables, &card));
+    say!();
+    say!("{}", console::ran_line(&grid, runs.len(), ran_s));
+    {
+        // Each text ends in its newline already.
+        let mut out = std::io::stdout().lock();
+        let _ = write!(out, "{}", console::cells_text(&tables));
+        let _ = write!(out, "{}", console::scorecard_text(&tables, &card));
+    }
     let words: Vec<String> = pinned
         .iter()
         .map(|(n, max, ok)| format!("{n} {max:.0}°{}", if *ok { "" } else { " (!)" }))
         .collect();
-    println!(
+    say!(
         "pinned (experiment/tests/paper_outcomes.rs, seed {}): {} — {}",
         sweep::PINNED_SEED,
         if pinned_ok { "ok" } else { "FAIL" },
         words.join(", ")
     );
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `--trace NAME`: one run through the grid's loop, printed every `--every` ms.
 fn trace(
-    a: &Args,
+    a: &SimSweepArgs,
     name: &str,
     robot: &model::Robot,
     config: &setup::LoadedConfig,
     sim: sim::SimParams,
-) -> Result<(), String> {
-    let cell = match model::TrajectoryName::parse(name).map_err(|e| format!("--trace: {e}"))? {
+) -> Result<(), CliError> {
+    let not_a_cell = || SweepError::TraceCell(name.to_string());
+    let cell = match model::TrajectoryName::parse(name).map_err(|_| not_a_cell())? {
         model::TrajectoryName::Rolling { l_max_mm, rate_dps } => {
             experiment::Cell::Rolling { l_max_mm, rate_dps }
         }
@@ -329,17 +317,13 @@ fn trace(
             "inchworm" => experiment::Cell::Gait {
                 gait: experiment::Gait::Inchworm,
             },
-            _ => return Err(format!("--trace {name}: not a cell of the grid")),
+            _ => return Err(not_a_cell().into()),
         },
     };
     if a.selection.seed.is_some() && a.run.is_none() && a.trace_seed.is_none() {
-        // paper_grid's --seed was the traced run's own seed before it was
-        // rdbd experiment's base seed: say which is meant.
-        return Err(
-            "--trace with --seed: give --run K (run K of the cell under that base seed) \
-             or --trace-seed S (seed S itself)"
-                .into(),
-        );
+        // --seed was the traced run's own seed before it was rdbd
+        // experiment's base seed: say which is meant.
+        return Err(SweepError::TraceSeed.into());
     }
     let base = a.selection.seed.unwrap_or(GridSpec::paper().seed);
     let run = a.run.unwrap_or(1);
@@ -361,8 +345,7 @@ fn trace(
         },
         ..GridSpec::paper()
     };
-    let prepared = batch::prepare(&one, robot, &config.config, Objective::MinArticulation)
-        .map_err(|e| e.to_string())?;
+    let prepared = batch::prepare(&one, robot, &config.config, Objective::MinArticulation)?;
     let t = &prepared[0].trajectory;
     let mut board = Traced {
         board: batch::sim_board(sim, robot, &config.calibration, seed),
@@ -438,9 +421,9 @@ fn trace(
 
 /// A closed pipe (`--trace … | head`) ends the trace quietly; other write
 /// errors are errors.
-fn closed_pipe(e: std::io::Error) -> Result<(), String> {
-    match e.kind() {
-        std::io::ErrorKind::BrokenPipe => Ok(()),
-        _ => Err(format!("stdout: {e}")),
+fn closed_pipe(e: std::io::Error) -> Result<(), CliError> {
+    match ::files::is_closed_pipe(&e) {
+        true => Ok(()),
+        false => Err(SweepError::Stdout(e).into()),
     }
 }
