@@ -19,10 +19,11 @@
 //!   [`SerialConfig::reopen_interval`] (100 ms). That thread does the
 //!   `open()`, termios and ASYNC_LOW_LATENCY set-up, and logs a failure; the
 //!   calling thread only pushes the request and polls for the opened port
-//!   through wait-free rings ([`reopen`]). Once it is there, a `read()` sends
-//!   HELLO_REQUEST and the handshake proceeds over the following `read()`
-//!   calls (no waiting inside any call); `read()` returns `Err(Disconnected)`
-//!   until it is done, and the next `read()` or `write()` sends START.
+//!   through wait-free rings (`serial/reopen.rs`). Once it is there, a
+//!   `read()` sends HELLO_REQUEST and the handshake proceeds over the
+//!   following `read()` calls (no waiting inside any call); `read()` returns
+//!   `Err(Disconnected)` until it is done, and the next `read()` or `write()`
+//!   sends START.
 //! - `read()` and `write()` allocate nothing on any path after `open()`, the
 //!   errors included: each error they return is built at open (its OS error,
 //!   if any, is a number rendered only when displayed). A dropped port's
