@@ -2,7 +2,7 @@
 //! that serves a live run over the Foxglove WebSocket protocol (Foxglove's
 //! own SDK, the `foxglove` crate), so that Foxglove plots it while it runs.
 //!
-//! * Channels and schemas are the MCAP files' (`rdb_log::schema`): a layout
+//! * Channels and schemas are the MCAP files' (rdb-contract): a layout
 //!   made on a recording works live, and the other way round. The scene
 //!   (`/rdb/scene`, foxglove.SceneUpdate) is drawn every 33rd cycle.
 //! * [`run::run_bridge`]: the receive thread drains the subscriptions every

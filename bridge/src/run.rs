@@ -4,7 +4,7 @@
 //! thread through a bounded queue without waiting: a full queue drops the
 //! sample and counts it. It also carries Foxglove's control requests to
 //! rdbd and their answers back. The publishing thread encodes the messages
-//! (rdb_log::schema, the MCAP files' JSON) and logs them on the Foxglove
+//! (rdb-contract's, the MCAP files' JSON) and logs them on the Foxglove
 //! channels, which copy them into each subscribed client's queue of
 //! [`BACKLOG`] messages; the server's task sends from there, and a client
 //! that does not read loses its oldest messages (the server logs `outbox for
@@ -17,12 +17,12 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
-use ipc::{Event, GapTracker, Observation, PendingControl, ServicePrefix, State, SubscribeOptions};
-use rdb_log::schema::{
+use contract::{
     json_schema, write_json, EventMessage, Message, SceneBuilder, SceneMessage, Source,
     StateMessage, TimingMessage,
 };
+use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use ipc::{Event, GapTracker, Observation, PendingControl, ServicePrefix, State, SubscribeOptions};
 
 use crate::control::{self, Answer, Call};
 
@@ -174,7 +174,7 @@ fn log<M: Message>(ch: &RawChannel, msg: &M, log_time: u64, buf: &mut Vec<u8>) {
 
 /// The publishing thread: samples in, Foxglove messages out.
 fn publish(rx: Receiver<Item>, ch: Channels) {
-    let mono_to_wall = rdb_log::writer::wall_ns() as i128 - ipc::monotonic_ns() as i128;
+    let mono_to_wall = ipc::wall_ns() as i128 - ipc::monotonic_ns() as i128;
     let wall = |t_ns: u64| (t_ns as i128 + mono_to_wall).max(0) as u64;
     let mut scene = SceneBuilder::new();
     let mut buf = Vec::with_capacity(4096);

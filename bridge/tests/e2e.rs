@@ -11,6 +11,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use common::{decode, rdbd, Bridge, Client, Received, LIMIT};
+use contract::{
+    json_schema, EventMessage, Message, SceneMessage, StateMessage, TimingMessage,
+    SCENE_EVERY_CYCLES, SCENE_REFERENCE_OFFSET_MM,
+};
 use ipc::ServicePrefix;
 use kit::dir::temp_dir;
 use kit::process::wait_with_limit;
@@ -18,10 +22,6 @@ use kit::rig::read_report;
 use kit::wait;
 use model::kinematics::{grounded_link, rim_candidates};
 use model::{Kinematics, Robot, Vector2};
-use rdb_log::schema::{
-    json_schema, EventMessage, Message, SceneMessage, StateMessage, TimingMessage,
-    SCENE_EVERY_CYCLES, SCENE_REFERENCE_OFFSET_MM,
-};
 use serde_json::Value;
 
 const TOPICS: [&str; 4] = ["/rdb/state", "/rdb/timing", "/rdb/events", "/rdb/scene"];

@@ -4,9 +4,7 @@
 //! its topic's schema (the MCAP files' and the bridge's), angles are shown
 //! in degrees, and the 3D panel shows the scene.
 
-use rdb_log::schema::{
-    json_schema, EventMessage, Message, SceneMessage, StateMessage, TimingMessage,
-};
+use contract::{json_schema, EventMessage, Message, SceneMessage, StateMessage, TimingMessage};
 use serde_json::Value;
 use std::collections::BTreeSet;
 
@@ -120,7 +118,7 @@ fn the_layout_names_only_fields_of_the_channels_and_shows_angles_in_degrees() {
     }
     let three_d = &configs["3D!robot"];
     assert_eq!(three_d["topics"][SceneMessage::TOPIC]["visible"], true);
-    assert_eq!(three_d["followTf"], rdb_log::schema::SCENE_FRAME);
+    assert_eq!(three_d["followTf"], contract::SCENE_FRAME);
     assert_eq!(
         configs["RawMessages!events"]["topicPath"],
         EventMessage::TOPIC

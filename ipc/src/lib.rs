@@ -42,6 +42,15 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec() as u64 * 1_000_000_000 + ts.tv_nsec() as u64
 }
 
+/// Nanoseconds since the Unix epoch now (`CLOCK_REALTIME`): the clock of the
+/// MCAP files' log times and of Foxglove's timestamps.
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
 /// Age of a sample stamped `t_ns`, from this host's monotonic clock (0 if
 /// the stamp is in the future).
 pub fn age_ns(t_ns: u64) -> u64 {

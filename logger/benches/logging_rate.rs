@@ -8,8 +8,8 @@
 
 use std::time::Instant;
 
+use contract::{write_json, StateMessage, TimingMessage};
 use ipc::State;
-use rdb_log::schema::{write_json, StateMessage, TimingMessage};
 use rdb_log::writer::{FileOptions, RunFile, CHUNK_SIZE};
 
 fn main() {

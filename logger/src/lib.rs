@@ -1,7 +1,7 @@
 //! rdb-log: records rdbd's shared-memory stream into one MCAP file per run.
 //!
-//! * [`schema`]: the JSON messages (`/rdb/state`, `/rdb/timing`,
-//!   `/rdb/events`), one serde struct each, and their schemars JSON Schemas.
+//! * The messages it writes and reads (`/rdb/state`, `/rdb/timing`,
+//!   `/rdb/events`, `/rdb/scene`) and their JSON Schemas are rdb-contract's.
 //! * [`recorder::Recorder`]: run splitting (RunStart/RunEnd, gaps, cycle
 //!   resets, stale daemon) and loss counting; pure given its inputs and time.
 //! * [`writer::RunFile`]: one MCAP file, zstd chunks flushed as they fill,
@@ -19,5 +19,4 @@ pub mod read;
 pub mod receive;
 pub mod recorder;
 pub mod recover;
-pub mod schema;
 pub mod writer;

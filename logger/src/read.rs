@@ -12,8 +12,8 @@ use mcap::McapResult;
 use serde::de::{MapAccess, Visitor};
 use serde_json::Value;
 
-use crate::schema::{self, EventMessage, Message, StateMessage, TimingMessage};
 use crate::writer::RUN_METADATA;
+use contract::{EventMessage, Message, StateMessage, TimingMessage};
 
 /// Errors reading a run file; each names the file.
 #[derive(Debug, thiserror::Error)]
@@ -508,28 +508,28 @@ fn take_message(
     let bad = |e: &dyn std::fmt::Display| Bad::Message(e.to_string());
     match msg.channel.topic.as_str() {
         StateMessage::TOPIC => {
-            let m: StateMessage = schema::from_json(&msg.data).map_err(|e| bad(&e))?;
+            let m: StateMessage = contract::from_json(&msg.data).map_err(|e| bad(&e))?;
             let s = State::from(&m);
             by_cycle.insert(s.cycle, run.states.len());
             run.states.push(s);
             run.state_sequences.push(msg.sequence);
         }
         TimingMessage::TOPIC => {
-            let m: TimingMessage = schema::from_json(&msg.data).map_err(|e| bad(&e))?;
+            let m: TimingMessage = contract::from_json(&msg.data).map_err(|e| bad(&e))?;
             if let Some(&i) = by_cycle.get(&m.cycle) {
                 run.states[i].timing = (&m).into();
             }
         }
         EventMessage::TOPIC => {
-            let m: EventMessage = schema::from_json(&msg.data).map_err(|e| bad(&e))?;
+            let m: EventMessage = contract::from_json(&msg.data).map_err(|e| bad(&e))?;
             let e = ipc::Event::from(&m);
             // A cut file has no metadata: its RunStart says the version.
             if e.kind() == Some(ipc::EventKind::RunStart) && e.aux != u64::from(ipc::IPC_VERSION) {
                 return Err(Bad::Version(e.aux));
             }
             match m.source {
-                schema::Source::Rdbd => run.rdbd_events.push(e),
-                schema::Source::RdbLog => run.gaps.push(e),
+                contract::Source::Rdbd => run.rdbd_events.push(e),
+                contract::Source::RdbLog => run.gaps.push(e),
             }
             let v = serde_json::from_slice(&msg.data).map_err(|e| bad(&e))?;
             run.events.push(v);
@@ -568,7 +568,7 @@ impl<'de> Visitor<'de> for FlatFields {
 
 fn flat_fields<M: Message>(msg: &M) -> Vec<(String, Value)> {
     let mut json = Vec::new();
-    let flat = schema::write_json(msg, &mut json).and_then(|()| {
+    let flat = contract::write_json(msg, &mut json).and_then(|()| {
         serde::Deserializer::deserialize_map(
             &mut serde_json::Deserializer::from_slice(&json),
             FlatFields,

@@ -31,10 +31,10 @@ use ipc::{
     Event, EventKind, GapTracker, Observation, RunEndReason, RunInfoAssembler, RunInfoKey, State,
 };
 
-use crate::schema::Source;
 use crate::writer::{
-    sanitize, utc_stamp, wall_ns, FileOptions, RunFile, SpaceReserve, WriteError, CHUNK_MAX_AGE_NS,
+    sanitize, utc_stamp, FileOptions, RunFile, SpaceReserve, WriteError, CHUNK_MAX_AGE_NS,
 };
+use contract::Source;
 
 /// Thresholds of the run rules.
 #[derive(Debug, Clone)]
@@ -206,7 +206,7 @@ impl Recorder {
             info,
             trajectory,
             start_reason: reason,
-            opened_wall_ns: wall_ns(),
+            opened_wall_ns: ipc::wall_ns(),
             last_rx_ns: now_ns,
             stopped_seen_ns: 0,
             last_t_ns: None,

@@ -17,10 +17,10 @@ use std::path::{Path, PathBuf};
 use ipc::{EventKind, RunEndReason, RunInfoAssembler, State};
 
 use crate::read::{read_file, Damage, Item, ReadError, Records};
-use crate::schema::{self, EventMessage, Message, Source, StateMessage};
 use crate::writer::{
     move_to_free_name, move_to_free_name_with, reserve_name, sanitize, utc_stamp, RUN_METADATA,
 };
+use contract::{EventMessage, Message, Source, StateMessage};
 
 /// The run id and the writer's pid in a `.part` file's name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,7 +149,7 @@ impl RunFacts {
     fn state(&mut self, data: &[u8], log_time: u64) {
         self.states += 1;
         if self.first_state.is_none() {
-            if let Ok(m) = schema::from_json::<StateMessage>(data) {
+            if let Ok(m) = contract::from_json::<StateMessage>(data) {
                 self.first_state = Some(State::from(&m));
                 // When the run file was opened, near enough (events may come from history).
                 self.first_log_time = Some(log_time);
@@ -161,7 +161,7 @@ impl RunFacts {
 
     fn event(&mut self, data: &[u8]) {
         // Another build's event that does not decode only costs its facts.
-        let Ok(m) = schema::from_json::<EventMessage>(data) else {
+        let Ok(m) = contract::from_json::<EventMessage>(data) else {
             return;
         };
         let e = ipc::Event::from(&m);
@@ -191,7 +191,7 @@ impl RunFacts {
     }
 
     fn last_state(&self) -> Option<State> {
-        let m = schema::from_json::<StateMessage>(&self.last_state_json).ok()?;
+        let m = contract::from_json::<StateMessage>(&self.last_state_json).ok()?;
         Some(State::from(&m))
     }
 }

@@ -19,8 +19,8 @@ use std::sync::{Arc, Mutex};
 use ipc::{Event, State};
 use mcap::records::{MessageHeader, Metadata};
 
-use crate::schema::{
-    self, EventMessage, Message, SceneBuilder, SceneMessage, Source, StateMessage, TimingMessage,
+use contract::{
+    EventMessage, Message, SceneBuilder, SceneMessage, Source, StateMessage, TimingMessage,
 };
 
 /// Name of the metadata record that describes a run.
@@ -349,14 +349,6 @@ pub struct RunFile {
     pub events: u64,
 }
 
-/// Nanoseconds since the Unix epoch now.
-pub fn wall_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
-}
-
 impl RunFile {
     /// Creates `<dir>/<stem>.mcap.part` with the four channels, chunks of
     /// [`CHUNK_SIZE`], no reserve.
@@ -381,7 +373,7 @@ impl RunFile {
             }
         }
         let (w, [state_ch, timing_ch, events_ch, scene_ch]) = created?;
-        let mono_to_wall = wall_ns() as i128 - ipc::monotonic_ns() as i128;
+        let mono_to_wall = ipc::wall_ns() as i128 - ipc::monotonic_ns() as i128;
         tracing::debug!(path = %part.display(), "run file created");
         Ok(RunFile {
             w,
@@ -484,7 +476,7 @@ impl RunFile {
         sequence: u32,
         t_ns: u64,
     ) -> Result<(), WriteError> {
-        schema::write_json(msg, &mut self.buf).map_err(|source| WriteError::Encode {
+        contract::write_json(msg, &mut self.buf).map_err(|source| WriteError::Encode {
             path: self.part.clone(),
             message: M::KIND,
             source,
@@ -550,7 +542,7 @@ impl RunFile {
     }
 
     /// Writes one cycle: a state and a timing message, `sequence` = cycle,
-    /// and on every [`schema::SCENE_EVERY_CYCLES`]th cycle its scene.
+    /// and on every [`contract::SCENE_EVERY_CYCLES`]th cycle its scene.
     pub fn write_state(&mut self, s: &State) -> Result<(), WriteError> {
         let seq = s.cycle as u32;
         self.write(&StateMessage::from(s), self.state_ch, seq, s.t_ns)?;
@@ -653,7 +645,7 @@ fn add_channel<M: Message>(
     w: &mut mcap::Writer<impl Write + Seek>,
     meta: &BTreeMap<String, String>,
 ) -> Result<u16, mcap::McapError> {
-    let schema = schema::json_schema::<M>();
+    let schema = contract::json_schema::<M>();
     let id = w.add_schema(M::SCHEMA_NAME, "jsonschema", schema.as_bytes())?;
     w.add_channel(id, M::TOPIC, "json", meta)
 }

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::Duration;
 
+use contract::{write_json, StateMessage, TimingMessage};
 use ipc::{ServicePrefix, SubscribeOptions};
 use kit::dir::temp_dir;
 use kit::fake::{parse_report, spawn_child, FakeOptions, FakeReport};
@@ -17,7 +18,6 @@ use kit::wait;
 use nix::sys::signal::Signal;
 use nix::unistd::Pid;
 use rdb_log::read::{export_csv, read_run};
-use rdb_log::schema::{write_json, StateMessage, TimingMessage};
 use serde_json::Value;
 
 /// Generous: a noisy 2-vCPU VM may stall for seconds.

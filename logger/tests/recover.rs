@@ -6,13 +6,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Duration;
 
+use contract::{write_json, Source, StateMessage, TimingMessage};
 use ipc::{Event, EventKind, RunInfoKey, ServicePrefix, State};
 use kit::dir::temp_dir;
 use kit::process::{interrupt, wait_with_limit, KillOnDrop};
 use kit::wait;
 use rdb_log::read::{read_run, read_run_until_damage};
 use rdb_log::recorder::{Recorder, RecorderConfig};
-use rdb_log::schema::{write_json, Source, StateMessage, TimingMessage};
 use rdb_log::writer::RunFile;
 
 const MS: u64 = 1_000_000;

@@ -6,12 +6,12 @@
 
 use std::process::Command;
 
+use contract::{
+    from_json, json_schema, Message, SceneBuilder, SceneMessage, Source, SCENE_EVERY_CYCLES,
+};
 use ipc::{Event, EventKind, RunInfoKey, State};
 use kit::dir::temp_dir;
 use rdb_log::read::read_run;
-use rdb_log::schema::{
-    from_json, json_schema, Message, SceneBuilder, SceneMessage, Source, SCENE_EVERY_CYCLES,
-};
 use rdb_log::writer::RunFile;
 
 fn state(c: u64) -> State {

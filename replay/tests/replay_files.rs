@@ -4,9 +4,9 @@
 //! pacer cannot keep. Written with rdb-log's own
 //! writer (or by hand where rdb-log would never write such a file).
 
+use contract::Source;
 use daemon::plan::PlanDoc;
 use ipc::{Event, EventKind, RunInfoKey, State};
-use rdb_log::schema::Source;
 use rdb_log::writer::RunFile;
 use replay::recording::{Recording, RecordingError};
 use std::path::{Path, PathBuf};
@@ -100,11 +100,7 @@ fn states_without_the_raw_board_fields_are_refused_naming_the_field() {
     // Every field of a state message but the raw pots.
     let mut msg: serde_json::Value = {
         let mut buf = Vec::new();
-        rdb_log::schema::write_json(
-            &rdb_log::schema::StateMessage::from(&State::default()),
-            &mut buf,
-        )
-        .unwrap();
+        contract::write_json(&contract::StateMessage::from(&State::default()), &mut buf).unwrap();
         serde_json::from_slice(&buf).unwrap()
     };
     msg.as_object_mut().unwrap().remove("raw_pots");

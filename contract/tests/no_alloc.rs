@@ -1,8 +1,8 @@
 //! Encoding a cycle's messages allocates nothing once the buffer has grown to
 //! a message's size (the writer thread does this 2000 times a second).
 
+use contract::{write_json, EventMessage, Source, StateMessage, TimingMessage};
 use ipc::{Event, EventKind, State};
-use rdb_log::schema::{write_json, EventMessage, Source, StateMessage, TimingMessage};
 
 #[test]
 fn encoding_into_a_grown_buffer_allocates_nothing() {

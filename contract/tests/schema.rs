@@ -1,7 +1,8 @@
-//! The JSON messages, their schemas and the State read-back agree exactly.
+//! The JSON messages, their schemas and the State read-back agree exactly,
+//! and write the bytes rdb-log has always written.
 
+use contract::*;
 use ipc::{CycleTiming, Event, State};
-use rdb_log::schema::*;
 use serde_json::Value;
 
 fn lcg(x: &mut u64) -> u64 {
@@ -312,4 +313,62 @@ fn decode_errors_name_the_message_and_the_field() {
     let e = from_json::<TimingMessage>(&buf).unwrap_err();
     assert_eq!((e.message, e.field.as_str()), ("timing", ""), "{e}");
     assert!(e.to_string().contains("trailing"), "{e}");
+}
+
+/// The messages of `golden/messages.txt`, written by rdb-log's schema.rs
+/// before the contract moved here (and the message struct was generated):
+/// every schema and message byte for byte as the recordings have them, so
+/// that a field reordered, renamed or written differently fails here.
+#[test]
+fn messages_and_schemas_are_byte_for_byte_what_recordings_hold() {
+    let golden = include_str!("golden/messages.txt");
+    let mut want = golden.lines().map(|l| l.split_once('\t').unwrap());
+    let mut check = |kind: &str, got: &[u8]| {
+        let (k, text) = want.next().expect("a golden line for every message");
+        assert_eq!(k, kind);
+        assert_eq!(std::str::from_utf8(got).unwrap(), text, "{kind}");
+    };
+    for schema in [
+        json_schema::<StateMessage>(),
+        json_schema::<TimingMessage>(),
+        json_schema::<EventMessage>(),
+        json_schema::<SceneMessage>(),
+    ] {
+        check("schema", schema.as_bytes());
+    }
+    let mut buf = Vec::new();
+    let mut seed = 7;
+    let mut states = vec![State::default()];
+    for _ in 0..8 {
+        states.push(random_state(&mut seed));
+    }
+    states[3].psi = f64::NAN;
+    states[4].duty[1] = f32::INFINITY;
+    states[5].mode = 200;
+    for s in &states {
+        write_json(&StateMessage::from(s), &mut buf).unwrap();
+        check("state", &buf);
+        write_json(&TimingMessage::from(s), &mut buf).unwrap();
+        check("timing", &buf);
+    }
+    let mut e =
+        Event::new(ipc::EventKind::ModeChange, 3, 4, 5).with_text("a \"quoted\"\nline\\ \u{1} θ");
+    e.values = [1.5, f64::NAN, -0.0, 1e300];
+    e.aux = 99;
+    e.code = 7;
+    e.key = 2;
+    e.part = 1;
+    e.parts = 3;
+    for (ev, src) in [(Event::default(), Source::Rdbd), (e, Source::RdbLog)] {
+        write_json(&EventMessage::new(&ev, src), &mut buf).unwrap();
+        check("event", &buf);
+    }
+    let b = SceneBuilder::new();
+    write_json(&b.build(&states[1], 1_700_000_000_123_456_789), &mut buf).unwrap();
+    check("scene", &buf);
+    let mut s = states[1];
+    s.theta_meas[0] = f64::NAN;
+    write_json(&b.build(&s, 5), &mut buf).unwrap();
+    check("scene", &buf);
+    assert!(want.next().is_none(), "every golden line checked");
 }
