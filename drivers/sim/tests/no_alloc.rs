@@ -137,7 +137,11 @@ fn serialboard_cycles_do_not_allocate() {
         }
     });
     assert!(disconnected, "rdb-sim never disconnected");
-    assert!(reopen_failures > 0, "no reopen attempt failed in 500 ms");
+    // One failed attempt per 100 ms (reopen_interval) at most.
+    assert!(
+        (1..=6).contains(&reopen_failures),
+        "{reopen_failures} failed reopen attempts in 500 ms"
+    );
     assert_eq!(n, 0, "{n} allocations from the disconnect on");
 }
 
