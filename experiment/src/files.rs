@@ -424,8 +424,7 @@ mod tests {
     /// make a grid delete outside its folder.
     #[test]
     fn a_manifest_naming_a_file_outside_the_grid_folder_is_refused_and_nothing_removed() {
-        let root = std::env::temp_dir().join(format!("rdbd-manifest-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+        let root = kit::dir::temp_dir("manifest");
         let grid = root.join("grid");
         std::fs::create_dir_all(grid.join(RUNS_DIR)).unwrap();
         let outside = root.join("precious.txt");
@@ -460,6 +459,5 @@ mod tests {
         clear_earlier_grid(&grid).unwrap();
         assert!(!grid.join(RUNS_DIR).join("a.json").exists());
         assert!(outside.exists());
-        std::fs::remove_dir_all(&root).unwrap();
     }
 }

@@ -641,8 +641,7 @@ mod tests {
 
     #[test]
     fn a_grid_resumes_only_with_the_set_up_it_was_started_with() {
-        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw-setup-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = kit::dir::temp_dir("exp-hw-setup");
         let g = grid(2);
         let (_, _, ran) = session(&dir, &g, "\n\nq\n");
         assert_eq!(ran, ["8mm_30dps-run1"]);
@@ -680,13 +679,11 @@ mod tests {
             (end, ran),
             (SessionEnd::Finished, vec!["8mm_30dps-run2".to_string()])
         );
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_quit_grid_resumes_and_skip_and_redo_do_what_they_say() {
-        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = kit::dir::temp_dir("exp-hw");
         let g = grid(3);
 
         // Session 1: a bad key, run 1 (measured 350°), then quit.
@@ -736,13 +733,11 @@ mod tests {
         // A grid already done asks nothing.
         let (end, _, ran) = session(&dir, &g, "");
         assert_eq!((end, ran.len()), (SessionEnd::Finished, 0));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_run_that_cannot_start_is_offered_again_and_a_bad_state_file_is_refused() {
-        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw2-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = kit::dir::temp_dir("exp-hw2");
         let mut out = Vec::new();
         let mut tries = 0;
         let end = run_session(
@@ -778,7 +773,6 @@ mod tests {
         std::fs::write(dir.join(STATE_FILE), "[1, 2]").unwrap();
         let e = HardwareState::load(&dir).unwrap_err().to_string();
         assert!(e.contains("not a state file"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// The operator's answers, one line per read, noting before each how
@@ -803,11 +797,10 @@ mod tests {
 
     #[test]
     fn a_run_is_saved_before_its_angle_is_asked_and_an_unfinished_one_is_not_done() {
-        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw3-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = kit::dir::temp_dir("exp-hw3");
         let saved_at_read = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
         let operator = Operator {
-            dir: dir.clone(),
+            dir: dir.to_path_buf(),
             // Run 1 (stopped by the operator), run 1 again (completes),
             // then the angle prompt, where input ends as at a Ctrl-C.
             lines: ["\n", "\n"].into(),
@@ -847,13 +840,11 @@ mod tests {
         assert_eq!(state.runs[0].end, "Completed");
         assert_eq!(state.runs[0].success, None, "not measured");
         assert!(dir.join("runs/8mm_30dps-run1.json").is_file());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_stopped_run_in_an_older_state_file_is_offered_again() {
-        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw5-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = kit::dir::temp_dir("exp-hw5");
         let g = grid(2);
         let specs = g.runs();
         let mut state = HardwareState::load(&dir).unwrap();
@@ -875,13 +866,11 @@ mod tests {
         assert_eq!(end, SessionEnd::Finished);
         let state = HardwareState::load(&dir).unwrap();
         assert!(state.runs.iter().all(|r| r.end == "Completed"), "{state:?}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn quitting_before_any_run_says_nothing_was_saved_and_a_simulated_dir_is_refused() {
-        let dir = std::env::temp_dir().join(format!("rdbd-exp-hw4-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = kit::dir::temp_dir("exp-hw4");
         let (end, out, _) = session(&dir, &grid(1), "q\n");
         assert_eq!(end, SessionEnd::Quit { left: 1 });
         assert!(
@@ -920,6 +909,5 @@ mod tests {
             std::fs::read_to_string(dir.join("notes.txt")).unwrap(),
             "mine"
         );
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

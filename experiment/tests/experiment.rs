@@ -107,8 +107,7 @@ impl RollingCell<'_> {
 #[test]
 fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports() {
     plotter();
-    let dir = std::env::temp_dir().join(format!("rdbd-experiment-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = kit::dir::temp_dir("experiment");
     let out = Command::new(kit::process::bin("rdbd"))
         .args([
             "experiment",
@@ -120,7 +119,7 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
             "30,20",
         ])
         .args(["--gaits", "flip", "--runs", "2", "--seed", "3", "--out"])
-        .arg(&dir)
+        .arg(dir.path())
         .output()
         .expect("rdbd runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -421,7 +420,7 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
             "1",
             "--out",
         ])
-        .arg(&dir)
+        .arg(dir.path())
         .output()
         .expect("rdbd runs");
     assert!(
@@ -442,19 +441,17 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
     );
     assert!(!dir.join("fig4_paths.png").exists());
     assert!(is_png(&dir.join("table5_energy.png")));
-
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_bad_selection_is_refused_naming_the_flag() {
-    let dir = std::env::temp_dir().join(format!("rdbd-experiment-bad-{}", std::process::id()));
+    let dir = kit::dir::temp_dir("experiment-bad");
     let run = |args: &[&str]| {
         let out = Command::new(kit::process::bin("rdbd"))
             .arg("experiment")
             .args(args)
             .arg("--out")
-            .arg(&dir)
+            .arg(dir.path())
             .output()
             .expect("rdbd runs");
         (
@@ -504,7 +501,7 @@ fn a_bad_selection_is_refused_naming_the_flag() {
         "{err}"
     );
     // --out is named as --out (not rdbd's --out-dir).
-    let file = std::env::temp_dir().join(format!("rdbd-experiment-file-{}", std::process::id()));
+    let file = dir.join("not-a-directory");
     std::fs::write(&file, "").unwrap();
     let out = Command::new(kit::process::bin("rdbd"))
         .args(["experiment", "--out"])
@@ -518,9 +515,7 @@ fn a_bad_selection_is_refused_naming_the_flag() {
         "{err}"
     );
     assert!(!err.contains("--out-dir"), "{err}");
-    std::fs::remove_file(&file).unwrap();
     assert!(!dir.join("tables.md").exists(), "nothing written");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `rdbd experiment sim-sweep` (the simulator's calibration tool) is a
@@ -542,7 +537,7 @@ fn sim_sweep_prints_what_rdbd_experiment_prints() {
         "--seed",
         "4",
     ];
-    let dir = std::env::temp_dir().join(format!("rdbd-experiment-pg-{}", std::process::id()));
+    let dir = kit::dir::temp_dir("experiment-sweep");
     let run = |exe: &Path, extra: &[&str]| {
         let out = Command::new(exe)
             .args(extra)
@@ -593,7 +588,6 @@ fn sim_sweep_prints_what_rdbd_experiment_prints() {
     );
     // The shipped parameters keep experiment/tests/paper_outcomes.rs's runs.
     assert!(summary.trim_end().ends_with("pinned ok"), "{summary}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `rdbd experiment sim-sweep`'s flags are clap's: a bad one is refused

@@ -65,8 +65,7 @@ fn a_grid_on_the_robot_is_quit_after_a_run_and_resumed_by_the_same_command() {
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
     let server = serve_on_thread(pty, 5, stop.clone());
-    let dir = std::env::temp_dir().join(format!("rdbd-experiment-hw-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = kit::dir::temp_dir("experiment-hw");
 
     // Session 1: run 1 (the operator measured 350° on the video), then quit.
     let (code, out) = session(&port, &dir, "\n350\nq\n");
@@ -139,7 +138,6 @@ fn a_grid_on_the_robot_is_quit_after_a_run_and_resumed_by_the_same_command() {
         "{report}"
     );
     assert!(report["success"].is_null(), "no true φ on a robot");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// rdbd's stdout, line by line, as it comes.
@@ -201,8 +199,7 @@ fn ctrl_c_stops_a_run_which_is_not_done_and_at_the_angle_prompt_loses_nothing() 
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
     let server = serve_on_thread(pty, 5, stop.clone());
-    let dir = std::env::temp_dir().join(format!("rdbd-experiment-hw-int-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = kit::dir::temp_dir("experiment-hw-int");
 
     let mut child = command(&port, &dir).spawn().expect("rdbd starts");
     let mut stdin = child.stdin.take().unwrap();
@@ -254,15 +251,13 @@ fn ctrl_c_stops_a_run_which_is_not_done_and_at_the_angle_prompt_loses_nothing() 
     assert_eq!(index.lines().count(), 2, "{index}");
     let md = std::fs::read_to_string(dir.join("tables.md")).unwrap();
     assert!(md.contains("| 60 | n/a of 1 (—) |"), "{md}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A grid on the robot is refused where a simulated grid was written (both
 /// default to out/experiments), naming the directory and what to do.
 #[test]
 fn a_grid_on_the_robot_refuses_a_simulated_grids_directory() {
-    let dir = std::env::temp_dir().join(format!("rdbd-experiment-hw-sim-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = kit::dir::temp_dir("experiment-hw-sim");
     let out = Command::new(kit::process::bin("rdbd"))
         .args([
             "experiment",
@@ -274,7 +269,7 @@ fn a_grid_on_the_robot_refuses_a_simulated_grids_directory() {
             "none",
         ])
         .args(["--runs", "1", "--no-plots", "--out"])
-        .arg(&dir)
+        .arg(dir.path())
         .output()
         .unwrap();
     assert!(
@@ -294,5 +289,4 @@ fn a_grid_on_the_robot_refuses_a_simulated_grids_directory() {
     );
     assert!(stderr.contains("give it another --out"), "{stderr}");
     assert!(!dir.join("state.json").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -72,8 +72,7 @@ fn state() -> State {
 
 #[test]
 fn export_pins_the_header_and_a_row() {
-    let dir = std::env::temp_dir().join(format!("rdb-log-csv-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = kit::dir::temp_dir("log-csv");
     let mut f = RunFile::create(&dir, "csv").unwrap();
     let s = state();
     f.write_state(&s).unwrap();
@@ -107,5 +106,4 @@ fn export_pins_the_header_and_a_row() {
     assert_eq!(row2[col("mode")], "Unknown");
     assert_eq!(row2[col("mode_code")], "200");
     assert_eq!(row2[col("has_truth")], "0");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -15,16 +15,14 @@ fn st(run_id: u64, cycle: u64, t_ns: u64) -> State {
     }
 }
 
-fn dir(tag: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("rdb-log-rec-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+fn dir(tag: &str) -> kit::dir::TestDir {
+    kit::dir::temp_dir(&format!("log-rec-{tag}"))
 }
 
 #[test]
 fn gaps_are_counted_and_recorded_as_events() {
     let d = dir("gaps");
-    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let mut r = Recorder::new(RecorderConfig::new(d.to_path_buf()));
     let t0 = 10_000 * MS;
     for c in (0..100).chain(150..200) {
         r.on_state(&st(5, c, t0 + c * MS), t0 + c * MS).unwrap();
@@ -43,13 +41,12 @@ fn gaps_are_counted_and_recorded_as_events() {
     assert_eq!(gap["source"], "rdb-log");
     assert_eq!(gap["aux"], 100);
     assert_eq!(gap["code"], 50);
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn reset_and_new_run_id_split_files_and_a_pause_does_not() {
     let d = dir("split");
-    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let mut r = Recorder::new(RecorderConfig::new(d.to_path_buf()));
     let mut t = 10_000 * MS;
     let feed = |r: &mut Recorder, run: u64, cycles: std::ops::Range<u64>, t: &mut u64| {
         for c in cycles {
@@ -77,13 +74,12 @@ fn reset_and_new_run_id_split_files_and_a_pause_does_not() {
             ("new run id", "stale: no state for 2 s", 10),
         ]
     );
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn run_end_waits_for_the_last_cycle_and_ignores_the_rest() {
     let d = dir("end");
-    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let mut r = Recorder::new(RecorderConfig::new(d.to_path_buf()));
     let t0 = 10_000 * MS;
     let mut start = Event::new(EventKind::RunStart, 9, 0, t0).with_text("traj_a");
     start.seq = 0;
@@ -112,13 +108,11 @@ fn run_end_waits_for_the_last_cycle_and_ignores_the_rest() {
     let run = read_run(&f[0].path).unwrap();
     assert_eq!(run.metadata["robot"], "radius = 1");
     assert_eq!(run.metadata["end_reason"], "RunEnd");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn a_run_whose_file_cannot_be_written_fails_once_not_per_cycle() {
     let d = dir("unwritable");
-    std::fs::create_dir_all(&d).unwrap();
     // A file where the run files should go: every create fails.
     let out = d.join("not-a-dir");
     std::fs::write(&out, "x").unwrap();
@@ -134,5 +128,4 @@ fn a_run_whose_file_cannot_be_written_fails_once_not_per_cycle() {
     assert!(!r.recording());
     // The next run tries again.
     assert!(r.on_state(&st(5, 0, t0 + 200 * MS), t0 + 200 * MS).is_err());
-    let _ = std::fs::remove_dir_all(&d);
 }

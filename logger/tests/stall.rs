@@ -31,9 +31,8 @@ fn st(cycle: u64, t_ns: u64) -> State {
 
 #[test]
 fn a_stall_longer_than_stale_with_the_daemon_stopped_stays_in_one_file_as_a_gap() {
-    let d = std::env::temp_dir().join(format!("rdb-log-stall-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    let mut r = Recorder::new(RecorderConfig::new(d.clone()));
+    let d = temp_dir("stall-gap");
+    let mut r = Recorder::new(RecorderConfig::new(d.to_path_buf()));
     r.set_publisher_stopped(true);
     let mut t = 10_000 * MS;
     for c in 0..100 {
@@ -77,7 +76,6 @@ fn a_stall_longer_than_stale_with_the_daemon_stopped_stays_in_one_file_as_a_gap(
     r.on_tick(t + 2500 * MS).unwrap();
     assert!(!r.recording());
     assert_eq!(r.take_finished()[0].end_reason, "stale: no state for 2 s");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// 100 states, then `silence_ms` without one (ticking every 50 ms, the

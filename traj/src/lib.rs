@@ -329,17 +329,11 @@ mod tests {
         assert!(parallel_map(&[] as &[u8], |_, &x| x).is_empty());
     }
 
-    fn temp_dir(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("rdb-traj-test-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
-    }
-
     #[test]
     fn cache_returns_what_it_stored_and_survives_corruption() {
         let robot = Robot::default_rdb();
-        let dir = temp_dir("cache");
-        let cache = PathCache::new(&dir);
+        let dir = kit::dir::temp_dir("traj-cache");
+        let cache = PathCache::new(dir.path());
         let spec = PathSpec {
             step_deg: 1.0,
             ..PathSpec::new(4.0)
@@ -370,13 +364,13 @@ mod tests {
         let mut other_calls = 0;
         cache.get(&other, &spec, |_, _| other_calls += 1);
         assert!(other_calls > 0);
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
     fn loads_rolling_and_gait_names() {
         let robot = Robot::default_rdb();
-        let cache = PathCache::new(temp_dir("load"));
+        let dir = kit::dir::temp_dir("traj-load");
+        let cache = PathCache::new(dir.path());
         let l = load("flip_2", &robot, &cache, Objective::MinArticulation).unwrap();
         assert!(matches!(l.trajectory, Trajectory::Gait(_)));
         let e = load("8mm_fast", &robot, &cache, Objective::MinArticulation).unwrap_err();

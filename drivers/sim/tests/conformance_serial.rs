@@ -200,8 +200,7 @@ fn serial_disconnect_is_reported() {
 /// re-handshakes by itself and samples flow again.
 #[test]
 fn serial_reconnects_after_the_board_returns() {
-    let dir = std::env::temp_dir().join(format!("rdb-sim-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = kit::dir::temp_dir("sim-reconnect");
     let link: PathBuf = dir.join("board");
     let link_s = link.to_str().unwrap().to_string();
     let sim = Sim::start(&[
@@ -238,7 +237,6 @@ fn serial_reconnects_after_the_board_returns() {
     assert!(h.connected, "{h:?}");
     drop(b); // within the simulator's turn (serial_drop_ends_the_reopen_thread counts)
     drop(sim);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -287,7 +285,8 @@ fn serial_stalls_are_survived() {
 /// SIGTERM ends rdb-sim cleanly (exit 0), and --truth-log writes CSV at 100 Hz.
 #[test]
 fn rdb_sim_exits_cleanly_on_sigterm_and_writes_truth() {
-    let log = std::env::temp_dir().join(format!("rdb-sim-truth-{}.csv", std::process::id()));
+    let dir = kit::dir::temp_dir("sim-truth");
+    let log = dir.join("truth.csv");
     let log_s = log.to_str().unwrap().to_string();
     let mut sim = Sim::start(&["--truth-log", &log_s]);
     std::thread::sleep(Duration::from_millis(500));
@@ -311,7 +310,6 @@ fn rdb_sim_exits_cleanly_on_sigterm_and_writes_truth() {
     let rows: Vec<&str> = lines.collect();
     assert!(rows.len() >= 10, "{} rows", rows.len());
     assert_eq!(rows[0].split(',').count(), 9);
-    let _ = std::fs::remove_file(&log);
 }
 
 #[test]

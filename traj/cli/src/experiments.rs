@@ -546,9 +546,7 @@ mod tests {
 
     #[test]
     fn a_directory_gets_its_plots_and_what_is_missing_is_said() {
-        let dir = std::env::temp_dir().join(format!("rdb-traj-exp-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = kit::dir::temp_dir("traj-exp");
         let e = plot_dir(&dir).unwrap_err();
         assert!(
             e.contains("rolling_angle.csv") && e.contains("rdbd experiment"),
@@ -567,6 +565,5 @@ mod tests {
         // Two L_max: two panels side by side.
         assert_eq!(png_size(&dir.join(FIG6_PNG)), (1500, 480));
         assert_eq!(png_size(&dir.join(ENERGY_PNG)), (1400, 700));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -141,10 +141,10 @@ mod tests {
             generate(&robot, &coarse(2.0), |_, _| {}),
             generate(&robot, &coarse(8.0), |_, _| {}),
         ];
-        let file = std::env::temp_dir().join(format!("rdb-traj-fig4-{}.png", std::process::id()));
+        let dir = kit::dir::temp_dir("traj-fig4");
+        let file = dir.join("fig4.png");
         fig4(&paths, &file).unwrap();
         let bytes = std::fs::read(&file).unwrap();
-        let _ = std::fs::remove_file(&file);
         assert_eq!(png_size(&bytes), (1500, 2 * 420));
     }
 

@@ -268,7 +268,7 @@ mod tests {
 
     #[test]
     fn the_closed_ring_is_drawn_and_a_bad_angle_named() {
-        let dir = std::env::temp_dir().join(format!("rdb-scene-{}", std::process::id()));
+        let dir = kit::dir::temp_dir("traj-scene");
         let out = dir.join("ring.png");
         let robot = Robot::default_rdb();
         let none = |w: &str| -> Result<model::JointPath, Box<dyn std::error::Error>> {
@@ -302,6 +302,5 @@ mod tests {
             run(&robot, &args, none).unwrap_err().to_string(),
             "no path 9"
         );
-        std::fs::remove_dir_all(dir).unwrap();
     }
 }

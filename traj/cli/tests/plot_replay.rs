@@ -1,17 +1,8 @@
 //! `rdb-traj plot-replay` end to end: the binary, a CSV in, a PNG or an error out.
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
 const HEADER: &str = "cycle,t_s,duty_rec_0,duty_rec_1,duty_rec_2,duty_rep_0,duty_rep_1,duty_rep_2,theta_ref_rec_0,theta_ref_rec_1,theta_ref_rec_2,theta_ref_rep_0,theta_ref_rep_1,theta_ref_rep_2";
-
-/// A file under the temp dir, unique to this test process and `name`.
-fn temp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!(
-        "rdb-traj-plot-replay-{}-{name}",
-        std::process::id()
-    ))
-}
 
 fn plot_replay(args: &[&std::ffi::OsStr]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_rdb-traj"))
@@ -54,8 +45,9 @@ fn what_if_csv(diverge_at: u64) -> String {
 
 #[test]
 fn a_divergent_replay_becomes_a_png_with_the_first_difference_named() {
-    let csv = temp("divergent.csv");
-    let png = temp("divergent.png");
+    let dir = kit::dir::temp_dir("plot-replay");
+    let csv = dir.join("divergent.csv");
+    let png = dir.join("divergent.png");
     std::fs::write(&csv, what_if_csv(700)).unwrap();
     let out = plot_replay(&[
         csv.as_os_str(),
@@ -65,8 +57,6 @@ fn a_divergent_replay_becomes_a_png_with_the_first_difference_named() {
         "kp 0.2 what-if".as_ref(),
     ]);
     let bytes = std::fs::read(&png);
-    let _ = std::fs::remove_file(&csv);
-    let _ = std::fs::remove_file(&png);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
         out.status.code(),
@@ -83,13 +73,12 @@ fn a_divergent_replay_becomes_a_png_with_the_first_difference_named() {
 
 #[test]
 fn without_out_the_png_goes_beside_the_csv() {
-    let csv = temp("beside.csv");
+    let dir = kit::dir::temp_dir("plot-replay");
+    let csv = dir.join("beside.csv");
     let png = csv.with_extension("png");
     std::fs::write(&csv, what_if_csv(u64::MAX)).unwrap();
     let out = plot_replay(&[csv.as_os_str()]);
     let bytes = std::fs::read(&png);
-    let _ = std::fs::remove_file(&csv);
-    let _ = std::fs::remove_file(&png);
     assert_eq!(out.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&out.stdout).contains("no difference"));
     assert_eq!(png_size(&bytes.unwrap()), (1500, 1100));
@@ -98,13 +87,12 @@ fn without_out_the_png_goes_beside_the_csv() {
 /// Runs plot-replay on `text` and returns its stderr, asserting exit code 2,
 /// that the CSV is named, and that no PNG was written.
 fn refused(name: &str, text: &str) -> String {
-    let csv = temp(name);
+    let dir = kit::dir::temp_dir("plot-replay");
+    let csv = dir.join(name);
     let png = csv.with_extension("png");
     std::fs::write(&csv, text).unwrap();
     let out = plot_replay(&[csv.as_os_str(), "--out".as_ref(), png.as_os_str()]);
     let wrote = png.exists();
-    let _ = std::fs::remove_file(&csv);
-    let _ = std::fs::remove_file(&png);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains(&*csv.to_string_lossy()), "{stderr}");
@@ -140,7 +128,8 @@ fn a_field_that_is_not_a_number_is_refused_with_its_line() {
 
 #[test]
 fn a_csv_that_does_not_exist_is_refused_and_named() {
-    let csv = temp("absent.csv");
+    let dir = kit::dir::temp_dir("plot-replay");
+    let csv = dir.join("absent.csv");
     let out = plot_replay(&[csv.as_os_str()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
