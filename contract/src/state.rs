@@ -7,7 +7,7 @@
 //! alignment, so the struct itself cannot be the list without changing every
 //! recording's bytes). Each line is a State field's JSON type and its doc,
 //! which becomes its description in the schema; the conversion follows from
-//! the two types ([`FieldJson`]). A State field without its line does not
+//! the two types (`FieldJson`). A State field without its line does not
 //! compile (the read-back names every State field).
 //!
 //! f64 fields are written as the shortest text that parses back to the same
@@ -124,7 +124,7 @@ macro_rules! state_message {
 }
 
 state_message! {
-/// rdbd's state of one control cycle (rdb::State::v2), one message per cycle. Angles rad, lengths mm, time ns, currents A, power W, energy J, duty -1..1; non-finite numbers are null.
+    /// rdbd's state of one control cycle (rdb::State::v2), one message per cycle. Angles rad, lengths mm, time ns, currents A, power W, energy J, duty -1..1; non-finite numbers are null.
     pub struct StateMessage {
         head {
             /// Identifier of the run (nonzero, new per run).
@@ -140,7 +140,9 @@ state_message! {
             /// Controller time since the run started, s (t_run_ns / 1e9, for plotting).
             t: Num = |s: &State| Num(s.t_run_ns as f64 * 1e-9),
             /// Controller mode by name (Idle, Approach, Running, Holding, Done, Fault; Unknown for a newer mode_code).
-            mode: Cow<'static, str> = |s: &State| Cow::Borrowed(Mode::from_u8(s.mode).map(Mode::name).unwrap_or("Unknown")),
+            mode: Cow<'static, str> = |s: &State| {
+                Cow::Borrowed(Mode::from_u8(s.mode).map(Mode::name).unwrap_or("Unknown"))
+            },
             /// Controller mode as its wire byte (0 Idle .. 5 Fault).
             mode_code: u8 = |s: &State| s.mode,
         }
