@@ -220,22 +220,14 @@ pub fn clear_earlier_grid(dir: &Path) -> Result<(), ExperimentError> {
 /// `l_max_mm,rate_dps,run,t_s,phi_deg,phi_ref_deg`: one row per traced
 /// instant of every rolling run; `phi_ref_deg` empty after playback.
 pub fn rolling_angle_csv(runs: &[(Cell, u32, &[TracePoint])]) -> String {
-    let header = [
-        "l_max_mm",
-        "rate_dps",
-        "run",
-        "t_s",
-        "phi_deg",
-        "phi_ref_deg",
-    ]
-    .map(String::from);
-    let mut records = vec![header];
+    let header = "l_max_mm,rate_dps,run,t_s,phi_deg,phi_ref_deg";
+    let mut records = vec![header.split(',').map(String::from).collect::<Vec<_>>()];
     for (cell, run, points) in runs {
         let Cell::Rolling { l_max_mm, rate_dps } = cell else {
             continue;
         };
         records.extend(points.iter().map(|p| {
-            [
+            vec![
                 l_max_mm.to_string(),
                 rate_dps.to_string(),
                 run.to_string(),

@@ -5,6 +5,7 @@ use super::grid::{Cell, Gait, GridSpec};
 use super::outcome::RunOutcome;
 use super::paper::{self, ModeValues};
 use daemon::report::COMPLETED;
+pub use model::format::csv_text;
 use std::fmt::Write as _;
 
 /// A cell's runs, aggregated: means over the runs that have the quantity
@@ -324,23 +325,6 @@ fn short(x: f64) -> String {
 /// A CSV number: shortest round-trip form, empty when missing.
 fn csv_num(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x}"))
-}
-
-/// Records as CSV text, through the csv crate (which quotes a field only
-/// when it must). Every record has the header's length: another length is a
-/// bug of the table's, not a property of the runs.
-pub fn csv_text<R>(records: impl IntoIterator<Item = R>) -> String
-where
-    R: IntoIterator,
-    R::Item: AsRef<[u8]>,
-{
-    let mut w = csv::Writer::from_writer(Vec::new());
-    for r in records {
-        w.write_record(r)
-            .expect("a table's rows have its header's length");
-    }
-    let bytes = w.into_inner().expect("writing into memory");
-    String::from_utf8(bytes).expect("the fields are UTF-8")
 }
 
 /// Which of Tables 2-4.

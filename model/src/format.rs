@@ -1,6 +1,11 @@
 //! The joint-path file: CSV with a `#` metadata header, read as it is by pandas
 //! (`pd.read_csv(f, comment="#")`) and MATLAB (`readtable(f, "CommentStyle", "#")`).
 //! Angles in degrees, lengths in mm. See docs/trajectory-format.md.
+//!
+//! The table is written and read by the csv crate ([`csv_text`],
+//! [`csv_records`]), which the other CSV files of rdb (the experiment's
+//! tables, the replay's what-if series, rdb-traj's plot inputs) go through
+//! as well: in memory, so this crate still does no I/O.
 
 use crate::pathgen::{Active, JointPath, Objective, PathSample, PathSpec};
 use thiserror::Error;
@@ -39,33 +44,96 @@ pub fn to_csv(path: &JointPath, robot_name: &str, robot_hash: u64, generator: &s
     s += &format!("# robot_hash = {robot_hash:016x}\n");
     s += &format!("# generator = {generator}\n");
     s += &format!("# evaluations = {}\n", path.evaluations);
-    s += COLUMNS;
-    s += "\n";
     let d = |v: f64| v.to_degrees();
-    for p in &path.samples {
+    let header = COLUMNS.split(',').map(String::from).collect::<Vec<_>>();
+    let rows = path.samples.iter().map(|p| {
         let a = p.active;
-        s += &format!(
-            "{:.4},{:.9},{:.9},{:.9},{:.9},{:.9},{:.3e},{},{},{},{},{},{:.9},{:.9},{:.9},{:.6}\n",
-            d(p.phi),
-            d(p.theta[0]),
-            d(p.theta[1]),
-            d(p.theta[2]),
-            p.length,
-            d(p.psi),
-            d(p.psi_residual),
-            u8::from(p.feasible()),
-            u8::from(a.has(Active::AT_L_MAX)),
-            (0..3).fold(0u8, |m, j| m
-                | (u8::from(a.has(Active::JOINT_BOUND[j])) << j)),
-            u8::from(a.has(Active::FOOT)),
-            u8::from(a.has(Active::PINNED)),
-            d(p.delta[0]),
-            d(p.delta[1]),
-            d(p.delta[2]),
-            p.foot_margin,
-        );
-    }
+        let flag = |on: bool| u8::from(on).to_string();
+        vec![
+            format!("{:.4}", d(p.phi)),
+            format!("{:.9}", d(p.theta[0])),
+            format!("{:.9}", d(p.theta[1])),
+            format!("{:.9}", d(p.theta[2])),
+            format!("{:.9}", p.length),
+            format!("{:.9}", d(p.psi)),
+            format!("{:.3e}", d(p.psi_residual)),
+            flag(p.feasible()),
+            flag(a.has(Active::AT_L_MAX)),
+            (0..3)
+                .fold(0u8, |m, j| {
+                    m | (u8::from(a.has(Active::JOINT_BOUND[j])) << j)
+                })
+                .to_string(),
+            flag(a.has(Active::FOOT)),
+            flag(a.has(Active::PINNED)),
+            format!("{:.9}", d(p.delta[0])),
+            format!("{:.9}", d(p.delta[1])),
+            format!("{:.9}", d(p.delta[2])),
+            format!("{:.6}", p.foot_margin),
+        ]
+    });
+    s += &csv_text(std::iter::once(header).chain(rows));
     s
+}
+
+/// Records as CSV text, through the csv crate (which quotes a field only
+/// when it must). Every record has the first's length: another length is
+/// a bug of the writer's, not a property of the data.
+pub fn csv_text<R>(records: impl IntoIterator<Item = R>) -> String
+where
+    R: IntoIterator,
+    R::Item: AsRef<[u8]>,
+{
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for r in records {
+        w.write_record(r)
+            .expect("every record has the header's length");
+    }
+    let bytes = w.into_inner().expect("writing into memory");
+    String::from_utf8(bytes).expect("the fields are UTF-8")
+}
+
+/// The records of a CSV text through the csv crate (quoted fields, CRLF),
+/// each with the line it starts on (from 1) and its fields trimmed, of any
+/// length. Empty lines are skipped, and with `comment` the lines starting
+/// with it; a line of blanks is one empty field.
+pub fn csv_records(text: &str, comment: Option<u8>) -> Vec<(usize, Vec<String>)> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .comment(comment)
+        .from_reader(text.as_bytes());
+    // The line a record starts on, counted from its byte offset: the
+    // reader's own count, and its offset, stop before the lines it skips.
+    let bytes = text.as_bytes();
+    let (mut line, mut counted) = (1, 0);
+    let mut out = Vec::new();
+    for record in reader.records() {
+        // In-memory UTF-8 with rows of any length: the reader has no I/O,
+        // encoding or length error to report.
+        let record = record.expect("CSV read from a str");
+        let mut start = record.position().map_or(counted, |p| p.byte() as usize);
+        loop {
+            match bytes.get(start) {
+                Some(b'\r' | b'\n') => start += 1,
+                Some(c) if Some(*c) == comment => {
+                    start += bytes[start..]
+                        .iter()
+                        .position(|&b| b == b'\n')
+                        .map_or(bytes.len() - start, |n| n + 1);
+                }
+                _ => break,
+            }
+        }
+        line += bytes[counted..start]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
+        counted = start;
+        out.push((line, record.iter().map(str::to_string).collect()));
+    }
+    out
 }
 
 /// Metadata read back from a path file.
@@ -90,49 +158,52 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
     let mut robot_hash = 0;
     let mut generator = String::new();
     let mut evaluations = 0;
-    let mut samples = Vec::new();
-    let mut saw_columns = false;
     for (n, line) in lines {
         let bad = |message: String| FormatError::Line { line: n, message };
-        if let Some(meta) = line.strip_prefix('#') {
-            let Some((k, v)) = meta.split_once('=') else {
-                continue;
-            };
-            let (k, v) = (k.trim(), v.trim());
-            let num = |v: &str| v.parse::<f64>().map_err(|e| bad(format!("{k}: {e}")));
-            match k {
-                "l_max_mm" => l_max = Some(num(v)?),
-                "step_deg" => step = Some(num(v)?),
-                "objective" => {
-                    objective = Some(
-                        Objective::from_name(v)
-                            .ok_or_else(|| bad(format!("unknown objective {v:?}")))?,
-                    )
-                }
-                "robot" => robot_name = v.trim_matches('"').to_string(),
-                "robot_hash" => {
-                    robot_hash =
-                        u64::from_str_radix(v, 16).map_err(|e| bad(format!("robot_hash: {e}")))?
-                }
-                "generator" => generator = v.to_string(),
-                "evaluations" => {
-                    evaluations = v.parse().map_err(|e| bad(format!("evaluations: {e}")))?
-                }
-                _ => {}
+        let Some(meta) = line.strip_prefix('#') else {
+            continue;
+        };
+        let Some((k, v)) = meta.split_once('=') else {
+            continue;
+        };
+        let (k, v) = (k.trim(), v.trim());
+        let num = |v: &str| v.parse::<f64>().map_err(|e| bad(format!("{k}: {e}")));
+        match k {
+            "l_max_mm" => l_max = Some(num(v)?),
+            "step_deg" => step = Some(num(v)?),
+            "objective" => {
+                objective = Some(
+                    Objective::from_name(v)
+                        .ok_or_else(|| bad(format!("unknown objective {v:?}")))?,
+                )
             }
-            continue;
-        }
-        if !saw_columns {
-            if line.trim_end() != COLUMNS {
-                return Err(bad(format!("expected the column header {COLUMNS:?}")));
+            "robot" => robot_name = v.trim_matches('"').to_string(),
+            "robot_hash" => {
+                robot_hash =
+                    u64::from_str_radix(v, 16).map_err(|e| bad(format!("robot_hash: {e}")))?
             }
-            saw_columns = true;
-            continue;
+            "generator" => generator = v.to_string(),
+            "evaluations" => {
+                evaluations = v.parse().map_err(|e| bad(format!("evaluations: {e}")))?
+            }
+            _ => {}
         }
-        if line.trim().is_empty() {
-            continue;
+    }
+    // The table: the column header, then one record per sample.
+    let mut records = csv_records(text, Some(b'#'))
+        .into_iter()
+        .filter(|(_, fields)| fields != &[""]);
+    if let Some((n, header)) = records.next() {
+        if !header.iter().eq(COLUMNS.split(',')) {
+            return Err(FormatError::Line {
+                line: n,
+                message: format!("expected the column header {COLUMNS:?}"),
+            });
         }
-        let fields: Vec<&str> = line.split(',').collect();
+    }
+    let mut samples = Vec::new();
+    for (n, fields) in records {
+        let bad = |message: String| FormatError::Line { line: n, message };
         if fields.len() != 16 {
             return Err(bad(format!(
                 "expected 16 comma-separated fields, found {}",
@@ -141,7 +212,6 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
         }
         let f = |i: usize| -> Result<f64, FormatError> {
             let v: f64 = fields[i]
-                .trim()
                 .parse()
                 .map_err(|_| bad(format!("field {} ({:?}) is not a number", i + 1, fields[i])))?;
             if v.is_finite() {
@@ -151,7 +221,7 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
             }
         };
         let flag = |i: usize| -> Result<bool, FormatError> {
-            match fields[i].trim() {
+            match fields[i].as_str() {
                 "0" => Ok(false),
                 "1" => Ok(true),
                 other => Err(bad(format!(
@@ -289,6 +359,29 @@ mod tests {
         ));
         let no_lmax = text.replace("# l_max_mm = 4\n", "");
         assert_eq!(from_csv(&no_lmax), Err(FormatError::MissingKey("l_max_mm")));
+    }
+
+    /// A path file saved again by a spreadsheet (every field quoted, CRLF,
+    /// a blank line) reads as the file it was.
+    #[test]
+    fn a_path_file_saved_again_with_quotes_reads_the_same() {
+        let text = to_csv(&small_path(), "rdb", 1, "test");
+        let quoted: String = text
+            .lines()
+            .map(|l| match l.starts_with('#') {
+                true => format!("{l}\r\n"),
+                false => {
+                    let fields: Vec<String> = l.split(',').map(|f| format!("\"{f}\"")).collect();
+                    fields.join(",") + "\r\n\r\n"
+                }
+            })
+            .collect();
+        assert_eq!(from_csv(&quoted), from_csv(&text));
+        // Line numbers still count every line: the first sample is on
+        // line 11 (the magic line, 7 keys, the header, a blank line).
+        let broken = quoted.replacen(",\"0\",", ",\"x\",", 1);
+        let e = from_csv(&broken).unwrap_err().to_string();
+        assert!(e.starts_with("line 11:"), "{e}");
     }
 
     #[test]

@@ -314,17 +314,11 @@ pub fn first_command_divergence(
 /// `cycle,t_s,duty_rec_0..2,duty_rep_0..2,theta_ref_rec_0..2 (deg),theta_ref_rep_0..2`:
 /// the series a recorded-vs-replayed plot needs.
 pub fn comparison_csv(recorded: &[State], replayed: &[State]) -> String {
-    let mut w = csv::Writer::from_writer(Vec::new());
     let mut header = vec!["cycle".to_string(), "t_s".to_string()];
     for series in ["duty_rec", "duty_rep", "theta_ref_rec", "theta_ref_rep"] {
         header.extend((0..3).map(|j| format!("{series}_{j}")));
     }
-    let mut write = |record: Vec<String>| {
-        w.write_record(&record)
-            .expect("every row has the header's 14 fields")
-    };
-    write(header);
-    for (r, p) in recorded.iter().zip(replayed) {
+    let rows = recorded.iter().zip(replayed).map(|(r, p)| {
         // Display: each f64 in its shortest round-trip form (rdb-traj
         // plot-replay compares the parsed values for equality).
         let mut record = vec![r.cycle.to_string(), (r.t_run_ns as f64 * 1e-9).to_string()];
@@ -334,10 +328,9 @@ pub fn comparison_csv(recorded: &[State], replayed: &[State]) -> String {
         for s in [r, p] {
             record.extend(s.theta_ref.iter().map(|t| t.to_degrees().to_string()));
         }
-        write(record);
-    }
-    let bytes = w.into_inner().expect("writing into memory");
-    String::from_utf8(bytes).expect("numbers are ASCII")
+        record
+    });
+    model::format::csv_text(std::iter::once(header).chain(rows))
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! The CSV files rdb-traj plots (`rolling_angle.csv`, `table5.csv`, the
-//! what-if series), read through the csv crate: quoted fields (as a
+//! what-if series), read through the csv crate (`model::format::csv_records`,
+//! as the path files are): quoted fields (as a
 //! spreadsheet saves them again) and CRLF are read as written, blank lines
 //! are skipped, and every row keeps its line number for the messages.
 
@@ -43,33 +44,10 @@ impl std::fmt::Display for TableError {
 
 /// Reads `text` as a header line and rows, each field trimmed.
 pub fn read(text: &str) -> Result<Table, TableError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(text.as_bytes());
-    // The line a record starts on, counted from its byte offset: the
-    // reader's own count, and its offset, stop before the blank lines it
-    // skips.
-    let bytes = text.as_bytes();
-    let (mut line, mut counted) = (1, 0);
-    let mut records = reader.records().filter_map(|record| {
-        // In-memory UTF-8 with rows of any length: the reader has no I/O,
-        // encoding or length error to report.
-        let record = record.expect("CSV read from a str");
-        let mut start = record.position().map_or(counted, |p| p.byte() as usize);
-        while bytes.get(start).is_some_and(|b| matches!(b, b'\r' | b'\n')) {
-            start += 1;
-        }
-        line += bytes[counted..start]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count();
-        counted = start;
-        let fields: Vec<String> = record.iter().map(str::to_string).collect();
+    let mut records = model::format::csv_records(text, None)
+        .into_iter()
         // A line of blanks is blank: skipped as an empty line is.
-        (fields != [""]).then_some((line, fields))
-    });
+        .filter(|(_, fields)| fields != &[""]);
     let (_, names) = records.next().ok_or(TableError::Empty)?;
     Ok(Table {
         names,

@@ -26,7 +26,7 @@ use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
 use sim::pty::Pty;
 use sim::{SimHardware, SimParams, SimRobot, TxFaults};
 use std::fs::File;
-use std::io::{BufWriter, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -221,31 +221,36 @@ fn flag_on_stdin_eof() -> Arc<AtomicBool> {
     flag
 }
 
-fn create_truth_log(path: &Path) -> Result<BufWriter<File>, String> {
-    let f = File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
-    let mut w = BufWriter::new(f);
-    writeln!(
-        w,
-        "time_s,phi_rad,phi_dot_rad_s,theta1_rad,theta2_rad,theta3_rad,distance_mm,motor_energy_j,magnet_energy_j"
-    )
+fn create_truth_log(path: &Path) -> Result<csv::Writer<File>, String> {
+    let mut w = csv::Writer::from_path(path)
+        .map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+    w.write_record([
+        "time_s",
+        "phi_rad",
+        "phi_dot_rad_s",
+        "theta1_rad",
+        "theta2_rad",
+        "theta3_rad",
+        "distance_mm",
+        "motor_energy_j",
+        "magnet_energy_j",
+    ])
     .map_err(|e| format!("truth log: {e}"))?;
     Ok(w)
 }
 
-fn write_truth_row(w: &mut impl Write, t: &SimTruth) -> Result<(), String> {
-    writeln!(
-        w,
-        "{:.3},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{:.4},{:.4}",
-        t.time_s,
-        t.phi,
-        t.phi_dot,
-        t.theta[0],
-        t.theta[1],
-        t.theta[2],
-        t.distance_mm,
-        t.motor_energy_j,
-        t.magnet_energy_j
-    )
+fn write_truth_row(w: &mut csv::Writer<impl Write>, t: &SimTruth) -> Result<(), String> {
+    w.write_record([
+        format!("{:.3}", t.time_s),
+        format!("{:.6}", t.phi),
+        format!("{:.6}", t.phi_dot),
+        format!("{:.6}", t.theta[0]),
+        format!("{:.6}", t.theta[1]),
+        format!("{:.6}", t.theta[2]),
+        format!("{:.3}", t.distance_mm),
+        format!("{:.4}", t.motor_energy_j),
+        format!("{:.4}", t.magnet_energy_j),
+    ])
     .map_err(|e| format!("truth log: {e}"))
 }
 
