@@ -46,7 +46,7 @@ experiments: build
 # set: Cargo.toml's workspace dependencies list every feature a member uses),
 # and the simulator-heavy tests run optimised.
 test:
-	$(CARGO) build --release --workspace --bins --examples --locked
+	$(CARGO) build --release --workspace --bins --locked
 	$(CARGO) test --release --workspace --locked
 
 # Fuzzes for FUZZ_SECONDS in all (default 300): half on rdb-protocol's
