@@ -65,10 +65,8 @@ fn write_documents(
     f.finish(Default::default(), "run").unwrap()
 }
 
-fn dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rdbd-replay-files-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+fn dir(tag: &str) -> kit::dir::TestDir {
+    kit::dir::temp_dir(&format!("replay-files-{tag}"))
 }
 
 #[test]
@@ -81,13 +79,11 @@ fn a_recording_of_another_ipc_version_is_refused_with_both_versions() {
         "{e}"
     );
     assert!(e.contains(&*file.to_string_lossy()), "{e}");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn states_without_the_raw_board_fields_are_refused_naming_the_field() {
     let d = dir("raw");
-    std::fs::create_dir_all(&d).unwrap();
     let file = d.join("no-raw.mcap");
     let mut w = mcap::Writer::new(std::io::BufWriter::new(
         std::fs::File::create(&file).unwrap(),
@@ -116,7 +112,6 @@ fn states_without_the_raw_board_fields_are_refused_naming_the_field() {
     drop(w);
     let e = Recording::load(&file).unwrap_err().to_string();
     assert!(e.contains("raw_pots") && e.contains("/rdb/state"), "{e}");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
@@ -129,7 +124,6 @@ fn a_gap_of_lost_cycles_cuts_the_replay_before_it_and_says_which() {
     let cut = rec.cut.expect("the cut is said");
     assert!(cut.contains("cycles 100..=149 are missing"), "{cut}");
     assert!(cut.contains("stops after cycle 99"), "{cut}");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
@@ -142,7 +136,6 @@ fn a_recording_that_starts_mid_run_is_refused() {
         }
         other => panic!("{:?}", other.map(|r| r.states.len())),
     }
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
@@ -156,7 +149,6 @@ fn a_recording_without_a_plan_says_so() {
     let file = f.finish(Default::default(), "run").unwrap();
     let e = Recording::load(&file).unwrap_err().to_string();
     assert!(e.contains("no plan document"), "{e}");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// Issue 18: a plan of `period_ns = 0` divided by zero in `Pacer::wait`
@@ -204,5 +196,4 @@ fn a_plan_with_a_period_of_zero_is_refused_naming_the_file_and_field() {
         assert!(!err.contains("panicked"), "{err}");
         std::fs::remove_file(&file).unwrap();
     }
-    let _ = std::fs::remove_dir_all(&d);
 }
