@@ -40,6 +40,10 @@ pub enum Mode {
     /// Paused by an operator during Running: playback is frozen and the
     /// servo holds the frozen reference; Resume returns to Running.
     Paused = 6,
+    /// `rdbd calibrate`: the loop keeps the link alive with PWM zero and
+    /// drives a joint only during the operator's jog pulses; the session
+    /// ends it as Done.
+    Calibrating = 7,
 }
 
 impl Mode {

@@ -146,7 +146,7 @@ fn wire_enums_round_trip_through_value_and_name() {
     pin(Mode::ALL, &[
         (M::Idle, 0, "Idle"), (M::Approach, 1, "Approach"), (M::Running, 2, "Running"),
         (M::Holding, 3, "Holding"), (M::Done, 4, "Done"), (M::Fault, 5, "Fault"),
-        (M::Paused, 6, "Paused"),
+        (M::Paused, 6, "Paused"), (M::Calibrating, 7, "Calibrating"),
     ], |v| v as u8, Mode::from_u8, Mode::name);
     use EventKind as E;
     #[rustfmt::skip]

@@ -3,14 +3,17 @@
 //! with the motor, reads the joint's true angle from the simulator's truth log
 //! (the "jig") and types it; the written file must hold the simulator's
 //! calibration (drivers/config/default.toml: zero 1700 counts, 0.1 °/count).
+//! And the calibration's loop is a run that readers see: rdb-mon shows its
+//! mode and the joint a jog moves.
 
+use ipc::ServicePrefix;
 use kit::dir::temp_dir;
 use kit::process::{bin, wait_with_limit};
-use kit::rig::Sim;
+use kit::rig::{monitor, print_value, Sim};
 use kit::wait;
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
-use std::process::{ChildStdin, Command, Stdio};
+use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -49,6 +52,41 @@ impl Operator {
             }
         }
     }
+}
+
+/// `rdbd calibrate --port <pty> --config <out>` publishing under `prefix`,
+/// its stderr into `stderr`, and the operator at its stdin and stdout.
+fn start_calibrate(
+    pty: &str,
+    out: &Path,
+    prefix: &ServicePrefix,
+    stderr: &Path,
+) -> (Child, Operator) {
+    let mut child = Command::new(bin("rdbd"))
+        .args(["calibrate", "--port", pty, "--config"])
+        .arg(out)
+        .env("RDB_IPC_PREFIX", prefix.as_str())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(stderr).unwrap())
+        .spawn()
+        .expect("spawn rdbd calibrate");
+    let (tx, rx) = mpsc::channel();
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let op = Operator {
+        stdin: child.stdin.take().unwrap(),
+        lines: rx,
+        transcript: Vec::new(),
+    };
+    (child, op)
 }
 
 /// Complete data lines of the truth log.
@@ -127,29 +165,8 @@ fn calibrate_against_rdb_sim_recovers_the_simulators_calibration() {
         "--sim-config",
         sim_config.to_str().unwrap(),
     ]);
-    let mut child = Command::new(bin("rdbd"))
-        .args(["calibrate", "--port", &sim.pty, "--config"])
-        .arg(&out)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&stderr).unwrap())
-        .spawn()
-        .expect("spawn rdbd calibrate");
-    let (tx, rx) = mpsc::channel();
-    let stdout = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines() {
-            let Ok(line) = line else { break };
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let mut op = Operator {
-        stdin: child.stdin.take().unwrap(),
-        lines: rx,
-        transcript: Vec::new(),
-    };
+    let prefix = ServicePrefix::unique("cal");
+    let (mut child, mut op) = start_calibrate(&sim.pty, &out, &prefix, &stderr);
 
     op.expect("Step 1 of 4");
     op.send("");
@@ -279,4 +296,65 @@ fn calibrate_refuses_a_bad_existing_config_before_touching_the_board() {
     assert!(!o.status.success());
     assert!(err.contains("--port /dev/does-not-exist"), "{err}");
     assert!(!dir.join("new.toml").exists());
+}
+
+/// Joint `j`'s angle (rad) in an `rdb-mon --print` line's `theta_meas`.
+fn theta_meas(line: &str, j: usize) -> Option<f64> {
+    let v = print_value(line, "theta_meas")?;
+    v.trim_matches(|c| c == '[' || c == ']')
+        .split(',')
+        .nth(j)?
+        .parse()
+        .ok()
+}
+
+/// Issue 19: `rdbd calibrate` ran a 1 kHz loop of its own that published
+/// nothing, so a calibration was invisible to rdb-mon, rdb-log and
+/// rdb-bridge. Now it is the run loop with a calibration deciding: rdb-mon
+/// attached to its prefix shows mode Calibrating and joint 1 moving as the
+/// operator jogs it, and Done when the operator quits.
+#[test]
+fn a_calibration_is_seen_live_in_rdb_mon() {
+    let dir = temp_dir("calibrate-live");
+    let out = dir.join("OUT.toml");
+    let stderr = dir.join("rdbd.stderr");
+    let sim = Sim::start(&[]);
+    let prefix = ServicePrefix::unique("calmon");
+    let (mut child, mut op) = start_calibrate(&sim.pty, &out, &prefix, &stderr);
+    op.expect("Step 1 of 4");
+    let (_mon, mut shown) = monitor(&prefix);
+    let calibrating = |l: &str| print_value(l, "mode") == Some("Calibrating");
+    let before = shown.wait_for("mode=Calibrating", LIMIT, |l| {
+        calibrating(l) && theta_meas(l, 0).is_some()
+    });
+    let start = theta_meas(&before, 0).unwrap();
+    op.send("");
+    op.expect("joint 1>");
+    op.send("++");
+    op.expect("jogged joint 1");
+    // A 1 s pulse at 20 % moves a joint about 10-13° in the simulator.
+    let moved = shown.wait_for("joint 1 jogged 5° or more", LIMIT, |l| {
+        calibrating(l) && theta_meas(l, 0).is_some_and(|t| (t - start).to_degrees() > 5.0)
+    });
+    op.expect("joint 1>");
+    op.send("q");
+    shown.wait_for("mode=Done", LIMIT, |l| {
+        print_value(l, "mode") == Some("Done")
+    });
+    let status = wait_with_limit(&mut child, LIMIT);
+    drop(sim);
+    let err = std::fs::read_to_string(&stderr).unwrap();
+    assert_eq!(
+        status.code(),
+        Some(2),
+        "{err}\n{}",
+        op.transcript.join("\n")
+    );
+    assert!(err.contains("aborted (q): nothing written"), "{err}");
+    assert!(
+        !out.exists(),
+        "nothing written, yet {} exists",
+        out.display()
+    );
+    assert!(theta_meas(&moved, 0).is_some_and(|t| t > start), "{moved}");
 }

@@ -28,31 +28,76 @@ pub struct Reading {
 /// Statistics of a batch of pot samples. `samples` must not be empty.
 pub fn reading(samples: &[[u16; 3]]) -> Reading {
     assert!(!samples.is_empty(), "a reading needs samples");
-    let n = samples.len();
-    let mut mean = [0.0; 3];
-    let mut min = [u16::MAX; 3];
-    let mut max = [0u16; 3];
+    let mut sum = Sums::default();
     for s in samples {
-        for j in 0..3 {
-            mean[j] += f64::from(s[j]);
-            min[j] = min[j].min(s[j]);
-            max[j] = max[j].max(s[j]);
+        sum.add(*s);
+    }
+    sum.reading()
+}
+
+/// A reading as it accumulates, one sample at a time, in fixed memory (the
+/// loop collects it without keeping the samples). The sums are exact
+/// integers, so the mean and spread come out as from the samples themselves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sums {
+    n: u64,
+    sum: [u64; 3],
+    sum_sq: [u128; 3],
+    min: [u16; 3],
+    max: [u16; 3],
+}
+
+impl Default for Sums {
+    fn default() -> Self {
+        Sums {
+            n: 0,
+            sum: [0; 3],
+            sum_sq: [0; 3],
+            min: [u16::MAX; 3],
+            max: [0; 3],
         }
     }
-    mean = mean.map(|m| m / n as f64);
-    let mut var = [0.0; 3];
-    for s in samples {
+}
+
+impl Sums {
+    /// Adds one sample's pot counts.
+    pub fn add(&mut self, pots: [u16; 3]) {
+        self.n += 1;
         for j in 0..3 {
-            var[j] += (f64::from(s[j]) - mean[j]).powi(2);
+            let c = u64::from(pots[j]);
+            self.sum[j] += c;
+            self.sum_sq[j] += u128::from(c * c);
+            self.min[j] = self.min[j].min(pots[j]);
+            self.max[j] = self.max[j].max(pots[j]);
         }
     }
-    let std_dev = var.map(|v| (v / n as f64).sqrt());
-    Reading {
-        n,
-        mean,
-        std_dev,
-        min,
-        max,
+
+    /// Samples added so far.
+    pub fn len(&self) -> usize {
+        self.n as usize
+    }
+
+    /// Whether no sample was added.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The statistics of the samples added (NaN with none).
+    pub fn reading(&self) -> Reading {
+        let n = self.n as f64;
+        let mean = self.sum.map(|s| s as f64 / n);
+        // n·Σc² − (Σc)² = n²·variance, exact in integers.
+        let std_dev = [0, 1, 2].map(|j| {
+            let n2_var = u128::from(self.n) * self.sum_sq[j] - u128::from(self.sum[j]).pow(2);
+            (n2_var as f64 / (n * n)).sqrt()
+        });
+        Reading {
+            n: self.len(),
+            mean,
+            std_dev,
+            min: self.min,
+            max: self.max,
+        }
     }
 }
 

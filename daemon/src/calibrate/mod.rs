@@ -16,11 +16,15 @@
 //! - `fit`: reading statistics, their checks and the two-point fit (pure);
 //! - `input`: parsing what the operator types at a joint's prompt (pure);
 //! - `config_file`: the file's text, the `[calibration.pots]` edit, the write;
-//! - `board_thread`: the 1 kHz thread that keeps the link alive and serves
-//!   the session's readings and jogs;
+//! - `calibrator`: the decide phase of the 1 kHz loop (`run::run_loop`, the
+//!   same loop as a run, with its pacing, safety and published State) that
+//!   keeps the link alive and serves the session's readings and jogs;
 //! - `session`: the dialogue, over any open board ([`run_session`]).
+//!
+//! While it runs, the loop publishes its State like a run (mode
+//! Calibrating), so rdb-mon, rdb-log and rdb-bridge show a calibration live.
 
-mod board_thread;
+mod calibrator;
 mod config_file;
 #[cfg(test)]
 mod fakes;
@@ -28,23 +32,37 @@ mod fit;
 mod input;
 mod session;
 
-pub use board_thread::LinkLost;
+pub use calibrator::{link, Calibrator, EarlyStop, Limits, LinkLost, LoopLink};
 pub use config_file::{
     base_config_text, with_pots, write_atomically, ConfigFile, ConfigFileError, ConfigTextError,
 };
 pub use fit::{
     check_reading, fit_two_points, reading, rounded, FitError, JointFit, Reading, ReadingError,
-    MAX_NOISE_COUNTS, MIN_SPAN_COUNTS,
+    Sums, MAX_NOISE_COUNTS, MIN_SPAN_COUNTS,
 };
 pub use input::{
     parse_joint_input, InputError, JointInput, LONG_JOG_PERIODS, MIN_SEPARATION_DEG,
     SHORT_JOG_PERIODS,
 };
-pub use session::{run_session, Options, Outcome, DEFAULT_JOG_DUTY, DEFAULT_SAMPLES};
+pub use session::{run_session, LoopEnd, Options, Outcome, DEFAULT_JOG_DUTY, DEFAULT_SAMPLES};
 
+use crate::bus::NullBus;
+use crate::live::{LiveError, LiveOptions};
+use crate::run::requests::{NoOperator, StopSignal};
+use crate::run::{run_loop, LoopParams, Strategy};
 use crate::setup::{BoardSource, OpenBoard, SetupError};
+use crate::stats::RunStats;
+use crate::timing::MonotonicClock;
 use drivers::Calibration;
+use ipc::RunInfoKey;
+use std::sync::Arc;
 use std::time::Duration;
+
+/// A calibration's name in its RunStart (rdb-log's file name, rdb-mon).
+pub const RUN_NAME: &str = "calibrate";
+
+/// SCHED_FIFO priority of a calibration's loop (rdbd's default).
+const LIVE_PRIORITY: u8 = 80;
 
 /// The closed ring: every joint at this angle (the robot description's
 /// θ_nom), the first calibration point.
@@ -85,6 +103,18 @@ pub enum CalibrateError {
     /// The board stopped sending SAMPLEs during the session.
     #[error("board link lost: {0}")]
     LinkLost(#[from] LinkLost),
+    /// Ctrl-C, SIGTERM or rdb-mon's stop ended the loop.
+    #[error("stopped by the operator (Ctrl-C, SIGTERM or rdb-mon): calibration not finished, nothing written")]
+    Stopped,
+    /// The loop faulted (an e-stop, overruns, a stall, the link).
+    #[error("the loop faulted: {0}: calibration not finished, nothing written")]
+    Fault(&'static str),
+    /// The loop could not start (shared memory, its thread).
+    #[error(transparent)]
+    Live(#[from] LiveError),
+    /// The loop's thread panicked.
+    #[error("the calibration's loop panicked: nothing written")]
+    LoopPanicked,
 }
 
 /// Guided two-point calibration of the joint pots, written into a config file.
@@ -120,18 +150,53 @@ pub struct CalibrateArgs {
     pub jog_duty: f64,
 }
 
-/// Runs `rdbd calibrate` on the process's stdin/stdout.
-pub fn run_cli(args: &CalibrateArgs) -> Result<(), CalibrateError> {
+/// Runs the loop over `board` on the calling thread with an ordinary
+/// policy, no shared memory and no operator (tests, and a session's
+/// rehearsal without readers).
+pub fn run_plain(
+    mut board: OpenBoard,
+    mut calibrator: Calibrator,
+    params: LoopParams,
+) -> Result<LoopEnd, CalibrateError> {
+    let mut stats = RunStats::new(params.period_ns);
+    run_loop(
+        &mut board.plant(),
+        &mut MonotonicClock,
+        &mut NullBus,
+        &mut NoOperator,
+        &mut calibrator,
+        &params,
+        &mut stats,
+    );
+    Ok(LoopEnd {
+        fault: calibrator.fault(),
+        stopped: calibrator.stopped(),
+    })
+}
+
+/// Runs `rdbd calibrate` on the process's stdin/stdout. The loop runs as a
+/// live run does (real-time thread, shared memory under the prefix of
+/// `RDB_IPC_PREFIX`, `stop` from Ctrl-C and SIGTERM).
+pub fn run_cli(args: &CalibrateArgs, stop: Arc<StopSignal>) -> Result<(), CalibrateError> {
     if !(args.jog_duty > 0.0 && args.jog_duty <= 60.0) {
         return Err(CalibrateError::JogDuty(args.jog_duty));
     }
     // The file is checked before the board is opened: a bad file touches nothing.
     let file = ConfigFile::load(&args.config)?;
+    let run_id = crate::live::new_run_id();
     let opts = Options {
         samples: args.samples as usize,
         jog_duty: args.jog_duty / 100.0,
         period: Duration::from_millis(1),
-        jog_current_limit_a: file.config.safety.motor_current_limit_a,
+        config: file.config.clone(),
+        run_id,
+    };
+    let cpus = crate::rt::cpu_count();
+    let live = LiveOptions {
+        priority: LIVE_PRIORITY,
+        cpu: cpus - 1,
+        require_rt: false,
+        ipc: Some(ipc::ServicePrefix::from_env().map_err(LiveError::from)?),
     };
     let (source, board_flag) = match &args.port {
         Some(port) => (
@@ -157,9 +222,30 @@ pub fn run_cli(args: &CalibrateArgs) -> Result<(), CalibrateError> {
         &expected,
     )?;
     println!("{}", banner(&source, &board, &file));
-    let stdin = std::io::stdin().lock();
+    let mut documents = vec![
+        (RunInfoKey::Config, file.text.clone()),
+        (
+            RunInfoKey::Robot,
+            model::Robot::default_rdb().to_toml_string(),
+        ),
+        (RunInfoKey::Version, crate::live::VERSION.to_string()),
+        (RunInfoKey::Board, source.describe()),
+    ];
+    if let Some(sim) = source.simulator_text()? {
+        documents.push((RunInfoKey::Simulator, sim));
+    }
+    let run = move |board, calibrator, params| {
+        let outcome = crate::live::run_live_strategy(
+            RUN_NAME, documents, params, calibrator, board, live, stop,
+        )?;
+        Ok(LoopEnd {
+            fault: outcome.fault,
+            stopped: outcome.stopped,
+        })
+    };
+    let stdin = std::io::BufReader::new(std::io::stdin());
     let stdout = std::io::stdout().lock();
-    let outcome = run_session(board, &file.calibration, stdin, stdout, &opts)?;
+    let outcome = run_session(board, &file.calibration, stdin, stdout, &opts, run)?;
     file.write_pots(&outcome.new)?;
     let name = &file.name;
     println!("wrote [calibration.pots] into {name}; check it with: rdbd --config {name} {board_flag} --dry-run");

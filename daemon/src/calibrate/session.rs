@@ -2,20 +2,25 @@
 //! ring, steps 2-4 take each joint's second point (jogs, then its angle) and
 //! fit its pot, and the result is shown as a table. Prompts go to `out`, one
 //! line per message; answers come from `input`, one per line, so a script or
-//! a test can play the operator. The board thread does the readings and jogs.
+//! a test can play the operator. The loop (`run::run_loop`, with the
+//! [`Calibrator`] deciding) does the readings and jogs, on a thread of its
+//! own; a line is read from `input` only when the session asks for it.
 
-use super::board_thread::{self, BoardLink};
-use super::fit::{check_reading, fit_two_points, reading, rounded, JointFit, Reading};
+use super::calibrator::{self, Calibrator, Limits, LinkLost, LoopLink};
+use super::fit::{check_reading, fit_two_points, rounded, JointFit, Reading};
 use super::fit::{ReadingError, MAX_NOISE_COUNTS};
 use super::input::{parse_joint_input, JointInput, MIN_SEPARATION_DEG};
 use super::input::{LONG_JOG_PERIODS, SHORT_JOG_PERIODS};
 use super::{CalibrateError, RING_DEG};
+use crate::config::Config;
+use crate::controller::Fault;
+use crate::run::LoopParams;
 use crate::setup::OpenBoard;
 use drivers::calibration::Pots;
 use drivers::Calibration;
 use std::fmt;
 use std::io::{BufRead, Write};
-use std::sync::Mutex;
+use std::sync::mpsc;
 use std::time::Duration;
 
 /// Samples averaged per reading by default (0.5 s at 1 kHz).
@@ -41,9 +46,12 @@ pub struct Options {
     pub jog_duty: f64,
     /// Board period (1 ms for a real board and rdb-sim).
     pub period: Duration,
-    /// Motor supply current that ends a jog pulse early, A (a joint against
-    /// its stop or the jig).
-    pub jog_current_limit_a: f64,
+    /// The configuration the loop runs with: its safety limits (the motor
+    /// current limit also ends a jog pulse early: a joint against its stop
+    /// or the jig), the supply, the overrun limit.
+    pub config: Config,
+    /// The run id the loop publishes under.
+    pub run_id: u64,
 }
 
 impl Default for Options {
@@ -52,7 +60,8 @@ impl Default for Options {
             samples: DEFAULT_SAMPLES,
             jog_duty: DEFAULT_JOG_DUTY,
             period: Duration::from_millis(1),
-            jog_current_limit_a: 4.0,
+            config: Config::default_config(),
+            run_id: 1,
         }
     }
 }
@@ -72,45 +81,134 @@ pub struct Outcome {
     pub warnings: Vec<String>,
 }
 
+/// How a calibration's loop ended, as its strategy says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopEnd {
+    pub fault: Fault,
+    /// Ended by an operator's stop (Ctrl-C, SIGTERM, rdb-mon).
+    pub stopped: bool,
+}
+
 /// Runs a calibration session over `board`: prompts on `out`, reads the
 /// operator's answers from `input`, and returns the fit (nothing is written
 /// here: see [`super::with_pots`]). `calibration` is the current one (its
 /// pots are shown as "old", its shunts give the motor current during jogs).
+/// `run` runs the loop over the board with the given strategy and
+/// parameters until it ends ([`super::run_plain`], or a live run's
+/// real-time thread and shared memory); it runs on a thread of its own
+/// while the session talks to the operator.
 pub fn run_session(
     board: OpenBoard,
     calibration: &Calibration,
-    input: impl BufRead,
+    input: impl BufRead + Send + 'static,
     out: impl Write,
     opts: &Options,
+    run: impl FnOnce(OpenBoard, Calibrator, LoopParams) -> Result<LoopEnd, CalibrateError> + Send,
 ) -> Result<Outcome, CalibrateError> {
-    let mut board = board;
-    let (adc_max, jog_duty) = board_scale(&board, calibration, opts.jog_duty);
-    let truth = Mutex::new(None);
-    let (link, requests) = board_thread::link();
+    let (adc_max, full_scale, jog_duty) = board_scale(&board, calibration, opts.jog_duty);
+    let params = LoopParams {
+        period_ns: opts.period.as_nanos().max(1) as u64,
+        pwm_full_scale: full_scale,
+        ..LoopParams::new(
+            calibration.clone(),
+            &model::Robot::default_rdb(),
+            &opts.config,
+            opts.run_id,
+        )
+    };
+    let (link, calibrator) = calibrator::link(Limits {
+        calibration: calibration.clone(),
+        jog_current_limit_a: opts.config.safety.motor_current_limit_a,
+        pwm_full_scale: full_scale,
+        safety: opts.config.safety.clone(),
+    });
+    let (lines, ended) = line_reader(input);
     std::thread::scope(|scope| {
-        let (period, limit) = (opts.period, opts.jog_current_limit_a);
-        let truth = &truth;
-        scope.spawn(move || {
-            board_thread::run(&mut board, calibration, period, limit, requests, truth)
+        let runner = scope.spawn(move || {
+            let end = run(board, calibrator, params);
+            let _ = ended.send(Line::LoopEnded);
+            end
         });
         let mut op = Operator {
-            input,
+            lines,
             out,
-            board: link,
+            link,
             calibration,
-            truth,
+            truth: None,
             adc_max,
             jog_duty,
             opts,
         };
-        op.session()
-        // Dropping `op` (its link) ends the board thread.
+        let result = op.session();
+        // Dropping `op` (its link) ends the loop as Done.
+        drop(op);
+        let end = runner.join().map_err(|_| CalibrateError::LoopPanicked)?;
+        match (result, end) {
+            (Ok(outcome), Ok(_)) => Ok(outcome),
+            (Ok(_), Err(e)) => Err(e),
+            // The loop ended first: its own reason says why.
+            (Err(CalibrateError::LinkLost(LinkLost::LoopEnded)), end) => Err(match end? {
+                LoopEnd { stopped: true, .. } => CalibrateError::Stopped,
+                LoopEnd { fault, .. } if fault != Fault::None => {
+                    CalibrateError::Fault(fault.describe())
+                }
+                _ => CalibrateError::LinkLost(LinkLost::LoopEnded),
+            }),
+            (Err(e), _) => Err(e),
+        }
     })
 }
 
-/// The board's ADC maximum and the jog duty in PWM counts, from its HELLO
-/// (without one: the calibration's ADC and the protocol's full scale).
-fn board_scale(board: &OpenBoard, calibration: &Calibration, jog_duty: f64) -> (u16, i16) {
+/// One answer of the operator, or the loop's end (which ends the wait for one).
+enum Line {
+    Text(String),
+    Closed,
+    Failed(std::io::Error),
+    LoopEnded,
+}
+
+/// The session's lines: a thread reads one line of `input` each time the
+/// session asks (so a line typed after a jog sees the joint where the jog
+/// left it), and the loop's end arrives on the same channel; the sender is
+/// the runner's, to say the loop ended. The thread is left behind if the
+/// session ends while it waits for a line (a terminal's stdin).
+fn line_reader(input: impl BufRead + Send + 'static) -> (Lines, mpsc::Sender<Line>) {
+    let (want_tx, want_rx) = mpsc::channel::<()>();
+    let (line_tx, line_rx) = mpsc::channel();
+    let ended = line_tx.clone();
+    std::thread::spawn(move || {
+        let mut input = input;
+        while want_rx.recv().is_ok() {
+            let mut s = String::new();
+            let line = match input.read_line(&mut s) {
+                Ok(0) => Line::Closed,
+                Ok(_) => Line::Text(s),
+                Err(e) => Line::Failed(e),
+            };
+            if line_tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    (
+        Lines {
+            want: want_tx,
+            lines: line_rx,
+        },
+        ended,
+    )
+}
+
+/// The session's end of [`line_reader`].
+struct Lines {
+    want: mpsc::Sender<()>,
+    lines: mpsc::Receiver<Line>,
+}
+
+/// The board's ADC maximum, its PWM full scale and the jog duty in PWM
+/// counts, from its HELLO (without one: the calibration's ADC and the
+/// protocol's full scale).
+fn board_scale(board: &OpenBoard, calibration: &Calibration, jog_duty: f64) -> (u16, i16, i16) {
     let hello = board.hello();
     let adc_max = hello.map_or(calibration.adc_max(), |h| {
         ((1u32 << h.adc_bits.min(16)) - 1) as u16
@@ -119,18 +217,19 @@ fn board_scale(board: &OpenBoard, calibration: &Calibration, jog_duty: f64) -> (
         h.pwm_full_scale as i16
     });
     let duty = (jog_duty.clamp(0.0, 1.0) * f64::from(full_scale)).round() as i16;
-    (adc_max, duty)
+    (adc_max, full_scale, duty)
 }
 
-/// The operator's side: prompts on `out`, answers from `input`, readings and
-/// jogs through the board thread.
-struct Operator<'a, R, W> {
-    input: R,
+/// The operator's side: prompts on `out`, answers from `lines`, readings
+/// and jogs through the loop.
+struct Operator<'a, W> {
+    lines: Lines,
     out: W,
-    board: BoardLink,
+    link: LoopLink,
     calibration: &'a Calibration,
-    /// The simulator's true joint angles (rad), if the board is simulated.
-    truth: &'a Mutex<Option<[f64; 3]>>,
+    /// The simulator's true joint angles (rad) at the newest reading, if
+    /// the board is simulated.
+    truth: Option<[f64; 3]>,
     /// For the reading checks: the board's ADC maximum.
     adc_max: u16,
     /// The jog duty, PWM counts.
@@ -147,7 +246,7 @@ struct SecondPoint {
     warning: Option<String>,
 }
 
-impl<R: BufRead, W: Write> Operator<'_, R, W> {
+impl<W: Write> Operator<'_, W> {
     /// The whole dialogue: step 1, steps 2-4, the result.
     fn session(&mut self) -> Result<Outcome, CalibrateError> {
         let old = *self.calibration.pots();
@@ -260,9 +359,7 @@ impl<R: BufRead, W: Write> Operator<'_, R, W> {
         periods: u64,
         from: f64,
     ) -> Result<f64, CalibrateError> {
-        let early = self
-            .board
-            .jog(j, i16::from(sign) * self.jog_duty, periods)?;
+        let early = self.link.jog(j, i16::from(sign) * self.jog_duty, periods)?;
         let c = self.collect(AFTER_JOG_SAMPLES.min(self.opts.samples))?.mean[j];
         self.say(format!(
             "  jogged joint {} {} for {periods} ms: {from:.1} -> {c:.1} counts, now {}{}",
@@ -336,21 +433,25 @@ impl<R: BufRead, W: Write> Operator<'_, R, W> {
     }
 
     fn line(&mut self, waiting_for: &str) -> Result<String, CalibrateError> {
-        let mut s = String::new();
-        match self.input.read_line(&mut s) {
-            Ok(0) => Err(CalibrateError::InputClosed {
-                waiting_for: waiting_for.to_string(),
-            }),
-            Ok(_) => Ok(s),
-            Err(source) => Err(CalibrateError::Terminal {
+        let closed = || CalibrateError::InputClosed {
+            waiting_for: waiting_for.to_string(),
+        };
+        self.lines.want.send(()).map_err(|_| closed())?;
+        match self.lines.lines.recv() {
+            Ok(Line::Text(s)) => Ok(s),
+            Ok(Line::Closed) | Err(_) => Err(closed()),
+            Ok(Line::Failed(source)) => Err(CalibrateError::Terminal {
                 stream: "stdin",
                 source,
             }),
+            Ok(Line::LoopEnded) => Err(LinkLost::LoopEnded.into()),
         }
     }
 
     fn collect(&mut self, n: usize) -> Result<Reading, CalibrateError> {
-        Ok(reading(&self.board.collect(n)?))
+        let (reading, truth) = self.link.collect(n)?;
+        self.truth = truth;
+        Ok(reading)
     }
 
     /// "121.3° with the current calibration" (+ the simulator's truth).
@@ -358,7 +459,7 @@ impl<R: BufRead, W: Write> Operator<'_, R, W> {
         let p = self.calibration.pots();
         let deg = (counts - p.zero_counts[j]) * p.gain_deg_per_count[j];
         let mut s = format!("{deg:.1}° with the current calibration");
-        if let Some(t) = *self.truth.lock().unwrap_or_else(|e| e.into_inner()) {
+        if let Some(t) = self.truth {
             s.push_str(&format!(", simulator truth {:.2}°", t[j].to_degrees()));
         }
         s
@@ -388,7 +489,7 @@ mod tests {
     use super::*;
     use crate::calibrate::fakes::{script, FakeBoard, Script};
     use std::io::BufReader;
-    use std::sync::Arc;
+    use std::sync::{Arc, Mutex};
 
     /// The calibration found each joint's (zero counts, gain °/count) to
     /// within 1 count and 0.5 %.
@@ -405,10 +506,16 @@ mod tests {
         }
     }
 
+    /// 0.1 ms periods, so a session takes a fraction of a second; at that
+    /// pace a busy test machine makes runs of late wake-ups that are no
+    /// overrun of the real loop, so the overrun limit is out of reach.
     fn fast() -> Options {
+        let mut config = Config::default_config();
+        config.safety.max_consecutive_overruns = u32::MAX;
         Options {
             samples: 200,
             period: Duration::from_micros(100),
+            config,
             ..Options::default()
         }
     }
@@ -419,7 +526,14 @@ mod tests {
     ) -> (Result<Outcome, CalibrateError>, String) {
         let mut out = Vec::new();
         let board = OpenBoard::Simulated(Box::new(board));
-        let r = run_session(board, &Calibration::default(), input, &mut out, &fast());
+        let r = run_session(
+            board,
+            &Calibration::default(),
+            input,
+            &mut out,
+            &fast(),
+            crate::calibrate::run_plain,
+        );
         (r, String::from_utf8(out).unwrap())
     }
 

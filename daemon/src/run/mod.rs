@@ -4,7 +4,7 @@
 //! ```text
 //! pace    clock_nanosleep(TIMER_ABSTIME) to the next deadline, count misses
 //! sense   board.read()            -> Sensed (newest sample, calibrated)
-//! decide  requests, safety, controller.update() -> Output
+//! decide  requests, safety, strategy.update() -> Output
 //! act     board.write(command)
 //! report  state_for_cycle(..) -> publish; events; account timing
 //! ```
@@ -14,9 +14,14 @@
 //! zero-allocation test runs it under a counting allocator). Everything that
 //! steers a run is an input: the plant's samples, and the operator's
 //! requests (stop signal, rdb/control), each applied at a known cycle.
+//!
+//! What decides is a [`Strategy`]: the trajectory's controller, or `rdbd
+//! calibrate`'s jogs and readings; pacing, safety and reporting are the
+//! loop's, the same for both.
 
 pub mod cycle;
 pub mod requests;
+pub mod strategy;
 
 use crate::bus::{Bus, NullBus};
 use crate::controller::{is_final, Controller, Fault, Measurement, Output};
@@ -27,7 +32,8 @@ use drivers::protocol::Magnets;
 use drivers::{Board, Calibration, Plant, RawCommand};
 use ipc::{CycleTiming, Event, EventKind, Mode};
 use model::Kinematics;
-use requests::{answer, Ack, Acks, NoOperator, Operator};
+use requests::{Ack, Acks, NoOperator, Operator};
+pub use strategy::Strategy;
 
 /// The loop's period: 1 kHz.
 pub const PERIOD_NS: u64 = 1_000_000;
@@ -93,8 +99,8 @@ pub fn run_simulated(
     let calibration = Calibration::default();
     let mut board = sim::SimBoard::new(sim::SimRobot::new(sim, robot, calibration.clone(), seed))
         .expect("the simulated board handshakes");
-    let mut controller = Controller::new(trajectory, config, robot);
     let params = LoopParams::new(calibration, robot, config, seed);
+    let mut controller = Controller::new(trajectory, config, robot, params.period_ns);
     let mut stats = RunStats::new(params.period_ns);
     run_loop(
         &mut Plant::Simulated(&mut board),
@@ -109,7 +115,7 @@ pub fn run_simulated(
 }
 
 /// What the loop carries from one cycle to the next (besides the
-/// controller's own state): the newest measurement, the run's totals, and
+/// strategy's own state): the newest measurement, the run's totals, and
 /// what it last told readers.
 struct Carry {
     sensed: Sensed,
@@ -122,14 +128,14 @@ struct Carry {
     acks: Acks,
 }
 
-/// The loop. Returns when the controller reaches Done or Fault, after
+/// The loop. Returns when the strategy reaches Done or Fault, after
 /// `drain_cycles` more cycles of zero output.
-pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
+pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized, S: Strategy + ?Sized>(
     plant: &mut Plant<'_>,
     clock: &mut C,
     bus: &mut X,
     operator: &mut O,
-    controller: &mut Controller<'_>,
+    strategy: &mut S,
     params: &LoopParams,
     stats: &mut RunStats,
 ) {
@@ -168,11 +174,11 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             motor_current: carry.sensed.motor_current_a,
         };
         carry.acks.clear();
-        take_requests(controller, operator, cycle, tick, &mut carry.acks);
+        take_requests(strategy, operator, cycle, tick, &mut carry.acks);
         if pacer.consecutive_overruns() >= params.max_consecutive_overruns {
-            controller.fail(Fault::Overrun, tick);
+            strategy.fail(Fault::Overrun, tick);
         }
-        let out = controller.update(&measurement, tick);
+        let out = strategy.update(&measurement, &carry.sensed.raw, tick);
 
         // act
         let t_act = clock.now_ns();
@@ -208,7 +214,7 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             link: &link,
             output: &out,
             command: &command,
-            kp: controller.kp(),
+            kp: strategy.kp(),
             // The scene draws the robot in this same frame (model::scene).
             psi: params.kinematics.psi(&carry.sensed.theta, out.phi_ref),
             truth,
@@ -231,12 +237,13 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized>(
             ..state.timing
         };
         stats.record_cycle(&wake, &state, &out, truth.as_ref(), &timing);
+        strategy.reported(&state, truth.as_ref());
         cycle += 1;
 
         // end of the run?
         let over_budget = params.max_cycles.is_some_and(|m| cycle >= m);
         if over_budget && !is_final(out.mode) {
-            let _ = controller.request(crate::controller::Request::Stop, tick);
+            strategy.stop(tick);
         }
         if is_final(out.mode) {
             if drain_left == 0 {
@@ -272,16 +279,16 @@ fn sense(board: &mut dyn Board, calibration: &Calibration, sensed: &mut Sensed) 
 }
 
 /// Decide, first half: the operator's requests due at this cycle, applied
-/// to the controller at `tick` and remembered for the record.
-fn take_requests<O: Operator + ?Sized>(
-    controller: &mut Controller<'_>,
+/// to the strategy at `tick` and remembered for the record.
+fn take_requests<O: Operator + ?Sized, S: Strategy + ?Sized>(
+    strategy: &mut S,
     operator: &mut O,
     cycle: u64,
     tick: u64,
     acks: &mut Acks,
 ) {
     operator.requests(cycle, &mut |request, source| {
-        let response = answer(controller, request, tick);
+        let response = strategy.answer(request, tick);
         acks.push(Ack {
             request: *request,
             response,
