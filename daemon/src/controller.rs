@@ -436,8 +436,9 @@ impl<'t> Controller<'t> {
                 }
             }
             // Paused is how `mode()` shows a paused Running; the state machine
-            // itself stays in Running.
-            Mode::Done | Mode::Fault | Mode::Paused => {
+            // itself stays in Running. Calibrating is `rdbd calibrate`'s, never
+            // a trajectory's.
+            Mode::Done | Mode::Fault | Mode::Paused | Mode::Calibrating => {
                 reference = self.trajectory.setpoint(self.playback_time());
             }
         }

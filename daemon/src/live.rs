@@ -2,13 +2,15 @@
 //! first (while the thread is still an ordinary one), then SCHED_FIFO and the
 //! rest of the real-time set-up, the run's start events, the loop, the end
 //! event. What `rdbd` runs; the binary only parses flags and prints.
+//! `rdbd calibrate` runs the same way with its own decide phase
+//! ([`run_live_strategy`]).
 
 use crate::bus::{Bus, NullBus};
 use crate::config::Config;
 use crate::controller::{Controller, Fault, DT};
 use crate::rt::{self, RtStatus};
 use crate::run::requests::{LiveOperator, StopSignal};
-use crate::run::{self, LoopParams};
+use crate::run::{self, LoopParams, Strategy};
 use crate::setup::OpenBoard;
 use crate::stats::RunStats;
 use crate::timing::MonotonicClock;
@@ -96,18 +98,74 @@ pub fn run_live(
 ) -> Result<LiveOutcome, LiveError> {
     // Before the loop thread starts: a document too large to publish is
     // refused here, not found on the real-time thread.
-    let documents = document_events(&plan)?;
+    let documents = document_events(plan.run_id, &plan_documents(&plan))?;
+    spawn_loop_thread(move || {
+        let params = LoopParams {
+            max_cycles: plan.max_cycles,
+            ..LoopParams::new(
+                plan.calibration.clone(),
+                &plan.robot,
+                &plan.config,
+                plan.run_id,
+            )
+        };
+        let mut controller = Controller::new(&plan.trajectory, &plan.config, &plan.robot);
+        let name = &plan.trajectory_name;
+        loop_thread(
+            name,
+            &documents,
+            &params,
+            &mut controller,
+            board,
+            options,
+            &stop,
+        )
+    })
+}
+
+/// A live run that decides with `strategy` instead of a trajectory's
+/// controller (`rdbd calibrate`): the same real-time thread, bus thread and
+/// loop. `name` is its RunStart's text, `documents` its RunInfo.
+pub fn run_live_strategy<S: Strategy + Send + 'static>(
+    name: &'static str,
+    documents: Vec<(RunInfoKey, String)>,
+    params: LoopParams,
+    mut strategy: S,
+    board: OpenBoard,
+    options: LiveOptions,
+    stop: Arc<StopSignal>,
+) -> Result<LiveOutcome, LiveError> {
+    let documents = document_events(params.run_id, &documents)?;
+    spawn_loop_thread(move || {
+        loop_thread(
+            name,
+            &documents,
+            &params,
+            &mut strategy,
+            board,
+            options,
+            &stop,
+        )
+    })
+}
+
+/// Runs `run` on the loop thread and waits for it.
+fn spawn_loop_thread(
+    run: impl FnOnce() -> Result<LiveOutcome, LiveError> + Send + 'static,
+) -> Result<LiveOutcome, LiveError> {
     let thread = std::thread::Builder::new()
         .name("rdbd-loop".into())
         .stack_size(8 << 20)
-        .spawn(move || loop_thread(plan, &documents, board, options, &stop))
+        .spawn(run)
         .map_err(LiveError::Spawn)?;
     thread.join().map_err(|_| LiveError::Panicked)?
 }
 
-fn loop_thread(
-    plan: LivePlan,
+fn loop_thread<S: Strategy + ?Sized>(
+    name: &str,
     documents: &[Event],
+    params: &LoopParams,
+    strategy: &mut S,
     mut board: OpenBoard,
     options: LiveOptions,
     stop: &StopSignal,
@@ -134,18 +192,8 @@ fn loop_thread(
         tracing::warn!(%problems, "running without real-time scheduling: expect late cycles");
     }
     rt::prefault_stack(1 << 20);
-    publish_start(bus.as_mut(), &plan, documents, &realtime);
+    publish_start(bus.as_mut(), params.run_id, name, documents, &realtime);
 
-    let mut controller = Controller::new(&plan.trajectory, &plan.config, &plan.robot);
-    let params = LoopParams {
-        max_cycles: plan.max_cycles,
-        ..LoopParams::new(
-            plan.calibration.clone(),
-            &plan.robot,
-            &plan.config,
-            plan.run_id,
-        )
-    };
     let mut stats = RunStats::new(params.period_ns);
     let stolen_before = rt::stolen_ns(options.cpu);
     run::run_loop(
@@ -153,17 +201,17 @@ fn loop_thread(
         &mut MonotonicClock,
         bus.as_mut(),
         &mut LiveOperator::new(stop, control),
-        &mut controller,
-        &params,
+        strategy,
+        params,
         &mut stats,
     );
     stats.stolen_ns = stolen_before
         .zip(rt::stolen_ns(options.cpu))
         .map(|(before, after)| after.saturating_sub(before));
-    let (fault, stopped) = (controller.fault(), controller.stopped());
+    let (fault, stopped) = (strategy.fault(), strategy.stopped());
     publish_end(
         bus.as_mut(),
-        plan.run_id,
+        params.run_id,
         &stats,
         end_reason(fault, stopped),
     );
@@ -190,17 +238,16 @@ fn loop_thread(
     })
 }
 
-/// The run's documents as RunInfo events.
-fn document_events(plan: &LivePlan) -> Result<Vec<Event>, ipc::DocumentTooLarge> {
-    let t = ipc::monotonic_ns;
+/// The `rdbd_version` document of every run.
+pub const VERSION: &str = concat!("rdbd ", env!("CARGO_PKG_VERSION"));
+
+/// A run's documents, by key.
+fn plan_documents(plan: &LivePlan) -> Vec<(RunInfoKey, String)> {
     let documents = [
         (RunInfoKey::Trajectory, plan.trajectory_name.clone()),
         (RunInfoKey::Config, plan.config_text.clone()),
         (RunInfoKey::Robot, plan.robot.to_toml_string()),
-        (
-            RunInfoKey::Version,
-            concat!("rdbd ", env!("CARGO_PKG_VERSION")).to_string(),
-        ),
+        (RunInfoKey::Version, VERSION.to_string()),
         (RunInfoKey::Board, plan.board_name.clone()),
         (RunInfoKey::Plan, plan.plan.to_toml()),
     ];
@@ -208,19 +255,45 @@ fn document_events(plan: &LivePlan) -> Result<Vec<Event>, ipc::DocumentTooLarge>
         .simulator
         .iter()
         .map(|s| (RunInfoKey::Simulator, s.clone()));
+    documents.into_iter().chain(simulator).collect()
+}
+
+/// Run `run_id`'s documents as RunInfo events.
+fn document_events(
+    run_id: u64,
+    documents: &[(RunInfoKey, String)],
+) -> Result<Vec<Event>, ipc::DocumentTooLarge> {
     let mut events = Vec::new();
-    for (key, doc) in documents.iter().cloned().chain(simulator) {
-        events.extend(Event::try_run_info(plan.run_id, 0, t(), key, &doc)?);
+    for (key, doc) in documents {
+        events.extend(Event::try_run_info(
+            run_id,
+            0,
+            ipc::monotonic_ns(),
+            *key,
+            doc,
+        )?);
     }
     Ok(events)
 }
 
-/// RunStart, the run's `documents` (RunInfo), and a warning Message when the
-/// loop is not real-time (so monitors show it too).
-fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, documents: &[Event], realtime: &RtStatus) {
+/// A new run's id: the time it starts, ms since the Unix epoch.
+pub fn new_run_id() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_millis() as u64)
+}
+
+/// RunStart (its text `name`), the run's `documents` (RunInfo), and a
+/// warning Message when the loop is not real-time (so monitors show it too).
+fn publish_start(
+    bus: &mut dyn Bus,
+    run_id: u64,
+    name: &str,
+    documents: &[Event],
+    realtime: &RtStatus,
+) {
     let t = ipc::monotonic_ns;
-    let mut start =
-        Event::new(EventKind::RunStart, plan.run_id, 0, t()).with_text(&plan.trajectory_name);
+    let mut start = Event::new(EventKind::RunStart, run_id, 0, t()).with_text(name);
     start.aux = u64::from(ipc::IPC_VERSION);
     start.values[0] = DT;
     bus.publish_event(&start);
@@ -228,7 +301,7 @@ fn publish_start(bus: &mut dyn Bus, plan: &LivePlan, documents: &[Event], realti
         bus.publish_event(e);
     }
     if !realtime.is_realtime() {
-        let mut m = Event::new(EventKind::Message, plan.run_id, 0, t()).with_text(&format!(
+        let mut m = Event::new(EventKind::Message, run_id, 0, t()).with_text(&format!(
             "running without real-time scheduling: {}",
             realtime.problems.join("; ")
         ));

@@ -251,6 +251,37 @@ fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
     assert_eq!(stats.wall_ns / 1_000_000, stats.executed + stats.missed);
 }
 
+/// The allocations of this thread while the loop runs `strategy` over
+/// `board` in batch (simulated clock, no bus, no operator).
+fn batch_allocations<S: daemon::run::Strategy>(
+    board: &mut SimBoard,
+    strategy: &mut S,
+    p: &LoopParams,
+    stats: &mut RunStats,
+) -> allocation_counter::AllocationInfo {
+    let mut clock = SimulatedClock::default();
+    allocation_counter::measure(|| {
+        run_loop(
+            &mut Plant::Simulated(board),
+            &mut clock,
+            &mut NullBus,
+            &mut NoOperator,
+            strategy,
+            p,
+            stats,
+        );
+    })
+}
+
+#[track_caller]
+fn assert_allocated_nothing(info: &allocation_counter::AllocationInfo, stats: &RunStats) {
+    assert_eq!(
+        info.count_total, 0,
+        "{} allocations ({} bytes) in {} cycles",
+        info.count_total, info.bytes_total, stats.executed
+    );
+}
+
 #[test]
 fn the_loop_allocates_nothing_after_start_up() {
     let Rig {
@@ -264,28 +295,13 @@ fn the_loop_allocates_nothing_after_start_up() {
     };
     // Warm up once so lazily initialised statics (none expected) are set.
     for round in 0..2 {
-        let mut controller = Controller::new(&traj, &config, &robot);
+        let mut controller = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
         let mut board = SimBoard::default_rdb(4);
         let mut stats = RunStats::new(1_000_000);
-        let mut clock = SimulatedClock::default();
-        let info = allocation_counter::measure(|| {
-            run_loop(
-                &mut Plant::Simulated(&mut board),
-                &mut clock,
-                &mut NullBus,
-                &mut NoOperator,
-                &mut controller,
-                &p,
-                &mut stats,
-            );
-        });
+        let info = batch_allocations(&mut board, &mut controller, &p, &mut stats);
         assert!(stats.executed >= 3000);
         if round == 1 {
-            assert_eq!(
-                info.count_total, 0,
-                "{} allocations ({} bytes) in {} cycles",
-                info.count_total, info.bytes_total, stats.executed
-            );
+            assert_allocated_nothing(&info, &stats);
         }
     }
 }
@@ -329,17 +345,13 @@ fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
             );
         });
         if round == 1 {
-            assert_eq!(
-                info.count_total, 0,
-                "{} allocations ({} bytes) in {} cycles",
-                info.count_total, info.bytes_total, stats.executed
-            );
+            assert_allocated_nothing(&info, &stats);
         }
         pushed += stats.executed;
         reader.drain(|_| received += 1).unwrap();
     }
     let counters = thread.counters.clone();
-    thread.finish().unwrap();
+    assert_eq!(thread.finish().panicked, None);
     reader.drain(|_| received += 1).unwrap();
     assert_eq!(
         counters
@@ -357,4 +369,44 @@ fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
     // end a run early on overruns; the count is what the loop executed).
     assert_eq!(published, pushed, "published {published}, refused {failed}");
     assert!(received >= 1000, "the reader got {received} states");
+}
+
+/// `rdbd calibrate`'s decide phase on the same loop: a session on another
+/// thread asks for a reading, a jog and a reading through the link's rings,
+/// then hangs up; the loop thread allocates nothing meanwhile and ends Done.
+#[test]
+fn a_calibration_allocates_nothing_on_the_loop_thread() {
+    use daemon::calibrate::{link, EarlyStop, Limits};
+    use daemon::run::Strategy;
+    let robot = Robot::default_rdb();
+    let config = Config::default_config();
+    let p = params(&robot);
+    for round in 0..2 {
+        let (mut session, mut calibrator) = link(Limits {
+            calibration: Calibration::default(),
+            jog_current_limit_a: config.safety.motor_current_limit_a,
+            pwm_full_scale: p.pwm_full_scale,
+            safety: config.safety.clone(),
+        });
+        let mut board = SimBoard::default_rdb(6);
+        let mut stats = RunStats::new(1_000_000);
+        let operator = std::thread::spawn(move || {
+            let (before, _) = session.collect(50).unwrap();
+            let early: Option<EarlyStop> = session.jog(0, 2000, 200).unwrap();
+            let (after, _) = session.collect(50).unwrap();
+            (before, early, after)
+        });
+        let info = batch_allocations(&mut board, &mut calibrator, &p, &mut stats);
+        let (before, early, after) = operator.join().unwrap();
+        assert_eq!(early, None);
+        assert!(
+            after.mean[0] > before.mean[0] + 10.0,
+            "the jog moved joint 1: {before:?} -> {after:?}"
+        );
+        assert_eq!(stats.final_mode, Some(Mode::Done));
+        assert_eq!(calibrator.fault(), Fault::None);
+        if round == 1 {
+            assert_allocated_nothing(&info, &stats);
+        }
+    }
 }

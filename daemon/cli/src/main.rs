@@ -5,7 +5,7 @@
 
 use clap::{Parser, Subcommand};
 use daemon::controller::{is_final, Fault, DT};
-use daemon::live::{LiveOptions, LiveOutcome, LivePlan};
+use daemon::live::{new_run_id, LiveOptions, LiveOutcome, LivePlan};
 use daemon::plan::PlanDoc;
 use daemon::report::{ReportContext, RunReport};
 use daemon::run::requests::{StopLevel, StopSignal};
@@ -191,7 +191,7 @@ fn main() -> ExitCode {
 fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
     match &cli.command {
         Some(Command::Calibrate(args)) => {
-            daemon::calibrate::run_cli(args)?;
+            daemon::calibrate::run_cli(args, install_stop_handler()?)?;
             return Ok(ExitCode::SUCCESS);
         }
         Some(Command::Experiment(args)) => return experiment_command::run(args),
@@ -426,13 +426,6 @@ fn live_options(cli: &Cli) -> Result<LiveOptions, CliError> {
         require_rt: cli.require_rt,
         ipc,
     })
-}
-
-/// A new run's id: the time it starts, ms since the Unix epoch.
-fn new_run_id() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(1, |d| d.as_millis() as u64)
 }
 
 /// Exit status of a run (or replay) whose report was printed but could not
