@@ -4,7 +4,9 @@
 //! seed, that it reproduces it exactly).
 
 use super::board::{recorded_command, recorded_sample};
-use drivers::{Board, Calibration, RawCommand, SimHooks};
+use super::recording::Recording;
+use super::ReplayError;
+use drivers::{Board, Calibration, RawCommand, RawSample, SimHooks};
 use ipc::State;
 use sim::{SimBoard, SimParams, SimRobot};
 
@@ -65,8 +67,101 @@ impl Rms {
     }
 }
 
+/// What a recording's commands are played into: the recorded robot, the
+/// recorded calibration (what its ADC counts mean) and its seed.
+pub struct SimSetup {
+    pub robot: model::Robot,
+    pub calibration: Calibration,
+    pub seed: u64,
+}
+
+/// The recording's [`SimSetup`], read as `--into-sim` reads it.
+pub fn recorded_sim_setup(recording: &Recording) -> Result<SimSetup, ReplayError> {
+    let inputs = super::inputs(recording, &super::WhatIf::default())?;
+    Ok(SimSetup {
+        robot: inputs.robot,
+        calibration: inputs.config.calibration,
+        seed: recording.plan.seed.unwrap_or(1),
+    })
+}
+
 /// Plays `states`' commands into a simulator of `robot` built from `params`
-/// and `seed`, whose ADC counts mean what `calibration` says.
+/// and `seed`, whose ADC counts mean what `calibration` says, and sets its
+/// sensors against the recorded ones ([`play_commands`] says how the
+/// commands are timed).
+pub fn play_into_sim(
+    states: &[State],
+    params: SimParams,
+    robot: &model::Robot,
+    calibration: &Calibration,
+    seed: u64,
+) -> Result<SimComparison, drivers::BoardError> {
+    let mut joints = [Rms::default(), Rms::default(), Rms::default()];
+    let (mut motor, mut magnet, mut phi) = (Rms::default(), Rms::default(), Rms::default());
+    let (mut compared, mut identical) = (0, 0);
+    let (mut compared_before_first_guess, mut identical_before_first_guess) = (0, 0);
+    let guessed = play_commands(states, params, robot, calibration, seed, |p| {
+        let (sim, rec) = (&p.simulated, &p.recorded);
+        compared += 1;
+        let same = sim.pots == rec.pots
+            && sim.motor_shunt == rec.motor_shunt
+            && sim.magnet_shunt == rec.magnet_shunt;
+        identical += usize::from(same);
+        if !p.after_first_guess {
+            compared_before_first_guess += 1;
+            identical_before_first_guess += usize::from(same);
+        }
+        let (a, b) = (
+            calibration.joint_angles(sim.pots),
+            calibration.joint_angles(rec.pots),
+        );
+        for j in 0..3 {
+            joints[j].add((a[j] - b[j]).to_degrees());
+        }
+        let (sm, sg) = calibration.currents(sim.motor_shunt, sim.magnet_shunt);
+        let (rm, rg) = calibration.currents(rec.motor_shunt, rec.magnet_shunt);
+        motor.add(sm - rm);
+        magnet.add(sg - rg);
+        if p.state.has_truth != 0 {
+            phi.add((p.truth.phi - p.state.phi_true).to_degrees());
+        }
+    })?;
+    let known = phi.n > 0;
+    Ok(SimComparison {
+        cycles: states.len(),
+        compared,
+        identical_samples: identical,
+        commands_timed_by_guess: guessed,
+        compared_before_first_guess,
+        identical_before_first_guess,
+        joint_error_rms_deg: [0, 1, 2].map(|j| joints[j].rms()),
+        joint_error_max_deg: [0, 1, 2].map(|j| joints[j].max),
+        motor_current_error_rms_a: motor.rms(),
+        magnet_current_error_rms_a: magnet.rms(),
+        rolling_angle_error_rms_deg: known.then(|| phi.rms()),
+        rolling_angle_error_max_deg: known.then_some(phi.max),
+    })
+}
+
+/// One simulated sample beside the recorded one of the same board tick.
+#[derive(Debug, Clone, Copy)]
+pub struct PlayedSample<'a> {
+    /// The recorded cycle whose fresh sample this is, and its index in `states`.
+    pub state: &'a State,
+    pub index: usize,
+    pub recorded: RawSample,
+    pub simulated: RawSample,
+    /// The simulator's true state at that tick (rolling angle, joint
+    /// angles before the pots' noise and rounding).
+    pub truth: drivers::SimTruth,
+    /// Whether a command before it was timed by guess.
+    pub after_first_guess: bool,
+}
+
+/// Plays `states`' commands into a simulator of `robot` built from `params`
+/// and `seed`, whose ADC counts mean what `calibration` says, and hands each
+/// simulated sample with the recorded one to `on_sample`; returns how many
+/// commands were timed by guess.
 ///
 /// The simulator runs on the recorded *board's* clock, not the host's: it is
 /// ticked until it produces the sample with the recorded sequence number,
@@ -79,19 +174,17 @@ impl Rms {
 /// applied at any of their ticks: it is played with the link's latency as
 /// last pinned down (ticks from the sample its cycle read to the one the
 /// board applied it on), never after the sample that reports it, and
-/// counted in `commands_timed_by_guess`. A board reset (its sequence going
-/// back) ends the comparison.
-pub fn play_into_sim(
+/// counted as timed by guess. A board reset (its sequence going back) ends
+/// the playback.
+pub fn play_commands(
     states: &[State],
     params: SimParams,
     robot: &model::Robot,
     calibration: &Calibration,
     seed: u64,
-) -> Result<SimComparison, drivers::BoardError> {
+    mut on_sample: impl FnMut(&PlayedSample),
+) -> Result<usize, drivers::BoardError> {
     let mut board = SimBoard::new(SimRobot::new(params, robot, calibration.clone(), seed))?;
-    let mut joints = [Rms::default(), Rms::default(), Rms::default()];
-    let (mut motor, mut magnet, mut phi) = (Rms::default(), Rms::default(), Rms::default());
-    let (mut compared, mut identical) = (0, 0);
     // Commands the recorded loop wrote, host seq = index + 1; how many the
     // simulated board has been given.
     let commands: Vec<RawCommand> = states.iter().map(recorded_command).collect();
@@ -100,7 +193,6 @@ pub fn play_into_sim(
     // Ticks from the earliest a command could reach the board to the one it
     // did, as last pinned down: how late the link runs (0 or 1 over a pty).
     let mut link_ticks: u32 = 0;
-    let (mut compared_before_first_guess, mut identical_before_first_guess) = (0, 0);
     // Commands written before the loop had read any sample could have
     // reached the board from its first tick on.
     let first_fresh = states
@@ -109,7 +201,7 @@ pub fn play_into_sim(
         .unwrap_or(states.len());
     // Sequence number of the simulator's newest sample.
     let mut sim_seq: Option<u32> = None;
-    for s in states {
+    for (index, s) in states.iter().enumerate() {
         if s.read_outcome != ipc::ReadOutcome::Fresh as u8 {
             continue;
         }
@@ -155,45 +247,16 @@ pub fn play_into_sim(
             continue;
         };
         sim_seq = Some(sim.seq);
-        compared += 1;
-        let same = sim.pots == rec.pots
-            && sim.motor_shunt == rec.motor_shunt
-            && sim.magnet_shunt == rec.magnet_shunt;
-        identical += usize::from(same);
-        if !after_first_guess {
-            compared_before_first_guess += 1;
-            identical_before_first_guess += usize::from(same);
-        }
-        let (a, b) = (
-            calibration.joint_angles(sim.pots),
-            calibration.joint_angles(rec.pots),
-        );
-        for j in 0..3 {
-            joints[j].add((a[j] - b[j]).to_degrees());
-        }
-        let (sm, sg) = calibration.currents(sim.motor_shunt, sim.magnet_shunt);
-        let (rm, rg) = calibration.currents(rec.motor_shunt, rec.magnet_shunt);
-        motor.add(sm - rm);
-        magnet.add(sg - rg);
-        if s.has_truth != 0 {
-            phi.add((board.truth().phi - s.phi_true).to_degrees());
-        }
+        on_sample(&PlayedSample {
+            state: s,
+            index,
+            recorded: rec,
+            simulated: sim,
+            truth: board.truth(),
+            after_first_guess,
+        });
     }
-    let known = phi.n > 0;
-    Ok(SimComparison {
-        cycles: states.len(),
-        compared,
-        identical_samples: identical,
-        commands_timed_by_guess: guessed,
-        compared_before_first_guess,
-        identical_before_first_guess,
-        joint_error_rms_deg: [0, 1, 2].map(|j| joints[j].rms()),
-        joint_error_max_deg: [0, 1, 2].map(|j| joints[j].max),
-        motor_current_error_rms_a: motor.rms(),
-        magnet_current_error_rms_a: magnet.rms(),
-        rolling_angle_error_rms_deg: known.then(|| phi.rms()),
-        rolling_angle_error_max_deg: known.then_some(phi.max),
-    })
+    Ok(guessed)
 }
 
 #[cfg(test)]

@@ -133,12 +133,14 @@ macro_rules! say {
 }
 
 mod experiment_command;
+mod fit_command;
 mod replay_command;
 
 #[derive(Subcommand, Debug)]
 enum Command {
     Calibrate(daemon::calibrate::CalibrateArgs),
     Experiment(Box<experiment_command::ExperimentArgs>),
+    Fit(fit_command::FitArgs),
 }
 
 /// Why rdbd could not run; each says which flag or file.
@@ -195,6 +197,7 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
             return Ok(ExitCode::SUCCESS);
         }
         Some(Command::Experiment(args)) => return experiment_command::run(args),
+        Some(Command::Fit(args)) => return Ok(fit_command::run(args)),
         None => {}
     }
     if cli.print_config {

@@ -1,0 +1,200 @@
+//! `rdbd fit` as a user runs it, on a real recording: rdbd --loopback on a
+//! simulator whose drive and carpet differ from the shipped ones (two
+//! parameters moved 30 %), recorded by the real rdb-log, fitted from the
+//! shipped parameters (the fit is not told the moved values) and written as
+//! a sim.toml that `--sim-config` takes.
+
+use ipc::ServicePrefix;
+use kit::dir::temp_dir;
+use kit::process::{bin, wait_with_limit};
+use kit::rig::{logger, rdbd_loopback_command};
+use kit::wait;
+use sim::SimParams;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+const LIMIT: Duration = Duration::from_secs(60);
+
+/// The two moved parameters and the factor each was moved by.
+const MOVED: [(&str, &str, f64); 2] = [
+    ("motor", "gear_coulomb_nm", 1.3),
+    ("rolling", "viscous_nm_s", 0.7),
+];
+
+/// The shipped sim.toml with [`MOVED`]'s values moved, its layout kept.
+fn moved_sim_toml() -> (String, [f64; 2]) {
+    let mut text = String::new();
+    let mut table = "";
+    let mut values = [0.0; 2];
+    for line in sim::DEFAULT_SIM_TOML.lines() {
+        if let Some(t) = line.strip_prefix('[') {
+            table = t.trim_end_matches(']');
+        }
+        let moved = MOVED
+            .iter()
+            .enumerate()
+            .find(|(_, (t, k, _))| *t == table && line.starts_with(&format!("{k} =")));
+        match moved {
+            Some((i, (_, key, factor))) => {
+                let shipped: f64 = line.split('=').nth(1).unwrap().trim().parse().unwrap();
+                values[i] = shipped * factor;
+                text += &format!("{key} = {:e}\n", values[i]);
+            }
+            None => text += &format!("{line}\n"),
+        }
+    }
+    (text, values)
+}
+
+fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect()
+}
+
+fn fit(args: &[&std::ffi::OsStr], cache: &Path) -> Output {
+    Command::new(bin("rdbd"))
+        .arg("fit")
+        .args(args)
+        .env("RDBD_CACHE_DIR", cache)
+        .stdin(Stdio::null())
+        .output()
+        .expect("rdbd fit")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable() {
+    let dir = temp_dir("fit-recovery");
+    let (moved, truth) = moved_sim_toml();
+    let moved_file = dir.join("moved-sim.toml");
+    std::fs::write(&moved_file, &moved).unwrap();
+    let shipped = SimParams::default();
+    assert_eq!(
+        SimParams::from_toml_str(&moved)
+            .unwrap()
+            .motor
+            .gear_coulomb_nm,
+        truth[0]
+    );
+    assert_ne!(truth[0], shipped.motor.gear_coulomb_nm);
+
+    // A few seconds of a run on the moved simulator, recorded by rdb-log.
+    let logs = dir.join("logs");
+    let prefix = ServicePrefix::unique("fitrec");
+    let mut log = logger(&logs, &prefix);
+    wait::attached(&prefix, "rdb-log attached", LIMIT, |a| {
+        a.state_subscribers >= 1 && a.event_subscribers >= 1
+    });
+    let mut rdbd = rdbd_loopback_command("8mm_30dps", dir.path(), &prefix)
+        .arg("--sim-config")
+        .arg(&moved_file)
+        .args(["--duration", "3"])
+        .spawn()
+        .expect("spawn rdbd");
+    assert!(wait_with_limit(&mut rdbd, LIMIT).success());
+    let file = wait::until("rdb-log's finished file", LIMIT, || mcap_files(&logs).pop());
+    kit::process::interrupt(&log);
+    wait_with_limit(&mut log, Duration::from_secs(20));
+
+    // Fitted from the shipped parameters: the recording's own simulator
+    // document is not what the fit starts from.
+    let out = dir.join("fitted-sim.toml");
+    let keys = "motor.gear_coulomb_nm,rolling.viscous_nm_s";
+    let o = fit(
+        &[
+            file.as_os_str(),
+            "--params".as_ref(),
+            keys.as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ],
+        &dir.join("cache"),
+    );
+    let shown = text(&o);
+    assert!(o.status.success(), "{shown}");
+    let fitted = SimParams::from_toml_str(&std::fs::read_to_string(&out).unwrap())
+        .unwrap_or_else(|e| panic!("{e}: {shown}"));
+    let got = [fitted.motor.gear_coulomb_nm, fitted.rolling.viscous_nm_s];
+    for (i, key) in keys.split(',').enumerate() {
+        let error = got[i] / truth[i] - 1.0;
+        assert!(
+            error.abs() <= 0.10,
+            "{key}: fitted {} against {} ({:+.1} %): {shown}",
+            got[i],
+            truth[i],
+            100.0 * error
+        );
+        let line = shown
+            .lines()
+            .find(|l| l.trim_start().starts_with(key))
+            .unwrap_or_else(|| panic!("no line for {key}: {shown}"));
+        assert!(
+            line.trim_end().ends_with("yes"),
+            "{key} not identifiable: {shown}"
+        );
+    }
+    // Everything else is the shipped file's.
+    let mut back = fitted;
+    back.motor.gear_coulomb_nm = shipped.motor.gear_coulomb_nm;
+    back.rolling.viscous_nm_s = shipped.rolling.viscous_nm_s;
+    assert_eq!(back, shipped);
+    let header = std::fs::read_to_string(&out).unwrap();
+    assert!(header.starts_with("# Fitted by `rdbd fit`"), "{header}");
+    assert!(
+        header.contains(&format!("fit {}", file.display())),
+        "{header}"
+    );
+}
+
+#[test]
+fn bad_input_is_refused_by_name() {
+    let dir = temp_dir("fit-bad");
+    let cache = dir.join("cache");
+    let not_mcap = dir.join("notes.mcap");
+    std::fs::write(&not_mcap, "not a recording").unwrap();
+
+    let o = fit(
+        &[
+            not_mcap.as_os_str(),
+            "--params".as_ref(),
+            "motor.gear_colomb_nm".as_ref(),
+        ],
+        &cache,
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("\"motor.gear_colomb_nm\""),
+        "{}",
+        text(&o)
+    );
+    assert!(text(&o).contains("motor.gear_coulomb_nm"), "{}", text(&o));
+
+    let o = fit(&[not_mcap.as_os_str()], &cache);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("notes.mcap"), "{}", text(&o));
+
+    let missing = dir.join("missing.mcap");
+    let o = fit(&[missing.as_os_str()], &cache);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("missing.mcap"), "{}", text(&o));
+
+    let o = fit(
+        &[not_mcap.as_os_str(), "--hold-out".as_ref(), "1".as_ref()],
+        &cache,
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--hold-out 1"), "{}", text(&o));
+}
