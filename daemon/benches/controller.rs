@@ -20,7 +20,7 @@ fn bench(c: &mut Criterion) {
     let start = robot.nominal_joints();
     // A controller already in Running (a perfect servo follows its reference).
     let running = || {
-        let mut c = Controller::new(&traj, &config, &robot);
+        let mut c = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
         let mut m = Measurement {
             fresh: true,
             theta: start,

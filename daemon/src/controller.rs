@@ -1,18 +1,20 @@
 //! The controller: playback of θ_ref(t), proportional servo per joint, the mode
 //! state machine and the safety checks. A pure function of (trajectory, config,
-//! measurement, cycle index): no clock, no I/O, no allocation — which is what
-//! makes replay exact and these tests cheap.
+//! loop period, measurement, tick): no clock, no I/O, no allocation — which is
+//! what makes replay exact and these tests cheap.
+//!
+//! Time is the loop's deadline grid: a *tick* is a deadline index (periods
+//! since the start, skipping over missed ones), so durations are in ticks
+//! (periods); the loop's *cycles* (the ones it executed) are not counted here.
 
 use crate::config::{AfterStall, Config, MagnetPolicy};
 use model::{Robot, Setpoint, Trajectory};
 
-/// Cycle period (s): the loop runs at 1 kHz.
-pub const DT: f64 = 0.001;
-
 /// The visible state machine (the shared-memory contract's `Mode`):
 /// Idle → Approach → Running → Holding → Done, or Fault from anywhere; a
-/// Stop request goes to Done from anywhere. Pause is not a mode: it freezes
-/// playback (Running stays Running) until Resume.
+/// Stop request goes to Done from anywhere. Pause shows as Paused: playback
+/// frozen, the servo holding the reference, until Resume goes back to
+/// Running (inside the controller it is Running with a pause flag).
 pub use ipc::Mode;
 
 /// The loop ends in these modes.
@@ -81,7 +83,7 @@ impl Fault {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Request {
     /// Freeze playback (the servo holds the current reference; the mode
-    /// does not change).
+    /// shows as Paused). Only in Running.
     Pause,
     /// Continue playback from where it froze.
     Resume,
@@ -138,22 +140,26 @@ pub struct Output {
     pub link_stale: bool,
 }
 
-/// Everything the controller remembers between cycles.
+/// Everything the controller remembers between updates.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct State {
     mode: Mode,
-    entered: u64,
+    /// The tick the mode was entered at.
+    entered_tick: u64,
     fault: Fault,
     stopped: bool,
     paused: bool,
     approach_from: [f64; 3],
-    approach_cycles: u64,
+    approach_ticks: u64,
     /// Where an approach ends: Running (at the start, or a stall while
     /// playing; playback resumes where it froze) or Holding.
     approach_then: Mode,
-    playback: u64,
-    stale: u32,
-    overcurrent: u32,
+    /// Ticks of the trajectory played.
+    playback_ticks: u64,
+    /// Ticks since the newest sample.
+    stale_ticks: u32,
+    /// Fresh samples in a row above the current limit.
+    overcurrent_samples: u32,
     last_theta: [f64; 3],
     magnets: [bool; 2],
     kp: [f64; 3],
@@ -162,24 +168,27 @@ struct State {
     last_tick: Option<u64>,
 }
 
-/// Limits and gains in the units the controller uses (rad, cycles).
+/// Limits and gains in the units the controller uses (rad, ticks).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Params {
+    /// The loop's period, s.
+    period_s: f64,
     kp_min: f64,
     kp_max: f64,
     approach_speed: f64,
     approach_tolerance: f64,
-    approach_timeout: u64,
+    approach_timeout_ticks: u64,
     approach_max_duty: f64,
-    hold: u64,
-    stall_periods: u64,
+    hold_ticks: u64,
+    stall_ticks: u64,
     fault_on_stall: bool,
-    link_stale: u32,
-    link_fault: u32,
+    link_stale_ticks: u32,
+    link_fault_ticks: u32,
     joint_min: [f64; 3],
     joint_max: [f64; 3],
     current_limit: f64,
-    current_cycles: u32,
+    /// Fresh samples above the limit that fault (one per tick while they come).
+    overcurrent_samples: u32,
     release_on_stop: bool,
 }
 
@@ -187,54 +196,70 @@ struct Params {
 #[derive(Debug, Clone)]
 pub struct Controller<'t> {
     trajectory: &'t Trajectory,
-    duration_cycles: u64,
+    duration_ticks: u64,
     p: Params,
     s: State,
 }
 
-fn cycles(seconds: f64) -> u64 {
-    (seconds / DT).round().max(0.0) as u64
+/// `seconds` in ticks of `period_s`, to the nearest.
+fn ticks(seconds: f64, period_s: f64) -> u64 {
+    (seconds / period_s).round().max(0.0) as u64
+}
+
+/// `ms` in ticks of `period_ns`, rounded up (at least as long).
+fn ms_ticks(ms: u32, period_ns: u64) -> u32 {
+    let ticks = (u64::from(ms) * 1_000_000).div_ceil(period_ns.max(1));
+    ticks.min(u64::from(u32::MAX)) as u32
 }
 
 impl<'t> Controller<'t> {
-    pub fn new(trajectory: &'t Trajectory, config: &Config, robot: &Robot) -> Controller<'t> {
+    /// The controller of a loop of `period_ns` (`LoopParams::period_ns`):
+    /// the configuration's seconds and milliseconds become ticks of it.
+    pub fn new(
+        trajectory: &'t Trajectory,
+        config: &Config,
+        robot: &Robot,
+        period_ns: u64,
+    ) -> Controller<'t> {
         let c = &config.control;
         let s = &config.safety;
         let margin = s.joint_limit_margin_deg.to_radians();
+        let period_s = crate::timing::period_s(period_ns);
         let p = Params {
+            period_s,
             kp_min: c.kp_min,
             kp_max: c.kp_max,
             approach_speed: c.approach_speed_dps.to_radians(),
             approach_tolerance: c.approach_tolerance_deg.to_radians(),
-            approach_timeout: cycles(c.approach_timeout_s),
+            approach_timeout_ticks: ticks(c.approach_timeout_s, period_s),
             approach_max_duty: c.approach_max_duty,
-            hold: cycles(c.hold_s),
-            stall_periods: u64::from(s.stall_periods),
+            hold_ticks: ticks(c.hold_s, period_s),
+            stall_ticks: u64::from(s.stall_periods),
             fault_on_stall: s.after_stall == AfterStall::Fault,
-            link_stale: s.link_stale_cycles,
-            link_fault: s.link_fault_ms,
+            link_stale_ticks: s.link_stale_cycles,
+            link_fault_ticks: ms_ticks(s.link_fault_ms, period_ns),
             joint_min: robot.joint_min.map(|v| v - margin),
             joint_max: robot.joint_max.map(|v| v + margin),
             current_limit: s.motor_current_limit_a,
-            current_cycles: s.motor_current_time_ms,
+            overcurrent_samples: ms_ticks(s.motor_current_time_ms, period_ns),
             release_on_stop: s.magnets_on_stop == MagnetPolicy::Release,
         };
         Controller {
             trajectory,
-            duration_cycles: cycles(trajectory.duration()),
+            duration_ticks: ticks(trajectory.duration(), period_s),
             p,
             s: State {
                 mode: Mode::Idle,
-                entered: 0,
+                entered_tick: 0,
                 fault: Fault::None,
                 stopped: false,
                 paused: false,
                 approach_from: [0.0; 3],
-                approach_cycles: 0,
+                approach_ticks: 0,
                 approach_then: Mode::Running,
-                playback: 0,
-                stale: u32::MAX / 2,
-                overcurrent: 0,
+                playback_ticks: 0,
+                stale_ticks: u32::MAX / 2,
+                overcurrent_samples: 0,
                 last_theta: [0.0; 3],
                 magnets: trajectory.setpoint(0.0).magnets,
                 kp: c.kp_per_deg,
@@ -271,22 +296,23 @@ impl<'t> Controller<'t> {
         self.s.kp
     }
 
-    fn enter(&mut self, mode: Mode, cycle: u64) {
+    fn enter(&mut self, mode: Mode, tick: u64) {
         self.s.mode = mode;
-        self.s.entered = cycle;
+        self.s.entered_tick = tick;
     }
 
-    /// Ends the run with `fault` (the loop reports overruns here; a failing
-    /// board shows as missing samples, which `update` turns into LinkLost).
-    pub fn fail(&mut self, fault: Fault, cycle: u64) {
+    /// Ends the run with `fault` at `tick` (the loop reports overruns here; a
+    /// failing board shows as missing samples, which `update` turns into
+    /// LinkLost).
+    pub fn fail(&mut self, fault: Fault, tick: u64) {
         if !is_final(self.s.mode) {
             self.s.fault = fault;
-            self.enter(Mode::Fault, cycle);
+            self.enter(Mode::Fault, tick);
         }
     }
 
-    /// Applies an operator request, or says why not.
-    pub fn request(&mut self, r: Request, cycle: u64) -> Result<(), Rejected> {
+    /// Applies an operator request at `tick`, or says why not.
+    pub fn request(&mut self, r: Request, tick: u64) -> Result<(), Rejected> {
         if is_final(self.s.mode) {
             return Err(Rejected::Finished);
         }
@@ -305,9 +331,9 @@ impl<'t> Controller<'t> {
             }
             Request::Stop => {
                 self.s.stopped = true;
-                self.enter(Mode::Done, cycle);
+                self.enter(Mode::Done, tick);
             }
-            Request::EStop => self.fail(Fault::EStop, cycle),
+            Request::EStop => self.fail(Fault::EStop, tick),
             Request::SetKp { joint, kp_per_deg } => {
                 if !(self.p.kp_min..=self.p.kp_max).contains(&kp_per_deg) {
                     return Err(Rejected::KpOutOfRange);
@@ -323,7 +349,7 @@ impl<'t> Controller<'t> {
     }
 
     fn playback_time(&self) -> f64 {
-        self.s.playback as f64 * DT
+        self.s.playback_ticks as f64 * self.p.period_s
     }
 
     /// Where the approach under way leads: the path's point where playback
@@ -337,13 +363,13 @@ impl<'t> Controller<'t> {
 
     /// Starts an approach from the measured pose `from` to the path's point
     /// where playback stands, ending in `then`.
-    fn approach(&mut self, from: [f64; 3], then: Mode, cycle: u64) {
+    fn approach(&mut self, from: [f64; 3], then: Mode, tick: u64) {
         self.s.approach_then = then;
         let to = self.approach_target().theta;
         let travel = (0..3).map(|j| (to[j] - from[j]).abs()).fold(0.0, f64::max);
         self.s.approach_from = from;
-        self.s.approach_cycles = cycles(travel / self.p.approach_speed).max(1);
-        self.enter(Mode::Approach, cycle);
+        self.s.approach_ticks = ticks(travel / self.p.approach_speed, self.p.period_s).max(1);
+        self.enter(Mode::Approach, tick);
     }
 
     /// After a stall the robot is off the path (PWM was zero: the board's
@@ -351,60 +377,64 @@ impl<'t> Controller<'t> {
     /// instead of jumping back on, or fault, by `safety.after_stall`.
     /// `skipped`: periods this wake-up skipped (no command went out);
     /// `silence`: periods without a sample before this one (0 if none came).
-    fn on_stall(&mut self, skipped: u64, silence: u64, theta: [f64; 3], cycle: u64) {
+    fn on_stall(&mut self, skipped: u64, silence: u64, theta: [f64; 3], tick: u64) {
         let then = match self.s.mode {
             Mode::Approach => self.s.approach_then,
             m @ (Mode::Running | Mode::Holding) => m,
             _ => return,
         };
-        if skipped.max(silence) <= self.p.stall_periods {
+        if skipped.max(silence) <= self.p.stall_ticks {
             return;
         }
         if self.p.fault_on_stall {
-            self.fail(Fault::Stall, cycle);
+            self.fail(Fault::Stall, tick);
         } else {
-            self.approach(theta, then, cycle);
+            self.approach(theta, then, tick);
         }
     }
 
-    /// One cycle. `cycle` is the deadline index (1 kHz ticks since the start):
+    /// One update, at `tick` (the deadline index: periods since the start);
     /// it advances by more than one after a stall that skipped periods.
-    pub fn update(&mut self, m: &Measurement, cycle: u64) -> Output {
-        let ticks = self
+    pub fn update(&mut self, m: &Measurement, tick: u64) -> Output {
+        let passed = self
             .s
             .last_tick
-            .map_or(1, |t| cycle.saturating_sub(t).max(1));
-        self.s.last_tick = Some(cycle);
-        let silence = if m.fresh { u64::from(self.s.stale) } else { 0 };
+            .map_or(1, |t| tick.saturating_sub(t).max(1));
+        self.s.last_tick = Some(tick);
+        let silence = if m.fresh {
+            u64::from(self.s.stale_ticks)
+        } else {
+            0
+        };
         if m.fresh {
-            self.s.stale = 0;
+            self.s.stale_ticks = 0;
             self.s.last_theta = m.theta;
         } else {
-            self.s.stale = self
+            self.s.stale_ticks = self
                 .s
-                .stale
-                .saturating_add(ticks.min(u64::from(u32::MAX)) as u32);
+                .stale_ticks
+                .saturating_add(passed.min(u64::from(u32::MAX)) as u32);
         }
         let theta = self.s.last_theta;
-        let link_ok = self.s.stale < self.p.link_stale;
+        let link_ok = self.s.stale_ticks < self.p.link_stale_ticks;
 
         if !is_final(self.s.mode) {
-            self.check_safety(m, cycle);
+            self.check_safety(m, tick);
         }
-        self.on_stall(ticks - 1, silence, theta, cycle);
+        self.on_stall(passed - 1, silence, theta, tick);
         let mut reference = self.trajectory.setpoint(0.0);
         match self.s.mode {
             Mode::Idle => {
                 if m.fresh {
-                    self.approach(theta, Mode::Running, cycle);
+                    self.approach(theta, Mode::Running, tick);
                 }
                 reference.theta = theta;
             }
             Mode::Approach => {
                 let target = self.approach_target();
                 reference = target;
-                let elapsed = cycle - self.s.entered;
-                let f = (elapsed as f64 / self.s.approach_cycles as f64).min(1.0);
+                let elapsed = tick - self.s.entered_tick;
+                let f = (elapsed as f64 / self.s.approach_ticks as f64).min(1.0);
                 for j in 0..3 {
                     reference.theta[j] =
                         self.s.approach_from[j] + f * (target.theta[j] - self.s.approach_from[j]);
@@ -415,24 +445,24 @@ impl<'t> Controller<'t> {
                     // Playback goes on where it stood (0 at the start); a
                     // run paused before a stall is back in Running, still
                     // paused (only Running can be paused).
-                    self.enter(self.s.approach_then, cycle);
-                } else if elapsed > self.s.approach_cycles + self.p.approach_timeout {
-                    self.fail(Fault::ApproachTimeout, cycle);
+                    self.enter(self.s.approach_then, tick);
+                } else if elapsed > self.s.approach_ticks + self.p.approach_timeout_ticks {
+                    self.fail(Fault::ApproachTimeout, tick);
                 }
             }
             Mode::Running => {
                 reference = self.trajectory.setpoint(self.playback_time());
                 if link_ok && !self.s.paused {
-                    self.s.playback += ticks;
+                    self.s.playback_ticks += passed;
                 }
-                if self.s.playback > self.duration_cycles {
-                    self.enter(Mode::Holding, cycle);
+                if self.s.playback_ticks > self.duration_ticks {
+                    self.enter(Mode::Holding, tick);
                 }
             }
             Mode::Holding => {
                 reference = self.trajectory.setpoint(self.trajectory.duration());
-                if cycle - self.s.entered >= self.p.hold {
-                    self.enter(Mode::Done, cycle);
+                if tick - self.s.entered_tick >= self.p.hold_ticks {
+                    self.enter(Mode::Done, tick);
                 }
             }
             // Paused is how `mode()` shows a paused Running; the state machine
@@ -476,31 +506,27 @@ impl<'t> Controller<'t> {
         }
     }
 
-    fn check_safety(&mut self, m: &Measurement, cycle: u64) {
-        if self.s.stale >= self.p.link_fault && self.s.mode != Mode::Idle {
-            return self.fail(Fault::LinkLost, cycle);
-        }
-        if self.s.mode == Mode::Idle
-            && self.s.stale >= self.p.link_fault
-            && cycle >= u64::from(self.p.link_fault)
-        {
-            return self.fail(Fault::LinkLost, cycle);
+    fn check_safety(&mut self, m: &Measurement, tick: u64) {
+        let lost = self.s.stale_ticks >= self.p.link_fault_ticks;
+        // In Idle the first sample may take that long to come after the start.
+        if lost && (self.s.mode != Mode::Idle || tick >= u64::from(self.p.link_fault_ticks)) {
+            return self.fail(Fault::LinkLost, tick);
         }
         if !m.fresh {
             return;
         }
         for j in 0..3 {
             if !(self.p.joint_min[j]..=self.p.joint_max[j]).contains(&m.theta[j]) {
-                return self.fail(Fault::JointLimit(j as u8 + 1), cycle);
+                return self.fail(Fault::JointLimit(j as u8 + 1), tick);
             }
         }
         if m.motor_current > self.p.current_limit {
-            self.s.overcurrent += 1;
-            if self.s.overcurrent >= self.p.current_cycles {
-                self.fail(Fault::OverCurrent, cycle);
+            self.s.overcurrent_samples += 1;
+            if self.s.overcurrent_samples >= self.p.overcurrent_samples {
+                self.fail(Fault::OverCurrent, tick);
             }
         } else {
-            self.s.overcurrent = 0;
+            self.s.overcurrent_samples = 0;
         }
     }
 }
@@ -510,6 +536,11 @@ mod tests {
     use super::*;
     use model::{Gait, GaitKind, JointPath, PathSpec, RollingPlayback};
     use std::sync::OnceLock;
+
+    use crate::run::PERIOD_NS;
+
+    /// The loop's period, s.
+    const PERIOD_S: f64 = 0.001;
 
     fn robot() -> Robot {
         Robot::default_rdb()
@@ -558,7 +589,7 @@ mod tests {
 
     /// A controller 3 s into `traj` (Running) on a perfect servo, and its outputs.
     fn playing<'t>(traj: &'t Trajectory, cfg: &Config) -> (Controller<'t>, Vec<Output>) {
-        let mut c = Controller::new(traj, cfg, &robot());
+        let mut c = Controller::new(traj, cfg, &robot(), PERIOD_NS);
         let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
         assert_eq!(out.last().unwrap().mode, Mode::Running);
         (c, out)
@@ -568,7 +599,7 @@ mod tests {
     fn modes_go_idle_approach_running_holding_done() {
         let traj = rolling(30.0);
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot());
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
         let start = [2.0, 2.1, 2.2];
         let out = run_ideal(&mut c, start, 100_000);
         let mut modes: Vec<Mode> = out.iter().map(|o| o.mode).collect();
@@ -577,7 +608,7 @@ mod tests {
             modes,
             vec![Mode::Approach, Mode::Running, Mode::Holding, Mode::Done]
         );
-        let running = out.iter().filter(|o| o.mode == Mode::Running).count() as f64 * DT;
+        let running = out.iter().filter(|o| o.mode == Mode::Running).count() as f64 * PERIOD_S;
         assert!((running - 12.0).abs() < 0.01, "{running}");
         // The approach moves no joint faster than the approach speed.
         let max_step = out
@@ -586,7 +617,7 @@ mod tests {
             .flat_map(|w| (0..3).map(move |j| (w[1].theta_ref[j] - w[0].theta_ref[j]).abs()))
             .fold(0.0, f64::max);
         assert!(
-            max_step <= cfg.control.approach_speed_dps.to_radians() * DT * 1.0001,
+            max_step <= cfg.control.approach_speed_dps.to_radians() * PERIOD_S * 1.0001,
             "{max_step}"
         );
         assert_eq!(out.last().unwrap().duty, [0.0; 3]);
@@ -596,7 +627,7 @@ mod tests {
     fn p_control_is_kp_times_error_saturated() {
         let traj = rolling(10.0);
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot());
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
         let nominal = robot().nominal_joints();
         c.update(&meas(nominal), 0);
         // 2° below the reference on joint 1, 30° on joint 2 (saturates).
@@ -671,7 +702,7 @@ mod tests {
         k += late;
         let o = c.update(&meas(on_path), k);
         assert_eq!(o.mode, Mode::Running);
-        assert!((c.playback_time() - before - late as f64 * DT).abs() < 1e-9);
+        assert!((c.playback_time() - before - late as f64 * PERIOD_S).abs() < 1e-9);
         // 2 s without a cycle; the robot sagged 25° on every joint.
         let frozen = c.playback_time();
         let sagged = on_path.map(|t| t - 25f64.to_radians());
@@ -705,7 +736,7 @@ mod tests {
         assert!(max_duty <= cfg.control.approach_max_duty, "{max_duty}");
         assert!(max_duty > 0.0);
         assert!(
-            (c.playback_time() - frozen).abs() < 2.0 * DT,
+            (c.playback_time() - frozen).abs() < 2.0 * PERIOD_S,
             "playback froze"
         );
         assert_eq!(c.fault(), Fault::None);
@@ -781,13 +812,13 @@ mod tests {
     fn joint_limit_and_overcurrent_fault() {
         let traj = rolling(30.0);
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot());
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
         c.update(&meas(robot().nominal_joints()), 0);
         c.update(&meas([2.0, 5.0, 2.0]), 1);
         assert_eq!(c.fault(), Fault::JointLimit(2));
         assert_eq!(c.update(&meas([2.0, 5.0, 2.0]), 2).duty, [0.0; 3]);
 
-        let mut c = Controller::new(&traj, &cfg, &robot());
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
         let nominal = robot().nominal_joints();
         let hot = Measurement {
             motor_current: 10.0,
@@ -805,7 +836,7 @@ mod tests {
     fn requests_are_validated() {
         let traj = rolling(30.0);
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot());
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
         assert_eq!(
             c.request(
                 Request::SetKp {
@@ -869,7 +900,7 @@ mod tests {
         let robot = robot();
         let traj = Trajectory::Gait(Gait::new(&robot, GaitKind::Flip, 2));
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot);
+        let mut c = Controller::new(&traj, &cfg, &robot, PERIOD_NS);
         let o = c.update(&meas(robot.nominal_joints()), 0);
         assert!(o.phi_ref.is_nan());
         let o = c.update(&meas(robot.nominal_joints()), 1);
@@ -888,7 +919,7 @@ mod tests {
         let gait = Gait::new(&robot, GaitKind::Inchworm, 2);
         let traj = Trajectory::Gait(gait.clone());
         let cfg = Config::default_config();
-        let mut c = Controller::new(&traj, &cfg, &robot);
+        let mut c = Controller::new(&traj, &cfg, &robot, PERIOD_NS);
         let out = run_ideal(&mut c, robot.nominal_joints(), 200_000);
         let mut seen: Vec<[bool; 2]> = out
             .iter()
@@ -899,5 +930,45 @@ mod tests {
         let mut expected: Vec<[bool; 2]> = gait.keyframes.iter().map(|k| k.magnets).collect();
         expected.dedup();
         assert_eq!(seen, expected);
+    }
+
+    /// Issue 19: the period is the loop's (`LoopParams::period_ns`), not a
+    /// constant: at 2 ms the path plays in the same seconds in half the
+    /// ticks, and a silent link faults after the same milliseconds.
+    #[test]
+    fn durations_follow_the_loops_period() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let period_s = 0.002;
+        let mut c = Controller::new(&traj, &cfg, &robot(), 2_000_000);
+        assert_eq!(c.p.period_s, period_s);
+        let out = run_ideal(&mut c, [2.0, 2.1, 2.2], 100_000);
+        let running = out.iter().filter(|o| o.mode == Mode::Running).count() as f64 * period_s;
+        assert!((running - 12.0).abs() < 0.01, "{running}");
+        let hold = out.iter().filter(|o| o.mode == Mode::Holding).count() as f64 * period_s;
+        assert!((hold - cfg.control.hold_s).abs() < 0.01, "{hold}");
+
+        let (mut c, out) = {
+            let mut c = Controller::new(&traj, &cfg, &robot(), 2_000_000);
+            let out = run_ideal(&mut c, robot().nominal_joints(), 3000);
+            (c, out)
+        };
+        let mut tick = out.len() as u64 - 1;
+        let stale = Measurement {
+            fresh: false,
+            ..meas(out.last().unwrap().theta_ref)
+        };
+        let ticks_to_fault = (0..)
+            .find(|_| {
+                tick += 1;
+                c.update(&stale, tick).mode == Mode::Fault
+            })
+            .unwrap();
+        assert_eq!(c.fault(), Fault::LinkLost);
+        assert_eq!(
+            (ticks_to_fault + 1) * 2,
+            u64::from(cfg.safety.link_fault_ms),
+            "{ticks_to_fault} ticks of 2 ms"
+        );
     }
 }

@@ -5,19 +5,18 @@
 //! `rdbd calibrate` runs the same way with its own decide phase
 //! ([`run_live_strategy`]).
 
-use crate::bus::{Bus, NullBus};
+use crate::bus::{Bus, BusSummary, NullBus};
 use crate::config::Config;
-use crate::controller::{Controller, Fault, DT};
+use crate::controller::{Controller, Fault};
 use crate::rt::{self, RtStatus};
 use crate::run::requests::{LiveOperator, StopSignal};
 use crate::run::{self, LoopParams, Strategy};
 use crate::setup::OpenBoard;
 use crate::stats::RunStats;
-use crate::timing::MonotonicClock;
+use crate::timing::{period_s, MonotonicClock};
 use drivers::{Calibration, LinkHealth};
 use ipc::{Event, EventKind, RunEndReason, RunInfoKey, ServicePrefix};
 use model::{Robot, Trajectory};
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 /// What to run.
@@ -62,6 +61,36 @@ pub struct LiveOutcome {
     pub fault: Fault,
     /// Ended by an operator stop rather than completing.
     pub stopped: bool,
+    /// What the bus did (`None` with `--no-ipc`), its thread's panic included.
+    pub bus: Option<BusSummary>,
+}
+
+/// rdbd's exit status for a run whose bus thread panicked (and that did not
+/// fault): the run happened, but readers (rdb-log, rdb-mon) and rdb/control
+/// lost it from the panic on (docs/operating.md, "Safety").
+pub const BUS_PANICKED: u8 = 5;
+
+/// rdbd's exit status for a run whose report was printed but could not be
+/// written into `--out-dir` (a full disk, a file size limit).
+pub const REPORT_NOT_WRITTEN: u8 = 4;
+
+impl LiveOutcome {
+    /// rdbd's exit status (docs/operating.md): the run's own outcome first
+    /// (1: a fault, or not ended), then what was lost of its record (a
+    /// panicked bus thread, then an unwritten report).
+    pub fn exit_status(&self, report_written: bool) -> u8 {
+        let final_mode = self.stats.final_mode.unwrap_or(ipc::Mode::Idle);
+        let bus_panicked = self.bus.as_ref().is_some_and(|b| b.panicked.is_some());
+        if self.fault != Fault::None || !crate::controller::is_final(final_mode) {
+            1
+        } else if bus_panicked {
+            BUS_PANICKED
+        } else if !report_written {
+            REPORT_NOT_WRITTEN
+        } else {
+            0
+        }
+    }
 }
 
 /// Why a live run could not run.
@@ -109,7 +138,12 @@ pub fn run_live(
                 plan.run_id,
             )
         };
-        let mut controller = Controller::new(&plan.trajectory, &plan.config, &plan.robot);
+        let mut controller = Controller::new(
+            &plan.trajectory,
+            &plan.config,
+            &plan.robot,
+            params.period_ns,
+        );
         let name = &plan.trajectory_name;
         loop_thread(
             name,
@@ -192,7 +226,7 @@ fn loop_thread<S: Strategy + ?Sized>(
         tracing::warn!(%problems, "running without real-time scheduling: expect late cycles");
     }
     rt::prefault_stack(1 << 20);
-    publish_start(bus.as_mut(), params.run_id, name, documents, &realtime);
+    publish_start(bus.as_mut(), params, name, documents, &realtime);
 
     let mut stats = RunStats::new(params.period_ns);
     let stolen_before = rt::stolen_ns(options.cpu);
@@ -215,13 +249,11 @@ fn loop_thread<S: Strategy + ?Sized>(
         &stats,
         end_reason(fault, stopped),
     );
-    if let Some(t) = bus_thread {
-        let dropped = t.counters.states_dropped.load(Ordering::Relaxed);
-        if dropped > 0 {
-            tracing::warn!(dropped, "states not published: the bus thread fell behind");
-        }
-        t.finish()?;
-    }
+    let bus = bus_thread.map(|t| {
+        let summary = t.finish();
+        log_bus_losses(&summary);
+        summary
+    });
     let health = board.health();
     if let Some(r) = health.refused_hello {
         tracing::error!(
@@ -235,7 +267,32 @@ fn loop_thread<S: Strategy + ?Sized>(
         realtime,
         fault,
         stopped,
+        bus,
     })
+}
+
+/// What the bus lost, in the log (the report has it too).
+fn log_bus_losses(bus: &BusSummary) {
+    if let Some(panic) = &bus.panicked {
+        tracing::error!(
+            %panic,
+            "the bus thread panicked: readers and rdb/control lost the run from there"
+        );
+    }
+    if bus.states_dropped > 0 {
+        tracing::warn!(
+            dropped = bus.states_dropped,
+            "states not published: the bus thread fell behind"
+        );
+    }
+    if bus.acks_dropped > 0 {
+        tracing::warn!(
+            dropped = bus.acks_dropped,
+            late = bus.acks_dropped_by.late,
+            client_gone = bus.acks_dropped_by.client_gone,
+            "answers to rdb/control requests that did not reach their client"
+        );
+    }
 }
 
 /// The `rdbd_version` document of every run.
@@ -283,19 +340,21 @@ pub fn new_run_id() -> u64 {
         .map_or(1, |d| d.as_millis() as u64)
 }
 
-/// RunStart (its text `name`), the run's `documents` (RunInfo), and a
-/// warning Message when the loop is not real-time (so monitors show it too).
+/// RunStart (its text `name`, its period in s), the run's `documents`
+/// (RunInfo), and a warning Message when the loop is not real-time (so
+/// monitors show it too).
 fn publish_start(
     bus: &mut dyn Bus,
-    run_id: u64,
+    params: &LoopParams,
     name: &str,
     documents: &[Event],
     realtime: &RtStatus,
 ) {
+    let run_id = params.run_id;
     let t = ipc::monotonic_ns;
     let mut start = Event::new(EventKind::RunStart, run_id, 0, t()).with_text(name);
     start.aux = u64::from(ipc::IPC_VERSION);
-    start.values[0] = DT;
+    start.values[0] = period_s(params.period_ns);
     bus.publish_event(&start);
     for e in documents {
         bus.publish_event(e);
@@ -323,7 +382,49 @@ fn publish_end(bus: &mut dyn Bus, run_id: u64, stats: &RunStats, reason: RunEndR
         stats.truth_distance_mm.unwrap_or(0.0),
         stats.motor_energy_j,
         stats.magnet_energy_j,
-        (stats.executed + stats.missed) as f64 * DT,
+        (stats.executed + stats.missed) as f64 * period_s(stats.period_ns),
     ];
     bus.publish_event(&end);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(final_mode: ipc::Mode, fault: Fault, panicked: Option<&str>) -> LiveOutcome {
+        let mut stats = RunStats::new(1_000_000);
+        stats.final_mode = Some(final_mode);
+        LiveOutcome {
+            stats,
+            health: LinkHealth::default(),
+            realtime: RtStatus::default(),
+            fault,
+            stopped: false,
+            bus: Some(BusSummary {
+                panicked: panicked.map(String::from),
+                ..BusSummary::default()
+            }),
+        }
+    }
+
+    /// Issue 19: a panicked bus thread is an exit status of its own (5),
+    /// after the run's own outcome (a fault is 1) and before an unwritten
+    /// report (4).
+    #[test]
+    fn the_exit_status_says_a_fault_then_a_panicked_bus_then_an_unwritten_report() {
+        use ipc::Mode::{Done, Fault as Faulted, Running};
+        let ok = outcome(Done, Fault::None, None);
+        assert_eq!((ok.exit_status(true), ok.exit_status(false)), (0, 4));
+        let panicked = outcome(Done, Fault::None, Some("boom"));
+        assert_eq!(panicked.exit_status(true), BUS_PANICKED);
+        assert_eq!(panicked.exit_status(false), BUS_PANICKED);
+        let faulted = outcome(Faulted, Fault::EStop, Some("boom"));
+        assert_eq!(faulted.exit_status(false), 1);
+        assert_eq!(outcome(Running, Fault::None, None).exit_status(true), 1);
+        let no_ipc = LiveOutcome {
+            bus: None,
+            ..outcome(Done, Fault::None, None)
+        };
+        assert_eq!(no_ipc.exit_status(true), 0);
+    }
 }

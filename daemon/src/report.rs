@@ -4,6 +4,7 @@
 //! (max φ > 330°) where φ is known (simulation); for a walking gait, the
 //! steps completed and the distance walked instead.
 
+use crate::bus::BusSummary;
 use crate::rt::RtStatus;
 use crate::stats::RunStats;
 use drivers::LinkHealth;
@@ -246,6 +247,9 @@ pub struct RunReport {
     pub cycles: Cycles,
     pub timing: Timing,
     pub link: Link,
+    /// What the bus thread did and lost (a run with shared memory).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bus: Option<BusSummary>,
     pub realtime: RtStatus,
     /// Peak resident memory of the rdbd process (VmHWM), MiB.
     pub peak_rss_mib: Option<f64>,
@@ -303,6 +307,12 @@ impl RunReport {
             magnet_j_per_m: per_m(magnet_j),
             total_j_per_m: per_m(motor_j + magnet_j),
         });
+        self
+    }
+
+    /// Adds what the bus did (`None`: the run had no shared memory).
+    pub fn with_bus(mut self, bus: Option<BusSummary>) -> RunReport {
+        self.bus = bus;
         self
     }
 
@@ -413,6 +423,7 @@ impl RunReport {
                 },
                 write_failures: link.write_failures,
             },
+            bus: None,
             realtime: ctx.realtime,
             peak_rss_mib: peak_rss_mib(),
             replay: None,
@@ -606,6 +617,9 @@ impl fmt::Display for RunReport {
             r.other,
             l.write_failures
         )?;
+        if let Some(bus) = &self.bus {
+            write_bus(f, bus)?;
+        }
         writeln!(f, "  real time           {}", self.realtime.summary())?;
         write!(
             f,
@@ -613,6 +627,33 @@ impl fmt::Display for RunReport {
             opt(self.peak_rss_mib, "MiB", 1)
         )
     }
+}
+
+/// The report's bus lines: its thread's panic first, then what it dropped.
+fn write_bus(f: &mut fmt::Formatter<'_>, bus: &BusSummary) -> fmt::Result {
+    let label = if let Some(message) = &bus.panicked {
+        writeln!(
+            f,
+            "  bus                 panicked: {message} (from then on rdb-log, rdb-mon and rdb/control lost the run)"
+        )?;
+        ""
+    } else {
+        "bus"
+    };
+    let by = &bus.acks_dropped_by;
+    writeln!(
+        f,
+        "  {label:<20}{} states published, {} dropped, {} refused; events dropped {}; requests {}, acknowledgements dropped {} (ring full {}, late {}, client gone {})",
+        bus.states_published,
+        bus.states_dropped,
+        bus.states_publish_failed,
+        bus.events_dropped,
+        bus.requests,
+        bus.acks_dropped,
+        by.ring_full,
+        by.late,
+        by.client_gone
+    )
 }
 
 #[cfg(test)]
@@ -817,6 +858,48 @@ mod tests {
         }
         assert_eq!(gait_steps_completed(0, 5.0, 10.0), 0);
         assert_eq!(gait_steps_completed(3, 99.0, 10.0), 3);
+    }
+
+    /// Issue 19: a panicked bus thread and dropped answers are in the
+    /// report, text and JSON; a run without shared memory has no bus section.
+    #[test]
+    fn the_report_says_the_bus_thread_panicked_and_counts_dropped_acks() {
+        let stats = RunStats::new(1_000_000);
+        let plain = report_for("8mm_30dps", &stats, 12.0);
+        assert!(!plain.to_string().contains("  bus "), "{plain}");
+        let json: serde_json::Value = serde_json::from_str(&plain.to_json()).unwrap();
+        assert!(json.get("bus").is_none());
+        let bus = BusSummary {
+            panicked: Some("failed printing to stderr: Broken pipe".into()),
+            states_published: 120,
+            states_dropped: 880,
+            events_dropped: 2,
+            requests: 9,
+            acks_dropped: 4,
+            acks_dropped_by: crate::bus::AcksDropped {
+                ring_full: 0,
+                late: 1,
+                client_gone: 3,
+            },
+            ..BusSummary::default()
+        };
+        let r = plain.with_bus(Some(bus));
+        let text = r.to_string();
+        for part in [
+            "  bus                 panicked: failed printing to stderr: Broken pipe",
+            "120 states published, 880 dropped",
+            "requests 9, acknowledgements dropped 4 (ring full 0, late 1, client gone 3)",
+        ] {
+            assert!(text.contains(part), "{part:?} not in\n{text}");
+        }
+        let json: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
+        assert_eq!(
+            json["bus"]["panicked"],
+            "failed printing to stderr: Broken pipe"
+        );
+        assert_eq!(json["bus"]["acks_dropped"], 4);
+        assert_eq!(json["bus"]["acks_dropped_by"]["client_gone"], 3);
+        assert_eq!(json["bus"]["states_dropped"], 880);
     }
 
     #[test]

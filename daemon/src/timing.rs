@@ -100,6 +100,12 @@ pub struct Pacer {
 /// [`Pacer::wait`], and a huge one overflows the deadlines.
 pub const PERIOD_RANGE_NS: std::ops::RangeInclusive<u64> = 1_000..=1_000_000_000;
 
+/// A period in seconds. Division, so that 1 ms is exactly the f64 `0.001`
+/// (what a recording made with a constant 1 ms replays against, bit for bit).
+pub fn period_s(period_ns: u64) -> f64 {
+    period_ns as f64 / 1e9
+}
+
 /// Whether `period_ns` is one a [`Pacer`] can keep; the error says why not.
 pub fn check_period_ns(period_ns: u64) -> Result<(), String> {
     if PERIOD_RANGE_NS.contains(&period_ns) {
@@ -277,6 +283,17 @@ pub(crate) mod tests {
                 "{e}"
             );
         }
+    }
+
+    /// The loop's 1 ms in seconds is the constant recordings were made
+    /// with (`0.001`), bit for bit, so a replay stays exact.
+    #[test]
+    fn one_millisecond_is_exactly_the_f64_of_a_thousandth() {
+        assert_eq!(
+            period_s(crate::run::PERIOD_NS).to_bits(),
+            0.001f64.to_bits()
+        );
+        assert_eq!(period_s(2_000_000), 0.002);
     }
 
     #[test]

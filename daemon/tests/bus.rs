@@ -46,7 +46,7 @@ fn a_request_gets_the_loops_answer() {
     assert_eq!(answer.kp, [0.25; 3]);
     stop.store(true, Ordering::SeqCst);
     half.join().unwrap();
-    thread.finish().unwrap();
+    assert_eq!(thread.finish().panicked, None);
 }
 
 #[test]
@@ -82,7 +82,7 @@ fn a_loop_that_does_not_answer_gets_the_client_busy_in_bounded_time() {
     assert_eq!((answer.id, answer.mode), (2, Mode::Done as u8));
     stop.store(true, Ordering::SeqCst);
     half.join().unwrap();
-    thread.finish().unwrap();
+    assert_eq!(thread.finish().panicked, None);
 }
 
 #[test]
@@ -109,5 +109,5 @@ fn a_full_request_ring_answers_busy_at_once() {
         fastest < CONTROL_ANSWER_TIMEOUT,
         "a full ring is refused without waiting ({fastest:?})"
     );
-    thread.finish().unwrap();
+    assert_eq!(thread.finish().panicked, None);
 }

@@ -87,7 +87,7 @@ fn run(fail_after: u64, reset: bool) -> (RunStats, Failing, Fault, ipc::State) {
     let robot = Robot::default_rdb();
     let config = Config::default_config();
     let traj = trajectory(&robot);
-    let mut controller = Controller::new(&traj, &config, &robot);
+    let mut controller = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
     let mut board = Failing {
         inner: SimBoard::default_rdb(9),
         reads: 0,

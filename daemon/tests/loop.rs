@@ -77,7 +77,7 @@ fn loopback_8mm_30dps_rolls_a_full_revolution() {
         traj,
         config,
     } = rig();
-    let mut controller = Controller::new(&traj, &config, &robot);
+    let mut controller = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
     let mut board = SimBoard::default_rdb(1);
     let mut stats = RunStats::new(1_000_000);
     let mut bus = Recorder::default();
@@ -156,7 +156,7 @@ fn loss_of_the_link_zeroes_pwm_within_three_cycles_then_faults() {
         traj,
         config,
     } = rig();
-    let mut controller = Controller::new(&traj, &config, &robot);
+    let mut controller = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
     let cut = 3000;
     let mut board = Unplugged {
         inner: SimBoard::default_rdb(2),
@@ -204,7 +204,7 @@ fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
         traj,
         config,
     } = rig();
-    let mut controller = Controller::new(&traj, &config, &robot);
+    let mut controller = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
     let mut board = SimBoard::default_rdb(3);
     let mut stats = RunStats::new(1_000_000);
     let mut bus = Recorder::default();
@@ -326,7 +326,7 @@ fn publishing_over_real_shared_memory_allocates_nothing_on_the_loop_thread() {
     let mut received = 0u64;
     let mut pushed = 0u64;
     for round in 0..2 {
-        let mut controller = Controller::new(&traj, &config, &robot);
+        let mut controller = Controller::new(&traj, &config, &robot, daemon::run::PERIOD_NS);
         let mut board = SimBoard::default_rdb(5);
         let mut stats = RunStats::new(1_000_000);
         // Real time, so the bus thread keeps up as it would in a run.

@@ -154,8 +154,8 @@ pub fn run_on_board<X: Bus + ?Sized>(
     seed: u64,
     bus: &mut X,
 ) -> (RunStats, Fault, bool) {
-    let mut controller = Controller::new(trajectory, config, robot);
     let params = LoopParams::new(calibration.clone(), robot, config, seed);
+    let mut controller = Controller::new(trajectory, config, robot, params.period_ns);
     let mut stats = RunStats::new(params.period_ns);
     run_loop(
         &mut Plant::Simulated(board),

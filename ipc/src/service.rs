@@ -703,7 +703,7 @@ pub struct ControlServer {
     _service: ControlService,
     /// Requests answered.
     pub handled: u64,
-    /// Responses that could not be sent (client gone).
+    /// Responses that could not be sent, or whose client had gone.
     pub response_failed: u64,
 }
 
@@ -719,10 +719,13 @@ impl ControlServer {
             };
             let mut resp = handler(active.payload());
             resp.id = active.payload().id;
-            let ok = match active.loan_uninit() {
-                Ok(r) => r.write_payload(resp).send().is_ok(),
-                Err(_) => false,
-            };
+            // A client that dropped its pending request (gone, or given up
+            // waiting) never reads the answer, though sending it succeeds.
+            let ok = active.is_connected()
+                && match active.loan_uninit() {
+                    Ok(r) => r.write_payload(resp).send().is_ok(),
+                    Err(_) => false,
+                };
             if !ok {
                 self.response_failed += 1;
             }

@@ -31,13 +31,14 @@ use board::ReplayBoard;
 use clock::{ReplayClock, Speed};
 use compare::{Divergence, SignalDiff};
 use daemon::bus::{Bus, RingBus};
-use daemon::controller::{Controller, DT};
+use daemon::controller::Controller;
 use daemon::plan::PlanDoc;
 pub use daemon::report::ReplaySummary;
 use daemon::run::requests::StopSignal;
 use daemon::run::{run_loop, LoopParams};
 use daemon::setup::{self, LoadedConfig, SetupError};
 use daemon::stats::RunStats;
+use daemon::timing::period_s;
 use drivers::Plant;
 use ipc::{Event, EventKind, MessageLevel, RunInfoKey, ServicePrefix, State};
 use model::{Objective, Robot, Trajectory};
@@ -165,6 +166,8 @@ pub struct ReplayOutcome {
     /// How the replayed run ended.
     pub fault: daemon::controller::Fault,
     pub stopped: bool,
+    /// What the bus did (`None` with `--no-ipc`), its thread's panic included.
+    pub bus: Option<daemon::bus::BusSummary>,
 }
 
 /// The inputs of the replayed run: the recording's, or the what-if's.
@@ -351,7 +354,7 @@ impl Bus for CaptureBus {
     fn publish_state(&mut self, state: &State) {
         self.states.push(*state);
         if let Some(bus) = &mut self.inner {
-            while bus.state_room() < daemon::bus::STATE_RING - MAX_IN_FLIGHT {
+            while bus.state_room() < daemon::bus::STATE_RING - MAX_IN_FLIGHT && !bus.abandoned() {
                 std::thread::yield_now();
             }
             bus.publish_state(&State {
@@ -425,7 +428,12 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
             options.run_id,
         )
     };
-    let mut controller = Controller::new(&inputs.trajectory, &inputs.config.config, &inputs.robot);
+    let mut controller = Controller::new(
+        &inputs.trajectory,
+        &inputs.config.config,
+        &inputs.robot,
+        params.period_ns,
+    );
     let mut board = ReplayBoard::new(&recording.states);
     let mut clock = ReplayClock::new(
         recording
@@ -454,9 +462,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         events,
     } = bus;
     drop(inner);
-    if let Some(t) = bus_thread {
-        t.finish()?;
-    }
+    let bus = bus_thread.map(daemon::bus::BusThread::finish);
 
     let interrupted_at = operator.interrupted_at();
     let verification = options.verify.then(|| match interrupted_at {
@@ -504,6 +510,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         distance_m,
         fault,
         stopped,
+        bus,
     })
 }
 
@@ -588,7 +595,7 @@ fn publish_start(
     let mut start =
         Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
     start.aux = u64::from(ipc::IPC_VERSION);
-    start.values[0] = DT;
+    start.values[0] = period_s(inputs.plan.period_ns);
     bus.publish_event(&start);
     for e in documents {
         bus.publish_event(e);
@@ -617,7 +624,7 @@ fn publish_end(bus: &mut CaptureBus, run_id: u64, stats: &RunStats, controller: 
         0.0,
         stats.motor_energy_j,
         stats.magnet_energy_j,
-        (stats.executed + stats.missed) as f64 * DT,
+        (stats.executed + stats.missed) as f64 * period_s(stats.period_ns),
     ];
     bus.publish_event(&end);
 }

@@ -4,7 +4,6 @@
 //! inputs, open the board, run, report.
 
 use clap::{Parser, Subcommand};
-use daemon::controller::{is_final, Fault, DT};
 use daemon::live::{new_run_id, LiveOptions, LiveOutcome, LivePlan};
 use daemon::plan::PlanDoc;
 use daemon::report::{ReportContext, RunReport};
@@ -262,16 +261,9 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
     };
     let outcome = daemon::live::run_live(plan.live, board, options, stop)?;
     let written = report(&cli, &run, &outcome);
-    let final_mode = outcome.stats.final_mode.unwrap_or(ipc::Mode::Idle);
     // The run's own outcome first: a script that looks for 1 sees a fault
     // whether or not its report could be written.
-    Ok(if outcome.fault != Fault::None || !is_final(final_mode) {
-        ExitCode::from(1)
-    } else if !written {
-        ExitCode::from(REPORT_NOT_WRITTEN)
-    } else {
-        ExitCode::SUCCESS
-    })
+    Ok(ExitCode::from(outcome.exit_status(written)))
 }
 
 /// The trajectory of a live run: `--traj`, or 8mm_10dps.
@@ -375,7 +367,8 @@ struct Plan {
 fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource, simulator: Option<String>) -> Plan {
     let run_id = new_run_id();
     let distance_m = daemon::report::paper_distance_m(&inputs.trajectory, &inputs.robot);
-    let max_cycles = cli.duration.map(|d| (d / DT).ceil() as u64);
+    let period_s = daemon::timing::period_s(daemon::run::PERIOD_NS);
+    let max_cycles = cli.duration.map(|d| (d / period_s).ceil() as u64);
     let record = PlanDoc {
         trajectory: trajectory_name(cli).to_string(),
         objective: inputs.objective.name().to_string(),
@@ -431,9 +424,9 @@ fn live_options(cli: &Cli) -> Result<LiveOptions, CliError> {
     })
 }
 
-/// Exit status of a run (or replay) whose report was printed but could not
-/// be written into `--out-dir` (a full disk, a file size limit).
-const REPORT_NOT_WRITTEN: u8 = 4;
+// Exit status of a run (or replay) whose report was printed but could not
+// be written into `--out-dir` (a full disk, a file size limit).
+use daemon::live::REPORT_NOT_WRITTEN;
 
 /// Writes `text` into `dir/name` (creating `dir`), returns the path. Through
 /// a temporary file in `dir` and a rename: a write that fails (a full disk)
@@ -502,7 +495,7 @@ fn report(cli: &Cli, run: &RunFacts, outcome: &LiveOutcome) -> bool {
         health: outcome.health,
         realtime: outcome.realtime.clone(),
     };
-    let report = RunReport::new(&outcome.stats, context);
+    let report = RunReport::new(&outcome.stats, context).with_bus(outcome.bus.clone());
     say!("{report}");
     say_report_file(write_json(
         &cli.out_dir,

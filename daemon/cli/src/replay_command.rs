@@ -62,6 +62,7 @@ pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         },
     );
     report.replay = Some(summary);
+    report.bus = outcome.bus.clone();
     say!("{}", replay_lines(&outcome, &options));
     say!("{report}");
     if options.what_if.any() {
@@ -74,8 +75,10 @@ pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
     ));
     // The replay's own outcome first (as a run's): DIVERGED is 1 whether or
     // not the report could be written.
+    let bus_panicked = outcome.bus.as_ref().is_some_and(|b| b.panicked.is_some());
     Ok(match (&outcome.verification, outcome.interrupted_at) {
         (Some(Some(_)), _) => ExitCode::from(1),
+        _ if bus_panicked => ExitCode::from(daemon::live::BUS_PANICKED),
         _ if !written => ExitCode::from(REPORT_NOT_WRITTEN),
         (Some(None), Some(_)) => ExitCode::from(VERIFY_INTERRUPTED),
         _ => ExitCode::SUCCESS,

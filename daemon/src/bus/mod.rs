@@ -8,6 +8,10 @@
 //!   forwarding each request to the loop and its answer back. It also tells
 //!   the run in log lines ([`narrate`]) as states and events pass through.
 //!
+//! Nothing is lost silently: what either half drops is counted in
+//! [`BusCounters`], and [`BusThread::finish`] returns it with the bus
+//! thread's panic, if it had one ([`BusSummary`], the run report's `bus`).
+//!
 //! Why not publish from the loop directly: iceoryx2 0.10 allocates a 48-byte
 //! `Rc` for every loaned sample (`ChunkMutSharedState::new`), and its ports
 //! take an internal lock; the loop thread must do neither. The hop costs up
@@ -57,12 +61,74 @@ pub const CONTROL_ANSWER_TIMEOUT: Duration = Duration::from_millis(100);
 pub struct BusCounters {
     /// States the loop could not push (ring full): a stalled bus thread.
     pub states_dropped: AtomicU64,
+    /// Events likewise (a request's ControlAck among them).
     pub events_dropped: AtomicU64,
     /// Samples published into shared memory.
     pub states_published: AtomicU64,
     /// Samples iceoryx2 refused (no free chunk to loan).
     pub states_publish_failed: AtomicU64,
     pub control_handled: AtomicU64,
+    /// Answers the loop could not hand back (answer ring full).
+    pub acks_ring_full: AtomicU64,
+    /// Answers that came after the bus thread stopped waiting: the client
+    /// was told Busy, but the loop took the request.
+    pub acks_late: AtomicU64,
+    /// Answers whose client had gone (or was not sent to), as iceoryx2's
+    /// server counts them.
+    pub acks_client_gone: AtomicU64,
+}
+
+/// What the bus did in a run: the run report's `bus` section.
+#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize)]
+pub struct BusSummary {
+    /// The bus thread's panic message: from then on readers saw nothing
+    /// more of the run and requests went unanswered (the loop ran on).
+    pub panicked: Option<String>,
+    pub states_published: u64,
+    /// Not handed to the bus thread (ring full: it was stalled, or dead).
+    pub states_dropped: u64,
+    /// Refused by shared memory (no free chunk).
+    pub states_publish_failed: u64,
+    pub events_dropped: u64,
+    /// rdb/control requests served.
+    pub requests: u64,
+    /// Answers to requests that never reached their client.
+    pub acks_dropped: u64,
+    pub acks_dropped_by: AcksDropped,
+}
+
+/// Where answers were dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct AcksDropped {
+    /// The loop's answer ring was full.
+    pub ring_full: u64,
+    /// Later than the bus thread waits (`CONTROL_ANSWER_TIMEOUT`): the
+    /// client got Busy for a request the loop took.
+    pub late: u64,
+    /// The client had gone when its answer was ready.
+    pub client_gone: u64,
+}
+
+impl BusCounters {
+    /// The counts now, with the bus thread's panic.
+    pub fn summary(&self, panicked: Option<String>) -> BusSummary {
+        let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        let by = AcksDropped {
+            ring_full: get(&self.acks_ring_full),
+            late: get(&self.acks_late),
+            client_gone: get(&self.acks_client_gone),
+        };
+        BusSummary {
+            panicked,
+            states_published: get(&self.states_published),
+            states_dropped: get(&self.states_dropped),
+            states_publish_failed: get(&self.states_publish_failed),
+            events_dropped: get(&self.events_dropped),
+            requests: get(&self.control_handled),
+            acks_dropped: by.ring_full + by.late + by.client_gone,
+            acks_dropped_by: by,
+        }
+    }
 }
 
 /// The loop thread's publishing half.
@@ -79,6 +145,12 @@ impl RingBus {
     pub fn state_room(&self) -> usize {
         self.states.slots()
     }
+
+    /// Whether the bus thread has gone (it panicked): nothing empties the
+    /// rings any more, so waiting for room would wait for ever.
+    pub fn abandoned(&self) -> bool {
+        self.states.is_abandoned()
+    }
 }
 
 /// The loop thread's end of `<prefix>/control`: the requests the bus thread
@@ -86,6 +158,7 @@ impl RingBus {
 pub struct RingControl {
     requests: Consumer<ControlRequest>,
     responses: Producer<ControlResponse>,
+    counters: Arc<BusCounters>,
 }
 
 impl RingControl {
@@ -94,9 +167,11 @@ impl RingControl {
     pub fn poll(&mut self, handle: &mut dyn FnMut(&ControlRequest) -> ControlResponse) {
         while let Ok(r) = self.requests.pop() {
             let answer = handle(&r);
-            // The ring holds CONTROL_RING answers and the bus thread waits for
-            // each before sending the next request: it cannot be full.
-            let _ = self.responses.push(answer);
+            // Full only when late answers (to requests the bus thread gave
+            // up waiting for) pile up: that client already had its Busy.
+            if self.responses.push(answer).is_err() {
+                self.counters.acks_ring_full.fetch_add(1, Ordering::Relaxed);
+            }
         }
     }
 }
@@ -119,18 +194,28 @@ impl Bus for RingBus {
 pub struct BusThread {
     pub counters: Arc<BusCounters>,
     stop: Arc<AtomicBool>,
-    handle: Option<std::thread::JoinHandle<Result<(), IpcError>>>,
+    handle: std::thread::JoinHandle<()>,
 }
 
 impl BusThread {
-    /// Publishes what is still in the rings, then stops the thread.
-    pub fn finish(mut self) -> Result<(), IpcError> {
+    /// Publishes what is still in the rings, stops the thread, and says
+    /// what the bus did, with the thread's panic if it panicked.
+    pub fn finish(self) -> BusSummary {
         self.stop.store(true, Ordering::SeqCst);
-        match self.handle.take().map(|h| h.join()) {
-            Some(Ok(r)) => r,
-            Some(Err(_)) => Ok(()),
-            None => Ok(()),
-        }
+        let panicked = self.handle.join().err().map(|p| panic_message(&*p));
+        self.counters.summary(panicked)
+    }
+}
+
+/// A panic's message (`panic!` with a literal, or formatted).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    match (
+        payload.downcast_ref::<&str>(),
+        payload.downcast_ref::<String>(),
+    ) {
+        (Some(s), _) => (*s).to_string(),
+        (_, Some(s)) => s.clone(),
+        _ => "(no message)".to_string(),
     }
 }
 
@@ -206,7 +291,6 @@ pub fn spawn_bus_thread(
                     let _ = ready_tx.send(Err(e));
                 }
             }
-            Ok(())
         })
         .map_err(|e| IpcError::Node {
             node: "rdbd-bus".into(),
@@ -233,6 +317,7 @@ pub fn spawn_bus_thread(
     let control = RingControl {
         requests: request_rx,
         responses: response_tx,
+        counters: counters.clone(),
     };
     Ok((
         bus,
@@ -240,7 +325,7 @@ pub fn spawn_bus_thread(
         BusThread {
             counters,
             stop,
-            handle: Some(handle),
+            handle,
         },
     ))
 }
@@ -286,12 +371,19 @@ fn relay(mut ports: Ports, mut ends: RingEnds, counters: &BusCounters, stop: &At
             }
         }
         if stopping {
+            // Answers still here came after their request's wait ended.
+            while ends.responses.pop().is_ok() {
+                counters.acks_late.fetch_add(1, Ordering::Relaxed);
+            }
             return;
         }
         ports.control.poll(|req| {
             counters.control_handled.fetch_add(1, Ordering::Relaxed);
-            forward_request(req, &mut ends, last_mode)
+            forward_request(req, &mut ends, last_mode, counters)
         });
+        counters
+            .acks_client_gone
+            .store(ports.control.response_failed, Ordering::Relaxed);
         std::thread::sleep(Duration::from_micros(500));
     }
 }
@@ -299,18 +391,25 @@ fn relay(mut ports: Ports, mut ends: RingEnds, counters: &BusCounters, stop: &At
 /// Hands one control request to the loop and waits up to
 /// [`CONTROL_ANSWER_TIMEOUT`] for its answer; `Busy` if the ring is full or
 /// the loop does not answer in time (a loop that has ended, or stalls).
-fn forward_request(req: &ControlRequest, ends: &mut RingEnds, mode: Mode) -> ControlResponse {
+fn forward_request(
+    req: &ControlRequest,
+    ends: &mut RingEnds,
+    mode: Mode,
+    counters: &BusCounters,
+) -> ControlResponse {
     let busy = || ControlResponse::rejected(req.id, RejectReason::Busy, mode, [0.0; 3]);
     if ends.requests.push(*req).is_err() {
         return busy();
     }
     let asked = Instant::now();
     loop {
-        // A late answer to an earlier, timed-out request is dropped.
+        // A late answer to an earlier, timed-out request is dropped (its
+        // client was told Busy), and counted.
         if let Ok(r) = ends.responses.pop() {
             if r.id == req.id {
                 return r;
             }
+            counters.acks_late.fetch_add(1, Ordering::Relaxed);
         }
         if asked.elapsed() > CONTROL_ANSWER_TIMEOUT {
             return busy();

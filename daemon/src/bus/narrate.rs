@@ -47,15 +47,16 @@ impl Note {
 /// worth a warning; shorter overruns are debug lines.
 const PAUSE_PERIODS: u64 = 10;
 
-/// No sample for this many cycles is a lost link (docs/protocol.md's 20 ms
-/// rule) and a warning; shorter gaps (a pty's jitter) are debug lines.
-const LOST_LINK_CYCLES: u64 = 20;
+/// No sample for this long is a lost link (docs/protocol.md's 20 ms rule)
+/// and a warning; shorter gaps (a pty's jitter) are debug lines.
+const LOST_LINK_NS: u64 = 20_000_000;
 
 /// Remembers what the log has said, so that it reports changes, not states.
 #[derive(Debug, Default)]
 pub struct Narrator {
     stale: bool,
-    stale_since: u64,
+    /// Run time (`t_run_ns`, on the deadline grid) the stale stretch began at.
+    stale_since_ns: u64,
     /// The current stale stretch was long enough to be told as lost.
     stale_told: bool,
     missed: u64,
@@ -79,11 +80,13 @@ impl Narrator {
         let mut notes = Vec::new();
         let stale = s.fault_flags & ipc::fault::LINK_LOST != 0;
         if stale && !self.stale {
-            self.stale_since = s.cycle;
+            self.stale_since_ns = s.t_run_ns;
             self.stale_told = false;
         }
-        let stale_for = s.cycle.saturating_sub(self.stale_since);
-        if stale && !self.stale_told && stale_for >= LOST_LINK_CYCLES {
+        // Run time, not cycles: a stretch the loop slept through counts too.
+        let stale_for_ns = s.t_run_ns.saturating_sub(self.stale_since_ns);
+        let stale_for = stale_for_ns / 1_000_000;
+        if stale && !self.stale_told && stale_for_ns >= LOST_LINK_NS {
             self.stale_told = true;
             notes.push(Note::new(
                 Level::Warn,
@@ -99,7 +102,7 @@ impl Narrator {
             notes.push(Note::new(
                 level,
                 s.cycle,
-                format!("{what}: no sample for {stale_for} cycles"),
+                format!("{what}: no sample for {stale_for} ms"),
             ));
         }
         self.stale = stale;
@@ -259,9 +262,11 @@ mod tests {
     use super::*;
     use ipc::{ControlRequest, ControlResponse};
 
+    /// Cycle `cycle` of a run that missed no period.
     fn state(cycle: u64) -> State {
         State {
             cycle,
+            t_run_ns: cycle * 1_000_000,
             ..State::default()
         }
     }
@@ -286,9 +291,35 @@ mod tests {
         let end = n.on_state(&state(60));
         assert_eq!(end[0].level, Level::Info);
         assert!(
-            end[0].text.contains("link back: no sample for 50 cycles"),
+            end[0].text.contains("link back: no sample for 50 ms"),
             "{}",
             end[0].text
+        );
+    }
+
+    /// The loop's cycles are not its run time: a stale stretch the loop
+    /// slept through (missed periods) is told in ms of run time.
+    #[test]
+    fn a_lost_link_is_timed_on_the_deadline_grid_not_by_cycles() {
+        let mut n = Narrator::default();
+        let stale = |cycle, ms: u64| State {
+            fault_flags: ipc::fault::LINK_LOST,
+            t_run_ns: ms * 1_000_000,
+            ..state(cycle)
+        };
+        assert!(n.on_state(&stale(100, 100)).is_empty());
+        // Three cycles later, 150 ms later: a lost link.
+        let told = n.on_state(&stale(103, 250));
+        assert_eq!(told.len(), 1, "{told:?}");
+        assert!(told[0].text.contains("for 150 ms"), "{}", told[0].text);
+        let back = n.on_state(&State {
+            t_run_ns: 400_000_000,
+            ..state(104)
+        });
+        assert!(
+            back[0].text.contains("link back: no sample for 300 ms"),
+            "{}",
+            back[0].text
         );
     }
 

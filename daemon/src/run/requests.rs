@@ -311,7 +311,7 @@ mod tests {
     }
 
     fn running<'t>(t: &'t Trajectory, robot: &Robot, config: &Config) -> Controller<'t> {
-        let mut c = Controller::new(t, config, robot);
+        let mut c = Controller::new(t, config, robot, crate::run::PERIOD_NS);
         // Start where the gait starts: Idle -> Approach -> Running.
         let start = t.setpoint(0.0).theta;
         let m = Measurement {
