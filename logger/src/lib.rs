@@ -6,7 +6,8 @@
 //!   resets, stale daemon) and loss counting; pure given its inputs and time.
 //! * [`writer::RunFile`]: one MCAP file, zstd chunks flushed as they fill,
 //!   metadata record; [`writer::SpaceReserve`] for closing it on a full disk.
-//! * [`read`]: reading a run back (replay, tests) and CSV export.
+//! * [`read`]: reading a run back (replay, tests) and CSV export: the
+//!   rdb-runfile crate, which the replay uses without linking rdb-log.
 //! * [`recover`]: finishing the `.part` files a killed rdb-log left.
 //! * [`receive`]: the receive loop the binary runs.
 //!
@@ -15,7 +16,8 @@
 
 #![warn(missing_docs)]
 
-pub mod read;
+/// Reading runs back (the rdb-runfile crate).
+pub use runfile as read;
 pub mod receive;
 pub mod recorder;
 pub mod recover;

@@ -23,8 +23,8 @@ use contract::{
     EventMessage, Message, SceneBuilder, SceneMessage, Source, StateMessage, TimingMessage,
 };
 
-/// Name of the metadata record that describes a run.
-pub const RUN_METADATA: &str = "rdb_run";
+/// Name of the metadata record that describes a run (the reader's).
+pub use runfile::RUN_METADATA;
 
 /// Uncompressed message bytes per chunk: ≈ 100 cycles, 0.1 s at 1 kHz. The
 /// file is flushed at every chunk boundary, so a kill -9 loses at most the

@@ -5,7 +5,7 @@
 use daemon::plan::PlanDoc;
 use daemon::run::requests::RequestSource;
 use ipc::{ControlRequest, Event, EventKind, RunInfoAssembler, RunInfoKey, State};
-use rdb_log::read::{read_run_until_damage, ReadError};
+use runfile::{read_run_until_damage, ReadError};
 use std::path::{Path, PathBuf};
 
 /// One recorded request, as the loop applied it.

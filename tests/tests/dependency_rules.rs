@@ -162,12 +162,16 @@ fn root() -> PathBuf {
 #[test]
 fn each_crate_links_only_what_its_layer_allows() {
     let g = Graph::load(&root());
-    let rules: [(&str, &[&str]); 6] = [
+    let rules: [(&str, &[&str]); 9] = [
         (
             "rdb-daemon",
             &["mcap", "zstd", "plotters", "indicatif", "foxglove"],
         ),
         ("rdb-bridge", &["rdb-log"]),
+        // rdbd reads recordings through rdb-runfile, without the recorder.
+        ("rdbd", &["rdb-log"]),
+        ("rdb-replay", &["rdb-log"]),
+        ("rdb-runfile", &["rdb-log"]),
         ("rdb-contract", &["rdb-log", "mcap", "zstd", "foxglove"]),
         ("rdb-sim", &["iceoryx2"]),
         ("rdb-traj-cli", &["iceoryx2"]),
@@ -191,6 +195,7 @@ fn the_graph_sees_what_the_crates_really_link() {
     assert!(g.reach("rdb-bridge").contains("foxglove"));
     assert!(g.reach("rdb-daemon").contains("iceoryx2"));
     assert!(g.reach("rdb-traj-cli").contains("plotters"));
+    assert!(g.reach("rdbd").contains("mcap"), "rdbd reads recordings");
     // A dev-dependency is not linked: rdb-daemon's tests use the test kit,
     // which reads MCAP files.
     assert!(g.reach("rdb-test-kit").contains("mcap"));

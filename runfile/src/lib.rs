@@ -1,4 +1,14 @@
-//! Reading run files back: for replay, tests and the CSV export.
+//! rdb-runfile: reading rdb-log's run files back (one MCAP file per run),
+//! for replay, the tests, the fuzz targets, recovery and the CSV export.
+//!
+//! Every length is bounded by the file (and [`RECORD_LIMIT_FLOOR`] a
+//! record) and every chunk's CRC is checked, so a damaged file is an error
+//! that names the damage, never a panic or an unbounded allocation.
+//!
+//! Depends on rdb-contract (the messages), rdb-ipc (the State payload) and
+//! the mcap crate; not on rdb-log, so that the replay (and so rdbd) reads
+//! recordings without linking the recorder. rdb-log's writer takes the file
+//! format's names from here ([`RUN_METADATA`]).
 
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
@@ -12,8 +22,10 @@ use mcap::McapResult;
 use serde::de::{MapAccess, Visitor};
 use serde_json::Value;
 
-use crate::writer::RUN_METADATA;
 use contract::{EventMessage, Message, StateMessage, TimingMessage};
+
+/// Name of the metadata record that describes a run.
+pub const RUN_METADATA: &str = "rdb_run";
 
 /// Errors reading a run file; each names the file.
 #[derive(Debug, thiserror::Error)]
@@ -180,7 +192,7 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>, ReadError> {
 }
 
 /// A record can be no larger than this, or the file, whichever is larger:
-/// rdb-log's chunks hold [`crate::writer::CHUNK_SIZE`] bytes plus one message,
+/// rdb-log's chunks hold rdb-log's `CHUNK_SIZE` bytes plus one message,
 /// so a larger length is damage, not something to allocate.
 pub const RECORD_LIMIT_FLOOR: usize = 16 << 20;
 
