@@ -11,8 +11,7 @@
 //! runs no loop: the recorded commands are played as recorded).
 //!
 //! The optimiser is the levenberg-marquardt crate (MINPACK's lmder, on
-//! nalgebra 0.34, its newest release's: the workspace's 0.35 is a second
-//! copy, linked by rdbd only). Least squares fits the problem's shape:
+//! nalgebra 0.34, the workspace's nalgebra too). Least squares fits the problem's shape:
 //! residuals per sample, a few parameters, and every evaluation a whole
 //! simulation, so the few tens of evaluations Levenberg-Marquardt takes
 //! matter against the hundreds CMA-ES would; its Jacobian at the optimum is
