@@ -14,9 +14,10 @@
 
 #![warn(missing_docs)]
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::str::FromStr;
 
+use tracing_subscriber::fmt::MakeWriter;
 use tracing_subscriber::EnvFilter;
 
 /// The output format of the log (`--log-format`).
@@ -55,13 +56,40 @@ pub fn init(format: LogFormat) {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr);
+        .with_writer(QuietStderr);
     let _ = match format {
         LogFormat::Text => builder
             .with_ansi(std::io::stderr().is_terminal())
             .try_init(),
         LogFormat::Json => builder.json().try_init(),
     };
+}
+
+/// stderr that never fails: a log line that cannot be written (stderr a
+/// closed pipe, as in `rdbd 2>&1 | head`, or a full disk) is dropped.
+/// tracing-subscriber reports a failed write by printing to stderr, which
+/// panics when stderr is gone, and a panic on the thread that logged it
+/// (rdbd's bus thread, the main thread before the report) would cost the
+/// run its report.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct QuietStderr;
+
+impl Write for QuietStderr {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let _ = std::io::stderr().write_all(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        let _ = std::io::stderr().flush();
+        Ok(())
+    }
+}
+
+impl<'a> MakeWriter<'a> for QuietStderr {
+    type Writer = QuietStderr;
+    fn make_writer(&'a self) -> Self::Writer {
+        QuietStderr
+    }
 }
 
 #[cfg(test)]

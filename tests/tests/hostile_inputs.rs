@@ -297,3 +297,49 @@ fn output_into_a_closed_pipe_ends_quietly() {
     assert_eq!(o.status.code(), Some(2), "{}: {}", o.status, stderr(&o));
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
 }
+
+/// Before: with stderr a closed pipe (`rdbd 2>&1 | head` once head has its
+/// lines, or a terminal gone away) the first log line after it closed
+/// panicked the thread that logged it: tracing-subscriber reports a failed
+/// write by printing to stderr. On the bus thread that was exit 5, on the
+/// main thread the run lost its report. Now the log line is dropped and the
+/// run ends as it would have, its report on stdout.
+#[test]
+fn a_run_with_stderr_a_closed_pipe_still_ends_and_reports() {
+    let dir = temp_dir("hostile-stderr");
+    let (reader, writer) = nix::unistd::pipe().expect("pipe");
+    drop(reader);
+    let mut child = Command::new(bin("rdbd"))
+        .args([
+            "--loopback",
+            "--traj",
+            "8mm_30dps",
+            "--duration",
+            "1",
+            "--out-dir",
+            dir.path().to_str().unwrap(),
+        ])
+        .env("RDBD_CACHE_DIR", dir.path())
+        .env(
+            "RDB_IPC_PREFIX",
+            ipc::ServicePrefix::unique("hostile-stderr").as_str(),
+        )
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(writer))
+        .spawn()
+        .expect("spawn");
+    wait_with_limit(&mut child, LIMIT);
+    let o = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}\n{stdout}", o.status);
+    assert!(stdout.contains("mode"), "the report on stdout:\n{stdout}");
+    let report = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "json"))
+        .expect("the JSON report written");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).expect("report JSON");
+    assert!(json["bus"]["panicked"].is_null(), "{}", json["bus"]);
+}
