@@ -207,7 +207,7 @@ fn ticks(seconds: f64, period_s: f64) -> u64 {
 }
 
 /// `ms` in ticks of `period_ns`, rounded up (at least as long).
-fn ms_ticks(ms: u32, period_ns: u64) -> u32 {
+pub(crate) fn ms_ticks(ms: u32, period_ns: u64) -> u32 {
     let ticks = (u64::from(ms) * 1_000_000).div_ceil(period_ns.max(1));
     ticks.min(u64::from(u32::MAX)) as u32
 }

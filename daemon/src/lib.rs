@@ -3,11 +3,12 @@
 //! ([`rt`]), the bus to shared memory ([`bus`]), a live run's thread
 //! ([`live`]), calibration, configuration and the run report.
 //!
-//! Depends on the robot model, the drivers, the simulator (for `--loopback`)
-//! and rdb-ipc, never on recording or presentation: no MCAP, zstd, plotting,
+//! Depends on the robot model, the trajectory catalogue (rdb-traj), the
+//! drivers, the simulator (for `--loopback`), rdb-ipc and rdb-files, never on recording or presentation: no MCAP, zstd, plotting,
 //! progress bars or Foxglove (`cargo tree -p rdb-daemon -e normal` shows
-//! it). Replay (rdb-replay) and the experiment grid (rdb-experiment) build on
-//! this crate; the `rdbd` binary (daemon/cli) sits on top of all three.
+//! it). Replay (rdb-replay), the experiment grid (rdb-experiment) and the
+//! simulator fit (rdb-fit) build on this crate; the `rdbd` binary
+//! (daemon/cli) sits on top of them all.
 //! docs/architecture.md draws how the parts fit.
 
 // Index loops over joints 0..3 read like the equations they implement.

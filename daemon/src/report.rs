@@ -61,6 +61,10 @@ pub struct Cycles {
     /// a period): the ones to look into (a slow board, other work on the
     /// loop's CPU).
     pub missed_beyond_stolen: Option<u64>,
+    /// Operator requests answered and applied but missing from the events
+    /// (more in one cycle than the loop's fixed record holds): 0 in a live
+    /// run, whose control ring is smaller than that record.
+    pub acks_unrecorded: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -389,6 +393,7 @@ impl RunReport {
                 missed_beyond_stolen: stats
                     .stolen_ns
                     .map(|ns| stats.missed.saturating_sub(ns / stats.period_ns.max(1))),
+                acks_unrecorded: stats.acks_unrecorded,
             },
             timing: Timing {
                 wake_latency: Percentiles::of(&stats.wake_latency),
@@ -617,6 +622,13 @@ impl fmt::Display for RunReport {
             r.other,
             l.write_failures
         )?;
+        if self.cycles.acks_unrecorded > 0 {
+            writeln!(
+                f,
+                "control             {} applied requests not recorded as events (more in one cycle than the loop's record holds)",
+                self.cycles.acks_unrecorded
+            )?;
+        }
         if let Some(bus) = &self.bus {
             write_bus(f, bus)?;
         }

@@ -107,6 +107,9 @@ pub struct RunStats {
     pub write: Histogram,
     pub publish: Histogram,
     pub running_cycles: u64,
+    /// Operator requests applied but not recorded (`run::requests::Acks`
+    /// full in one cycle).
+    pub acks_unrecorded: u64,
     /// Approaches begun after a stall (`safety.stall_periods`): from
     /// Running or Holding back to Approach.
     pub reapproaches: u64,

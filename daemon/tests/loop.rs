@@ -387,6 +387,7 @@ fn a_calibration_allocates_nothing_on_the_loop_thread() {
             jog_current_limit_a: config.safety.motor_current_limit_a,
             pwm_full_scale: p.pwm_full_scale,
             safety: config.safety.clone(),
+            period_ns: p.period_ns,
         });
         let mut board = SimBoard::default_rdb(6);
         let mut stats = RunStats::new(1_000_000);

@@ -524,7 +524,8 @@ pub fn live_run(
             health: outcome.health,
             realtime: outcome.realtime.clone(),
         },
-    ))
+    )
+    .with_bus(outcome.bus.clone()))
 }
 
 /// Refuses `dir` for a grid on the robot with `setup` when a simulated grid

@@ -13,9 +13,9 @@
 //!   simulator, its sensors set against the recorded ones.
 //!
 //! Depends on rdb-daemon's loop, controller and report (unchanged, so a
-//! replay is the run again) and on rdb-log's checked reader of the
-//! recordings; nothing depends on it but the `rdbd` binary and the
-//! experiment tools. It never writes recordings (rdb-log does) and has no
+//! replay is the run again) and on rdb-runfile's checked reader of the
+//! recordings (not on rdb-log, the recorder); nothing depends on it but the
+//! `rdbd` binary and rdb-fit. It never writes recordings (rdb-log does) and has no
 //! real-time thread of its own: it paces the daemon's loop with its own
 //! clock.
 

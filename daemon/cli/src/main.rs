@@ -192,8 +192,13 @@ fn main() -> ExitCode {
 fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
     match &cli.command {
         Some(Command::Calibrate(args)) => {
-            daemon::calibrate::run_cli(args, install_stop_handler()?)?;
-            return Ok(ExitCode::SUCCESS);
+            return match daemon::calibrate::run_cli(args, install_stop_handler()?) {
+                Ok(()) => Ok(ExitCode::SUCCESS),
+                Err(e) => {
+                    tracing::error!("{e}");
+                    Ok(ExitCode::from(e.exit_status()))
+                }
+            };
         }
         Some(Command::Experiment(args)) => return experiment_command::run(args),
         Some(Command::Fit(args)) => return Ok(fit_command::run(args)),

@@ -33,12 +33,12 @@ const POLL: Duration = Duration::from_micros(500);
 /// Why the loop could not serve a request.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LinkLost {
-    /// No SAMPLE for `safety.link_fault_ms` periods: the loop faulted (link
-    /// lost). Check the cable, the port and the board's power. `last_error`
-    /// is the kind of the board's newest read error.
-    #[error("no SAMPLE for {silent_periods} ms ({})", or_no_sample(last_error))]
+    /// No SAMPLE for `safety.link_fault_ms`: the loop faulted (link lost).
+    /// Check the cable, the port and the board's power. `last_error` is the
+    /// kind of the board's newest read error.
+    #[error("no SAMPLE for {silent_ms} ms ({})", or_no_sample(last_error))]
     Silent {
-        silent_periods: u64,
+        silent_ms: u64,
         last_error: Option<ErrorKind>,
     },
     /// The loop ended (a stop, a fault, or it never started).
@@ -118,6 +118,9 @@ pub struct Limits {
     pub pwm_full_scale: i16,
     /// The link and stall limits, as a run has them.
     pub safety: SafetyConfig,
+    /// The loop's period (`LoopParams::period_ns`): the limits in ms become
+    /// ticks of it, as the controller's do.
+    pub period_ns: u64,
 }
 
 /// A link and the loop's strategy on its other end.
@@ -384,7 +387,7 @@ impl Strategy for Calibrator {
         self.fault = fault;
         let lost = match fault {
             Fault::LinkLost => LinkLost::Silent {
-                silent_periods: self.silent,
+                silent_ms: self.silent * self.limits.period_ns / 1_000_000,
                 last_error: self.last_error,
             },
             _ => LinkLost::LoopEnded,
@@ -407,7 +410,11 @@ impl Strategy for Calibrator {
         self.silent = if m.fresh { 0 } else { self.silent + elapsed };
         let stall = (elapsed - 1).max(if m.fresh { silence_before } else { 0 });
         let safety = &self.limits.safety;
-        let link_lost = self.silent >= u64::from(safety.link_fault_ms);
+        let link_lost = self.silent
+            >= u64::from(crate::controller::ms_ticks(
+                safety.link_fault_ms,
+                self.limits.period_ns,
+            ));
         let link_stale = self.silent >= u64::from(safety.link_stale_cycles);
         let is_jogging = matches!(self.active, Active::Jog { pulse_left, .. } if pulse_left > 0);
         let stall_fault = is_jogging
@@ -503,6 +510,7 @@ mod tests {
             jog_current_limit_a: 4.0,
             pwm_full_scale: 10_000,
             safety: crate::config::Config::default_config().safety,
+            period_ns: 100_000,
         }
     }
 
@@ -566,7 +574,7 @@ mod tests {
         let lost = with_loop(silent, |link| link.collect(10)).unwrap_err();
         let fault_ms = crate::config::Config::default_config().safety.link_fault_ms;
         assert!(
-            matches!(lost, LinkLost::Silent { silent_periods, last_error: None } if silent_periods >= u64::from(fault_ms)),
+            matches!(lost, LinkLost::Silent { silent_ms, last_error: None } if silent_ms >= u64::from(fault_ms)),
             "{lost:?}"
         );
         assert!(lost.to_string().ends_with(" ms (no SAMPLE yet)"), "{lost}");

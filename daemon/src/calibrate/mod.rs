@@ -115,6 +115,22 @@ pub enum CalibrateError {
     /// The loop's thread panicked.
     #[error("the calibration's loop panicked: nothing written")]
     LoopPanicked,
+    /// The bus thread panicked: the calibration finished and was written
+    /// (the loop ran on), but rdb-mon and rdb-log saw nothing after the
+    /// panic. rdbd exits 5, as after a run.
+    #[error("the bus thread panicked: {0} (the calibration was written; readers saw nothing after the panic)")]
+    BusPanicked(String),
+}
+
+impl CalibrateError {
+    /// rdbd's exit status for this error: 5 for a panicked bus thread (as
+    /// a run's), 2 for everything else.
+    pub fn exit_status(&self) -> u8 {
+        match self {
+            CalibrateError::BusPanicked(_) => 5,
+            _ => 2,
+        }
+    }
 }
 
 /// Guided two-point calibration of the joint pots, written into a config file.
@@ -234,10 +250,18 @@ pub fn run_cli(args: &CalibrateArgs, stop: Arc<StopSignal>) -> Result<(), Calibr
     if let Some(sim) = source.simulator_text()? {
         documents.push((RunInfoKey::Simulator, sim));
     }
+    // A panicked bus thread is not the calibration's failure (the loop ran
+    // on), but it is never silent: said after the file is written.
+    let bus_panicked = std::sync::Mutex::new(None);
+    let bus_panicked_in_run = &bus_panicked;
     let run = move |board, calibrator, params| {
         let outcome = crate::live::run_live_strategy(
             RUN_NAME, documents, params, calibrator, board, live, stop,
         )?;
+        *bus_panicked_in_run
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) =
+            outcome.bus.and_then(|b| b.panicked);
         Ok(LoopEnd {
             fault: outcome.fault,
             stopped: outcome.stopped,
@@ -252,7 +276,13 @@ pub fn run_cli(args: &CalibrateArgs, stop: Arc<StopSignal>) -> Result<(), Calibr
     for w in &outcome.warnings {
         eprintln!("rdbd calibrate: warning: {w}");
     }
-    Ok(())
+    match bus_panicked
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+    {
+        Some(message) => Err(CalibrateError::BusPanicked(message)),
+        None => Ok(()),
+    }
 }
 
 /// The first line: which board, which file, and whether the file is new.

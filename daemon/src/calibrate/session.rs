@@ -121,6 +121,7 @@ pub fn run_session(
         jog_current_limit_a: opts.config.safety.motor_current_limit_a,
         pwm_full_scale: full_scale,
         safety: opts.config.safety.clone(),
+        period_ns: params.period_ns,
     });
     let (lines, ended) = line_reader(input);
     std::thread::scope(|scope| {

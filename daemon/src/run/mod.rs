@@ -256,6 +256,7 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized, S: Strategy + ?
         }
     }
     stats.wall_ns = clock.now_ns() - start;
+    stats.acks_unrecorded = carry.acks.dropped;
     stats.finish(
         pacer.executed(),
         pacer.missed_total(),

@@ -437,3 +437,30 @@ fn serial_drop_ends_the_reopen_thread() {
         (reopen_threads() == 0).then_some(())
     });
 }
+
+// TIOCGEXCL: whether the tty is in exclusive mode (Linux 3.8+); nix wraps
+// no such ioctl.
+nix::ioctl_read_bad!(tiocgexcl, nix::libc::TIOCGEXCL, nix::libc::c_int);
+
+/// The board's port stays exclusive while rdbd holds it, so that no other
+/// process opens it mid-run and takes its bytes (serialport opens with
+/// TIOCEXCL; dropping its TTYPort clears it, which a duplicated descriptor
+/// did before). Asked of the tty itself: as root an exclusive tty still
+/// opens, so a second open() would prove nothing here.
+#[test]
+fn serial_port_stays_exclusive_while_open() {
+    let sim = Sim::start(&[]);
+    let b = sim.board();
+    let probe = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&sim.path)
+        .expect("open the pty again (root may)");
+    let mut exclusive: nix::libc::c_int = 0;
+    // SAFETY: `probe` is an open tty descriptor for the whole call and
+    // `exclusive` is a valid c_int for TIOCGEXCL to write.
+    unsafe { tiocgexcl(std::os::fd::AsRawFd::as_raw_fd(&probe), &mut exclusive) }
+        .expect("TIOCGEXCL");
+    assert_eq!(exclusive, 1, "the board's tty is not exclusive while open");
+    drop(b);
+}

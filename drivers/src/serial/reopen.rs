@@ -16,7 +16,7 @@
 
 use super::fd_of;
 use serialport::{DataBits, FlowControl, Parity, SerialPort, StopBits};
-use std::os::fd::OwnedFd;
+use std::os::fd::{FromRawFd, IntoRawFd, OwnedFd};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::{JoinHandle, Thread};
@@ -45,10 +45,16 @@ pub(super) fn open_port(path: &str, baud: u32) -> serialport::Result<Port> {
     let _ = port.clear(serialport::ClearBuffer::Input);
     // Best effort: a failure only costs latency, never correctness.
     let low_latency = crate::low_latency::set_low_latency(fd_of(&port)).unwrap_or(false);
-    // A duplicate of the descriptor (same open file: termios, O_NONBLOCK and
-    // exclusive mode stay), so the TTYPort and its heap-allocated name are
-    // freed here, not by whichever thread later closes the port.
-    let fd = fd_of(&port).try_clone_to_owned()?;
+    // The descriptor taken out of the TTYPort, not a duplicate of it: the
+    // TTYPort's drop clears TIOCEXCL on the tty (its close does TIOCNXCL), so
+    // dropping it would let another process open the board's port mid-run.
+    // `into_raw_fd` forgets the TTYPort (its name, a few bytes, stays
+    // allocated: once per open, on this thread), and the loop's thread then
+    // holds a plain descriptor that it can drop without the allocator.
+    let raw = port.into_raw_fd();
+    // SAFETY: `into_raw_fd` hands over the TTYPort's open descriptor and its
+    // ownership (the TTYPort is forgotten, so nothing else closes it).
+    let fd = unsafe { OwnedFd::from_raw_fd(raw) };
     Ok(Port { fd, low_latency })
 }
 
