@@ -411,3 +411,72 @@ fn a_calibration_allocates_nothing_on_the_loop_thread() {
         }
     }
 }
+
+/// A live run's loop over the real serial driver, whose link drops and comes
+/// back: `rdb-sim --pty` on a symlinked path hangs up after 2 s and is back
+/// 200 ms later on a new pty, and the loop (monotonic clock, as live) runs
+/// across it without an allocation: the board's errors are prebuilt and the
+/// port is reopened on SerialBoard's own thread (drivers/src/serial/reopen.rs).
+#[test]
+fn a_run_whose_link_drops_and_comes_back_allocates_nothing() {
+    use daemon::timing::MonotonicClock;
+    use drivers::{SerialBoard, SerialConfig};
+    let Rig {
+        robot,
+        traj,
+        mut config,
+    } = rig();
+    // The drop must not end the run: it stalls and re-approaches instead.
+    config.safety.link_fault_ms = 5000;
+    let dir = kit::dir::temp_dir("loop-reconnect");
+    let link = dir.join("board");
+    let link = link.to_str().unwrap();
+    let _sim = kit::rig::Sim::start(&[
+        "--link",
+        link,
+        "--disconnect-after-s",
+        "2",
+        "--reopen-after-ms",
+        "200",
+    ]);
+    let mut board = SerialBoard::open(SerialConfig::new(link)).expect("open the simulator's link");
+    let p = LoopParams {
+        max_cycles: Some(300),
+        ..LoopParams::new(Calibration::default(), &robot, &config, 7)
+    };
+    // A short run first, not counted: what a first use sets up once.
+    let mut controller = Controller::new(&traj, &config, &robot, p.period_ns);
+    let mut stats = RunStats::new(p.period_ns);
+    run_loop(
+        &mut Plant::Board(&mut board),
+        &mut MonotonicClock,
+        &mut NullBus,
+        &mut NoOperator,
+        &mut controller,
+        &p,
+        &mut stats,
+    );
+    // Then the run across the drop: 4 s from about 0.3 s in.
+    let p = LoopParams {
+        max_cycles: Some(4000),
+        ..p
+    };
+    let mut controller = Controller::new(&traj, &config, &robot, p.period_ns);
+    let mut stats = RunStats::new(p.period_ns);
+    let info = allocation_counter::measure(|| {
+        run_loop(
+            &mut Plant::Board(&mut board),
+            &mut MonotonicClock,
+            &mut NullBus,
+            &mut NoOperator,
+            &mut controller,
+            &p,
+            &mut stats,
+        );
+    });
+    let health = board.health();
+    assert_eq!(health.reconnects, 1, "the link did not come back: {health:?}");
+    assert!(stats.link.read_disconnected > 0, "the link never dropped");
+    assert_eq!(controller.fault(), Fault::None, "{:?}", stats.final_mode);
+    assert_allocated_nothing(&info, &stats);
+}

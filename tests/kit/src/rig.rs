@@ -20,7 +20,8 @@ pub struct Sim {
 }
 
 impl Sim {
-    /// Starts `rdb-sim --pty <extra>` and reads the `PTY <path>` line.
+    /// Starts `rdb-sim --pty <extra>` and reads the `PTY <path>` line (and,
+    /// on a thread, whatever it prints after).
     pub fn start(extra: &[&str]) -> Sim {
         let mut child = Command::new(bin("rdb-sim"))
             .arg("--pty")
@@ -31,9 +32,16 @@ impl Sim {
             .spawn()
             .expect("spawn rdb-sim");
         let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout"))
-            .read_line(&mut line)
-            .expect("rdb-sim prints its pty");
+        let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+        stdout.read_line(&mut line).expect("rdb-sim prints its pty");
+        // Keep reading: rdb-sim prints a new `PTY` line when it reopens (a
+        // closed stdout would end it at the reconnect).
+        std::thread::spawn(move || {
+            let mut sink = String::new();
+            while stdout.read_line(&mut sink).is_ok_and(|n| n > 0) {
+                sink.clear();
+            }
+        });
         let pty = line
             .trim()
             .strip_prefix("PTY ")
