@@ -475,7 +475,10 @@ fn a_run_whose_link_drops_and_comes_back_allocates_nothing() {
         );
     });
     let health = board.health();
-    assert_eq!(health.reconnects, 1, "the link did not come back: {health:?}");
+    assert_eq!(
+        health.reconnects, 1,
+        "the link did not come back: {health:?}"
+    );
     assert!(stats.link.read_disconnected > 0, "the link never dropped");
     assert_eq!(controller.fault(), Fault::None, "{:?}", stats.final_mode);
     assert_allocated_nothing(&info, &stats);
