@@ -5,7 +5,10 @@
 # must not be compiled again by the test step. A crate compiled again means
 # its features differ between the two (a dev-dependency enabling one): list
 # the feature in Cargo.toml's [workspace.dependencies] so one set serves both.
-# Usage: scripts/check-one-build.sh make-test.log
+# Usage: make test 2>&1 | tee make-test.log; scripts/check-one-build.sh make-test.log
+# Not yet in .ci/run: on a fresh clone it still finds tracing-subscriber, the
+# regex crates, matchers, itertools 0.13 and fnv compiled twice (a
+# dev-dependency's features; which one is not found yet).
 set -euo pipefail
 log=${1:?usage: $0 make-test.log}
 phase() { # $1: 1 for the build step, 2 for the test step

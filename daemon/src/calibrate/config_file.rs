@@ -271,10 +271,8 @@ mod tests {
 
     #[test]
     fn a_new_file_starts_from_the_shipped_configuration_and_is_kept_next_time() {
-        let dir = std::env::temp_dir().join(format!("rdbd-calibrate-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = kit::dir::temp_dir("calibrate-config-file");
         let path = dir.join("rig.toml");
-        let _ = std::fs::remove_file(&path);
         let new = ConfigFile::load(&path).unwrap();
         assert!(!new.existed);
         assert_eq!(new.calibration, Calibration::default());
@@ -288,6 +286,5 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("writing ") && e.contains("x.toml"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
