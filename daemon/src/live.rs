@@ -352,10 +352,7 @@ fn publish_start(
 ) {
     let run_id = params.run_id;
     let t = ipc::monotonic_ns;
-    let mut start = Event::new(EventKind::RunStart, run_id, 0, t()).with_text(name);
-    start.aux = u64::from(ipc::IPC_VERSION);
-    start.values[0] = period_s(params.period_ns);
-    bus.publish_event(&start);
+    bus.publish_event(&run_start_event(run_id, name, params.period_ns, t()));
     for e in documents {
         bus.publish_event(e);
     }
@@ -370,12 +367,27 @@ fn publish_start(
 }
 
 fn publish_end(bus: &mut dyn Bus, run_id: u64, stats: &RunStats, reason: RunEndReason) {
+    bus.publish_event(&run_end_event(run_id, stats, reason, ipc::monotonic_ns()));
+}
+
+/// A run's RunStart event: its name, the IPC version and its period in s,
+/// stamped `t_ns` (a live run's clock; a replay restamps its events).
+pub fn run_start_event(run_id: u64, name: &str, period_ns: u64, t_ns: u64) -> Event {
+    let mut start = Event::new(EventKind::RunStart, run_id, 0, t_ns).with_text(name);
+    start.aux = u64::from(ipc::IPC_VERSION);
+    start.values[0] = period_s(period_ns);
+    start
+}
+
+/// A run's RunEnd event: why it ended, the truth's distance (0 without a
+/// simulator), the energies and the run's length in s, at the last cycle's
+/// index so readers can close the run at once.
+pub fn run_end_event(run_id: u64, stats: &RunStats, reason: RunEndReason, t_ns: u64) -> Event {
     let mut end = Event::new(
         EventKind::RunEnd,
         run_id,
-        // The last cycle's index, so readers can close the run at once.
         stats.executed.saturating_sub(1),
-        ipc::monotonic_ns(),
+        t_ns,
     );
     end.code = reason as u32;
     end.values = [
@@ -384,7 +396,7 @@ fn publish_end(bus: &mut dyn Bus, run_id: u64, stats: &RunStats, reason: RunEndR
         stats.magnet_energy_j,
         (stats.executed + stats.missed) as f64 * period_s(stats.period_ns),
     ];
-    bus.publish_event(&end);
+    end
 }
 
 #[cfg(test)]

@@ -440,46 +440,37 @@ fn a_run_whose_link_drops_and_comes_back_allocates_nothing() {
         "200",
     ]);
     let mut board = SerialBoard::open(SerialConfig::new(link)).expect("open the simulator's link");
-    let p = LoopParams {
-        max_cycles: Some(300),
-        ..LoopParams::new(Calibration::default(), &robot, &config, 7)
+    // A live run's loop over `board` for `cycles`, the allocations it made.
+    let mut run = |cycles: u64| {
+        let p = LoopParams {
+            max_cycles: Some(cycles),
+            ..LoopParams::new(Calibration::default(), &robot, &config, 7)
+        };
+        let mut controller = Controller::new(&traj, &config, &robot, p.period_ns);
+        let mut stats = RunStats::new(p.period_ns);
+        let info = allocation_counter::measure(|| {
+            run_loop(
+                &mut Plant::Board(&mut board),
+                &mut MonotonicClock,
+                &mut NullBus,
+                &mut NoOperator,
+                &mut controller,
+                &p,
+                &mut stats,
+            );
+        });
+        (info, stats, controller.fault())
     };
     // A short run first, not counted: what a first use sets up once.
-    let mut controller = Controller::new(&traj, &config, &robot, p.period_ns);
-    let mut stats = RunStats::new(p.period_ns);
-    run_loop(
-        &mut Plant::Board(&mut board),
-        &mut MonotonicClock,
-        &mut NullBus,
-        &mut NoOperator,
-        &mut controller,
-        &p,
-        &mut stats,
-    );
+    let _ = run(300);
     // Then the run across the drop: 4 s from about 0.3 s in.
-    let p = LoopParams {
-        max_cycles: Some(4000),
-        ..p
-    };
-    let mut controller = Controller::new(&traj, &config, &robot, p.period_ns);
-    let mut stats = RunStats::new(p.period_ns);
-    let info = allocation_counter::measure(|| {
-        run_loop(
-            &mut Plant::Board(&mut board),
-            &mut MonotonicClock,
-            &mut NullBus,
-            &mut NoOperator,
-            &mut controller,
-            &p,
-            &mut stats,
-        );
-    });
+    let (info, stats, fault) = run(4000);
     let health = board.health();
     assert_eq!(
         health.reconnects, 1,
         "the link did not come back: {health:?}"
     );
     assert!(stats.link.read_disconnected > 0, "the link never dropped");
-    assert_eq!(controller.fault(), Fault::None, "{:?}", stats.final_mode);
+    assert_eq!(fault, Fault::None, "{:?}", stats.final_mode);
     assert_allocated_nothing(&info, &stats);
 }

@@ -94,7 +94,7 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ExperimentError + '_ 
 /// outside its folder.
 pub fn manifest(dir: &Path) -> Result<Vec<String>, ExperimentError> {
     let path = dir.join(MANIFEST);
-    let text = match files::read_to_string(&path, files::CONFIG) {
+    let text = match files::read_to_string(&path, files::DATA_FILE) {
         Ok(text) => text,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(io_error(&path)(e)),

@@ -98,7 +98,7 @@ impl HardwareState {
     pub fn load(dir: &Path) -> Result<HardwareState, ExperimentError> {
         let path = dir.join(STATE_FILE);
         // Bounded and a regular file: a FIFO or /dev/zero here must not hang.
-        let text = match files::read_to_string(&path, files::PATH_FILE) {
+        let text = match files::read_to_string(&path, files::DATA_FILE) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Ok(HardwareState {
@@ -482,9 +482,7 @@ pub fn live_run(
     let expected = daemon::setup::expected_board(&cfg.config, &cfg.calibration);
     let board =
         daemon::setup::open_board_expecting(&source, inputs.robot, &cfg.calibration, &expected)?;
-    let run_id = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(1, |d| d.as_millis() as u64);
+    let run_id = daemon::live::new_run_id();
     let plan = PlanDoc {
         trajectory: name.clone(),
         objective: inputs.objective.name().to_string(),

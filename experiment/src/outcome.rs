@@ -16,6 +16,16 @@ pub enum AngleSource {
     Operator,
 }
 
+impl AngleSource {
+    /// Its name in the index, as serde spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            AngleSource::Simulator => "simulator",
+            AngleSource::Operator => "operator",
+        }
+    }
+}
+
 /// Over which part of a run its energy was counted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -640,13 +640,7 @@ pub fn index_csv(outcomes: &[RunOutcome]) -> String {
             o.end.clone(),
             opt(o.success.map(|s| s.to_string())),
             csv_num(o.max_rolling_angle_deg),
-            opt(o.angle_source.map(|s| {
-                match s {
-                    super::outcome::AngleSource::Simulator => "simulator",
-                    super::outcome::AngleSource::Operator => "operator",
-                }
-                .to_string()
-            })),
+            opt(o.angle_source.map(|s| s.name().to_string())),
             csv_num(o.rolling_angle_error_rms_deg),
             csv_num(o.still_frame_error_rms_deg),
             o.energy_window.name().into(),

@@ -62,6 +62,16 @@ pub const RECORDING: Bound = Bound {
     max_bytes: 2048 * MIB,
 };
 
+/// A data file rdbd wrote and a tool reads back: an experiment folder's
+/// state.json, manifest, tables and rolling-angle series, a replay's
+/// what-if series (one CSV row per cycle, about 200 bytes: a one-hour run
+/// is 0.7 GiB). As large as a recording, so a series of the longest run
+/// reads.
+pub const DATA_FILE: Bound = Bound {
+    what: "data file",
+    max_bytes: 2048 * MIB,
+};
+
 /// Why an input file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {

@@ -95,8 +95,8 @@ where
 
 /// The records of a CSV text through the csv crate (quoted fields, CRLF),
 /// each with the line it starts on (from 1) and its fields trimmed, of any
-/// length. Empty lines are skipped, and with `comment` the lines starting
-/// with it; a line of blanks is one empty field.
+/// length. Empty lines and lines of blanks are skipped, and with `comment`
+/// the lines starting with it.
 pub fn csv_records(text: &str, comment: Option<u8>) -> Vec<(usize, Vec<String>)> {
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
@@ -131,6 +131,10 @@ pub fn csv_records(text: &str, comment: Option<u8>) -> Vec<(usize, Vec<String>)>
             .filter(|&&b| b == b'\n')
             .count();
         counted = start;
+        // A line of blanks reads as one empty field: blank, as an empty line.
+        if record.len() == 1 && record[0].is_empty() {
+            continue;
+        }
         out.push((line, record.iter().map(str::to_string).collect()));
     }
     out
@@ -190,9 +194,7 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
         }
     }
     // The table: the column header, then one record per sample.
-    let mut records = csv_records(text, Some(b'#'))
-        .into_iter()
-        .filter(|(_, fields)| fields != &[""]);
+    let mut records = csv_records(text, Some(b'#')).into_iter();
     if let Some((n, header)) = records.next() {
         if !header.iter().eq(COLUMNS.split(',')) {
             return Err(FormatError::Line {

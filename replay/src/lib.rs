@@ -38,7 +38,6 @@ use daemon::run::requests::StopSignal;
 use daemon::run::{run_loop, LoopParams};
 use daemon::setup::{self, LoadedConfig, SetupError};
 use daemon::stats::RunStats;
-use daemon::timing::period_s;
 use drivers::Plant;
 use ipc::{Event, EventKind, MessageLevel, RunInfoKey, ServicePrefix, State};
 use model::{Objective, Robot, Trajectory};
@@ -592,11 +591,12 @@ fn publish_start(
     documents: &[Event],
 ) {
     let run_id = options.run_id;
-    let mut start =
-        Event::new(EventKind::RunStart, run_id, 0, 0).with_text(&inputs.plan.trajectory);
-    start.aux = u64::from(ipc::IPC_VERSION);
-    start.values[0] = period_s(inputs.plan.period_ns);
-    bus.publish_event(&start);
+    bus.publish_event(&daemon::live::run_start_event(
+        run_id,
+        &inputs.plan.trajectory,
+        inputs.plan.period_ns,
+        0,
+    ));
     for e in documents {
         bus.publish_event(e);
     }
@@ -613,20 +613,8 @@ fn publish_start(
 
 fn publish_end(bus: &mut CaptureBus, run_id: u64, stats: &RunStats, controller: &Controller) {
     let reason = daemon::live::end_reason(controller.fault(), controller.stopped());
-    let mut end = Event::new(
-        EventKind::RunEnd,
-        run_id,
-        stats.executed.saturating_sub(1),
-        0,
-    );
-    end.code = reason as u32;
-    end.values = [
-        0.0,
-        stats.motor_energy_j,
-        stats.magnet_energy_j,
-        (stats.executed + stats.missed) as f64 * period_s(stats.period_ns),
-    ];
-    bus.publish_event(&end);
+    // No truth in a replay (a ReplayBoard is hardware to the loop): 0 mm.
+    bus.publish_event(&daemon::live::run_end_event(run_id, stats, reason, 0));
 }
 
 #[cfg(test)]

@@ -135,6 +135,10 @@ pub fn link(limits: Limits) -> (LoopLink, Calibrator) {
         asks: ask_rx,
         replies: reply_tx,
         adc_max: limits.calibration.adc_max(),
+        link_fault_ticks: u64::from(crate::controller::ms_ticks(
+            limits.safety.link_fault_ms,
+            limits.period_ns,
+        )),
         limits,
         active: Active::Idle,
         mode: Mode::Calibrating,
@@ -198,6 +202,8 @@ pub struct Calibrator {
     replies: Producer<Reply>,
     limits: Limits,
     adc_max: u16,
+    /// `safety.link_fault_ms` in ticks of the loop's period.
+    link_fault_ticks: u64,
     active: Active,
     mode: Mode,
     fault: Fault,
@@ -410,11 +416,7 @@ impl Strategy for Calibrator {
         self.silent = if m.fresh { 0 } else { self.silent + elapsed };
         let stall = (elapsed - 1).max(if m.fresh { silence_before } else { 0 });
         let safety = &self.limits.safety;
-        let link_lost = self.silent
-            >= u64::from(crate::controller::ms_ticks(
-                safety.link_fault_ms,
-                self.limits.period_ns,
-            ));
+        let link_lost = self.silent >= self.link_fault_ticks;
         let link_stale = self.silent >= u64::from(safety.link_stale_cycles);
         let is_jogging = matches!(self.active, Active::Jog { pulse_left, .. } if pulse_left > 0);
         let stall_fault = is_jogging

@@ -187,6 +187,7 @@ pub fn run_plain(
     Ok(LoopEnd {
         fault: calibrator.fault(),
         stopped: calibrator.stopped(),
+        bus_panicked: None,
     })
 }
 
@@ -250,21 +251,14 @@ pub fn run_cli(args: &CalibrateArgs, stop: Arc<StopSignal>) -> Result<(), Calibr
     if let Some(sim) = source.simulator_text()? {
         documents.push((RunInfoKey::Simulator, sim));
     }
-    // A panicked bus thread is not the calibration's failure (the loop ran
-    // on), but it is never silent: said after the file is written.
-    let bus_panicked = std::sync::Mutex::new(None);
-    let bus_panicked_in_run = &bus_panicked;
     let run = move |board, calibrator, params| {
         let outcome = crate::live::run_live_strategy(
             RUN_NAME, documents, params, calibrator, board, live, stop,
         )?;
-        *bus_panicked_in_run
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner) =
-            outcome.bus.and_then(|b| b.panicked);
         Ok(LoopEnd {
             fault: outcome.fault,
             stopped: outcome.stopped,
+            bus_panicked: outcome.bus.and_then(|b| b.panicked),
         })
     };
     let stdin = std::io::BufReader::new(std::io::stdin());
@@ -276,10 +270,9 @@ pub fn run_cli(args: &CalibrateArgs, stop: Arc<StopSignal>) -> Result<(), Calibr
     for w in &outcome.warnings {
         eprintln!("rdbd calibrate: warning: {w}");
     }
-    match bus_panicked
-        .into_inner()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-    {
+    // A panicked bus thread is not the calibration's failure (the loop ran
+    // on, the file is written), but it is never silent.
+    match outcome.bus_panicked {
         Some(message) => Err(CalibrateError::BusPanicked(message)),
         None => Ok(()),
     }

@@ -79,14 +79,19 @@ pub struct Outcome {
     pub second: [(f64, f64); 3],
     /// Warnings (e.g. a motor that turns against the convention).
     pub warnings: Vec<String>,
+    /// The bus thread's panic, if it panicked: the loop ran on, but readers
+    /// saw nothing after it.
+    pub bus_panicked: Option<String>,
 }
 
 /// How a calibration's loop ended, as its strategy says.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LoopEnd {
     pub fault: Fault,
     /// Ended by an operator's stop (Ctrl-C, SIGTERM, rdb-mon).
     pub stopped: bool,
+    /// The bus thread's panic message, if it panicked (a live loop's).
+    pub bus_panicked: Option<String>,
 }
 
 /// Runs a calibration session over `board`: prompts on `out`, reads the
@@ -145,7 +150,10 @@ pub fn run_session(
         drop(op);
         let end = runner.join().map_err(|_| CalibrateError::LoopPanicked)?;
         match (result, end) {
-            (Ok(outcome), Ok(_)) => Ok(outcome),
+            (Ok(outcome), Ok(end)) => Ok(Outcome {
+                bus_panicked: end.bus_panicked,
+                ..outcome
+            }),
             (Ok(_), Err(e)) => Err(e),
             // The loop ended first: its own reason says why.
             (Err(CalibrateError::LinkLost(LinkLost::LoopEnded)), end) => Err(match end? {
@@ -268,6 +276,7 @@ impl<W: Write> Operator<'_, W> {
             ring_counts: ring.mean,
             second: [0, 1, 2].map(|j| (points[j].counts, points[j].deg)),
             warnings: points.into_iter().filter_map(|p| p.warning).collect(),
+            bus_panicked: None,
         })
     }
 

@@ -55,6 +55,14 @@ pub(super) fn open_port(path: &str, baud: u32) -> serialport::Result<Port> {
     // SAFETY: `into_raw_fd` hands over the TTYPort's open descriptor and its
     // ownership (the TTYPort is forgotten, so nothing else closes it).
     let fd = unsafe { OwnedFd::from_raw_fd(raw) };
+    // serialport clears O_NONBLOCK after its open: without it a write into a
+    // full output buffer (a stalled USB bridge, a pty nobody reads) would
+    // block the loop instead of returning EAGAIN ("output buffer full").
+    nix::fcntl::fcntl(
+        &fd,
+        nix::fcntl::FcntlArg::F_SETFL(nix::fcntl::OFlag::O_NONBLOCK),
+    )
+    .map_err(|e| serialport::Error::from(std::io::Error::from(e)))?;
     Ok(Port { fd, low_latency })
 }
 
@@ -178,5 +186,29 @@ fn serve(
             }
             Err(_) => std::thread::park(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nix::fcntl::{fcntl, FcntlArg, OFlag};
+
+    /// The port the loop gets never blocks: O_NONBLOCK is set (serialport
+    /// clears it), and the tty stays exclusive.
+    #[test]
+    fn an_opened_port_is_non_blocking() {
+        let pair = nix::pty::openpty(None, None).unwrap();
+        let path = nix::unistd::ttyname(&pair.slave).unwrap();
+        let port = open_port(path.to_str().unwrap(), 115_200).unwrap();
+        let flags = OFlag::from_bits_truncate(fcntl(&port.fd, FcntlArg::F_GETFL).unwrap());
+        assert!(flags.contains(OFlag::O_NONBLOCK), "{flags:?}");
+        // Writes into the full buffer of a pty nobody reads end in EAGAIN.
+        let chunk = [0u8; 4096];
+        let full = (0..1000).find_map(|_| match nix::unistd::write(&port.fd, &chunk) {
+            Err(nix::errno::Errno::EAGAIN) => Some(()),
+            _ => None,
+        });
+        assert_eq!(full, Some(()), "the writes never saw a full buffer");
     }
 }

@@ -44,10 +44,7 @@ impl std::fmt::Display for TableError {
 
 /// Reads `text` as a header line and rows, each field trimmed.
 pub fn read(text: &str) -> Result<Table, TableError> {
-    let mut records = model::format::csv_records(text, None)
-        .into_iter()
-        // A line of blanks is blank: skipped as an empty line is.
-        .filter(|(_, fields)| fields != &[""]);
+    let mut records = model::format::csv_records(text, None).into_iter();
     let (_, names) = records.next().ok_or(TableError::Empty)?;
     Ok(Table {
         names,

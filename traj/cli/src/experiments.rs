@@ -426,7 +426,7 @@ pub struct Plotted {
 pub fn plot_dir(dir: &Path) -> Result<Plotted, String> {
     let read = |name: &str| {
         let f = dir.join(name);
-        files::read_to_string(&f, files::RECORDING).map_err(|e| {
+        files::read_to_string(&f, files::DATA_FILE).map_err(|e| {
             format!(
                 "{}: {e} (not a directory written by `rdbd experiment`?)",
                 f.display()

@@ -193,7 +193,7 @@ fn try_main(cli: Cli) -> Result<()> {
 }
 
 fn plot_replay(csv: &std::path::Path, out: Option<PathBuf>, title: Option<String>) -> Result<()> {
-    let text = files::read_to_string(csv, files::RECORDING)
+    let text = files::read_to_string(csv, files::DATA_FILE)
         .map_err(|e| format!("{}: {e}", csv.display()))?;
     let rows = replay::parse(&text).map_err(|e| format!("{}: {e}", csv.display()))?;
     let out = out.unwrap_or_else(|| csv.with_extension("png"));
