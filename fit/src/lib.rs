@@ -23,6 +23,7 @@
 //! parameter positive and the trust region's first step in proportion.
 
 pub mod keys;
+pub mod paper;
 
 use drivers::Calibration;
 use ipc::State;
@@ -79,6 +80,21 @@ pub enum FitError {
     Invalid(#[from] sim::SimError),
     #[error("{what}: {why}")]
     SimToml { what: String, why: String },
+    #[error(
+        "--test-seeds and --train-seeds share base seed(s) {}: a held-out seed must be one the fit never saw",
+        seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", ")
+    )]
+    SeedsOverlap { seeds: Vec<u64> },
+    #[error("{flag} {value:?}: {why}")]
+    Seeds {
+        flag: &'static str,
+        value: String,
+        why: String,
+    },
+    #[error(
+        "rdbd fit --paper fits to Tables 2, 3 and 4: the selection has no rolling cell of the paper's grid"
+    )]
+    NoPaperCell,
 }
 
 /// One recording, ready to be simulated: its cycles, what its ADC counts
@@ -611,24 +627,6 @@ pub fn write_sim_toml(
     report: &FitReport,
     command: &str,
 ) -> Result<String, FitError> {
-    let bad = |why: String| FitError::SimToml {
-        what: "the start sim.toml".into(),
-        why,
-    };
-    let mut doc: toml_edit::DocumentMut = start_text.parse().map_err(|e| bad(format!("{e}")))?;
-    for f in &report.fitted {
-        let (table, key) = f.key.split_once('.').expect("dotted keys");
-        let item = doc
-            .get_mut(table)
-            .and_then(|t| t.get_mut(key))
-            .and_then(|i| i.as_value_mut())
-            .ok_or_else(|| bad(format!("it has no {}", f.key)))?;
-        let decor = item.decor().clone();
-        // Six significant digits: more than any interval supports.
-        let rounded: f64 = format!("{:.5e}", f.value).parse().expect("a number");
-        *item = toml_edit::Value::from(rounded);
-        *item.decor_mut() = decor;
-    }
     let mut header = format!(
         "# Fitted by `rdbd fit` (rdbd {}):\n#   {command}\n",
         env!("CARGO_PKG_VERSION")
@@ -649,18 +647,49 @@ pub fn write_sim_toml(
         );
     }
     header += "#\n";
-    let text = header + &doc.to_string();
+    let values: Vec<(&str, f64)> = report.fitted.iter().map(|f| (f.key, f.value)).collect();
+    Ok(sim_toml_with(start_text, &values, &header)?.0)
+}
+
+/// `start_text` (a sim.toml) with `values` set, its comments and layout
+/// kept, under `header`; and the parameters it reads back as, checked as
+/// `--sim-config` checks a file (so an invalid combination is refused by
+/// name before it is simulated or written).
+pub fn sim_toml_with(
+    start_text: &str,
+    values: &[(&str, f64)],
+    header: &str,
+) -> Result<(String, SimParams), FitError> {
+    let bad = |why: String| FitError::SimToml {
+        what: "the start sim.toml".into(),
+        why,
+    };
+    let mut doc: toml_edit::DocumentMut = start_text.parse().map_err(|e| bad(format!("{e}")))?;
+    for &(key, value) in values {
+        let (table, name) = key.split_once('.').expect("dotted keys");
+        let item = doc
+            .get_mut(table)
+            .and_then(|t| t.get_mut(name))
+            .and_then(|i| i.as_value_mut())
+            .ok_or_else(|| bad(format!("it has no {key}")))?;
+        let decor = item.decor().clone();
+        // Six significant digits: more than any interval supports.
+        let rounded: f64 = format!("{value:.5e}").parse().expect("a number");
+        *item = toml_edit::Value::from(rounded);
+        *item.decor_mut() = decor;
+    }
+    let text = header.to_string() + &doc.to_string();
     let back = SimParams::from_toml_str(&text)?;
-    for f in &report.fitted {
-        let v = keys::get(&back, f.key)?;
-        if (v - f.value).abs() > 1e-5 * f.value.abs() {
+    for &(key, value) in values {
+        let v = keys::get(&back, key)?;
+        if (v - value).abs() > 1e-5 * value.abs() {
             return Err(FitError::SimToml {
                 what: "the fitted sim.toml".into(),
-                why: format!("{} reads back as {v}, not {}", f.key, f.value),
+                why: format!("{key} reads back as {v}, not {value}"),
             });
         }
     }
-    Ok(text)
+    Ok((text, back))
 }
 
 #[cfg(test)]

@@ -1,6 +1,8 @@
 //! `rdbd fit`: the simulator's parameters fitted to recorded runs (the
 //! `rdb-fit` crate), printed with their intervals and written as a sim.toml
-//! (docs/operating.md, "Fitting the simulator to your robot").
+//! (docs/operating.md, "Fitting the simulator to your robot"); `rdbd fit
+//! --paper`: fitted to the paper's Tables 2-4 on the simulated grid
+//! (`fit::paper`), the scorecard reported on held-out base seeds.
 
 use daemon::setup;
 use fit::{keys, FitOptions, FitReport, CHANNELS};
@@ -14,12 +16,20 @@ use std::process::ExitCode;
 /// follow the recorded ones. Prints each fitted value with its 95 %
 /// interval, which parameters the data cannot identify, and the error
 /// before and after, on the fitted recordings and on those held out.
+///
+/// With --paper instead of recordings: fits to the paper's Tables 2, 3 and 4
+/// on the simulated grid (rdbd experiment's runs) at the training base
+/// seeds (Nelder-Mead on a continuous surrogate of the scorecard), and
+/// prints the scorecard, all six targets, before and after on held-out
+/// base seeds the fit never saw.
 #[derive(clap::Args, Debug, Clone)]
 #[command(verbatim_doc_comment)]
 pub struct FitArgs {
-    /// Recordings (MCAP files of rdb-log's).
-    #[arg(required = true, value_name = "RUN.mcap")]
+    /// Recordings (MCAP files of rdb-log's); none with --paper.
+    #[arg(value_name = "RUN.mcap")]
     files: Vec<PathBuf>,
+    #[command(flatten)]
+    paper: PaperArgs,
     /// The parameters to fit: dotted sim.toml keys, comma-separated, `*` and `?` as wildcards.
     #[arg(long, value_name = "KEYS", default_value = keys::DEFAULT_SELECTION)]
     params: String,
@@ -30,11 +40,50 @@ pub struct FitArgs {
     #[arg(long, value_name = "START.toml")]
     sim_config: Option<PathBuf>,
     /// Hold the last N recordings out of the fit and report the error on them.
-    #[arg(long, default_value_t = 0, value_name = "N")]
+    #[arg(long, default_value_t = 0, value_name = "N", conflicts_with = "paper")]
     hold_out: usize,
     /// The optimiser's patience: at most this many times (parameters + 1) simulations per recording.
-    #[arg(long, default_value_t = 10, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1000))]
+    #[arg(long, default_value_t = 10, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1000), conflicts_with = "paper")]
     patience: u64,
+}
+
+/// `rdbd fit --paper`'s flags.
+#[derive(clap::Args, Debug, Clone)]
+struct PaperArgs {
+    /// Fit to the paper's Tables 2-4 on the simulated grid instead of to recordings.
+    #[arg(long)]
+    paper: bool,
+    /// Base seeds the fit trains on: numbers and ranges A-B, comma-separated.
+    #[arg(long, value_name = "LIST", default_value = fit::paper::DEFAULT_TRAIN_SEEDS, requires = "paper")]
+    train_seeds: String,
+    /// Base seeds held out of the fit, on which the scorecard is reported (none of the training ones).
+    #[arg(long, value_name = "LIST", default_value = fit::paper::DEFAULT_TEST_SEEDS, requires = "paper")]
+    test_seeds: String,
+    /// At most this many evaluations, each a whole grid per training seed (at least parameters + 1).
+    #[arg(long, value_name = "N", default_value_t = fit::paper::DEFAULT_EVALUATIONS as u64, value_parser = clap::value_parser!(u64).range(1..=100_000), requires = "paper")]
+    evaluations: u64,
+    /// Runs per rolling cell [default: the paper's 5]; the gaits keep the paper's 10.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=i64::from(experiment::grid::MAX_RUNS)), requires = "paper")]
+    runs: Option<u32>,
+    /// Max. CG Offset Lengths, mm, comma-separated [default: 2,4,6,8].
+    #[arg(long, value_name = "MM,...", value_delimiter = ',', requires = "paper")]
+    lengths: Option<Vec<String>>,
+    /// CG Offset Angle rates, °/s, comma-separated [default: 10,20,30].
+    #[arg(
+        long,
+        value_name = "DPS,...",
+        value_delimiter = ',',
+        requires = "paper"
+    )]
+    rates: Option<Vec<String>>,
+    /// Gaits of the held-out scorecard (Table 5; never fitted): flip, inchworm, or none [default: both].
+    #[arg(
+        long,
+        value_name = "GAIT,...",
+        value_delimiter = ',',
+        requires = "paper"
+    )]
+    gaits: Option<Vec<String>>,
 }
 
 /// Why `rdbd fit` could not run; each names the file or flag.
@@ -56,6 +105,17 @@ enum FitCommandError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error(
+        "--paper fits to the paper's tables, not to recordings, but recording(s) were given ({}): give either --paper or RUN.mcap files",
+        files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
+    )]
+    PaperWithFiles { files: Vec<PathBuf> },
+    #[error("no recording given: rdbd fit RUN.mcap [RUN.mcap...], or rdbd fit --paper")]
+    NoFiles,
+    #[error(transparent)]
+    Grid(#[from] experiment::GridError),
+    #[error(transparent)]
+    Experiment(#[from] experiment::ExperimentError),
 }
 
 /// Runs `rdbd fit`; errors are logged and exit 2, as rdbd's own.
@@ -70,6 +130,14 @@ pub fn run(args: &FitArgs) -> ExitCode {
 }
 
 fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
+    if args.paper.paper && !args.files.is_empty() {
+        return Err(FitCommandError::PaperWithFiles {
+            files: args.files.clone(),
+        });
+    }
+    if !args.paper.paper && args.files.is_empty() {
+        return Err(FitCommandError::NoFiles);
+    }
     let keys = keys::select(&args.params).map_err(FitCommandError::Params)?;
     let start = setup::load_sim_params(args.sim_config.as_deref())?;
     let start_text = match &args.sim_config {
@@ -84,6 +152,9 @@ fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
     if let Some(out) = &args.out {
         let dir = out.parent().filter(|d| !d.as_os_str().is_empty());
         setup::check_dir_of("--out", dir.unwrap_or(std::path::Path::new(".")))?;
+    }
+    if args.paper.paper {
+        return paper(args, keys, start_text);
     }
     tracing::info!(
         "fit: {} of {} recordings, parameters {}",
@@ -100,18 +171,162 @@ fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
     let report = fit::fit(&args.files, &options)?;
     say(&describe(&report));
     if let Some(out) = &args.out {
-        let text = fit::write_sim_toml(&start_text, &report, &command_line())?;
-        std::fs::write(out, text).map_err(|source| FitCommandError::Write {
-            path: out.clone(),
-            source,
-        })?;
-        say(&format!(
-            "wrote {} (rdbd --sim-config {} takes it)",
-            out.display(),
-            out.display()
-        ));
+        write_out(
+            out,
+            fit::write_sim_toml(&start_text, &report, &command_line())?,
+        )?;
     }
     Ok(())
+}
+
+fn write_out(out: &std::path::Path, text: String) -> Result<(), FitCommandError> {
+    std::fs::write(out, text).map_err(|source| FitCommandError::Write {
+        path: out.to_owned(),
+        source,
+    })?;
+    say(&format!(
+        "wrote {} (rdbd --sim-config {} takes it)",
+        out.display(),
+        out.display()
+    ));
+    Ok(())
+}
+
+/// `rdbd fit --paper`.
+fn paper(
+    args: &FitArgs,
+    keys: Vec<&'static str>,
+    start_text: String,
+) -> Result<(), FitCommandError> {
+    let a = &args.paper;
+    let train_seeds = fit::paper::parse_seeds("--train-seeds", &a.train_seeds)?;
+    let test_seeds = fit::paper::parse_seeds("--test-seeds", &a.test_seeds)?;
+    let mut grid = experiment::Selection {
+        runs: None,
+        lengths: a.lengths.clone(),
+        rates: a.rates.clone(),
+        gaits: a.gaits.clone(),
+        seed: None,
+    }
+    .apply(experiment::GridSpec::paper())?;
+    grid.rolling_runs = a.runs.unwrap_or(experiment::grid::PAPER_ROLLING_RUNS);
+    let options = fit::paper::PaperOptions {
+        keys,
+        start_text: start_text.clone(),
+        grid,
+        train_seeds,
+        test_seeds,
+        evaluations: a.evaluations as usize,
+    };
+    // Refused before the paths are made and anything runs.
+    let start = options.check()?;
+    let robot = setup::load_robot(None)?;
+    let config = setup::load_config(None)?;
+    let cells = experiment::prepare(
+        &options.grid,
+        &robot,
+        &config.config,
+        model::Objective::MinArticulation,
+    )?;
+    let inputs = experiment::BatchInputs {
+        robot: &robot,
+        config: &config.config,
+        calibration: &config.calibration,
+        sim: start,
+        cells: &cells,
+    };
+    tracing::info!(
+        "fit --paper: parameters {}; training base seeds {train:?}, held out {test:?}; \
+         {} rolling cells x {} runs per seed, at most {} evaluations",
+        options.keys.join(", "),
+        options
+            .grid
+            .cells()
+            .iter()
+            .filter(|c| c.is_rolling())
+            .count(),
+        options.grid.rolling_runs,
+        a.evaluations,
+        train = options.train_seeds,
+        test = options.test_seeds,
+    );
+    let started = std::time::Instant::now();
+    let report = fit::paper::fit_paper(&options, &inputs)?;
+    say(&describe_paper(&report, started.elapsed().as_secs_f64()));
+    if let Some(out) = &args.out {
+        let text = fit::paper::write_paper_sim_toml(&start_text, &report, &command_line())?;
+        write_out(out, text)?;
+    }
+    Ok(())
+}
+
+/// The `--paper` report for people: the parameters, the loss on the
+/// training seeds, and the scorecard on each held-out seed before and after.
+fn describe_paper(r: &fit::paper::PaperReport, seconds: f64) -> String {
+    let mut s = format!(
+        "rdbd fit --paper: {} evaluations on training base seeds {:?}, {} simulated runs ({}), \
+         {} more for the held-out scorecards; {seconds:.0} s\n",
+        r.evaluations, r.train_seeds, r.fit_runs, r.termination, r.held_out_runs
+    );
+    s += &format!("  {:<38} {:>12} {:>12}\n", "parameter", "start", "fitted");
+    for f in &r.fitted {
+        s += &format!(
+            "  {:<38} {:>12.5e} {:>12.5e}   x{:.3}\n",
+            f.key,
+            f.start,
+            f.value,
+            f.value / f.start
+        );
+    }
+    let loss = |l: &fit::paper::Loss| {
+        format!(
+            "{:.4} (Table 2 {:.4}, Table 3 {:.4}, Table 4 {:.4})",
+            l.total, l.table2, l.table3, l.table4
+        )
+    };
+    s += &format!(
+        "  surrogate loss on the training seeds: {} before, {} after\n",
+        loss(&r.loss_before),
+        loss(&r.loss_after)
+    );
+    for h in &r.held_out {
+        s += &format!("held-out base seed {}:\n", h.seed);
+        for (when, card, line) in [
+            ("before", &h.before, &h.line_before),
+            ("after ", &h.after, &h.line_after),
+        ] {
+            let (met, judged) = card.count();
+            s += &format!(
+                "  {when}  {met} of {} targets met ({judged} judged)  in one line: {line}\n",
+                card.targets.len()
+            );
+        }
+    }
+    let n = r.held_out.len();
+    s += &format!(
+        "summary over the {n} held-out base seeds (met at k of the seeds that judge it: before -> after):\n"
+    );
+    if let Some(first) = r.held_out.first() {
+        for (i, t) in first.after.targets.iter().enumerate() {
+            let count = |card: fn(&fit::paper::HeldOut) -> &experiment::Scorecard| {
+                let judged = r
+                    .held_out
+                    .iter()
+                    .filter(|h| card(h).targets[i].met.is_some());
+                let met = judged
+                    .clone()
+                    .filter(|h| card(h).targets[i].met == Some(true));
+                format!("{} of {}", met.count(), judged.count())
+            };
+            s += &format!(
+                "  {:<34} {} -> {}\n",
+                t.name,
+                count(|h| &h.before),
+                count(|h| &h.after)
+            );
+        }
+    }
+    s
 }
 
 fn say(text: &str) {
