@@ -77,6 +77,9 @@ fuzz:
 # the same run (cyclictest for the loop): these VMs pause for 100+ ms.
 # BENCH_SECONDS (default 60) sets each loop-latency measurement (in 5 s
 # alternating rounds); BENCH_CHURN_ROUNDS (default 5) the reader-churn rounds.
+# fit_time's paper fit has a small budget; FIT_BENCH_EVALUATIONS=50
+# FIT_BENCH_PARAMS=default FIT_BENCH_TRAIN_SEEDS=1,2 FIT_BENCH_TEST_SEEDS=3-7
+# times the full `rdbd fit --paper` (fit/benches/fit_time.rs).
 bench: bench-deps
 	$(CARGO) build --release --workspace --bins --locked
 	$(CARGO) bench --locked -p rdb-model --bench pathgen
@@ -87,6 +90,7 @@ bench: bench-deps
 	$(CARGO) bench --locked -p rdb-sim --bench sim_speed
 	$(CARGO) bench --locked -p rdb-e2e --bench reader_churn
 	$(CARGO) bench --locked -p rdb-e2e --bench replay_speed
+	$(CARGO) bench --locked -p rdb-fit --bench fit_time
 
 # The soak (not in `make test`): rdbd against `rdb-sim --pty` for SOAK_MINUTES
 # (default 10) with every fault kind in turn and mixed, rdb-log and rdb-mon

@@ -32,7 +32,8 @@
 //! [`MISSING_RESIDUAL`] tolerances off. The loss of a parameter set is the
 //! mean over the training seeds; each evaluation replays the same seeds
 //! (common random numbers), so the objective is deterministic and two
-//! evaluations differ by the parameters only. Table 5 (the gaits) is not
+//! evaluations differ by the parameters only (a point visited again is
+//! not run again). Table 5 (the gaits) is not
 //! in the loss and its runs are not even made on training seeds: it is
 //! only reported, on the held-out seeds.
 //!
@@ -322,7 +323,7 @@ struct Surrogate<'a> {
     inputs: &'a BatchInputs<'a>,
     start: SimParams,
     train: GridSpec,
-    /// Every evaluation: (log-space point, loss).
+    /// Every evaluation: (log-space point, loss), each point once.
     seen: &'a RefCell<Vec<(Vec<f64>, Loss)>>,
     runs: &'a Cell<usize>,
 }
@@ -341,6 +342,11 @@ impl Surrogate<'_> {
     }
 
     fn loss_at(&self, x: &[f64]) -> Loss {
+        // The objective is deterministic (the same seeds every time):
+        // a point Nelder-Mead comes back to costs no second grid.
+        if let Some((_, loss)) = self.seen.borrow().iter().find(|(y, _)| y == x) {
+            return *loss;
+        }
         let values = self.values_at(x);
         let loss = match sim_toml_with(&self.options.start_text, &values, "") {
             Ok((_, params)) => {
@@ -580,6 +586,58 @@ pub fn write_paper_sim_toml(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// One real run of a cell the paper rolled 5 of 5, on the shipped
+    /// carpet and on one forty times as resistant.
+    #[test]
+    fn the_surrogate_follows_the_runs_the_tables_are_made_of() {
+        let robot = model::Robot::default_rdb();
+        let config = daemon::config::Config::default_config();
+        let grid = experiment::Selection {
+            lengths: Some(vec!["8".into()]),
+            rates: Some(vec!["30".into()]),
+            gaits: Some(vec!["none".into()]),
+            runs: Some(1),
+            seed: Some(1),
+        }
+        .apply(GridSpec::paper())
+        .unwrap();
+        let cells =
+            experiment::prepare(&grid, &robot, &config, model::Objective::MinArticulation).unwrap();
+        let inputs = BatchInputs {
+            robot: &robot,
+            config: &config,
+            calibration: &drivers::Calibration::default(),
+            sim: SimParams::default(),
+            cells: &cells,
+        };
+        let shipped = SimParams::default();
+        let mut sticky = shipped;
+        sticky.rolling.static_torque_nm *= 40.0;
+        sticky.rolling.kinetic_torque_nm *= 40.0;
+        let mut loss = Vec::new();
+        for sim in [shipped, sticky] {
+            let (g, runs) = run_seeds(&grid, &[1], &inputs, sim).remove(0);
+            let (outcomes, tables, _) = experiment::assess(&g, &runs);
+            let cell = &tables.rolling[0];
+            let p = cell.paper().unwrap();
+            let l = Loss::of(&g, &runs);
+            // Tables 2 and 4: the tables' own numbers, in tolerances.
+            let t2 = (cell.still_frame_rms_deg.unwrap() / p.rms_deg).ln() / T2_TOLERANCE;
+            assert!((l.table2 - t2 * t2).abs() < 1e-12, "{l:?}");
+            let t4 = (cell.motor_j_per_m.unwrap() / p.motor_j_per_m).ln() / T4_TOLERANCE;
+            assert!((l.table4 - t4 * t4).abs() < 1e-12, "{l:?}");
+            assert_eq!(l.total, (l.table2 + l.table3 + l.table4) / 3.0);
+            loss.push((l, outcomes[0].max_rolling_angle_deg.unwrap()));
+        }
+        let ((rolls, a), (stuck, b)) = (loss[0], loss[1]);
+        assert!(a > SUCCESS_DEG + T3_MARGIN_DEG, "shipped: max {a}°");
+        assert_eq!(rolls.table3, 0.0, "{rolls:?}");
+        // The paper rolled this cell: a run that does not costs its miss.
+        assert!(b < SUCCESS_DEG, "sticky: max {b}°");
+        let miss = (SUCCESS_DEG + T3_MARGIN_DEG - b) / T3_SCALE_DEG;
+        assert!((stuck.table3 - miss * miss).abs() < 1e-12, "{stuck:?}");
+    }
 
     #[test]
     fn seeds_are_lists_and_ranges_each_once() {

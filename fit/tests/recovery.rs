@@ -4,13 +4,12 @@
 //! shipped parameters (the fit is not told the moved values) and written as
 //! a sim.toml that `--sim-config` takes.
 
-use ipc::ServicePrefix;
+mod support;
+
 use kit::dir::temp_dir;
-use kit::process::{bin, wait_with_limit};
-use kit::rig::{logger, rdbd_loopback_command};
-use kit::wait;
+use kit::process::bin;
 use sim::SimParams;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
@@ -45,16 +44,6 @@ fn moved_sim_toml() -> (String, [f64; 2]) {
         }
     }
     (text, values)
-}
-
-fn mcap_files(dir: &Path) -> Vec<PathBuf> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect()
 }
 
 fn fit(args: &[&std::ffi::OsStr], cache: &Path) -> Output {
@@ -92,22 +81,17 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
     assert_ne!(truth[0], shipped.motor.gear_coulomb_nm);
 
     // A few seconds of a run on the moved simulator, recorded by rdb-log.
-    let logs = dir.join("logs");
-    let prefix = ServicePrefix::unique("fitrec");
-    let mut log = logger(&logs, &prefix);
-    wait::attached(&prefix, "rdb-log attached", LIMIT, |a| {
-        a.state_subscribers >= 1 && a.event_subscribers >= 1
-    });
-    let mut rdbd = rdbd_loopback_command("8mm_30dps", dir.path(), &prefix)
-        .arg("--sim-config")
-        .arg(&moved_file)
-        .args(["--duration", "3"])
-        .spawn()
-        .expect("spawn rdbd");
-    assert!(wait_with_limit(&mut rdbd, LIMIT).success());
-    let file = wait::until("rdb-log's finished file", LIMIT, || mcap_files(&logs).pop());
-    kit::process::interrupt(&log);
-    wait_with_limit(&mut log, Duration::from_secs(20));
+    let file = support::record(
+        dir.path(),
+        "8mm_30dps",
+        &[
+            "--sim-config".as_ref(),
+            moved_file.as_os_str(),
+            "--duration".as_ref(),
+            "3".as_ref(),
+        ],
+        LIMIT,
+    );
 
     // Fitted from the shipped parameters: the recording's own simulator
     // document is not what the fit starts from.
