@@ -1,15 +1,18 @@
 //! Walking gaits of Section IV.C: flipping and inchworm, as keyframe sequences.
 //! As in the paper each step has two trajectory points, the initial and the final
 //! configuration: the set point jumps and the servo drives the joints there, with
-//! no path in between. Step lengths come from the kinematics of the two poses.
+//! no path in between. The second pose and the settle time of each gait are the
+//! robot description's `[gaits]` ([`GaitParams`]); step lengths come from the
+//! kinematics of the two poses.
 //!
 //! Poses with both feet flat on the plate (x₃ ∥ x₀, O₃ level with O₋₁):
 //! - outward arch A(β) = (180°−β, 2β, 180°−β): links 0 and 3 point away from each
 //!   other, links 1-2 form the arch; β = 60° is the closed ring. Foot two stands
-//!   behind foot one (against the walking direction, −x₀).
+//!   behind foot one (against the walking direction, −x₀). The inchworm
+//!   stretches to one (A(45°) shipped).
 //! - inward arch B(α) = (α, −2α, α): links 0 and 3 point toward each other; foot
-//!   two stands ahead of foot one (+x₀). Going A → B flips the free foot over the
-//!   planted one; joint 2 reverses.
+//!   two stands ahead of foot one (+x₀); B(0) is the chain straight. The flip
+//!   lands in one (B(0) shipped), the free foot passing over the planted one.
 //!
 //! Walking direction: +x₀ of foot one, i.e. from foot two toward foot one in the
 //! closed ring.
@@ -32,7 +35,8 @@ impl GaitKind {
         }
     }
 
-    /// Steps in the named gait without a count: about one metre of walking.
+    /// Steps in the named gait without a count (with the shipped poses the
+    /// flip walks 1.5 m, the inchworm 0.55 m).
     pub fn default_steps(self) -> u32 {
         match self {
             GaitKind::Flip => 6,
@@ -65,12 +69,74 @@ pub struct Gait {
 
 /// Time for the magnets to grip or release before the next move (s).
 pub const MAGNET_SETTLE: f64 = 0.25;
-/// Margin on the slowest joint's travel time, for the servo to settle (s).
-const MOVE_SETTLE: f64 = 0.5;
-/// Arch half-angles of the key poses (deg): the inchworm stretches to A(30°),
-/// the flip lands in B(60°).
-const INCHWORM_STRETCH_DEG: f64 = 30.0;
-const FLIP_LANDING_DEG: f64 = 60.0;
+
+/// The gaits' definition, from `[gaits]` of the robot description
+/// (docs/robot.md, "Gaits"): per gait, the second of its two trajectory
+/// points and the servo's settle time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GaitParams {
+    pub flip: GaitStep,
+    pub inchworm: GaitStep,
+}
+
+/// One gait's step: from the closed ring to `pose` (or back), then settle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GaitStep {
+    /// θ₁..θ₃ (rad): the flip's landing pose, the inchworm's stretch.
+    pub pose: [f64; 3],
+    /// Margin on the slowest joint's travel time, for the servo to settle (s).
+    pub move_settle: f64,
+}
+
+impl GaitParams {
+    pub fn of(&self, kind: GaitKind) -> &GaitStep {
+        match kind {
+            GaitKind::Flip => &self.flip,
+            GaitKind::Inchworm => &self.inchworm,
+        }
+    }
+}
+
+/// Why `pose` cannot be the second trajectory point of `kind` on `robot`
+/// (its joint limits aside, which the description's reader names per joint):
+/// both feet must stand flat on the plate with the chain above it, and the
+/// free foot must move the way the gait walks (+x₀): the flip lands foot two
+/// ahead of where the closed ring holds it, the inchworm's stretch puts foot
+/// two behind.
+pub fn pose_problem(robot: &Robot, kind: GaitKind, pose: &[f64; 3]) -> Option<String> {
+    let kin = Kinematics::new(robot);
+    let (offset, flat) = foot_two_offset(&kin, pose);
+    if !flat {
+        let p = kin.chain_points(pose);
+        let tilt = pose.iter().sum::<f64>().to_degrees();
+        return Some(format!(
+            "foot two does not stand flat on the plate (soles {:.1} mm apart in height, \
+             foot two turned by θ₁+θ₂+θ₃ = {tilt:.1}°, which must be a multiple of 360°)",
+            p[6].y - p[0].y
+        ));
+    }
+    // The links are straight between these points: above the plate at
+    // every point, above it everywhere.
+    let p = kin.chain_points(pose);
+    let names = ["O₋₁", "O₀", "O₁", "O₂", "O₃"];
+    if let Some(low) = (1..6).find(|&i| p[i].y <= p[0].y) {
+        return Some(format!(
+            "the chain reaches through the plate ({} at or below the soles)",
+            names[low - 1]
+        ));
+    }
+    let (closed, _) = foot_two_offset(&kin, &robot.nominal_joints());
+    let ahead = offset - closed;
+    match kind {
+        GaitKind::Flip if ahead <= 0.0 => Some(format!(
+            "the flip must land foot two ahead of the closed ring's (+x₀), this pose moves it {ahead:.1} mm"
+        )),
+        GaitKind::Inchworm if ahead >= 0.0 => Some(format!(
+            "the inchworm's stretch must put foot two behind the closed ring's (−x₀), this pose moves it {ahead:+.1} mm"
+        )),
+        _ => None,
+    }
+}
 
 /// Outward arch A(β).
 pub fn outward_arch(beta: f64) -> [f64; 3] {
@@ -98,16 +164,14 @@ impl Gait {
     pub fn new(robot: &Robot, kind: GaitKind, steps: u32) -> Gait {
         let kin = Kinematics::new(robot);
         let closed = robot.nominal_joints();
-        let other = match kind {
-            GaitKind::Inchworm => outward_arch(INCHWORM_STRETCH_DEG.to_radians()),
-            GaitKind::Flip => inward_arch(FLIP_LANDING_DEG.to_radians()),
-        };
+        let step = robot.gaits.of(kind);
+        let other = step.pose;
         let (s_closed, _) = foot_two_offset(&kin, &closed);
         let (s_other, _) = foot_two_offset(&kin, &other);
         let free_foot_travel = (s_other - s_closed).abs();
         let move_time = |from: &[f64; 3], to: &[f64; 3]| {
             let travel = (0..3).map(|j| (to[j] - from[j]).abs()).fold(0.0, f64::max);
-            travel / robot.joint_max_speed + MOVE_SETTLE
+            travel / robot.joint_max_speed + step.move_settle
         };
         let mut keyframes = vec![Keyframe {
             theta: closed,
@@ -204,20 +268,77 @@ mod tests {
         assert!(foot_two_offset(&kin, &inward_arch(1.0)).0 > 168.0);
     }
 
+    /// The shipped robot with `[gaits]` edited as text.
+    fn robot_with(edit: impl Fn(String) -> String) -> Robot {
+        Robot::from_toml_str(&edit(crate::robot::DEFAULT_ROBOT_TOML.to_string())).unwrap()
+    }
+
     #[test]
     fn step_lengths_follow_from_the_poses() {
         let robot = Robot::default_rdb();
         let inch = Gait::new(&robot, GaitKind::Inchworm, 4);
-        // A(30°): 334·cos30° − 168 behind; closed ring: 1 mm ahead.
-        let expected = 334.0 * 30f64.to_radians().cos() - 168.0 + 1.0;
+        // A(45°): 334·cos45° − 168 behind; closed ring: 1 mm ahead.
+        let expected = 334.0 * 45f64.to_radians().cos() - 168.0 + 1.0;
         assert!(
             (inch.free_foot_travel - expected).abs() < 1e-6,
             "{}",
             inch.free_foot_travel
         );
+        // Straight: 84 + 167 + 167 + 84 = 502 mm ahead.
         let flip = Gait::new(&robot, GaitKind::Flip, 4);
-        assert!((flip.free_foot_travel - (334.0 * 0.5 + 168.0 - 1.0)).abs() < 1e-6);
+        assert!((flip.free_foot_travel - (502.0 - 1.0)).abs() < 1e-6);
         assert!(flip.step_length > inch.step_length);
+    }
+
+    /// The description's `[gaits]` reach the gait: another landing pose gives
+    /// the step its kinematics say, another settle time the dwell.
+    #[test]
+    fn the_descriptions_gait_parameters_reach_the_gait() {
+        let robot = robot_with(|s| {
+            s.replace(
+                "landing_deg = [0.0, 0.0, 0.0]",
+                "landing_deg = [60.0, -120.0, 60.0]",
+            )
+            .replace(
+                "move_settle_s = 0.25\n\n[gaits.inchworm]",
+                "move_settle_s = 1.5\n\n[gaits.inchworm]",
+            )
+            .replace(
+                "stretch_deg = [135.0, 90.0, 135.0]",
+                "stretch_deg = [150.0, 60.0, 150.0]",
+            )
+        });
+        let flip = Gait::new(&robot, GaitKind::Flip, 2);
+        // B(60°): 334·cos60° + 168 ahead.
+        assert!((flip.free_foot_travel - (334.0 * 0.5 + 168.0 - 1.0)).abs() < 1e-6);
+        assert_eq!(flip.keyframes[2].theta, inward_arch(60f64.to_radians()));
+        // Joint 2 from 120° to −120° at 90 °/s, then the 1.5 s settle.
+        assert!((flip.keyframes[2].dwell - (240.0 / 90.0 + 1.5)).abs() < 1e-9);
+        let inch = Gait::new(&robot, GaitKind::Inchworm, 2);
+        let expected = 334.0 * 30f64.to_radians().cos() - 168.0 + 1.0;
+        assert!((inch.free_foot_travel - expected).abs() < 1e-6);
+        // The inchworm keeps its own settle.
+        assert!((inch.keyframes[2].dwell - (60.0 / 90.0 + 0.25)).abs() < 1e-9);
+    }
+
+    /// docs/robot.md's key table states the flip's landing pose; the gait
+    /// lands there.
+    #[test]
+    fn the_default_flip_lands_in_the_documented_pose() {
+        let doc = include_str!("../../docs/robot.md");
+        let row = doc
+            .lines()
+            .find(|l| l.starts_with("| `gaits.flip.landing_deg`"))
+            .expect("docs/robot.md lists gaits.flip.landing_deg");
+        let default = row.split('|').nth(3).unwrap().trim();
+        let deg: Vec<f64> = default
+            .trim_matches(|c| c == '[' || c == ']')
+            .split(',')
+            .map(|v| v.trim().parse().unwrap())
+            .collect();
+        let flip = Gait::new(&Robot::default_rdb(), GaitKind::Flip, 1);
+        let landed = flip.keyframes.last().unwrap().theta.map(f64::to_degrees);
+        assert_eq!(landed.to_vec(), deg, "{row}");
     }
 
     #[test]

@@ -18,7 +18,7 @@ pub mod summary;
 pub mod trajectory;
 
 pub use check::{PathProblem, ProblemKind};
-pub use gait::{Gait, GaitKind};
+pub use gait::{Gait, GaitKind, GaitParams, GaitStep};
 pub use kinematics::{
     grounded_link, rim_candidates, rim_span, CgOffset, Kinematics, RimArc, RimContact,
 };

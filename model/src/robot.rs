@@ -1,6 +1,7 @@
 //! The robot description: Table 1 of the paper plus what the paper leaves open
 //! (Δθ_allow, foot clearance, joint limits), loaded from TOML and validated.
 
+use crate::gait::{self, GaitKind, GaitParams, GaitStep};
 use serde::Deserialize;
 use thiserror::Error;
 
@@ -30,6 +31,8 @@ pub struct Robot {
     pub joint_min: [f64; 3],
     pub joint_max: [f64; 3],
     pub joint_max_speed: f64,
+    /// The walking gaits' poses and settle times (`[gaits]`).
+    pub gaits: GaitParams,
 }
 
 /// Why a robot description was rejected. Each message names the key at fault.
@@ -54,6 +57,14 @@ pub enum RobotError {
         max: f64,
         nom: f64,
     },
+    #[error("{key} = {value:?}: {why}")]
+    GaitPose {
+        key: String,
+        value: [f64; 3],
+        why: String,
+    },
+    #[error("{key} must be a finite number >= 0 (seconds), got {value}")]
+    NotNonNegative { key: String, value: f64 },
 }
 
 #[derive(Deserialize)]
@@ -65,6 +76,9 @@ struct RobotFile {
     link: Vec<LinkFile>,
     feet: FeetFile,
     joints: JointsFile,
+    /// Optional as a whole: descriptions written before the table existed
+    /// (and the runs recorded with them) walk the shipped gaits.
+    gaits: Option<GaitsFile>,
 }
 
 #[derive(Deserialize)]
@@ -84,10 +98,39 @@ struct FeetFile {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
+struct GaitsFile {
+    flip: FlipFile,
+    inchworm: InchwormFile,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FlipFile {
+    landing_deg: [f64; 3],
+    move_settle_s: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InchwormFile {
+    stretch_deg: [f64; 3],
+    move_settle_s: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct JointsFile {
     min_deg: [f64; 3],
     max_deg: [f64; 3],
     max_speed_dps: f64,
+}
+
+/// The key of a gait's pose in `[gaits.<name>]`.
+fn gait_pose_key(kind: GaitKind) -> &'static str {
+    match kind {
+        GaitKind::Flip => "landing_deg",
+        GaitKind::Inchworm => "stretch_deg",
+    }
 }
 
 fn positive(key: &str, value: f64) -> Result<f64, RobotError> {
@@ -158,7 +201,13 @@ impl Robot {
                 });
             }
         }
-        Ok(Robot {
+        let gaits = match file.gaits {
+            Some(g) => g,
+            None => toml::from_str::<RobotFile>(DEFAULT_ROBOT_TOML)?
+                .gaits
+                .expect("the shipped robots/rdb.toml has [gaits]"),
+        };
+        let robot = Robot {
             name: file.name,
             links,
             theta_nom: nom.to_radians(),
@@ -168,7 +217,60 @@ impl Robot {
             joint_min: file.joints.min_deg.map(f64::to_radians),
             joint_max: file.joints.max_deg.map(f64::to_radians),
             joint_max_speed: file.joints.max_speed_dps.to_radians(),
-        })
+            gaits: GaitParams {
+                flip: GaitStep {
+                    pose: gaits.flip.landing_deg.map(f64::to_radians),
+                    move_settle: gaits.flip.move_settle_s,
+                },
+                inchworm: GaitStep {
+                    pose: gaits.inchworm.stretch_deg.map(f64::to_radians),
+                    move_settle: gaits.inchworm.move_settle_s,
+                },
+            },
+        };
+        robot.check_gaits(
+            [gaits.flip.landing_deg, gaits.inchworm.stretch_deg],
+            [gaits.flip.move_settle_s, gaits.inchworm.move_settle_s],
+        )?;
+        Ok(robot)
+    }
+
+    /// Each gait's pose within the joint limits and walkable
+    /// ([`gait::pose_problem`]), each settle time ≥ 0; `deg` and `settle`
+    /// as the file gave them (flip, inchworm), for the messages.
+    fn check_gaits(&self, deg: [[f64; 3]; 2], settle: [f64; 2]) -> Result<(), RobotError> {
+        for (i, kind) in [GaitKind::Flip, GaitKind::Inchworm].into_iter().enumerate() {
+            let pose_key = format!("gaits.{}.{}", kind.name(), gait_pose_key(kind));
+            let settle_key = format!("gaits.{}.move_settle_s", kind.name());
+            if !(settle[i].is_finite() && settle[i] >= 0.0) {
+                return Err(RobotError::NotNonNegative {
+                    key: settle_key,
+                    value: settle[i],
+                });
+            }
+            let pose_error = |why: String| RobotError::GaitPose {
+                key: pose_key.clone(),
+                value: deg[i],
+                why,
+            };
+            for j in 0..3 {
+                let (min, max) = (self.joint_min[j], self.joint_max[j]);
+                let theta = self.gaits.of(kind).pose[j];
+                if !(min <= theta && theta <= max) {
+                    return Err(pose_error(format!(
+                        "joint {} at {}° is outside its limits [{}, {}]° (joints.min_deg, joints.max_deg)",
+                        j + 1,
+                        deg[i][j],
+                        min.to_degrees(),
+                        max.to_degrees()
+                    )));
+                }
+            }
+            if let Some(why) = gait::pose_problem(self, kind, &self.gaits.of(kind).pose) {
+                return Err(pose_error(why));
+            }
+        }
+        Ok(())
     }
 
     /// Total mass m_t.
@@ -212,6 +314,16 @@ impl Robot {
             deg(self.joint_max),
             self.joint_max_speed.to_degrees()
         );
+        for kind in [GaitKind::Flip, GaitKind::Inchworm] {
+            let g = self.gaits.of(kind);
+            s += &format!(
+                "\n[gaits.{}]\n{} = {:?}\nmove_settle_s = {}\n",
+                kind.name(),
+                gait_pose_key(kind),
+                g.pose.map(f64::to_degrees),
+                g.move_settle
+            );
+        }
         s
     }
 }
@@ -274,6 +386,125 @@ mod tests {
             )
         });
         assert!(e.contains("joint 2"), "{e}");
+    }
+
+    #[test]
+    fn gait_poses_outside_the_joint_limits_are_named() {
+        let e = err_of(|s| {
+            s.replace(
+                "landing_deg = [0.0, 0.0, 0.0]",
+                "landing_deg = [0.0, 250.0, -250.0]",
+            )
+        });
+        assert!(e.contains("gaits.flip.landing_deg"), "{e}");
+        assert!(e.contains("joint 2 at 250°"), "{e}");
+        let e = err_of(|s| {
+            s.replace(
+                "stretch_deg = [135.0, 90.0, 135.0]",
+                "stretch_deg = [135.0, 90.0, 235.0]",
+            )
+        });
+        assert!(
+            e.contains("gaits.inchworm.stretch_deg") && e.contains("joint 3"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn gait_poses_that_cannot_stand_on_both_feet_are_named() {
+        // Foot two turned: not flat.
+        let e = err_of(|s| {
+            s.replace(
+                "landing_deg = [0.0, 0.0, 0.0]",
+                "landing_deg = [10.0, 0.0, 0.0]",
+            )
+        });
+        assert!(
+            e.contains("gaits.flip.landing_deg") && e.contains("flat"),
+            "{e}"
+        );
+        // Parallel but foot two lifted off the plate.
+        let e = err_of(|s| {
+            s.replace(
+                "landing_deg = [0.0, 0.0, 0.0]",
+                "landing_deg = [10.0, -10.0, 0.0]",
+            )
+        });
+        assert!(
+            e.contains("flat") && e.contains("mm apart in height"),
+            "{e}"
+        );
+        // B(−30°): flat, but links 1-2 reach through the plate.
+        let e = err_of(|s| {
+            s.replace(
+                "landing_deg = [0.0, 0.0, 0.0]",
+                "landing_deg = [-30.0, 60.0, -30.0]",
+            )
+        });
+        assert!(e.contains("through the plate"), "{e}");
+    }
+
+    #[test]
+    fn gait_poses_that_walk_the_wrong_way_are_named() {
+        // The inchworm's stretch A(45°) as a landing: foot two behind.
+        let e = err_of(|s| {
+            s.replace(
+                "landing_deg = [0.0, 0.0, 0.0]",
+                "landing_deg = [135.0, 90.0, 135.0]",
+            )
+        });
+        assert!(
+            e.contains("gaits.flip.landing_deg") && e.contains("ahead"),
+            "{e}"
+        );
+        let e = err_of(|s| {
+            s.replace(
+                "stretch_deg = [135.0, 90.0, 135.0]",
+                "stretch_deg = [30.0, -60.0, 30.0]",
+            )
+        });
+        assert!(
+            e.contains("gaits.inchworm.stretch_deg") && e.contains("behind"),
+            "{e}"
+        );
+        // The closed ring itself walks nowhere.
+        let e = err_of(|s| {
+            s.replace(
+                "stretch_deg = [135.0, 90.0, 135.0]",
+                "stretch_deg = [120.0, 120.0, 120.0]",
+            )
+        });
+        assert!(e.contains("gaits.inchworm.stretch_deg"), "{e}");
+    }
+
+    #[test]
+    fn bad_settle_times_and_gait_keys_are_named() {
+        let e = err_of(|s| s.replacen("move_settle_s = 0.25", "move_settle_s = -0.1", 1));
+        assert!(
+            e.contains("gaits.flip.move_settle_s") && e.contains("-0.1"),
+            "{e}"
+        );
+        let e = err_of(|s| s.replace("move_settle_s = 0.25\n", "move_settle_s = nan\n"));
+        assert!(e.contains("gaits.flip.move_settle_s"), "{e}");
+        let e = err_of(|s| s.replace("landing_deg", "landing_dge"));
+        assert!(e.contains("landing_dge"), "{e}");
+        let e = err_of(|s| s.replace("stretch_deg = [135.0, 90.0, 135.0]", ""));
+        assert!(e.contains("stretch_deg"), "{e}");
+    }
+
+    #[test]
+    fn a_description_without_gaits_walks_the_shipped_ones() {
+        let shipped = Robot::default_rdb();
+        let text = DEFAULT_ROBOT_TOML;
+        let without = &text[..text.find("[gaits.flip]").unwrap()];
+        let r = Robot::from_toml_str(without).unwrap();
+        assert_eq!(r.gaits, shipped.gaits);
+        // And the round trip keeps an edited table.
+        let mut edited = shipped.clone();
+        edited.gaits.flip.move_settle = 0.75;
+        let again = Robot::from_toml_str(&edited.to_toml_string()).unwrap();
+        assert_eq!(again.gaits.flip.move_settle, 0.75);
+        assert!((again.gaits.inchworm.pose[1] - shipped.gaits.inchworm.pose[1]).abs() < 1e-12);
     }
 
     #[test]
