@@ -13,9 +13,9 @@
 //!
 //! Each against a reference measured in the same run: one simulated run
 //! (a grid run of 8mm_30dps; one simulation of the recording) timed alone,
-//! five times (min / median / max), so the fit's wall time reads as "so many
-//! single runs" and its overhead or parallel gain shows as the ratio of the
-//! two. Needs the release binaries (`make bench` builds them).
+//! five times (min / median / max), and the fit's time per simulated run as
+//! a ratio of it: for the recording, the optimiser's overhead over its
+//! simulations; for the grid, also the mix of its runs' lengths. Needs the release binaries (`make bench` builds them).
 
 #[path = "../tests/support/mod.rs"]
 mod support;
@@ -46,14 +46,15 @@ fn timed(mut f: impl FnMut()) -> [f64; 3] {
     [t[0], t[ROUNDS / 2], t[ROUNDS - 1]]
 }
 
-fn show(what: &str, total_s: f64, runs: usize, one: [f64; 3]) {
+/// The fit's time against `one` (the reference run, `reference` says which).
+fn show(what: &str, total_s: f64, runs: usize, one: [f64; 3], reference: &str) {
     println!("{what}: {total_s:.1} s for {runs} simulated runs");
     println!(
-        "  one run alone: min {:.3} s, median {:.3} s, max {:.3} s ({ROUNDS} rounds)",
+        "  reference, {reference}, alone: min {:.3} s, median {:.3} s, max {:.3} s ({ROUNDS} rounds)",
         one[0], one[1], one[2]
     );
     println!(
-        "  per simulated run in the fit: {:.3} s = {:.2}x a run alone (below 1: the cores in parallel)",
+        "  per simulated run in the fit: {:.3} s = {:.2}x the reference's median",
         total_s / runs.max(1) as f64,
         total_s / runs.max(1) as f64 / one[1]
     );
@@ -123,6 +124,8 @@ fn paper_fit() {
         total,
         r.fit_runs + r.held_out_runs,
         one,
+        "one 8mm_30dps grid run (12 s of playback; the grid's 10 and 20 °/s runs \
+         and the gaits are longer, two run at once on two cores)",
     );
 }
 
@@ -152,7 +155,13 @@ fn recording_fit() {
         "recording fit: 2 parameters, {} ({} simulations)",
         r.termination, r.simulations
     );
-    show("recording fit", total, r.simulations, one);
+    show(
+        "recording fit",
+        total,
+        r.simulations,
+        one,
+        "one simulation of the recording (the fit also simulates it twice for the errors)",
+    );
 }
 
 fn main() {

@@ -6,11 +6,17 @@
 //! gives each value with an interval, says which the data cannot identify,
 //! and is written as a sim.toml that `--sim-config` takes ([`write_sim_toml`]).
 //!
-//! Depends on rdb-replay's into-sim and recording reader, rdb-sim, rdb-model
-//! and rdb-drivers' calibration; never on the loop's real-time parts (it
-//! runs no loop: the recorded commands are played as recorded).
+//! [`paper`] (`rdbd fit --paper`) fits the same keys to the paper's Tables
+//! 2-4 instead: the simulated grid of rdb-experiment on training base
+//! seeds, Nelder-Mead on a continuous surrogate of the scorecard, the
+//! scorecard reported on held-out seeds (its module doc says why).
 //!
-//! The optimiser is the levenberg-marquardt crate (MINPACK's lmder, on
+//! Depends on rdb-replay's into-sim and recording reader, rdb-sim, rdb-model
+//! and rdb-drivers' calibration; the fit to recordings runs no loop (the
+//! recorded commands are played as recorded); the fit to the paper runs
+//! rdb-experiment's batch (the daemon's loop on the simulated clock).
+//!
+//! The optimiser of the fit to recordings is the levenberg-marquardt crate (MINPACK's lmder, on
 //! nalgebra 0.34, the workspace's nalgebra too). Least squares fits the problem's shape:
 //! residuals per sample, a few parameters, and every evaluation a whole
 //! simulation, so the few tens of evaluations Levenberg-Marquardt takes

@@ -3,29 +3,11 @@
 //! held-out seeds and the sim.toml it writes follow what the fit did; bad
 //! flags are refused by name before anything runs.
 
+mod support;
+
 use kit::dir::temp_dir;
-use kit::process::bin;
 use sim::SimParams;
-use std::path::Path;
-use std::process::{Command, Output, Stdio};
-
-fn fit(args: &[&str], cache: &Path) -> Output {
-    Command::new(bin("rdbd"))
-        .arg("fit")
-        .args(args)
-        .env("RDBD_CACHE_DIR", cache)
-        .stdin(Stdio::null())
-        .output()
-        .expect("rdbd fit")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use support::{fit, text};
 
 /// The two numbers after `before` and `after` in the loss line.
 fn losses(report: &str) -> (f64, f64) {

@@ -7,11 +7,9 @@
 mod support;
 
 use kit::dir::temp_dir;
-use kit::process::bin;
 use sim::SimParams;
-use std::path::Path;
-use std::process::{Command, Output, Stdio};
 use std::time::Duration;
+use support::{fit, text};
 
 const LIMIT: Duration = Duration::from_secs(60);
 
@@ -44,24 +42,6 @@ fn moved_sim_toml() -> (String, [f64; 2]) {
         }
     }
     (text, values)
-}
-
-fn fit(args: &[&std::ffi::OsStr], cache: &Path) -> Output {
-    Command::new(bin("rdbd"))
-        .arg("fit")
-        .args(args)
-        .env("RDBD_CACHE_DIR", cache)
-        .stdin(Stdio::null())
-        .output()
-        .expect("rdbd fit")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 #[test]

@@ -1,5 +1,7 @@
-//! Recordings for the fit's tests and benchmark: a real `rdbd --loopback`
-//! run recorded by the real rdb-log.
+//! For the fit's tests and benchmark: recordings (a real `rdbd --loopback`
+//! run recorded by the real rdb-log) and `rdbd fit` run as a user runs it.
+// Each test or bench takes what it needs of this module.
+#![allow(dead_code)]
 
 use ipc::ServicePrefix;
 use kit::process::wait_with_limit;
@@ -7,7 +9,28 @@ use kit::rig::{logger, rdbd_loopback_command};
 use kit::wait;
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
 use std::time::Duration;
+
+/// `rdbd fit ARGS` with its path cache in `cache`, to its end.
+pub fn fit<S: AsRef<OsStr>>(args: &[S], cache: &Path) -> Output {
+    Command::new(kit::process::bin("rdbd"))
+        .arg("fit")
+        .args(args)
+        .env("RDBD_CACHE_DIR", cache)
+        .stdin(Stdio::null())
+        .output()
+        .expect("rdbd fit")
+}
+
+/// What `o` printed, stdout then stderr.
+pub fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
 
 fn mcap_files(dir: &Path) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(dir) else {
