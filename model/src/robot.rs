@@ -258,7 +258,7 @@ impl Robot {
                 let theta = self.gaits.of(kind).pose[j];
                 if !(min <= theta && theta <= max) {
                     return Err(pose_error(format!(
-                        "joint {} at {}° is outside its limits [{}, {}]° (joints.min_deg, joints.max_deg)",
+                        "joint {} at {}° is outside its limits [{:.1}, {:.1}]° (joints.min_deg, joints.max_deg)",
                         j + 1,
                         deg[i][j],
                         min.to_degrees(),
