@@ -508,6 +508,24 @@ mod tests {
         }
     }
 
+    /// docs/robot.md, "Rolling radius": Table 1's feet (48 mm, on the middle
+    /// of the ring's third side) reach the circle through the joints, so the
+    /// rim is that circle (96.42 mm), not the 108.9 mm the paper's speeds imply.
+    #[test]
+    fn the_soles_stand_on_the_rolling_circle() {
+        let k = kin();
+        let r = Robot::default_rdb().rolling_radius();
+        let p = k.chain_points(&nominal());
+        for (name, sole) in [("O₋₂", p[0]), ("O₄", p[6])] {
+            let from_centre = apply(&k.c_from_link[0], sole).norm();
+            assert!(
+                (from_centre - r).abs() < 0.3,
+                "{name}: {from_centre} mm vs R = {r}"
+            );
+            assert!((from_centre - 96.2).abs() < 0.05, "{name}: {from_centre}");
+        }
+    }
+
     #[test]
     fn literal_table_1_feet_overlap_by_one_millimetre() {
         // With zero gap configured the setback is 0.5 mm per face; the raw ring
