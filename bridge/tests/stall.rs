@@ -1,7 +1,7 @@
 //! A Foxglove client that subscribes and then stops reading changes nothing
 //! in rdbd's loop: two runs of real rdbd in loopback with rdb-bridge
 //! attached, with no client before and after one with a stalled client,
-//! their missed cycles compared. The bridge drops what the client cannot take, says so,
+//! their missed ticks compared. The bridge drops what the client cannot take, says so,
 //! and its own subscription loses nothing.
 
 mod common;
@@ -44,7 +44,7 @@ fn run_without_client(
 }
 
 #[test]
-fn a_client_that_stops_reading_does_not_change_rdbd_s_missed_cycles() {
+fn a_client_that_stops_reading_does_not_change_rdbd_s_missed_ticks() {
     let cache = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("rdbd-cache");
 
     // Runs A1 and A2 (before and after B): the bridge attached, no client.

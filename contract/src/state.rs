@@ -129,7 +129,7 @@ state_message! {
         head {
             /// Identifier of the run (nonzero, new per run).
             run_id: u64,
-            /// Cycles executed since the run started (consecutive; missed periods are in missed_cycles).
+            /// Cycles executed since the run started (consecutive; missed deadlines are in missed_ticks).
             cycle: u64,
             /// Host CLOCK_MONOTONIC at this cycle's wake-up, ns.
             t_ns: u64,
@@ -183,8 +183,9 @@ state_message! {
             magnets: u8,
             /// The latched fault's bit, plus LINK_LOST (bit 0) while samples are stale.
             fault_flags: u32,
-            /// Periods missed (overruns, skipped deadlines) since the run started.
-            missed_cycles: u64,
+            /// Ticks missed (deadlines passed without a cycle: overruns, late wake-ups) since the run started; missed_cycles in recordings made before the rename.
+            #[serde(alias = "missed_cycles")]
+            missed_ticks: u64,
             /// Board samples lost on the link (sequence gaps) since the run started.
             samples_lost: u64,
             /// Sequence number of the board sample used this cycle.
@@ -252,8 +253,9 @@ pub struct TimingMessage {
     pub write_ns: u64,
     /// The previous cycle's publish of its state (into the bus thread's ring), ns.
     pub publish_ns: u64,
-    /// Periods missed since the run started.
-    pub missed_cycles: u64,
+    /// Ticks missed (deadlines passed without a cycle) since the run started; missed_cycles in recordings made before the rename.
+    #[serde(alias = "missed_cycles")]
+    pub missed_ticks: u64,
 }
 
 impl Message for TimingMessage {
@@ -272,7 +274,7 @@ impl From<&State> for TimingMessage {
             update_ns: s.timing.update_ns,
             write_ns: s.timing.write_ns,
             publish_ns: s.timing.publish_ns,
-            missed_cycles: s.missed_cycles,
+            missed_ticks: s.missed_ticks,
         }
     }
 }

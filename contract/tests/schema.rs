@@ -48,7 +48,7 @@ fn random_state(seed: &mut u64) -> State {
             write_ns: lcg(seed),
             publish_ns: lcg(seed),
         },
-        missed_cycles: lcg(seed),
+        missed_ticks: lcg(seed),
         samples_lost: 7,
         duty,
         kp,
@@ -371,4 +371,38 @@ fn messages_and_schemas_are_byte_for_byte_what_recordings_hold() {
     write_json(&b.build(&s, 5), &mut buf).unwrap();
     check("scene", &buf);
     assert!(want.next().is_none(), "every golden line checked");
+}
+
+/// Recordings made before `missed_cycles` was named `missed_ticks` (the
+/// messages of `golden/messages-before-ticks.txt`, as `golden/messages.txt`
+/// had them) still read, each to the message written today.
+#[test]
+fn messages_with_the_old_name_missed_cycles_still_read() {
+    let old = include_str!("golden/messages-before-ticks.txt");
+    let new = include_str!("golden/messages.txt")
+        .lines()
+        .filter(|l| l.starts_with("state\t") || l.starts_with("timing\t"));
+    let mut buf = Vec::new();
+    let mut n = 0;
+    for (old, new) in old.lines().zip(new) {
+        let (kind, text) = old.split_once('\t').unwrap();
+        assert!(text.contains("\"missed_cycles\":"), "{text}");
+        match kind {
+            "state" => write_json(
+                &from_json::<StateMessage>(text.as_bytes()).unwrap(),
+                &mut buf,
+            ),
+            _ => write_json(
+                &from_json::<TimingMessage>(text.as_bytes()).unwrap(),
+                &mut buf,
+            ),
+        }
+        .unwrap();
+        assert_eq!(
+            std::str::from_utf8(&buf).unwrap(),
+            new.split_once('\t').unwrap().1
+        );
+        n += 1;
+    }
+    assert_eq!(n, 18, "every state and timing line of the old golden");
 }

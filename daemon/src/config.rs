@@ -43,7 +43,11 @@ pub struct ControlConfig {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
-    pub link_stale_cycles: u32,
+    /// Ticks (deadlines, missed ones included) without a new sample before
+    /// the link is stale. Files written before the rename call it
+    /// `link_stale_cycles`.
+    #[serde(alias = "link_stale_cycles")]
+    pub link_stale_ticks: u32,
     pub link_fault_ms: u32,
     pub joint_limit_margin_deg: f64,
     pub motor_current_limit_a: f64,
@@ -177,8 +181,8 @@ pub const RANGES: [(&str, Range); 16] = [
     ("control.approach_max_duty", Range::above(0.0, 1.0, "")),
     ("control.hold_s", Range::closed(0.0, 600.0, "s")),
     (
-        "safety.link_stale_cycles",
-        Range::closed(1.0, 100.0, "cycles"),
+        "safety.link_stale_ticks",
+        Range::closed(1.0, 100.0, "ticks"),
     ),
     ("safety.link_fault_ms", Range::closed(10.0, 10_000.0, "ms")),
     (
@@ -278,7 +282,7 @@ impl Config {
             real("control.approach_timeout_s", k.approach_timeout_s),
             real("control.approach_max_duty", k.approach_max_duty),
             real("control.hold_s", k.hold_s),
-            whole("safety.link_stale_cycles", s.link_stale_cycles),
+            whole("safety.link_stale_ticks", s.link_stale_ticks),
             whole("safety.link_fault_ms", s.link_fault_ms),
             real("safety.joint_limit_margin_deg", s.joint_limit_margin_deg),
             real("safety.motor_current_limit_a", s.motor_current_limit_a),
@@ -315,14 +319,14 @@ impl Config {
             "each gain must lie in [kp_min, kp_max]",
         )?;
         let s = &self.safety;
-        // At 1 kHz a cycle is a millisecond: the board's watchdog must fit
+        // At 1 kHz a tick is a millisecond: the board's watchdog must fit
         // between the stale link and the fault (docs/protocol.md).
         check(
-            s.link_stale_cycles < s.link_fault_ms,
-            "safety.link_stale_cycles",
-            s.link_stale_cycles,
+            s.link_stale_ticks < s.link_fault_ms,
+            "safety.link_stale_ticks",
+            s.link_stale_ticks,
             format!(
-                "must be below safety.link_fault_ms ({} ms; a cycle is 1 ms): the board's watchdog must fit between the two",
+                "must be below safety.link_fault_ms ({} ms; a tick is 1 ms): the board's watchdog must fit between the two",
                 s.link_fault_ms
             ),
         )?;
@@ -494,15 +498,15 @@ mod tests {
 
     #[test]
     fn a_stale_link_longer_than_the_fault_is_refused_with_the_right_range() {
-        let e = Config::from_toml_str(&with_value("safety.link_stale_cycles", "4294967295"))
+        let e = Config::from_toml_str(&with_value("safety.link_stale_ticks", "4294967295"))
             .unwrap_err()
             .to_string();
         assert_eq!(
             e,
-            "safety.link_stale_cycles = 4294967295: must be within [1, 100] cycles"
+            "safety.link_stale_ticks = 4294967295: must be within [1, 100] ticks"
         );
         let e = Config::from_toml_str(
-            &with_value("safety.link_stale_cycles", "60")
+            &with_value("safety.link_stale_ticks", "60")
                 .replace("link_fault_ms = 500", "link_fault_ms = 50"),
         )
         .unwrap_err()
@@ -511,6 +515,23 @@ mod tests {
             e.contains("must be below safety.link_fault_ms (50 ms"),
             "{e}"
         );
+    }
+
+    /// Configuration files (and recordings' configurations) written before
+    /// the key counted ticks by name still read, the same value kept.
+    #[test]
+    fn the_stale_links_old_name_link_stale_cycles_still_reads() {
+        let old = DEFAULT_CONFIG_TOML.replace("link_stale_ticks = 2", "link_stale_cycles = 3");
+        assert!(!old.contains("link_stale_ticks ="), "{old}");
+        let c = Config::from_toml_str(&old).expect("the old name reads");
+        assert_eq!(c.safety.link_stale_ticks, 3);
+        // Both names at once are one key given twice.
+        let both = DEFAULT_CONFIG_TOML.replace(
+            "link_stale_ticks = 2",
+            "link_stale_ticks = 2\nlink_stale_cycles = 3",
+        );
+        let e = Config::from_toml_str(&both).unwrap_err().to_string();
+        assert!(e.contains("duplicate field `link_stale_ticks`"), "{e}");
     }
 
     #[test]

@@ -236,7 +236,7 @@ impl<'t> Controller<'t> {
             hold_ticks: ticks(c.hold_s, period_s),
             stall_ticks: u64::from(s.stall_periods),
             fault_on_stall: s.after_stall == AfterStall::Fault,
-            link_stale_ticks: s.link_stale_cycles,
+            link_stale_ticks: s.link_stale_ticks,
             link_fault_ticks: ms_ticks(s.link_fault_ms, period_ns),
             joint_min: robot.joint_min.map(|v| v - margin),
             joint_max: robot.joint_max.map(|v| v + margin),

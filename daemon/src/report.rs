@@ -96,7 +96,7 @@ pub struct Link {
     /// Re-handshakes after a lost link.
     pub reconnects: u64,
     /// Stretches without a sample long enough for the loop to zero PWM
-    /// (`safety.link_stale_cycles`), and the longest, ms.
+    /// (`safety.link_stale_ticks`), and the longest, ms.
     pub stalls: u64,
     pub longest_stall_ms: f64,
     /// Times the board's watchdog tripped (it zeroed PWM because commands

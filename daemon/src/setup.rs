@@ -292,13 +292,13 @@ impl OpenBoard {
 ///   currents 16x low and the over-current limit at 16x its value);
 /// - `pwm_full_scale` and `sample_period_us`: the loop's, 10000 and 1000 µs;
 /// - `watchdog_timeout_ms`: at least [`drivers::host::WATCHDOG_MIN_MS`]
-///   (10 ms, and more than `safety.link_stale_cycles` periods: the board must
+///   (10 ms, and more than `safety.link_stale_ticks` periods: the board must
 ///   not give up on the host sooner than the host gives up on a sample), at
 ///   most `safety.link_fault_ms` (the board must have stopped its motors by
 ///   itself by the time the host declares the link lost and ends the run).
 pub fn expected_board(config: &Config, calibration: &Calibration) -> ExpectedBoard {
     let period_ms = crate::run::PERIOD_NS as f64 / 1e6;
-    let stale_ms = (f64::from(config.safety.link_stale_cycles) * period_ms).ceil() as u64;
+    let stale_ms = (f64::from(config.safety.link_stale_ticks) * period_ms).ceil() as u64;
     let clamp = |ms: u64| ms.min(u64::from(u16::MAX)) as u16;
     ExpectedBoard {
         adc_bits: calibration.adc_bits(),
@@ -505,7 +505,7 @@ mod tests {
         let text = shipped
             .text
             .replace("adc_bits = 12", "adc_bits = 16")
-            .replace("link_stale_cycles = 2", "link_stale_cycles = 20")
+            .replace("link_stale_ticks = 2", "link_stale_ticks = 20")
             .replace("link_fault_ms = 500", "link_fault_ms = 300");
         let other = config_from_text(text, "test".into()).unwrap();
         let e = expected_board(&other.config, &other.calibration);

@@ -28,7 +28,7 @@ pub struct LinkStats {
     /// Writes that failed (any kind).
     pub write_failures: u64,
     /// Stalls: stretches without a sample long enough for the controller to
-    /// call the link stale (`safety.link_stale_cycles`) and zero PWM, after
+    /// call the link stale (`safety.link_stale_ticks`) and zero PWM, after
     /// the run's first sample.
     pub stalls: u64,
     /// The longest stall, in periods without a sample (from the last sample

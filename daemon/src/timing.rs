@@ -83,7 +83,7 @@ pub struct Wake {
 
 /// Absolute-deadline pacing with the overrun policy: a late wake-up counts the
 /// periods it missed and moves the next deadline to the next future grid point,
-/// so a 187 ms hypervisor pause costs 187 missed cycles and no burst of
+/// so a 187 ms hypervisor pause costs 187 missed ticks and no burst of
 /// catch-up cycles.
 #[derive(Debug, Clone)]
 pub struct Pacer {
@@ -297,7 +297,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_187_ms_stall_counts_missed_cycles_and_fires_no_burst() {
+    fn a_187_ms_stall_counts_missed_ticks_and_fires_no_burst() {
         let mut clock = SimulatedClock {
             now: 0,
             stalls: vec![(500_000_000, 187_000_000)],

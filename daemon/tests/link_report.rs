@@ -186,7 +186,7 @@ fn no_energy_is_counted_from_a_stale_reading() {
     let power_w = last.motor_power_w + last.magnet_power_w;
     assert!(at_cut > 0.1 && power_w > 1.0, "{at_cut} J, {power_w} W");
     // The last reading still counts for the one cycle after it without a
-    // sample (the link is not stale yet, link_stale_cycles = 2); the 500 ms
+    // sample (the link is not stale yet, link_stale_ticks = 2); the 500 ms
     // after that count for nothing (they used to add power_w * 0.5 s).
     let after = stats.motor_energy_j + stats.magnet_energy_j - at_cut;
     let one_period = power_w * 0.001;

@@ -1,7 +1,7 @@
 //! The real loop (`run_loop`) over the real simulated board, in batch mode on a
 //! simulated clock: a full revolution with the modes in order, PWM zero
 //! within three cycles of a lost link and then a fault, a stall counted as
-//! missed cycles without a catch-up burst, and no allocation after start-up
+//! missed ticks without a catch-up burst, and no allocation after start-up
 //! (with the ring bus to real shared memory too).
 
 use daemon::bus::{Bus, NullBus};
@@ -198,7 +198,7 @@ fn loss_of_the_link_zeroes_pwm_within_three_cycles_then_faults() {
 }
 
 #[test]
-fn a_187_ms_stall_is_counted_as_missed_cycles_without_a_burst() {
+fn a_187_ms_stall_is_counted_as_missed_ticks_without_a_burst() {
     let Rig {
         robot,
         traj,

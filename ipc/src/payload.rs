@@ -66,7 +66,7 @@ impl Mode {
 /// Each says which of rdbd's faults sets it; the ones rdbd never sets are
 /// reserved (readers still name them).
 pub mod fault {
-    /// No new sample for `safety.link_stale_cycles` (PWM held at zero; the
+    /// No new sample for `safety.link_stale_ticks` (PWM held at zero; the
     /// bit clears when samples return), or, latched, none for
     /// `safety.link_fault_ms`.
     pub const LINK_LOST: u32 = 1 << 0;
@@ -157,7 +157,7 @@ pub struct State {
     /// Identifier of the run (nonzero, new per run; e.g. start time). 0: no run.
     pub run_id: u64,
     /// Cycles executed since the run started (0, 1, 2, … without gaps: the
-    /// periods the loop missed are counted in `missed_cycles`, not skipped
+    /// periods the loop missed are counted in `missed_ticks`, not skipped
     /// here, so a gap a reader sees is a sample it lost).
     pub cycle: u64,
     /// Host `CLOCK_MONOTONIC` at this cycle's wake-up, ns. Readers on the same
@@ -195,8 +195,9 @@ pub struct State {
     pub phi_true: f64,
     /// Loop timing (see [`CycleTiming`]).
     pub timing: CycleTiming,
-    /// Periods missed (overruns, skipped deadlines) since the run started.
-    pub missed_cycles: u64,
+    /// Ticks (deadlines) missed: overruns and late wake-ups, since the run
+    /// started. `cycle` counts the cycles executed.
+    pub missed_ticks: u64,
     /// Board samples lost on the link (sequence gaps) since the run started.
     pub samples_lost: u64,
     /// PWM duty commanded, −1..1.

@@ -19,7 +19,7 @@ fn the_state_table_in_docs_ipc_md_matches_the_struct() {
         run_id, cycle, t_ns, t_run_ns, theta_ref, theta_meas, error,
         motor_current_a, magnet_current_a, motor_power_w, magnet_power_w,
         motor_energy_j, magnet_energy_j, phi_ref, psi, travel_mm, phi_true,
-        timing, missed_cycles, samples_lost, duty, kp, fault_flags, board_seq,
+        timing, missed_ticks, samples_lost, duty, kp, fault_flags, board_seq,
         board_time_us, board_last_command_seq, board_received, board_lost,
         link_crc_errors, link_frame_errors, link_board_resets, link_reconnects,
         raw_pots, raw_motor_shunt, raw_magnet_shunt, board_status, cmd_duty,

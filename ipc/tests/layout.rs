@@ -20,7 +20,7 @@ fn state_layout_is_pinned() {
     assert_eq!(offset_of!(State, phi_ref), 152);
     assert_eq!(offset_of!(State, phi_true), 176);
     assert_eq!(offset_of!(State, timing), 184);
-    assert_eq!(offset_of!(State, missed_cycles), 224);
+    assert_eq!(offset_of!(State, missed_ticks), 224);
     assert_eq!(offset_of!(State, samples_lost), 232);
     assert_eq!(offset_of!(State, duty), 240);
     assert_eq!(offset_of!(State, kp), 252);

@@ -292,7 +292,7 @@ impl Recorder {
         }
         if let Some(s) = &c.last_state {
             md.insert("last_cycle".into(), s.cycle.to_string());
-            md.insert("daemon_missed_cycles".into(), s.missed_cycles.to_string());
+            md.insert("daemon_missed_ticks".into(), s.missed_ticks.to_string());
             md.insert("board_samples_lost".into(), s.samples_lost.to_string());
         }
         if let Some((_, _, e)) = &c.pending_end {

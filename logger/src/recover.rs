@@ -574,7 +574,7 @@ fn metadata(
         }
         if let Some(s) = last {
             md.insert("last_cycle".into(), s.cycle.to_string());
-            md.insert("daemon_missed_cycles".into(), s.missed_cycles.to_string());
+            md.insert("daemon_missed_ticks".into(), s.missed_ticks.to_string());
             md.insert("board_samples_lost".into(), s.samples_lost.to_string());
         }
         if let Some(code) = facts.run_end {

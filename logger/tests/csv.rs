@@ -9,7 +9,7 @@ const HEADER: &str = "run_id,cycle,t_ns,t_run_ns,t,mode,mode_code,\
 theta_ref_0,theta_ref_1,theta_ref_2,theta_meas_0,theta_meas_1,theta_meas_2,\
 error_0,error_1,error_2,duty_0,duty_1,duty_2,kp_0,kp_1,kp_2,\
 motor_current_a,magnet_current_a,motor_power_w,magnet_power_w,motor_energy_j,magnet_energy_j,\
-phi_ref,psi,travel_mm,has_truth,phi_true,magnets,fault_flags,missed_cycles,samples_lost,\
+phi_ref,psi,travel_mm,has_truth,phi_true,magnets,fault_flags,missed_ticks,samples_lost,\
 board_seq,board_time_us,board_last_command_seq,raw_pots_0,raw_pots_1,raw_pots_2,\
 raw_motor_shunt,raw_magnet_shunt,board_status,cmd_duty_0,cmd_duty_1,cmd_duty_2,\
 board_received,board_lost,link_crc_errors,link_frame_errors,link_board_resets,link_reconnects,\
@@ -42,7 +42,7 @@ fn state() -> State {
             write_ns: 40,
             publish_ns: 50,
         },
-        missed_cycles: 2,
+        missed_ticks: 2,
         samples_lost: 3,
         duty: [0.5, -1.0, 0.1],
         kp: [4.0, 4.0, 4.0],

@@ -11,7 +11,7 @@
 //! (one line; wrapped here). `t` run time s; angles rad (6 decimals); power W,
 //! energy J, `L` distance travelled mm (`travel_mm`, 3 decimals; `-` unless
 //! simulated: a real board does not measure it); `missed`
-//! the daemon's missed cycles; `lost` board samples lost on the link;
+//! the daemon's missed ticks; `lost` board samples lost on the link;
 //! `rx_lost` cycles this monitor missed;
 //! `faults` names joined by `|`; `age_ms` age of the newest sample; `stale`
 //! 1 when it is older than 100 ms (or none was ever received).
@@ -108,7 +108,7 @@ pub fn line(model: &Model, now_ns: u64) -> String {
             Some(_) => format!("{:.3}", s.travel_mm),
             None => "-".to_string(),
         },
-        s.missed_cycles,
+        s.missed_ticks,
         s.samples_lost,
         model.tracker.lost,
         if faults.is_empty() { "-".to_owned() } else { faults.join("|") },

@@ -161,7 +161,7 @@ pub fn draw(f: &mut Frame, v: &View) {
             s.kp[0],
             s.kp[1],
             s.kp[2],
-            s.missed_cycles,
+            s.missed_ticks,
             s.samples_lost,
             m.tracker.lost,
             m.age_ns(v.now_ns).unwrap_or(0) / 1_000_000

@@ -60,7 +60,7 @@ pub fn replayed_fields(s: &State) -> Vec<(String, Value)> {
         travel_mm: _,
         phi_true: _,
         timing: _,
-        missed_cycles,
+        missed_ticks,
         samples_lost,
         duty,
         kp,
@@ -123,7 +123,7 @@ pub fn replayed_fields(s: &State) -> Vec<(String, Value)> {
         i(&format!("cmd_duty[{j}]"), i64::from(*d));
     }
     i("fault_flags", i64::from(fault_flags));
-    i("missed_cycles", missed_cycles as i64);
+    i("missed_ticks", missed_ticks as i64);
     i("samples_lost", samples_lost as i64);
     for (name, x) in [
         ("board_seq", board_seq),

@@ -106,8 +106,8 @@ impl Narrator {
             ));
         }
         self.stale = stale;
-        if s.missed_cycles > self.missed {
-            let n = s.missed_cycles - self.missed;
+        if s.missed_ticks > self.missed {
+            let n = s.missed_ticks - self.missed;
             let level = if n >= PAUSE_PERIODS {
                 Level::Warn
             } else {
@@ -119,11 +119,11 @@ impl Narrator {
                 format!(
                     "loop woke {:.1} ms late: {n} periods missed ({} in the run)",
                     s.timing.wake_latency_ns as f64 / 1e6,
-                    s.missed_cycles
+                    s.missed_ticks
                 ),
             ));
         }
-        self.missed = s.missed_cycles;
+        self.missed = s.missed_ticks;
         if s.samples_lost > self.samples_lost {
             notes.push(Note::new(
                 Level::Debug,
@@ -328,7 +328,7 @@ mod tests {
         let mut n = Narrator::default();
         let late = |c, missed, latency_ms: u64| {
             let mut s = state(c);
-            s.missed_cycles = missed;
+            s.missed_ticks = missed;
             s.timing.wake_latency_ns = latency_ms * 1_000_000;
             s
         };

@@ -417,7 +417,7 @@ impl Strategy for Calibrator {
         let stall = (elapsed - 1).max(if m.fresh { silence_before } else { 0 });
         let safety = &self.limits.safety;
         let link_lost = self.silent >= self.link_fault_ticks;
-        let link_stale = self.silent >= u64::from(safety.link_stale_cycles);
+        let link_stale = self.silent >= u64::from(safety.link_stale_ticks);
         let is_jogging = matches!(self.active, Active::Jog { pulse_left, .. } if pulse_left > 0);
         let stall_fault = is_jogging
             && stall > u64::from(safety.stall_periods)

@@ -103,7 +103,7 @@ pub struct Totals {
     /// Magnet energy, J.
     pub magnet_energy_j: f64,
     /// Periods missed (skipped deadlines).
-    pub missed_cycles: u64,
+    pub missed_ticks: u64,
     /// Board samples lost on the link (sequence gaps).
     pub samples_lost: u64,
 }
@@ -113,7 +113,7 @@ impl Totals {
     /// and energy by the rule of docs/operating.md ("The run report"): the
     /// newest sample's `power` over `span_s` (this period and the ones its
     /// wake-up skipped), unless the link is stale (the controller has gone
-    /// `safety.link_stale_cycles` without a new sample and zeroed PWM). So a
+    /// `safety.link_stale_ticks` without a new sample and zeroed PWM). So a
     /// sample counts for the periods it stands for: those skipped before it
     /// (whose samples it superseded), its own, and the following ones until
     /// the link goes stale; a stale reading counts for nothing, since no
@@ -123,7 +123,7 @@ impl Totals {
             self.motor_energy_j += power.motor_w * span_s;
             self.magnet_energy_j += power.magnet_w * span_s;
         }
-        self.missed_cycles += missed;
+        self.missed_ticks += missed;
         self.samples_lost += u64::from(lost);
     }
 }
@@ -211,7 +211,7 @@ pub fn state_for_cycle(r: &CycleRecord<'_>) -> State {
         travel_mm,
         phi_true,
         timing: r.timing,
-        missed_cycles: r.totals.missed_cycles,
+        missed_ticks: r.totals.missed_ticks,
         samples_lost: r.totals.samples_lost,
         duty: out.duty.map(|d| d as f32),
         kp: r.kp.map(|k| k as f32),
@@ -346,7 +346,7 @@ mod tests {
         let totals = Totals {
             motor_energy_j: 3.0,
             magnet_energy_j: 1.0,
-            missed_cycles: 3,
+            missed_ticks: 3,
             samples_lost: 2,
         };
         let st = state_for_cycle(&record(&WAKE, &s, &out, &cmd, &totals));
@@ -362,7 +362,7 @@ mod tests {
         assert_eq!(st.kp, [0.1f32, 0.2, 0.3]);
         assert_eq!((st.motor_power_w, st.magnet_power_w), (12.0, 6.0));
         assert_eq!((st.motor_energy_j, st.magnet_energy_j), (3.0, 1.0));
-        assert_eq!((st.missed_cycles, st.samples_lost), (3, 2));
+        assert_eq!((st.missed_ticks, st.samples_lost), (3, 2));
         assert_eq!(
             (st.board_seq, st.board_time_us, st.board_last_command_seq),
             (41, 41_000, 40)
@@ -456,7 +456,7 @@ mod tests {
         t.add(p, 0.001 * 188.0, false, 187, 3);
         assert!((t.motor_energy_j - 10.0 * 0.189).abs() < 1e-12);
         assert!((t.magnet_energy_j - 2.0 * 0.189).abs() < 1e-12);
-        assert_eq!((t.missed_cycles, t.samples_lost), (187, 3));
+        assert_eq!((t.missed_ticks, t.samples_lost), (187, 3));
     }
 
     /// Regression (issue 12): the last current was integrated every cycle,
@@ -480,7 +480,7 @@ mod tests {
         }
         assert!((t.motor_energy_j - 48.0 * 0.002).abs() < 1e-12, "{t:?}");
         assert!((t.magnet_energy_j - 12.0 * 0.002).abs() < 1e-12, "{t:?}");
-        assert_eq!(t.missed_cycles, 1000);
+        assert_eq!(t.missed_ticks, 1000);
         // A fresh sample after the gap counts for its own cycle again.
         t.add(reading, period, false, 0, 4);
         assert!((t.motor_energy_j - 48.0 * 0.003).abs() < 1e-12, "{t:?}");

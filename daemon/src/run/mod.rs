@@ -274,7 +274,7 @@ fn sense(board: &mut dyn Board, calibration: &Calibration, sensed: &mut Sensed) 
         }
         Ok(None) => ReadOutcome::Nothing,
         // A lost link shows as missing samples: the controller zeroes PWM
-        // after `link_stale_cycles` and faults after `link_fault_ms`.
+        // after `link_stale_ticks` and faults after `link_fault_ms`.
         Err(e) => ReadOutcome::Failed(e.kind()),
     }
 }

@@ -234,7 +234,7 @@ pub fn run_fake(o: &FakeOptions, stop: &AtomicBool) -> Result<FakeReport, IpcErr
             s.board_seq = cycle as u32;
             s.board_time_us = (cycle * 1000) as u32;
             s.timing.wake_latency_ns = late.as_nanos() as u64;
-            s.missed_cycles = missed;
+            s.missed_ticks = missed;
             let p0 = monotonic_ns();
             state_pub.publish(&s);
             s.timing.publish_ns = monotonic_ns() - p0;

@@ -13,7 +13,7 @@
 //! (`State::cycle`): a machine pause that stopped the loop does not count
 //! against it. Shorter stretches (a sample that came a little late, one
 //! dropped frame) are no fault: rdbd keeps driving through them by design
-//! (`safety.link_stale_cycles`).
+//! (`safety.link_stale_ticks`).
 
 use ipc::{Mode, ReadOutcome, State};
 
