@@ -78,6 +78,34 @@ pub const DEFAULT_TEST_SEEDS: &str = "3-7";
 /// about 10-20 minutes on two cores with two training seeds.
 pub const DEFAULT_EVALUATIONS: usize = 50;
 
+/// The drive's and the carpet's physics beyond [`keys::DEFAULT_SELECTION`]
+/// (the worm's backlash and compliance, the carpet pile's stiffness), which
+/// `--paper` fits too by default where the simulator has them.
+pub const PHYSICS_KEYS: [&str; 3] = [
+    "motor.backlash_deg",
+    "motor.compliance_rad_per_nm",
+    "rolling.pile_stiffness_nm_per_rad",
+];
+
+/// What `--paper` fits when `--params` is not given: the default selection
+/// and each of [`PHYSICS_KEYS`] the simulator has; one at 0 in `start` is
+/// left out (log space cannot move it from 0: that law is off), and
+/// returned second so the caller can say so.
+pub fn default_keys(start: &SimParams) -> (Vec<&'static str>, Vec<&'static str>) {
+    let mut chosen = keys::select(keys::DEFAULT_SELECTION).expect("the default selection is known");
+    let mut off = Vec::new();
+    for key in keys::fittable() {
+        if PHYSICS_KEYS.contains(&key) && !chosen.contains(&key) {
+            if keys::get(start, key).is_ok_and(|v| v > 0.0) {
+                chosen.push(key);
+            } else {
+                off.push(key);
+            }
+        }
+    }
+    (chosen, off)
+}
+
 /// Table 2's tolerance: the target's factor of 2, in log.
 pub const T2_TOLERANCE: f64 = std::f64::consts::LN_2;
 /// Table 4's tolerance: the target's factor of 1.5, in log.
@@ -637,6 +665,26 @@ mod tests {
         assert!(b < SUCCESS_DEG, "sticky: max {b}°");
         let miss = (SUCCESS_DEG + T3_MARGIN_DEG - b) / T3_SCALE_DEG;
         assert!((stuck.table3 - miss * miss).abs() < 1e-12, "{stuck:?}");
+    }
+
+    #[test]
+    fn the_default_keys_add_the_physics_the_simulator_has_where_it_is_on() {
+        let start = SimParams::default();
+        let (chosen, off) = default_keys(&start);
+        let default = keys::select(keys::DEFAULT_SELECTION).unwrap();
+        assert_eq!(chosen[..default.len()], default[..]);
+        for key in PHYSICS_KEYS {
+            let known = keys::fittable().contains(&key);
+            let on = known && keys::get(&start, key).unwrap() > 0.0;
+            assert_eq!(chosen.contains(&key), on, "{key}");
+            assert_eq!(off.contains(&key), known && !on, "{key}");
+            if known {
+                // Switched off in the start file: left out, not refused.
+                let zero = keys::set(&start, key, 0.0).unwrap();
+                let (chosen, off) = default_keys(&zero);
+                assert!(!chosen.contains(&key) && off.contains(&key), "{key}");
+            }
+        }
     }
 
     #[test]

@@ -30,9 +30,11 @@ pub struct FitArgs {
     files: Vec<PathBuf>,
     #[command(flatten)]
     paper: PaperArgs,
-    /// The parameters to fit: dotted sim.toml keys, comma-separated, `*` and `?` as wildcards.
-    #[arg(long, value_name = "KEYS", default_value = keys::DEFAULT_SELECTION)]
-    params: String,
+    /// The parameters to fit: dotted sim.toml keys, comma-separated, `*` and `?` as wildcards
+    /// [default: the drive's friction and the carpet; with --paper also the worm's backlash and
+    /// compliance and the carpet pile's stiffness, where the start file has them above 0].
+    #[arg(long, value_name = "KEYS")]
+    params: Option<String>,
     /// Write the fitted parameters as a sim.toml (the start file with the fitted values).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -138,8 +140,23 @@ fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
     if !args.paper.paper && args.files.is_empty() {
         return Err(FitCommandError::NoFiles);
     }
-    let keys = keys::select(&args.params).map_err(FitCommandError::Params)?;
     let start = setup::load_sim_params(args.sim_config.as_deref())?;
+    let keys = match &args.params {
+        Some(p) => keys::select(p).map_err(FitCommandError::Params)?,
+        None if args.paper.paper => {
+            let (chosen, off) = fit::paper::default_keys(&start);
+            if !off.is_empty() {
+                tracing::info!(
+                    "fit --paper: {} left out of the default parameters: 0 in the start file \
+                     (that law is off; log space cannot move it from 0: give it a positive start \
+                     with --sim-config and name it in --params to fit it)",
+                    off.join(", ")
+                );
+            }
+            chosen
+        }
+        None => keys::select(keys::DEFAULT_SELECTION).map_err(FitCommandError::Params)?,
+    };
     let start_text = match &args.sim_config {
         Some(path) => {
             files::read_to_string(path, files::CONFIG).map_err(|source| FitCommandError::Read {
