@@ -4,9 +4,10 @@
 //! - [`SimRobot`] ([`robot`]): the physics (the four links as a planar
 //!   multibody, [`multibody`], with inertias from their geometry,
 //!   [`inertia`]; DC motors on self-locking worm gears; rolling with rim
-//!   contact and carpet resistance; walking) and the board's ADC view of it;
-//!   `config/sim.toml` holds its parameters ([`params`]), including the
-//!   per-run perturbations an experiment draws from its seed.
+//!   contact and carpet resistance, with the pile's hysteresis, [`pile`];
+//!   walking) and the board's ADC view of it; `config/sim.toml` holds its
+//!   parameters ([`params`]), including the per-run perturbations an
+//!   experiment draws from its seed.
 //! - [`SimBoard`] ([`board`]): the simulated robot behind the real board-side
 //!   state machine ([`rdb_protocol::BoardEndpoint`]), in process, exchanging
 //!   encoded bytes, stepped in lockstep with the caller (no sleeping). It is a
@@ -20,6 +21,7 @@ pub mod board;
 pub mod inertia;
 pub mod multibody;
 pub mod params;
+pub mod pile;
 pub mod pty;
 pub mod rng;
 pub mod robot;

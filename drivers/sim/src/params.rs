@@ -79,6 +79,12 @@ pub struct Rolling {
     /// degrees: across a joint the load passes from one link's arc to the
     /// next over ± this (0: rigid arcs meeting in a point).
     pub contact_patch_half_angle_deg: f64,
+    /// Stiffness σ of the carpet pile's Dahl law on φ, N·m/rad
+    /// ([`crate::pile`]): the pile deflects elastically up to the
+    /// saturation `kinetic_torque_nm`, with hysteresis (`static_torque_nm`
+    /// then unused). 0: no pile law, Coulomb stick-slip (static threshold,
+    /// kinetic while rolling).
+    pub pile_stiffness_nm_per_rad: f64,
     /// g, m/s².
     pub gravity_m_s2: f64,
 }
@@ -124,8 +130,9 @@ pub struct Perturbation {
     /// Start joint angles: uniform within ± this of `initial.theta_deg`, per
     /// joint, degrees.
     pub start_theta_halfwidth_deg: f64,
-    /// Coulomb rolling resistance (static and kinetic together) times
-    /// exp(σ·z), z standard normal cut at ±2.5: σ.
+    /// Coulomb rolling resistance (static and kinetic together, so the
+    /// pile's saturation too) times exp(σ·z), z standard normal cut at
+    /// ±2.5: σ.
     pub rolling_coulomb_log_sd: f64,
     /// Viscous rolling resistance times exp(σ·z), z as above: σ.
     pub rolling_viscous_log_sd: f64,
@@ -215,6 +222,10 @@ impl SimParams {
             ("rolling.static_torque_nm", self.rolling.static_torque_nm),
             ("rolling.kinetic_torque_nm", self.rolling.kinetic_torque_nm),
             ("rolling.viscous_nm_s", self.rolling.viscous_nm_s),
+            (
+                "rolling.pile_stiffness_nm_per_rad",
+                self.rolling.pile_stiffness_nm_per_rad,
+            ),
             (
                 "rolling.contact_patch_half_angle_deg",
                 self.rolling.contact_patch_half_angle_deg,

@@ -28,13 +28,15 @@
 //!   step in potential energy that makes out of the rolling energy (or
 //!   stopping on the feet), never gaining energy from it. Rolling
 //!   resistance: static threshold while at rest, kinetic while rolling,
-//!   viscous.
+//!   viscous; or, with `rolling.pile_stiffness_nm_per_rad` > 0, the pile's
+//!   Dahl law with hysteresis ([`crate::pile`]) in place of the first two.
 //! - Walking: exactly one magnet on fixes that foot's link to the plate: φ is
 //!   frozen, the other links swing on the joints under gravity, and the
 //!   robot's position follows the free foot via `gait::foot_two_offset`.
 
 use crate::multibody::{perp, sign, solve_free, Chain, Dynamics, Support};
 use crate::params::{Perturbation, Rolling, SimParams};
+use crate::pile::Pile;
 use crate::rng::Rng;
 use drivers::Calibration;
 use drivers::SimTruth;
@@ -83,6 +85,9 @@ pub struct SimRobot {
     joint_torque: [f64; 3],
     phi: f64,
     phi_dot: f64,
+    /// The carpet pile's torque against φ, N·m (its Dahl law, [`Pile`]; 0
+    /// without one).
+    pile_torque: f64,
     x_mm: f64,
     x0_mm: f64,
     /// Planted foot's position while walking: (which foot, its x).
@@ -192,8 +197,7 @@ fn draw(params: &SimParams, seed: u64) -> Drawn {
             static_torque_nm: r.static_torque_nm * coulomb,
             kinetic_torque_nm: r.kinetic_torque_nm * coulomb,
             viscous_nm_s: r.viscous_nm_s * viscous,
-            contact_patch_half_angle_deg: r.contact_patch_half_angle_deg,
-            gravity_m_s2: r.gravity_m_s2,
+            ..r
         },
     }
 }
@@ -224,6 +228,7 @@ impl SimRobot {
             joint_torque: [0.0; 3],
             phi: drawn.start_phi,
             phi_dot: 0.0,
+            pile_torque: 0.0,
             x_mm: 0.0,
             x0_mm: 0.0,
             anchor: None,
@@ -301,6 +306,7 @@ impl SimRobot {
     pub fn set_phi(&mut self, phi: f64) {
         self.phi = phi;
         self.phi_dot = 0.0;
+        self.pile_torque = 0.0; // set down on relaxed pile
         self.base = model::grounded_link(phi);
         self.contact = None;
         self.update_cg();
@@ -455,6 +461,27 @@ impl SimRobot {
         d.kinetic(&qdot) + rotors + self.chain.potential(&pose, self.phi, p, g)
     }
 
+    /// The carpet pile's law of this run (its saturation after the
+    /// perturbation's draw).
+    fn pile(&self) -> Pile {
+        Pile {
+            stiffness: self.drawn.rolling.pile_stiffness_nm_per_rad,
+            saturation: self.drawn.rolling.kinetic_torque_nm,
+        }
+    }
+
+    /// The pile's torque against φ, N·m (0 without the pile law).
+    pub fn pile_torque(&self) -> f64 {
+        self.pile_torque
+    }
+
+    /// Energy stored in the deflected pile, J: with
+    /// [`Self::mechanical_energy_j`] what the carpet's hysteresis can only
+    /// lose.
+    pub fn pile_energy_j(&self) -> f64 {
+        self.pile().energy_j(self.pile_torque)
+    }
+
     fn update_cg(&mut self) {
         let cg = self.kin.cg_offset(&self.theta, self.base);
         self.cg_length_mm = cg.length;
@@ -565,6 +592,16 @@ impl SimRobot {
         }
         a[0][0] += dt * carpet.viscous_nm_s;
         b[0] -= carpet.viscous_nm_s * vel[0];
+        // The pile's torque at the end of the step, linearly implicit in φ̇
+        // (τ + dτ/dφ·dt·φ̇'), so a stiff pile against the robot's inertia
+        // stays stable; φ is then never held (the pile creeps instead).
+        let pile = self.pile();
+        let on_pile = rolling && pile.is_on();
+        if on_pile {
+            let slope = pile.slope(self.pile_torque, signum0(vel[0]));
+            a[0][0] += dt * dt * slope;
+            b[0] -= self.pile_torque + dt * slope * vel[0];
+        }
         // Friction: at the joints N·τ_c + μ·|τ_j| (τ_j the torque the gear
         // passes on), on the carpet the static threshold / kinetic value.
         let joint_friction = |tau: f64| n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs();
@@ -592,7 +629,9 @@ impl SimRobot {
             if k == 0 && !rolling {
                 continue;
             }
-            if vel[k] != 0.0 {
+            if k == 0 && on_pile {
+                free[k] = true;
+            } else if vel[k] != 0.0 {
                 free[k] = true;
                 dir[k] = signum0(vel[k]);
                 b[k] -= dir[k] * kinetic(k, &self.joint_torque);
@@ -637,6 +676,11 @@ impl SimRobot {
         let dphi = dt * new[0];
         self.phi_dot = new[0];
         self.phi += dphi;
+        self.pile_torque = if on_pile {
+            pile.advance(self.pile_torque, dphi)
+        } else {
+            0.0
+        };
         for j in 0..3 {
             let mut rate = new[j + 1];
             let mut theta = self.theta[j] + dt * rate;
@@ -991,6 +1035,16 @@ mod tests {
         );
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("rolling.kinetic_torque_nm"), "{err}");
+    }
+
+    #[test]
+    fn a_negative_pile_stiffness_is_rejected() {
+        let text = DEFAULT_SIM_TOML.replace(
+            "pile_stiffness_nm_per_rad = ",
+            "pile_stiffness_nm_per_rad = -1.0 #",
+        );
+        let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("rolling.pile_stiffness_nm_per_rad"), "{err}");
     }
 
     #[test]
@@ -1392,14 +1446,27 @@ mod tests {
     /// With the joints held (self-locking, no duty) the multibody is the
     /// rolling disc with an offset CG of the previous model, whose equation
     /// is integrated here on its own: I_P·φ̈ = m·g·Δx + m·R·Δx·φ̇² − τ_rr − b·φ̇
-    /// with I_P = I_cg + m·|d|² (I_cg of the frozen shape).
+    /// with I_P = I_cg + m·|d|² (I_cg of the frozen shape), τ_rr the carpet's
+    /// Coulomb law or, with a pile stiffness, the pile's torque (its law
+    /// stepped as the simulator steps it, [`Pile`]).
     #[test]
     fn a_frozen_shape_rolls_as_the_rigid_rolling_model() {
+        let mut coulomb = SimParams::default().nominal();
+        coulomb.rolling.pile_stiffness_nm_per_rad = 0.0;
+        frozen_shape_against_the_rigid_rolling_model(coulomb);
+        let mut pile = coulomb;
+        pile.rolling.pile_stiffness_nm_per_rad = 0.5;
+        pile.rolling.static_torque_nm = 2e-3;
+        pile.rolling.kinetic_torque_nm = 2e-3;
+        frozen_shape_against_the_rigid_rolling_model(pile);
+    }
+
+    fn frozen_shape_against_the_rigid_rolling_model(p: SimParams) {
         let robot = Robot::default_rdb();
         let kin = Kinematics::new(&robot);
         // ψ = 116° on link 1, L = 4.7 mm: it swings in the middle of the arc.
         let th = [134.0f64, 125.0, 134.0].map(f64::to_radians);
-        let mut s = nominal(1);
+        let mut s = SimRobot::new(p, &robot, Calibration::default(), 1);
         s.set_joint_angles(th);
         s.set_phi(95f64.to_radians());
         // The frozen shape as one rigid body: mass, CG and I_cg from the links.
@@ -1414,9 +1481,14 @@ mod tests {
         let (l, psi) = (cg.length / 1000.0, cg.angle);
         let r = robot.rolling_radius() / 1000.0;
         let c = s.drawn().rolling;
-        let (mut phi, mut rate) = (95f64.to_radians(), 0.0f64);
+        let pile = Pile {
+            stiffness: c.pile_stiffness_nm_per_rad,
+            saturation: c.kinetic_torque_nm,
+        };
+        let (mut phi, mut rate, mut tau_pile) = (95f64.to_radians(), 0.0f64, 0.0);
         let dt = TICK_S / f64::from(s.params().integration.substeps_per_ms);
         let mut worst = 0.0f64;
+        let mut pile_worst = 0.0f64;
         for _ in 0..20_000 {
             assert_eq!(s.contact().map_or(1, |c| c.0), 1, "left link 1's arc");
             for _ in 0..s.params().integration.substeps_per_ms {
@@ -1425,6 +1497,16 @@ mod tests {
                 let d2 = r * r + l * l - 2.0 * r * l * u.cos();
                 let i_p = i_cg + m * d2;
                 let tau_g = m * c.gravity_m_s2 * dx;
+                if pile.is_on() {
+                    // The pile's torque at the step's end, linearly implicit.
+                    let slope = pile.slope(tau_pile, signum0(rate));
+                    let tau = tau_g + m * r * dx * rate * rate - tau_pile - dt * slope * rate;
+                    rate += dt * (tau - c.viscous_nm_s * rate)
+                        / (i_p + dt * c.viscous_nm_s + dt * dt * slope);
+                    phi += dt * rate;
+                    tau_pile = pile.advance(tau_pile, dt * rate);
+                    continue;
+                }
                 if rate == 0.0 && tau_g.abs() <= c.static_torque_nm {
                     continue;
                 }
@@ -1442,9 +1524,143 @@ mod tests {
             s.step_tick();
             assert_eq!(s.theta(), th, "the worm gears hold the shape");
             worst = worst.max((s.phi() - phi).abs());
+            pile_worst = pile_worst.max((s.pile_torque() - tau_pile).abs());
         }
         assert!((phi - 95f64.to_radians()).abs() > 0.1, "never rolled");
         assert!(worst < 1e-9, "the models part by {worst} rad");
+        assert!(pile_worst < 1e-9, "the piles part by {pile_worst} N·m");
+    }
+
+    /// A robot on carpet pile of stiffness `stiffness` (N·m/rad) saturating
+    /// at `saturation` (N·m), no other resistance.
+    fn on_pile(stiffness: f64, saturation: f64) -> SimRobot {
+        let mut p = SimParams::default().nominal();
+        p.rolling.static_torque_nm = saturation;
+        p.rolling.kinetic_torque_nm = saturation;
+        p.rolling.viscous_nm_s = 0.0;
+        p.rolling.pile_stiffness_nm_per_rad = stiffness;
+        SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
+    }
+
+    /// The pile stores energy and its hysteresis only loses it: over a free
+    /// rocking of a frozen shape (the worms hold the joints) the energy of
+    /// robot and pile never rises from one tick to the next, from a soft
+    /// pile to one so stiff (10⁸ N·m/rad: a period of 0.08 ms against the
+    /// robot's ~0.02 kg·m² about the contact, under one step) that an
+    /// explicit step of its torque chatters (measured: +2.5e-11 J in a tick
+    /// on the soft pile, and the stiff one never comes to rest, 1e-5 rad/s
+    /// after 6 s); and the rocking dies out.
+    #[test]
+    fn the_pile_never_creates_energy_over_a_free_rocking() {
+        for stiffness in [0.3, 30.0, 1e6, 1e8] {
+            let mut s = on_pile(stiffness, 3e-3);
+            // ψ = 116° on link 1, L = 4.7 mm, let go 12° from it.
+            s.set_joint_angles([134.0, 125.0, 134.0].map(f64::to_radians));
+            s.set_phi(128f64.to_radians());
+            let energy = |s: &SimRobot| s.mechanical_energy_j() + s.pile_energy_j();
+            let e0 = energy(&s);
+            let mut rise = 0.0f64;
+            let mut last = e0;
+            for _ in 0..6000 {
+                s.step_tick();
+                let e = energy(&s);
+                rise = rise.max(e - last);
+                last = e;
+                assert!(s.pile_torque().abs() <= 3e-3 * (1.0 + 1e-12));
+            }
+            // ~1.2 mJ of swing, all of it lost; rounding is far smaller.
+            assert!(rise < 1e-12, "σ = {stiffness}: rose {rise} J in a tick");
+            assert!(
+                e0 - last > 1e-3,
+                "σ = {stiffness}: lost only {} J",
+                e0 - last
+            );
+            if stiffness >= 1e6 {
+                let rate = s.truth().phi_dot;
+                assert!(rate.abs() < 1e-9, "σ = {stiffness}: still at {rate} rad/s");
+            }
+        }
+    }
+
+    /// Below its saturation the pile holds the robot elastically: the
+    /// gravity torque of a frozen shape set down off its balance deflects
+    /// the pile by a few τ_c/σ (where it rests depends on the swing it made
+    /// getting there: the loop's history) and no further, at rest with the
+    /// pile's torque equal to gravity's (a creep, not a roll); above it the
+    /// robot rolls.
+    #[test]
+    fn a_torque_below_the_piles_saturation_deflects_it_and_above_rolls_it() {
+        let (stiffness, saturation) = (1.0, 3e-3);
+        let th = [134.0, 125.0, 134.0].map(f64::to_radians);
+        let robot = Robot::default_rdb();
+        let cg = Kinematics::new(&robot).cg_offset(&th, 1);
+        let weight_arm = robot.total_mass() / 1000.0 * 9.81 * cg.length / 1000.0;
+        let travel = |torque: f64| {
+            let mut s = on_pile(stiffness, saturation);
+            // Damped, so that it settles within the test (the hysteresis
+            // alone damps a small swing slowly: its loss grows as A³).
+            s.drawn.rolling.viscous_nm_s = 0.05;
+            s.set_joint_angles(th);
+            // Short of ψ the CG is ahead: gravity rolls it forward.
+            let start = cg.angle - (torque / weight_arm).asin();
+            s.set_phi(start);
+            let mut most = 0.0f64;
+            for _ in 0..5000 {
+                s.step_tick();
+                most = most.max((s.phi() - start).abs());
+            }
+            let at = s.phi() - start;
+            s.step_ms(2000);
+            (most, at, s.phi() - start, s)
+        };
+        let creep = saturation / stiffness; // 3 mrad
+        let (most, at, later, s) = travel(0.3 * saturation);
+        assert!(most < 3.0 * creep, "{most} rad: rolled");
+        assert!(at > 0.0, "{at} rad");
+        assert!(
+            (later - at).abs() < 1e-3 * creep,
+            "still creeping: {at} → {later}"
+        );
+        assert!(s.truth().phi_dot.abs() < 1e-4, "{}", s.truth().phi_dot);
+        let gravity = weight_arm * (cg.angle - s.phi()).sin();
+        assert!(
+            (s.pile_torque() - gravity).abs() < 1e-3 * saturation,
+            "pile {} N·m against gravity {gravity} N·m",
+            s.pile_torque()
+        );
+        // Twice the saturation: it rolls on towards ψ until gravity's
+        // torque falls to τ_c, ~0.06 rad on, twenty times the creep.
+        let (most, ..) = travel(2.0 * saturation);
+        assert!(most > 10.0 * creep, "{most} rad: held above saturation");
+    }
+
+    /// The pile gives back part of what it stored when the rim stops: a
+    /// robot set rolling (in zero gravity: no torque but the carpet's) is
+    /// stopped by the pile and then rocks back, as the real robot's rolling
+    /// angle fell back after a stop; the Coulomb carpet holds it where it
+    /// stops.
+    #[test]
+    fn a_robot_stopped_by_the_pile_rocks_back() {
+        let roll = |mut s: SimRobot| {
+            s.params.rolling.gravity_m_s2 = 0.0;
+            s.drawn.rolling.gravity_m_s2 = 0.0;
+            s.set_phi(120f64.to_radians());
+            s.set_phi_rate(0.2);
+            let (mut furthest, mut rocked_back) = (s.phi(), 0.0f64);
+            for _ in 0..3000 {
+                s.step_tick();
+                furthest = furthest.max(s.phi());
+                rocked_back = rocked_back.max(furthest - s.phi());
+            }
+            (furthest - 120f64.to_radians(), rocked_back)
+        };
+        let (stopped, back) = roll(on_pile(1.0, 3e-3));
+        assert!(stopped > 0.01, "rolled only {stopped} rad");
+        // Saturated at τ_c it stores τ_c²/(2σ): a deflection of ~τ_c/σ.
+        assert!(back > 0.3 * 3e-3, "rocked back {back} rad");
+        let (stopped, held) = roll(on_pile(0.0, 3e-3));
+        assert!(stopped > 0.01, "rolled only {stopped} rad");
+        assert_eq!(held, 0.0);
     }
 
     /// Driving joint 2 with the robot at rest in zero gravity on a carpet
