@@ -37,6 +37,8 @@ const FIELDS: &[Field] = fields![
     motor.gear_load_friction: true,
     motor.gear_viscous_nm_s: true,
     motor.bridge_quiescent_a: true,
+    motor.backlash_deg: true,
+    motor.compliance_rad_per_nm: true,
     magnet.current_a: true,
     rolling.static_torque_nm: true,
     rolling.kinetic_torque_nm: true,

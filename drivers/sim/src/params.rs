@@ -55,6 +55,21 @@ pub struct Motor {
     pub gear_viscous_nm_s: f64,
     /// Quiescent supply current of one H-bridge, A.
     pub bridge_quiescent_a: f64,
+    /// Backlash of the gear train at its output, the FULL width of the dead
+    /// band between the gear's output and the link, degrees (the play one
+    /// rocks the link through by hand). Needs a compliance > 0.
+    pub backlash_deg: f64,
+    /// Compliance of gear train and link structure between the gear's output
+    /// and the link, rad/(N·m): 1/k of the torsional spring (0: rigid).
+    pub compliance_rad_per_nm: f64,
+}
+
+impl Motor {
+    /// Whether the drive is rigid: no compliance (and so no backlash), the
+    /// link turns with the gear's output.
+    pub fn is_rigid(&self) -> bool {
+        self.compliance_rad_per_nm == 0.0
+    }
 }
 
 /// `[magnet]`.
@@ -192,6 +207,13 @@ impl SimParams {
         self
     }
 
+    /// The same parameters with a rigid drive: no backlash, no compliance.
+    pub fn rigid(mut self) -> SimParams {
+        self.motor.backlash_deg = 0.0;
+        self.motor.compliance_rad_per_nm = 0.0;
+        self
+    }
+
     fn validate(&self) -> Result<(), SimError> {
         let positive = [
             ("supply.voltage_v", self.supply.voltage_v),
@@ -218,6 +240,11 @@ impl SimParams {
             ("motor.gear_coulomb_nm", self.motor.gear_coulomb_nm),
             ("motor.gear_viscous_nm_s", self.motor.gear_viscous_nm_s),
             ("motor.bridge_quiescent_a", self.motor.bridge_quiescent_a),
+            ("motor.backlash_deg", self.motor.backlash_deg),
+            (
+                "motor.compliance_rad_per_nm",
+                self.motor.compliance_rad_per_nm,
+            ),
             ("magnet.current_a", self.magnet.current_a),
             ("rolling.static_torque_nm", self.rolling.static_torque_nm),
             ("rolling.kinetic_torque_nm", self.rolling.kinetic_torque_nm),
@@ -266,6 +293,32 @@ impl SimParams {
                 key: "motor.gear_load_friction",
                 requirement: "finite and >= 1 (a self-locking worm)",
                 value: mu,
+            });
+        }
+        // A rigid drive has no dead band: the play is a spring's free travel.
+        if self.motor.backlash_deg > 0.0 && self.motor.is_rigid() {
+            return Err(SimError::Invalid {
+                key: "motor.backlash_deg",
+                requirement: "0 when motor.compliance_rad_per_nm is 0 (a rigid drive)",
+                value: self.motor.backlash_deg,
+            });
+        }
+        // Stiffer than this is the rigid drive: the split step (gear, then
+        // link) strays from it there (robot.rs, `a_stiff_drive_...`).
+        let c = self.motor.compliance_rad_per_nm;
+        if c > 0.0 && c < 1e-5 {
+            return Err(SimError::Invalid {
+                key: "motor.compliance_rad_per_nm",
+                requirement: "0 (rigid) or >= 1e-5",
+                value: c,
+            });
+        }
+        // A quarter turn of play is no longer a gear train.
+        if self.motor.backlash_deg >= 90.0 {
+            return Err(SimError::Invalid {
+                key: "motor.backlash_deg",
+                requirement: "< 90",
+                value: self.motor.backlash_deg,
             });
         }
         // A patch of 30° or more would span a whole link's arc at the feet.

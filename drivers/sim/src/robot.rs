@@ -80,6 +80,12 @@ pub struct SimRobot {
     theta: [f64; 3],
     /// Joint rates θ̇, rad/s (the motors turn N times faster).
     theta_dot: [f64; 3],
+    /// The gears' output angles and rates (rad, rad/s): what the motors
+    /// turn, N times slower; the links follow through the drive's spring and
+    /// dead band (`motor.compliance_rad_per_nm`, `motor.backlash_deg`). With
+    /// a rigid drive they are θ and θ̇.
+    gear: [f64; 3],
+    gear_dot: [f64; 3],
     motor_current: [f64; 3],
     /// The torque each gear passed to the links in the last step, N·m.
     joint_torque: [f64; 3],
@@ -141,6 +147,23 @@ struct ContactPatch {
 fn share_past_joint(u: f64) -> f64 {
     let u = u.clamp(-1.0, 1.0);
     (2.0 + 3.0 * u - u * u * u) / 4.0
+}
+
+/// The drive's damping as a time: c = k·t_d of the spring between gear and
+/// link (docs/simulator.md, "Backlash and compliance").
+const DRIVE_LOSS_TIME_S: f64 = 3e-3;
+
+/// The torque the drive's spring (stiffness `k`, dead band ±`half`) passes
+/// from the gear to the link at gear-minus-link angle `delta` (rad) and rate
+/// `rate` (rad/s), positive along +θ: zero in the dead band, and never a
+/// pull (the damper cannot hold the faces together).
+fn drive_torque(delta: f64, rate: f64, k: f64, half: f64) -> f64 {
+    let over = delta.abs() - half;
+    if over <= 0.0 {
+        return 0.0;
+    }
+    let side = delta.signum();
+    side * (k * over + k * DRIVE_LOSS_TIME_S * side * rate).max(0.0)
 }
 
 /// What holds the robot during a step.
@@ -224,6 +247,8 @@ impl SimRobot {
             time_s: 0.0,
             theta: drawn.start_theta,
             theta_dot: [0.0; 3],
+            gear: drawn.start_theta,
+            gear_dot: [0.0; 3],
             motor_current: [0.0; 3],
             joint_torque: [0.0; 3],
             phi: drawn.start_phi,
@@ -293,6 +318,9 @@ impl SimRobot {
     pub fn set_joint_angles(&mut self, theta: [f64; 3]) {
         self.theta = theta;
         self.theta_dot = [0.0; 3];
+        // The drive's spring unloaded, each gear in the middle of its play.
+        self.gear = theta;
+        self.gear_dot = [0.0; 3];
         self.contact = None; // a new shape: no contact hop, no impact
         self.update_cg();
     }
@@ -300,6 +328,7 @@ impl SimRobot {
     /// Sets the joint rates (rad/s), e.g. a test's initial swing.
     pub fn set_joint_rates(&mut self, theta_dot: [f64; 3]) {
         self.theta_dot = theta_dot;
+        self.gear_dot = theta_dot;
     }
 
     /// Puts the robot at rolling angle `phi` (rad) at rest.
@@ -330,6 +359,12 @@ impl SimRobot {
     /// The torque each gear passes to the links (positive along +θ), N·m.
     pub fn joint_torques(&self) -> [f64; 3] {
         self.joint_torque
+    }
+
+    /// The gears' output angles, rad: the links' angles ([`Self::theta`])
+    /// plus the drive's play and deflection.
+    pub fn gear_angles(&self) -> [f64; 3] {
+        self.gear
     }
 
     /// True rolling angle, rad (unwrapped).
@@ -454,11 +489,98 @@ impl SimRobot {
         ];
         let m = &self.params.motor;
         let rotors: f64 = self
-            .theta_dot
+            .gear_dot
             .iter()
             .map(|w| 0.5 * m.rotor_inertia_kgm2 * (m.gear_ratio * w).powi(2))
             .sum();
-        d.kinetic(&qdot) + rotors + self.chain.potential(&pose, self.phi, p, g)
+        let springs: f64 = (0..3).map(|j| self.spring_energy_j(j)).sum();
+        d.kinetic(&qdot) + rotors + springs + self.chain.potential(&pose, self.phi, p, g)
+    }
+
+    /// The stiffness k (N·m/rad) and half the dead band b (rad) of the drive
+    /// between gear and link; `None` for a rigid drive.
+    fn drive_spring(&self) -> Option<(f64, f64)> {
+        let m = &self.params.motor;
+        (!m.is_rigid()).then(|| {
+            (
+                1.0 / m.compliance_rad_per_nm,
+                0.5 * m.backlash_deg.to_radians(),
+            )
+        })
+    }
+
+    /// Energy stored in joint j's drive spring, ½·k·(|γ − θ| − b)², J.
+    fn spring_energy_j(&self, j: usize) -> f64 {
+        self.drive_spring().map_or(0.0, |(k, b)| {
+            let over = ((self.gear[j] - self.theta[j]).abs() - b).max(0.0);
+            0.5 * k * over * over
+        })
+    }
+
+    /// The drive's spring on joint j's link for the links' step, with the
+    /// gear already at its new angle and rate: the torque it passes at the end
+    /// of the step is `force − stiffness·θ̈_j` (linearly implicit in the
+    /// link's acceleration: the spring's period against a link is far below
+    /// a step's accuracy for stiff drives). Zero in the dead band and when
+    /// the damper would pull the faces apart (contact only pushes).
+    fn spring_on_link(&self, j: usize, dt: f64, k: f64, half: f64) -> (f64, f64) {
+        let predicted = self.gear[j] - self.theta[j] - dt * self.theta_dot[j];
+        let rate = self.gear_dot[j] - self.theta_dot[j];
+        let force = drive_torque(predicted, rate, k, half);
+        if force == 0.0 {
+            return (0.0, 0.0);
+        }
+        (k * dt * dt + k * DRIVE_LOSS_TIME_S * dt, force)
+    }
+
+    /// One step of each gear's output on its own coordinate γ_j: the rotor's
+    /// reflected inertia N²·J_m, the motor drive, back-EMF and viscous damping
+    /// (linearly implicit), the worm's friction N·τ_c + μ·|τ_s| with stick-slip
+    /// and the drive spring's reaction −τ_s (τ_s the torque it passes to the
+    /// link, linearly implicit in the gear's acceleration with the link held;
+    /// the link then steps against the gear's new angle, `spring_on_link`).
+    /// μ ≥ 1 keeps it self-locking: at rest a link's load |τ_s| never
+    /// exceeds the friction it raises.
+    fn step_gears(&mut self, dt: f64, k: f64, half: f64) {
+        let m = self.params.motor;
+        let (n, kt, ra) = (m.gear_ratio, m.torque_constant_nm_per_a, m.resistance_ohm);
+        let inertia = n * n * m.rotor_inertia_kgm2;
+        let damping = n * n * (kt * kt / ra + m.gear_viscous_nm_s);
+        for j in 0..3 {
+            let v = self.gear_dot[j];
+            // The spring linearly implicit in the gear's acceleration too
+            // (the link held): without it a stiff drive, seen by the gear a
+            // step late, rings up.
+            let rate = v - self.theta_dot[j];
+            let tau = drive_torque(self.gear[j] - self.theta[j] + dt * rate, rate, k, half);
+            let stiffness = if tau == 0.0 {
+                0.0
+            } else {
+                k * dt * dt + k * DRIVE_LOSS_TIME_S * dt
+            };
+            let force =
+                n * kt * self.params.supply.voltage_v * self.duty[j] / ra - damping * v - tau;
+            let friction = n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs();
+            let dir = if v != 0.0 {
+                signum0(v)
+            } else if force.abs() > friction {
+                signum0(force)
+            } else {
+                0.0
+            };
+            let next = if dir == 0.0 {
+                0.0
+            } else {
+                let next = v + dt * (force - dir * friction) / (inertia + dt * damping + stiffness);
+                if signum0(next) == -dir {
+                    0.0
+                } else {
+                    next
+                }
+            };
+            self.gear_dot[j] = next;
+            self.gear[j] += dt * next;
+        }
     }
 
     /// The carpet pile's law of this run (its saturation after the
@@ -538,6 +660,9 @@ impl SimRobot {
             }
             _ => Dynamics::default(),
         };
+        if let Some((k, half)) = self.drive_spring() {
+            self.step_gears(dt, k, half);
+        }
         let dphi = self.integrate(dt, &dynamics, hold == Hold::Rolling);
         match support {
             Some((Feature::Arc(_), ..)) => {
@@ -585,8 +710,25 @@ impl SimRobot {
             self.theta_dot[2],
         ];
         let joint_damping = n * n * (kt * kt / ra + m.gear_viscous_nm_s);
-        for j in 0..3 {
+        // With a compliant drive the gears have stepped already
+        // (`step_gears`): each link takes its drive spring, linearly implicit
+        // (`spring_on_link`: the torque passed is force − stiffness·θ̈_j).
+        // Held by both magnets the links have no dynamics here: they turn
+        // with their gears.
+        let mut springs = [(0.0, 0.0); 3];
+        let spring = self.drive_spring();
+        for (j, on_link) in springs.iter_mut().enumerate() {
             let k = j + 1;
+            if let Some((stiffness, half)) = spring {
+                *on_link = if links.m[k][k] > 0.0 {
+                    self.spring_on_link(j, dt, stiffness, half)
+                } else {
+                    (1.0, (self.gear_dot[j] - vel[k]) / dt)
+                };
+                a[k][k] += on_link.0;
+                b[k] += on_link.1;
+                continue;
+            }
             a[k][k] += n * n * m.rotor_inertia_kgm2 + dt * joint_damping;
             b[k] += n * kt * v_supply * self.duty[j] / ra - joint_damping * vel[k];
         }
@@ -631,6 +773,9 @@ impl SimRobot {
             }
             if k == 0 && on_pile {
                 free[k] = true;
+            } else if k > 0 && spring.is_some() {
+                // The link: its friction is in the gear.
+                free[k] = true;
             } else if vel[k] != 0.0 {
                 free[k] = true;
                 dir[k] = signum0(vel[k]);
@@ -662,7 +807,11 @@ impl SimRobot {
             b[k] -= dir[k] * kinetic(k, &tau);
             x = solve_free(&a, &b, &free);
         }
-        self.joint_torque = torque(&x);
+        self.joint_torque = if spring.is_some() {
+            [0, 1, 2].map(|j| springs[j].1 - springs[j].0 * x[j + 1])
+        } else {
+            torque(&x)
+        };
         // Velocities first, then positions with the new velocities; a
         // coordinate whose velocity would reverse stops (the stick test
         // decides the next step).
@@ -702,7 +851,11 @@ impl SimRobot {
             }
             self.theta[j] = theta;
             self.theta_dot[j] = rate;
-            self.motor_current[j] = (v_supply * self.duty[j] - kt * n * rate) / ra;
+            if spring.is_none() {
+                self.gear[j] = theta;
+                self.gear_dot[j] = rate;
+            }
+            self.motor_current[j] = (v_supply * self.duty[j] - kt * n * self.gear_dot[j]) / ra;
         }
         dphi
     }
@@ -938,6 +1091,7 @@ impl SimRobot {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::multibody::Pose;
     use crate::params::DEFAULT_SIM_TOML;
 
     /// The keys of the shipped file (`table.key`), each with the comment
@@ -1077,9 +1231,43 @@ mod tests {
         );
     }
 
+    /// The drive's keys: negative values, play without compliance and a
+    /// compliance too stiff for the split step are refused by name.
+    #[test]
+    fn a_drive_with_bad_backlash_or_compliance_is_rejected() {
+        let p = SimParams::default();
+        let with = |backlash: f64, compliance: f64| {
+            let text = DEFAULT_SIM_TOML
+                .replace(
+                    &format!("backlash_deg = {:?}", p.motor.backlash_deg),
+                    &format!("backlash_deg = {backlash:?}"),
+                )
+                .replace(
+                    &format!(
+                        "compliance_rad_per_nm = {:?}",
+                        p.motor.compliance_rad_per_nm
+                    ),
+                    &format!("compliance_rad_per_nm = {compliance:?}"),
+                );
+            SimParams::from_toml_str(&text).map_err(|e| e.to_string())
+        };
+        assert!(with(1.0, 0.01).is_ok());
+        assert!(with(0.0, 0.0).is_ok_and(|p| p.motor.is_rigid()));
+        for (backlash, compliance, key) in [
+            (-1.0, 0.01, "motor.backlash_deg"),
+            (1.0, -0.01, "motor.compliance_rad_per_nm"),
+            (1.0, 0.0, "motor.backlash_deg"),
+            (0.0, 1e-6, "motor.compliance_rad_per_nm"),
+            (90.0, 0.01, "motor.backlash_deg"),
+        ] {
+            let err = with(backlash, compliance).unwrap_err();
+            assert!(err.contains(key), "{backlash}, {compliance}: {err}");
+        }
+    }
+
     fn nominal(seed: u64) -> SimRobot {
         SimRobot::new(
-            SimParams::default().nominal(),
+            SimParams::default().nominal().rigid(),
             &Robot::default_rdb(),
             Calibration::default(),
             seed,
@@ -1177,7 +1365,7 @@ mod tests {
     /// The nominal robot on a carpet with viscous resistance `viscous_nm_s`
     /// only, and the contact patch `patch_deg` wide (0: rigid).
     fn viscous_carpet(viscous_nm_s: f64, patch_deg: f64) -> SimRobot {
-        let mut p = SimParams::default().nominal();
+        let mut p = SimParams::default().nominal().rigid();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = viscous_nm_s;
@@ -1399,7 +1587,7 @@ mod tests {
     /// the largest change of the energy of links and rotors (kinetic plus
     /// potential) over 0.3 s with `substeps` per millisecond.
     fn free_swing_energy_drift(substeps: u32) -> f64 {
-        let mut p = SimParams::default().nominal();
+        let mut p = SimParams::default().nominal().rigid();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = 0.0;
@@ -1451,8 +1639,11 @@ mod tests {
     /// stepped as the simulator steps it, [`Pile`]).
     #[test]
     fn a_frozen_shape_rolls_as_the_rigid_rolling_model() {
-        let mut coulomb = SimParams::default().nominal();
+        let mut coulomb = SimParams::default().nominal().rigid();
         coulomb.rolling.pile_stiffness_nm_per_rad = 0.0;
+        // The old model's joints: a rigid drive.
+        coulomb.motor.compliance_rad_per_nm = 0.0;
+        coulomb.motor.backlash_deg = 0.0;
         frozen_shape_against_the_rigid_rolling_model(coulomb);
         let mut pile = coulomb;
         pile.rolling.pile_stiffness_nm_per_rad = 0.5;
@@ -1532,9 +1723,11 @@ mod tests {
     }
 
     /// A robot on carpet pile of stiffness `stiffness` (N·m/rad) saturating
-    /// at `saturation` (N·m), no other resistance.
+    /// at `saturation` (N·m), no other resistance, on a rigid drive.
     fn on_pile(stiffness: f64, saturation: f64) -> SimRobot {
         let mut p = SimParams::default().nominal();
+        p.motor.compliance_rad_per_nm = 0.0;
+        p.motor.backlash_deg = 0.0;
         p.rolling.static_torque_nm = saturation;
         p.rolling.kinetic_torque_nm = saturation;
         p.rolling.viscous_nm_s = 0.0;
@@ -1672,7 +1865,7 @@ mod tests {
     fn a_shape_change_turns_the_body_the_way_its_momentum_says() {
         let robot = Robot::default_rdb();
         let kin = Kinematics::new(&robot);
-        let mut p = SimParams::default().nominal();
+        let mut p = SimParams::default().nominal().rigid();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = 0.0;
@@ -1945,5 +2138,245 @@ mod tests {
         let t2 = s.truth();
         assert!((t2.distance_mm - (off1 - off0)).abs() < 1e-9, "{t2:?}");
         assert!(s.truth().magnet_energy_j > 0.0);
+    }
+
+    /// The nominal robot with a drive of `backlash_deg` (full width) and
+    /// `compliance` rad/(N·m), the rest as shipped.
+    fn compliant(backlash_deg: f64, compliance: f64) -> SimRobot {
+        let mut p = SimParams::default().nominal();
+        p.motor.backlash_deg = backlash_deg;
+        p.motor.compliance_rad_per_nm = compliance;
+        SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
+    }
+
+    /// The smallest inertia a joint's drive spring drives, 1/(M⁻¹)_jj over
+    /// the links (every other coordinate free), over shapes from the closed
+    /// ring to straight, rolling on each link and planted on either foot.
+    fn smallest_link_inertia() -> f64 {
+        let robot = Robot::default_rdb();
+        let kin = Kinematics::new(&robot);
+        let chain = Chain::new(&robot, &kin);
+        let arch = model::gait::outward_arch(30f64.to_radians());
+        let shapes = [
+            [120.0f64; 3].map(f64::to_radians),
+            [134.0, 125.0, 134.0].map(f64::to_radians),
+            arch,
+            [0.0; 3],
+            [60.0, 200.0, 60.0].map(f64::to_radians),
+        ];
+        let mut least = f64::INFINITY;
+        for th in shapes {
+            let mut cases: Vec<(Pose, Support, [bool; 4])> = (0..4)
+                .map(|base| {
+                    let support = Support::Ground {
+                        phi: 0.0,
+                        phi_dot: 0.0,
+                        contact: Vector2::new(0.0, -robot.rolling_radius() / 1000.0),
+                        centre: Vector2::zeros(),
+                    };
+                    (chain.pose(&th, base, true), support, [true; 4])
+                })
+                .collect();
+            for foot in [0, 3] {
+                let free = [false, true, true, true];
+                cases.push((chain.pose(&th, foot, false), Support::Planted, free));
+            }
+            for (pose, support, free) in cases {
+                let d = chain.dynamics(&pose, &[0.0; 3], support, 9.81);
+                for k in 1..4 {
+                    let mut unit = [0.0; 4];
+                    unit[k] = 1.0;
+                    least = least.min(1.0 / solve_free(&d.m, &unit, &free)[k]);
+                }
+            }
+        }
+        least
+    }
+
+    /// A drive spring of a small gear train (0.005-0.02 rad/(N·m)) against
+    /// the lightest link it drives: its period is resolved by the 0.1 ms
+    /// step (ω·dt well below 1). Stiffer drives, the shipped one among them,
+    /// stay stable (linearly implicit), only damped more by the integrator.
+    #[test]
+    fn the_drive_spring_is_resolved_by_the_step() {
+        let p = SimParams::default();
+        let least = smallest_link_inertia();
+        assert!(least > 1e-4, "{least} kg·m²");
+        let dt = TICK_S / f64::from(p.integration.substeps_per_ms);
+        for compliance in [0.005, 0.02] {
+            let omega = (1.0 / compliance / least).sqrt();
+            assert!(
+                omega * dt < 0.3,
+                "ω = {omega} rad/s against I = {least} kg·m²: ω·dt = {}",
+                omega * dt
+            );
+        }
+    }
+
+    /// Motors unpowered, the worm's and the carpet's friction on, drive
+    /// springs with a dead band: the links swing against their play while
+    /// the robot rolls. The mechanical energy, links, rotors and springs,
+    /// never rises above what it was (friction only takes), beyond the
+    /// integrator's error.
+    #[test]
+    fn a_drive_with_backlash_and_compliance_creates_no_energy() {
+        for (backlash, compliance) in [(1.0, 0.02), (2.0, 0.002), (0.5, 0.05)] {
+            let mut s = compliant(backlash, compliance);
+            s.set_joint_angles([134.0, 125.0, 134.0].map(f64::to_radians));
+            s.set_phi(125f64.to_radians());
+            s.set_joint_rates([0.5, -0.6, 0.4]);
+            s.set_phi_rate(0.3);
+            // The links swing against gears that the worm stops at once.
+            s.theta_dot = [0.8, -0.9, 0.7];
+            let mut least = s.mechanical_energy_j();
+            let start = least;
+            let mut impacts = 0;
+            let mut rise = 0.0f64;
+            let mut in_band = [false; 3];
+            for _ in 0..300 {
+                for _ in 0..10 {
+                    s.substep(TICK_S / 10.0);
+                    let e = s.mechanical_energy_j();
+                    rise = rise.max(e - least);
+                    least = least.min(e);
+                    for (j, was) in in_band.iter_mut().enumerate() {
+                        let band = s.spring_energy_j(j) == 0.0;
+                        impacts += usize::from(*was && !band);
+                        *was = band;
+                    }
+                }
+            }
+            assert!(impacts >= 3, "{backlash}°, {compliance}: {impacts} impacts");
+            assert!(
+                start - least > 1e-3,
+                "nothing dissipated: {start} → {least} J"
+            );
+            assert!(
+                rise < 2e-5,
+                "{backlash}°, {compliance} rad/(N·m): energy rose by {rise} J"
+            );
+        }
+    }
+
+    /// A link load deflects the drive: the robot held by foot one with its
+    /// links cantilevered, motors off. The gears hold exactly where they were
+    /// (the worm self-locks under the spring's torque as it did under the
+    /// rigid links'), and each link sags by the play b plus τ·c, τ its
+    /// gravity load.
+    #[test]
+    fn a_static_load_deflects_the_link_by_its_torque_times_the_compliance() {
+        let (backlash, compliance) = (1.0, 0.02);
+        let half = 0.5 * f64::to_radians(backlash);
+        let mut s = compliant(backlash, compliance);
+        let arch = model::gait::outward_arch(30f64.to_radians());
+        s.set_joint_angles(arch);
+        s.set_magnets(Magnets::MAGNET_0);
+        s.step_ms(4000);
+        assert_eq!(s.gear_angles(), arch, "a link load back-drove the worm");
+        let tau = s.joint_torques();
+        // The same sagged shape on a rigid drive: its gravity load.
+        let mut rigid = nominal(1);
+        rigid.set_joint_angles(s.theta());
+        rigid.set_magnets(Magnets::MAGNET_0);
+        rigid.step_tick();
+        for j in 0..3 {
+            let sag = arch[j] - s.theta()[j];
+            let want = tau[j].signum() * (half + tau[j].abs() * compliance);
+            // Still ringing a little: the drive's damping is light.
+            assert!(
+                (sag - want).abs() < 1e-5,
+                "joint {}: sags {sag} rad, b + τ·c = {want}",
+                j + 1
+            );
+            let load = rigid.joint_torques()[j];
+            assert!(
+                (tau[j] - load).abs() < 1e-3 * load.abs(),
+                "joint {}: the spring passes {} N·m, the links weigh {load}",
+                j + 1,
+                tau[j]
+            );
+        }
+        assert!(tau[0].abs() > 0.3, "joint 1 carries {} N·m", tau[0]);
+    }
+
+    /// A reversal crosses the play: the link at rest against the face its gear
+    /// last pushed it with (zero gravity, on the carpet, so no load holds it
+    /// against either face), the gear driven back. The pot stays flat while
+    /// the gear travels the dead band's full width 2b, then the link follows,
+    /// lagging the gear by b (at most, and a little more while pushed).
+    #[test]
+    fn a_reversal_crosses_the_dead_band() {
+        for backlash in [1.0f64, 2.0] {
+            let width = backlash.to_radians();
+            let mut s = compliant(backlash, 0.02);
+            s.drawn.rolling.gravity_m_s2 = 0.0;
+            s.set_phi(90f64.to_radians());
+            s.gear[1] = s.theta[1] + 0.5 * width;
+            let (gear0, link0) = (s.gear[1], s.theta[1]);
+            s.set_duty([0, -2000, 0]);
+            let (mut flat, mut lag) = (None, f64::NEG_INFINITY);
+            for _ in 0..400 {
+                s.step_tick();
+                if flat.is_none() && s.theta[1] != link0 {
+                    flat = Some(gear0 - s.gear[1]);
+                }
+                lag = lag.max(s.theta[1] - s.gear[1]);
+            }
+            let flat = flat.expect("the link never moved");
+            assert!(
+                (flat - width).abs() < 0.03 * width,
+                "{backlash}°: the pot stayed flat for {}° of gear travel",
+                flat.to_degrees()
+            );
+            // Pushed back, the link trails by b plus the spring's deflection
+            // (it rattles between the faces: nothing loads it).
+            assert!(
+                lag >= 0.5 * width && lag < 0.5 * width + 0.2f64.to_radians(),
+                "{backlash}°: the link lags the gear by {}°",
+                lag.to_degrees()
+            );
+        }
+    }
+
+    /// A stiff drive without play is the rigid one: the same driven roll,
+    /// a joint pushed one way then the other, follows the rigid model's
+    /// (1e-4 rad/(N·m), 200 times stiffer than shipped, within 0.3 mrad;
+    /// the error grows ∝ c above; below 1e-5 the split step, gear then
+    /// link, strays again, which `motor.compliance_rad_per_nm` refuses).
+    #[test]
+    fn a_stiff_drive_without_play_follows_the_rigid_one() {
+        let run = |mut s: SimRobot| {
+            s.set_phi(90f64.to_radians());
+            let mut path = Vec::new();
+            // A second: after it this roll tips over link 1's end, where
+            // µrad decide how.
+            for t in 0..1000 {
+                s.set_duty([1500, if t < 600 { 3000 } else { -3000 }, 0]);
+                s.step_tick();
+                path.push((s.phi(), s.theta()));
+            }
+            path
+        };
+        let rigid = run(nominal(1));
+        let stiff = run(compliant(0.0, 1e-4));
+        let soft = run(compliant(0.0, 1e-2));
+        let worst = |other: &[(f64, [f64; 3])]| {
+            rigid
+                .iter()
+                .zip(other)
+                .map(|((p, t), (q, u))| {
+                    (0..3).fold((p - q).abs(), |m, j| m.max((t[j] - u[j]).abs()))
+                })
+                .fold(0.0, f64::max)
+        };
+        let (stiff, soft) = (worst(&stiff), worst(&soft));
+        assert!(
+            stiff < 1e-3,
+            "a stiff drive strays {stiff} rad from the rigid one"
+        );
+        assert!(
+            soft > 10.0 * stiff,
+            "a soft one only {soft} rad: the test sees nothing"
+        );
     }
 }
