@@ -8,6 +8,7 @@
 //! (periods); the loop's *cycles* (the ones it executed) are not counted here.
 
 use crate::config::{AfterStall, Config, MagnetPolicy};
+use crate::link_watch::LinkWatch;
 use model::{Robot, Setpoint, Trajectory};
 
 /// The visible state machine (the shared-memory contract's `Mode`):
@@ -156,16 +157,13 @@ struct State {
     approach_then: Mode,
     /// Ticks of the trajectory played.
     playback_ticks: u64,
-    /// Ticks since the newest sample.
-    stale_ticks: u32,
+    /// Ticks since the newest sample and since the previous update.
+    link: LinkWatch,
     /// Fresh samples in a row above the current limit.
     overcurrent_samples: u32,
     last_theta: [f64; 3],
     magnets: [bool; 2],
     kp: [f64; 3],
-    /// Tick of the previous update; ticks count deadlines, so a stall that
-    /// skipped periods advances playback by the real time that passed.
-    last_tick: Option<u64>,
 }
 
 /// Limits and gains in the units the controller uses (rad, ticks).
@@ -180,10 +178,7 @@ struct Params {
     approach_timeout_ticks: u64,
     approach_max_duty: f64,
     hold_ticks: u64,
-    stall_ticks: u64,
     fault_on_stall: bool,
-    link_stale_ticks: u32,
-    link_fault_ticks: u32,
     joint_min: [f64; 3],
     joint_max: [f64; 3],
     current_limit: f64,
@@ -234,10 +229,7 @@ impl<'t> Controller<'t> {
             approach_timeout_ticks: ticks(c.approach_timeout_s, period_s),
             approach_max_duty: c.approach_max_duty,
             hold_ticks: ticks(c.hold_s, period_s),
-            stall_ticks: u64::from(s.stall_periods),
             fault_on_stall: s.after_stall == AfterStall::Fault,
-            link_stale_ticks: s.link_stale_ticks,
-            link_fault_ticks: ms_ticks(s.link_fault_ms, period_ns),
             joint_min: robot.joint_min.map(|v| v - margin),
             joint_max: robot.joint_max.map(|v| v + margin),
             current_limit: s.motor_current_limit_a,
@@ -258,12 +250,11 @@ impl<'t> Controller<'t> {
                 approach_ticks: 0,
                 approach_then: Mode::Running,
                 playback_ticks: 0,
-                stale_ticks: u32::MAX / 2,
+                link: LinkWatch::new(s, period_ns).stale_until_a_sample(),
                 overcurrent_samples: 0,
                 last_theta: [0.0; 3],
                 magnets: trajectory.setpoint(0.0).magnets,
                 kp: c.kp_per_deg,
-                last_tick: None,
             },
         }
     }
@@ -375,15 +366,15 @@ impl<'t> Controller<'t> {
     /// After a stall the robot is off the path (PWM was zero: the board's
     /// watchdog, or a stale link): approach it again from where it is
     /// instead of jumping back on, or fault, by `safety.after_stall`.
-    /// `skipped`: periods this wake-up skipped (no command went out);
-    /// `silence`: periods without a sample before this one (0 if none came).
-    fn on_stall(&mut self, skipped: u64, silence: u64, theta: [f64; 3], tick: u64) {
+    /// `stalled`: this wake-up skipped more than `safety.stall_periods`
+    /// (no command went out), or the sample that came ended a silence as long.
+    fn on_stall(&mut self, stalled: bool, theta: [f64; 3], tick: u64) {
         let then = match self.s.mode {
             Mode::Approach => self.s.approach_then,
             m @ (Mode::Running | Mode::Holding) => m,
             _ => return,
         };
-        if skipped.max(silence) <= self.p.stall_ticks {
+        if !stalled {
             return;
         }
         if self.p.fault_on_stall {
@@ -396,32 +387,20 @@ impl<'t> Controller<'t> {
     /// One update, at `tick` (the deadline index: periods since the start);
     /// it advances by more than one after a stall that skipped periods.
     pub fn update(&mut self, m: &Measurement, tick: u64) -> Output {
-        let passed = self
-            .s
-            .last_tick
-            .map_or(1, |t| tick.saturating_sub(t).max(1));
-        self.s.last_tick = Some(tick);
-        let silence = if m.fresh {
-            u64::from(self.s.stale_ticks)
-        } else {
-            0
-        };
+        // Ticks count deadlines, so a stall that skipped periods advances
+        // playback by the real time that passed.
+        let link = self.s.link.update(m.fresh, tick);
+        let passed = link.passed;
         if m.fresh {
-            self.s.stale_ticks = 0;
             self.s.last_theta = m.theta;
-        } else {
-            self.s.stale_ticks = self
-                .s
-                .stale_ticks
-                .saturating_add(passed.min(u64::from(u32::MAX)) as u32);
         }
         let theta = self.s.last_theta;
-        let link_ok = self.s.stale_ticks < self.p.link_stale_ticks;
+        let link_ok = !link.stale;
 
         if !is_final(self.s.mode) {
-            self.check_safety(m, tick);
+            self.check_safety(m, link.lost, tick);
         }
-        self.on_stall(passed - 1, silence, theta, tick);
+        self.on_stall(link.stalled, theta, tick);
         let mut reference = self.trajectory.setpoint(0.0);
         match self.s.mode {
             Mode::Idle => {
@@ -506,10 +485,9 @@ impl<'t> Controller<'t> {
         }
     }
 
-    fn check_safety(&mut self, m: &Measurement, tick: u64) {
-        let lost = self.s.stale_ticks >= self.p.link_fault_ticks;
+    fn check_safety(&mut self, m: &Measurement, lost: bool, tick: u64) {
         // In Idle the first sample may take that long to come after the start.
-        if lost && (self.s.mode != Mode::Idle || tick >= u64::from(self.p.link_fault_ticks)) {
+        if lost && (self.s.mode != Mode::Idle || tick >= self.s.link.fault_ticks()) {
             return self.fail(Fault::LinkLost, tick);
         }
         if !m.fresh {

@@ -18,6 +18,7 @@ pub mod bus;
 pub mod calibrate;
 pub mod config;
 pub mod controller;
+pub mod link_watch;
 pub mod live;
 pub mod plan;
 pub mod report;

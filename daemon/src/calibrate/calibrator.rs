@@ -13,6 +13,7 @@
 use super::fit::{Reading, Sums};
 use crate::config::{AfterStall, SafetyConfig};
 use crate::controller::{is_final, Fault, Measurement, Output};
+use crate::link_watch::LinkWatch;
 use crate::run::Strategy;
 use drivers::{Calibration, ErrorKind, RawSample, SimTruth};
 use ipc::{ControlKind, ControlRequest, ControlResponse, Mode, RejectReason, State};
@@ -135,17 +136,12 @@ pub fn link(limits: Limits) -> (LoopLink, Calibrator) {
         asks: ask_rx,
         replies: reply_tx,
         adc_max: limits.calibration.adc_max(),
-        link_fault_ticks: u64::from(crate::controller::ms_ticks(
-            limits.safety.link_fault_ms,
-            limits.period_ns,
-        )),
+        link: LinkWatch::new(&limits.safety, limits.period_ns),
         limits,
         active: Active::Idle,
         mode: Mode::Calibrating,
         fault: Fault::None,
         stopped: false,
-        silent: 0,
-        last_tick: None,
         last_error: None,
         truth: None,
     };
@@ -202,15 +198,12 @@ pub struct Calibrator {
     replies: Producer<Reply>,
     limits: Limits,
     adc_max: u16,
-    /// `safety.link_fault_ms` in ticks of the loop's period.
-    link_fault_ticks: u64,
     active: Active,
     mode: Mode,
     fault: Fault,
     stopped: bool,
-    /// Periods since the newest SAMPLE (from the start: since the run began).
-    silent: u64,
-    last_tick: Option<u64>,
+    /// Ticks since the newest SAMPLE (from the start: since the run began).
+    link: LinkWatch,
     /// The kind of the board's newest read error (the last report's).
     last_error: Option<ErrorKind>,
     /// The simulator's true joint angles after the last cycle, rad.
@@ -393,7 +386,7 @@ impl Strategy for Calibrator {
         self.fault = fault;
         let lost = match fault {
             Fault::LinkLost => LinkLost::Silent {
-                silent_ms: self.silent * self.limits.period_ns / 1_000_000,
+                silent_ms: self.link.silent_ticks() * self.limits.period_ns / 1_000_000,
                 last_error: self.last_error,
             },
             _ => LinkLost::LoopEnded,
@@ -409,20 +402,14 @@ impl Strategy for Calibrator {
     }
 
     fn update(&mut self, m: &Measurement, raw: &RawSample, tick: u64) -> Output {
-        // Periods since the previous cycle: more than one after a stall.
-        let elapsed = self.last_tick.map_or(1, |t| tick.saturating_sub(t).max(1));
-        self.last_tick = Some(tick);
-        let silence_before = self.silent;
-        self.silent = if m.fresh { 0 } else { self.silent + elapsed };
-        let stall = (elapsed - 1).max(if m.fresh { silence_before } else { 0 });
-        let safety = &self.limits.safety;
-        let link_lost = self.silent >= self.link_fault_ticks;
-        let link_stale = self.silent >= u64::from(safety.link_stale_ticks);
+        let link = self.link.update(m.fresh, tick);
+        // Ticks since the previous cycle: more than one after a stall.
+        let elapsed = link.passed;
+        let link_stale = link.stale;
         let is_jogging = matches!(self.active, Active::Jog { pulse_left, .. } if pulse_left > 0);
-        let stall_fault = is_jogging
-            && stall > u64::from(safety.stall_periods)
-            && safety.after_stall == AfterStall::Fault;
-        if link_lost {
+        let stall_fault =
+            is_jogging && link.stalled && self.limits.safety.after_stall == AfterStall::Fault;
+        if link.lost {
             self.fail(Fault::LinkLost, tick);
         } else if stall_fault {
             self.fail(Fault::Stall, tick);
