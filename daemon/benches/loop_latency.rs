@@ -159,7 +159,9 @@ fn main() {
     let rounds = env_u64("BENCH_ROUNDS", (seconds / 5).max(1)).max(1);
     let segment = (seconds / rounds).max(5);
     let cpu = std::thread::available_parallelism().map_or(1, |n| n.get()) - 1;
-    let dir = std::env::temp_dir().join(format!("rdbd-bench-{}", std::process::id()));
+    // Each rdbd run writes its report into a fresh out/ under it.
+    let dir = kit::dir::temp_dir("bench");
+    let out = dir.join("out");
     println!("loop latency: cyclictest vs rdbd --loopback, {seconds} s each in {rounds} alternating rounds, FIFO 80, CPU {cpu}, 1 ms period");
     println!(
         "{:<9} {:>22} {:>22} {:>13} {:>10} {:>10} {:>16} {:>8}",
@@ -196,9 +198,9 @@ fn main() {
         for round in 1..=rounds {
             let (c, r) = if round % 2 == 1 {
                 let c = cyclictest(segment, cpu);
-                (c, rdbd(segment, cpu, &dir))
+                (c, rdbd(segment, cpu, &out))
             } else {
-                let r = rdbd(segment, cpu, &dir);
+                let r = rdbd(segment, cpu, &out);
                 (cyclictest(segment, cpu), r)
             };
             let d = rdbd_dist(&r);
@@ -254,5 +256,4 @@ fn main() {
     for line in summary {
         println!("{line}");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }

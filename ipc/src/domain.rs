@@ -272,19 +272,19 @@ pub fn check_shm(file_prefix: &str) -> Result<(), IpcError> {
 mod tests {
     use super::*;
 
-    fn scratch(tag: &str) -> PathBuf {
-        let p = std::env::temp_dir().join(format!(
-            "rdb-ipcdir-{tag}-{}-{}",
-            std::process::id(),
-            crate::monotonic_ns()
-        ));
-        fs::DirBuilder::new().mode(0o700).create(&p).unwrap();
-        p
+    /// A fresh private (0700) directory under the system's temp dir.
+    fn scratch(tag: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("rdb-ipcdir-{tag}-"))
+            .permissions(fs::Permissions::from_mode(0o700))
+            .tempdir()
+            .unwrap()
     }
 
     #[test]
     fn an_absent_directory_is_created_private_and_a_prefix_names_user_and_directory() {
-        let base = scratch("new");
+        let tmp = scratch("new");
+        let base = tmp.path();
         let d = IpcDir::at(&base.join("ipc")).unwrap();
         let m = fs::metadata(d.path()).unwrap();
         assert_eq!(m.mode() & 0o777, 0o700);
@@ -293,12 +293,13 @@ mod tests {
         assert_eq!(again, d, "the same directory gives the same prefix");
         let other = IpcDir::at(&base.join("ipc2")).unwrap();
         assert_ne!(other.file_prefix(), d.file_prefix());
-        fs::remove_dir_all(&base).unwrap();
+        tmp.close().unwrap();
     }
 
     #[test]
     fn an_open_directory_a_symlink_and_a_relative_path_are_refused_with_what_to_do() {
-        let base = scratch("bad");
+        let tmp = scratch("bad");
+        let base = tmp.path();
         let open = base.join("open");
         fs::DirBuilder::new().mode(0o700).create(&open).unwrap();
         fs::set_permissions(&open, fs::Permissions::from_mode(0o777)).unwrap();
@@ -320,25 +321,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("absolute path"), "{e}");
-        fs::remove_dir_all(&base).unwrap();
+        tmp.close().unwrap();
     }
 
     #[test]
     fn a_directory_under_a_world_writable_parent_is_refused() {
-        let base = scratch("parent");
-        fs::set_permissions(&base, fs::Permissions::from_mode(0o777)).unwrap();
+        let tmp = scratch("parent");
+        let base = tmp.path();
+        fs::set_permissions(base, fs::Permissions::from_mode(0o777)).unwrap();
         let e = IpcDir::at(&base.join("ipc")).unwrap_err().to_string();
         assert!(e.contains("which another user can change"), "{e}");
         assert!(e.contains(&base.display().to_string()), "{e}");
         // Sticky, as /tmp: others cannot rename or remove what is ours.
-        fs::set_permissions(&base, fs::Permissions::from_mode(0o1777)).unwrap();
+        fs::set_permissions(base, fs::Permissions::from_mode(0o1777)).unwrap();
         IpcDir::at(&base.join("ipc")).unwrap();
-        fs::remove_dir_all(&base).unwrap();
+        tmp.close().unwrap();
     }
 
     #[test]
     fn our_shared_memory_files_lose_group_and_other_bits() {
-        let d = IpcDir::at(&scratch("shm")).unwrap();
+        let tmp = scratch("shm");
+        let d = IpcDir::at(tmp.path()).unwrap();
         let f = Path::new(SHM_DIR).join(format!("{}test_mode", d.file_prefix()));
         fs::write(&f, b"x").unwrap();
         fs::set_permissions(&f, fs::Permissions::from_mode(0o666)).unwrap();
@@ -346,6 +349,6 @@ mod tests {
         let mode = fs::metadata(&f).unwrap().mode() & 0o777;
         fs::remove_file(&f).unwrap();
         assert_eq!(mode, 0o600);
-        fs::remove_dir_all(d.path()).unwrap();
+        tmp.close().unwrap();
     }
 }

@@ -3,27 +3,27 @@
 
 use std::fs;
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use tempfile::TempDir;
 
 use ipc::{claim_prefix_in, create_node_in, IpcDir, IpcError, ServicePrefix};
 
 /// A nobody uid to own planted files (the tests run as root here and in CI).
 const OTHER_UID: u32 = 65534;
 
-fn scratch(tag: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!(
-        "rdb-ipc-domain-{tag}-{}-{}",
-        std::process::id(),
-        ipc::monotonic_ns()
-    ));
-    fs::create_dir(&p).unwrap();
-    fs::set_permissions(&p, fs::Permissions::from_mode(0o700)).unwrap();
-    p
+/// A fresh private (0700) directory under the system's temp dir.
+fn scratch(tag: &str) -> TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("rdb-ipc-domain-{tag}-"))
+        .permissions(fs::Permissions::from_mode(0o700))
+        .tempdir()
+        .unwrap()
 }
 
 /// Removes a scratch domain: its directory, and its files in /dev/shm
 /// (`global_mgmt` outlives every node).
-fn remove_domain(base: &Path, dir: &IpcDir) {
+fn remove_domain(base: TempDir, dir: &IpcDir) {
     for e in fs::read_dir(ipc::domain::SHM_DIR).unwrap().flatten() {
         if e.file_name()
             .to_string_lossy()
@@ -32,7 +32,7 @@ fn remove_domain(base: &Path, dir: &IpcDir) {
             let _ = fs::remove_file(e.path());
         }
     }
-    fs::remove_dir_all(base).unwrap();
+    base.close().unwrap();
 }
 
 fn is_root() -> bool {
@@ -41,7 +41,8 @@ fn is_root() -> bool {
 
 #[test]
 fn a_node_keeps_its_files_in_the_private_directory_and_its_shared_memory_private() {
-    let base = scratch("node");
+    let tmp = scratch("node");
+    let base = tmp.path();
     let dir = IpcDir::at(&base.join("ipc")).unwrap();
     let (node, _) = create_node_in(&dir, "domain-test").unwrap();
     let prefix = ServicePrefix::unique("domain");
@@ -83,7 +84,7 @@ fn a_node_keeps_its_files_in_the_private_directory_and_its_shared_memory_private
         );
     }
     drop((_state, _events, node));
-    remove_domain(&base, &dir);
+    remove_domain(tmp, &dir);
 }
 
 #[test]
@@ -92,7 +93,8 @@ fn a_shared_memory_file_of_our_prefix_that_another_user_owns_is_refused() {
         eprintln!("skipped: planting a file of another uid needs root");
         return;
     }
-    let base = scratch("planted");
+    let tmp = scratch("planted");
+    let base = tmp.path();
     let dir = IpcDir::at(&base.join("ipc")).unwrap();
     let planted = Path::new(ipc::domain::SHM_DIR).join(format!(
         "{}9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt",
@@ -108,7 +110,7 @@ fn a_shared_memory_file_of_our_prefix_that_another_user_owns_is_refused() {
     assert!(e.contains("remove them as root"), "{e}");
     // With it gone, the domain works.
     drop(create_node_in(&dir, "domain-test").unwrap());
-    remove_domain(&base, &dir);
+    remove_domain(tmp, &dir);
 }
 
 #[test]
@@ -117,7 +119,8 @@ fn a_directory_of_another_user_is_refused_with_what_to_do() {
         eprintln!("skipped: making a directory of another uid needs root");
         return;
     }
-    let base = scratch("theirs");
+    let tmp = scratch("theirs");
+    let base = tmp.path();
     let theirs = base.join("ipc");
     fs::create_dir(&theirs).unwrap();
     fs::set_permissions(&theirs, fs::Permissions::from_mode(0o700)).unwrap();
@@ -130,12 +133,13 @@ fn a_directory_of_another_user_is_refused_with_what_to_do() {
         "{e}"
     );
     assert!(e.contains("RDB_IPC_DIR"), "{e}");
-    fs::remove_dir_all(&base).unwrap();
+    tmp.close().unwrap();
 }
 
 #[test]
 fn a_prefix_has_one_publisher_until_it_lets_go() {
-    let base = scratch("claim");
+    let tmp = scratch("claim");
+    let base = tmp.path();
     let dir = IpcDir::at(&base.join("ipc")).unwrap();
     let prefix = ServicePrefix::new("lab/rdb").unwrap();
     let first = claim_prefix_in(&dir, &prefix).unwrap();
@@ -166,5 +170,5 @@ fn a_prefix_has_one_publisher_until_it_lets_go() {
     assert!(!path.exists(), "an orderly owner removes its lock file");
     let again = claim_prefix_in(&dir, &prefix).unwrap();
     drop((again, other));
-    fs::remove_dir_all(&base).unwrap();
+    tmp.close().unwrap();
 }

@@ -21,7 +21,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse::<u64>().ok())
         .map_or(CHUNK_SIZE, |k| k * 1024);
-    let dir = std::env::temp_dir().join(format!("rdb-log-bench-{}", std::process::id()));
+    let dir = kit::dir::temp_dir("log-bench");
     let opts = FileOptions {
         chunk_size,
         ..FileOptions::default()
@@ -80,5 +80,4 @@ fn main() {
         bytes as f64 / n as f64 * 600_000.0 / 1e6,
         worst as f64 / 1e6
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

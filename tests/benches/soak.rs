@@ -1565,8 +1565,10 @@ fn main() {
         eprintln!("soak: {e}");
         std::process::exit(2)
     });
-    let root = std::env::temp_dir().join(format!("rdb-soak-{}", std::process::id()));
-    fs::create_dir_all(&root).expect("soak dir");
+    // Removed below when every target is met; kept otherwise (the exit
+    // skips its drop) and after a panic (the kit keeps it).
+    let dir = kit::dir::temp_dir("soak");
+    let root = dir.path().to_owned();
     let prefix = ServicePrefix::unique("soak");
     println!(
         "soak: {} min, seed {} (SOAK_SEED={} replays the plan), rdbd --port (rdb-sim --pty) --traj {TRAJ}, link_fault_ms {link_fault_ms}, in {}",
@@ -1665,7 +1667,7 @@ fn main() {
         }
     }
     if ok && !s.keep {
-        let _ = fs::remove_dir_all(&root);
+        drop(dir);
         println!("soak: every target met");
     } else {
         println!(
