@@ -401,8 +401,10 @@ fn a_reduced_grid_writes_tables_plots_and_an_index_that_agree_with_the_reports()
             .values(&["max_rolling_angle_deg"])
             .into_iter()
             .fold(f64::MIN, f64::max);
+        // rolling_angle.csv prints phi to 0.001 degree: rounding may lift
+        // a sample by up to half of that above the report's unrounded max.
         assert!(
-            max <= report_max + 1e-6 && max > report_max - 30.0,
+            max <= report_max + 0.0005 + 1e-9 && max > report_max - 30.0,
             "{}: {max} vs {report_max}",
             c.name()
         );
