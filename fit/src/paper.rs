@@ -75,7 +75,8 @@ pub const DEFAULT_TRAIN_SEEDS: &str = "1,2";
 /// issue 20 asks.
 pub const DEFAULT_TEST_SEEDS: &str = "3-7";
 /// Evaluations (whole training grids) when `--evaluations` is not given:
-/// about 10-20 minutes on two cores with two training seeds.
+/// about half an hour or more on two cores with two training seeds
+/// (20 evaluations took 20 minutes, 40 took 27: docs/operating.md).
 pub const DEFAULT_EVALUATIONS: usize = 50;
 
 /// The drive's and the carpet's physics beyond [`keys::DEFAULT_SELECTION`]
