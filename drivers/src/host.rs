@@ -52,8 +52,8 @@ pub struct HostLink {
     /// The host sent a HELLO_REQUEST mid-session (a stale link): HELLOs are
     /// answers, not resets.
     expecting_hello: bool,
-    /// An answering HELLO came and no SAMPLE since: the board may be idle.
-    answered_idle: bool,
+    /// Answering HELLOs since the last SAMPLE: the board may be idle.
+    idle_answers: u8,
     /// Control latency and the board clock, from every frame decoded.
     latency: LatencyTracker,
     /// Host time of the bytes `on_bytes` is given, µs ([`HostLink::set_rx_time_us`]).
@@ -83,7 +83,7 @@ impl HostLink {
             session_samples: 0,
             cmd_seq: 0,
             expecting_hello: false,
-            answered_idle: false,
+            idle_answers: 0,
             latency: LatencyTracker::new(),
             rx_host_us: None,
             health: LinkHealth::default(),
@@ -118,7 +118,9 @@ impl HostLink {
     /// announce a reset. Turning it off forgets an unmatched answer.
     pub fn expect_hello(&mut self, on: bool) {
         self.expecting_hello = on;
-        self.answered_idle &= on;
+        if !on {
+            self.idle_answers = 0;
+        }
     }
 
     /// Whether the session has had a SAMPLE (it streamed since START).
@@ -127,10 +129,17 @@ impl HostLink {
     }
 
     /// An answering HELLO came and no SAMPLE after it: a streaming board
-    /// sends one in the same tick (docs/protocol.md section 6), so a board
-    /// that keeps this up is idle.
+    /// sends one in the next tick, if not before the answer in the same one
+    /// (docs/protocol.md section 6), so a board that keeps this up is idle.
     pub fn answered_idle(&self) -> bool {
-        self.answered_idle
+        self.idle_answers > 0
+    }
+
+    /// Answering HELLOs since the last SAMPLE, counted frame by frame (so a
+    /// SAMPLE between two answers in one read is seen): a reset board
+    /// answers every request and streams nothing.
+    pub fn idle_answers(&self) -> u8 {
+        self.idle_answers
     }
 
     /// The newest HELLO received, if any (the board's parameters).
@@ -162,7 +171,7 @@ impl HostLink {
                     self.health.latency = self.latency.figure();
                     got_sample = true;
                     self.session_samples += 1;
-                    self.answered_idle = false;
+                    self.idle_answers = 0;
                     self.health.samples_received += 1;
                     match self.seq.observe(s.seq) {
                         SeqEvent::First | SeqEvent::InOrder => {}
@@ -197,7 +206,7 @@ impl HostLink {
                     self.last_hello = Some(h);
                     if self.session_samples > 0 && self.expecting_hello {
                         ev.answered_hello = true;
-                        self.answered_idle = true;
+                        self.idle_answers = self.idle_answers.saturating_add(1);
                     } else if self.session_samples > 0 {
                         ev.unsolicited_hello = true;
                     }
@@ -507,10 +516,21 @@ mod tests {
         let ev = h.on_bytes(&hello).1;
         assert!(ev.answered_hello && !ev.unsolicited_hello, "{ev:?}");
         assert!(h.answered_idle(), "no SAMPLE after the answer yet");
-        // A streaming board's answer comes with the tick's SAMPLE.
+        assert_eq!(h.idle_answers(), 1);
+        // A streaming board's answer comes with the tick's SAMPLE, before
+        // it (the stream's start) or after it.
         let both = [hello.clone(), sample(2)].concat();
         h.on_bytes(&both);
         assert!(!h.answered_idle());
+        // In one read, the SAMPLE between two answers is seen: one answer
+        // since the last SAMPLE, not two.
+        h.on_bytes(&hello);
+        let after = [sample(3), hello.clone()].concat();
+        h.on_bytes(&after);
+        assert_eq!(h.idle_answers(), 1, "a SAMPLE came between the answers");
+        // Two answers with no SAMPLE between: what an idle board sends.
+        h.on_bytes(&hello);
+        assert_eq!(h.idle_answers(), 2);
         // Not asking any more: the next HELLO is a reset again.
         h.expect_hello(false);
         assert!(h.on_bytes(&hello).1.unsolicited_hello);

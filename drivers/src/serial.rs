@@ -166,11 +166,11 @@ struct Probe {
     /// When the newest HELLO_REQUEST went out.
     last_request: Instant,
     /// When the board answered without a SAMPLE after it (idle, so far).
+    /// Whether it answered twice with no SAMPLE between is the host link's
+    /// count ([`HostLink::idle_answers`]): a reset board answers every
+    /// request and streams nothing, a board whose link stalls again right
+    /// after one answer does not answer twice.
     idle_since: Option<Instant>,
-    /// Answers (drains with one) since `idle_since`, with no SAMPLE between:
-    /// a reset board answers every request and streams nothing, a board
-    /// whose link stalls again right after one answer does not answer twice.
-    idle_answers: u8,
     /// Ask again at the next read, without waiting for `hello_retry`: the
     /// first idle answer came, the second decides.
     ask_again: bool,
@@ -569,7 +569,6 @@ impl SerialBoard {
                 )
             },
             idle_since: before.and_then(|p| p.idle_since),
-            idle_answers: before.map_or(0, |p| p.idle_answers),
             ask_again: !sent && before.is_some_and(|p| p.ask_again),
         });
         Ok(())
@@ -587,9 +586,9 @@ impl SerialBoard {
         let Some(probe) = self.probe.as_mut() else {
             return false;
         };
-        if !self.host.answered_idle() {
+        let answers = self.host.idle_answers();
+        if answers == 0 {
             probe.idle_since = None;
-            probe.idle_answers = 0;
             probe.ask_again = false;
             if got_sample && now.duration_since(probe.last_request) >= self.config.handshake_timeout
             {
@@ -598,12 +597,15 @@ impl SerialBoard {
             }
             return false;
         }
+        if got_sample {
+            // This read's answers came after its SAMPLE: the wait starts now.
+            probe.idle_since = None;
+        }
         let since = *probe.idle_since.get_or_insert(now);
         if answered {
-            probe.idle_answers = probe.idle_answers.saturating_add(1);
-            probe.ask_again = probe.idle_answers == 1;
+            probe.ask_again = answers == 1;
         }
-        probe.idle_answers >= 2 && now.duration_since(since) >= self.config.lost_link_timeout
+        answers >= 2 && now.duration_since(since) >= self.config.lost_link_timeout
     }
 
     /// One step of the handshake: drain, check for HELLO, resend the

@@ -6,7 +6,8 @@
 //! t=12.345 cycle=12345 mode=Running phi_ref=0.123456 psi=0.123400 phi_true=- \
 //!   err=[0.000100,-0.000020,0.000003] theta_ref=[..] theta_meas=[..] duty=[..] \
 //!   kp=[4.000,4.000,4.000] p_motor=7.200 p_magnet=4.800 e_motor=1.234 \
-//!   e_magnet=0.567 L=12.300 missed=0 lost=0 rx_lost=0 faults=- age_ms=1 stale=0
+//!   e_magnet=0.567 L=12.300 missed=0 lost=0 rx_lost=0 faults=- age_ms=1 stale=0 \
+//!   run=42 lat=2 lat_us=1234.5 drift_ppm=-12.34
 //! ```
 //! (one line; wrapped here). `t` run time s; angles rad (6 decimals); power W,
 //! energy J, `L` distance travelled mm (`travel_mm`, 3 decimals; `-` unless
@@ -14,7 +15,11 @@
 //! the daemon's missed ticks; `lost` board samples lost on the link;
 //! `rx_lost` cycles this monitor missed;
 //! `faults` names joined by `|`; `age_ms` age of the newest sample; `stale`
-//! 1 when it is older than 100 ms (or none was ever received).
+//! 1 when it is older than 100 ms (or none was ever received); `lat` and
+//! `lat_us` the control latency of the newest command measured, board
+//! periods and µs on the board's clock (`-` before the first, `lat_us` `-`
+//! from a protocol 1.0 board); `drift_ppm` the board clock's drift against
+//! the host's (`-` until estimated). Keys added later go at the end.
 
 use std::fmt::Write;
 
@@ -23,7 +28,7 @@ use ipc::{fault, Mode};
 use crate::model::Model;
 
 /// Every key of the line, in order.
-pub const KEYS: [&str; 23] = [
+pub const KEYS: [&str; 26] = [
     "t",
     "cycle",
     "mode",
@@ -47,6 +52,9 @@ pub const KEYS: [&str; 23] = [
     "age_ms",
     "stale",
     "run",
+    "lat",
+    "lat_us",
+    "drift_ppm",
 ];
 
 fn arr<T: Copy + Into<f64>>(out: &mut String, v: &[T], decimals: usize) {
@@ -65,7 +73,7 @@ pub fn line(model: &Model, now_ns: u64) -> String {
     let stale = model.stale(now_ns) as u8;
     let Some(s) = model.latest else {
         return "t=- cycle=- mode=- phi_ref=- psi=- phi_true=- err=- theta_ref=- theta_meas=- duty=- kp=- \
-                p_motor=- p_magnet=- e_motor=- e_magnet=- L=- missed=- lost=- rx_lost=0 faults=- age_ms=- stale=1 run=-"
+                p_motor=- p_magnet=- e_motor=- e_magnet=- L=- missed=- lost=- rx_lost=0 faults=- age_ms=- stale=1 run=- lat=- lat_us=- drift_ppm=-"
             .to_owned();
     };
     let mut o = String::with_capacity(400);
@@ -116,6 +124,22 @@ pub fn line(model: &Model, now_ns: u64) -> String {
         stale,
         s.run_id
     );
+    // 0 periods: no command measured yet (the figure is 1 at the least).
+    if s.latency_periods == 0 {
+        o.push_str(" lat=-");
+    } else {
+        let _ = write!(o, " lat={}", s.latency_periods);
+    }
+    for (key, value, decimals) in [
+        ("lat_us", s.latency_us, 1),
+        ("drift_ppm", s.board_clock_drift_ppm, 2),
+    ] {
+        if value.is_finite() {
+            let _ = write!(o, " {key}={value:.decimals$}");
+        } else {
+            let _ = write!(o, " {key}=-");
+        }
+    }
     o
 }
 
@@ -172,5 +196,46 @@ mod tests {
             ..State::default()
         };
         assert_eq!(value(&line_of(s), "mode"), "Paused");
+    }
+
+    #[test]
+    fn the_control_latency_is_shown_once_measured() {
+        let before = State {
+            run_id: 1,
+            latency_periods: 0,
+            latency_us: f64::NAN,
+            board_clock_drift_ppm: f64::NAN,
+            ..State::default()
+        };
+        let l = line_of(before);
+        assert_eq!(
+            (
+                value(&l, "lat"),
+                value(&l, "lat_us"),
+                value(&l, "drift_ppm")
+            ),
+            ("-", "-", "-")
+        );
+        let measured = State {
+            latency_periods: 2,
+            latency_us: 1234.56,
+            board_clock_drift_ppm: -12.345,
+            ..before
+        };
+        let l = line_of(measured);
+        assert_eq!(
+            (
+                value(&l, "lat"),
+                value(&l, "lat_us"),
+                value(&l, "drift_ppm")
+            ),
+            ("2", "1234.6", "-12.35")
+        );
+        let a_1_0_board = State {
+            latency_us: f64::NAN,
+            ..measured
+        };
+        assert_eq!(value(&line_of(a_1_0_board), "lat_us"), "-", "periods only");
+        assert_eq!(parse(&l).len(), KEYS.len(), "every key: {l}");
     }
 }

@@ -30,13 +30,14 @@ const LIMIT: Duration = Duration::from_secs(90);
 
 const PERIOD_US: f64 = 1000.0;
 
-/// The kit's `rdbd --port` for a 3 s run, its output captured.
+/// The kit's `rdbd --port` for a 3 s run (unless `extra` says otherwise),
+/// its output captured.
 fn rdbd_command(out: &Path, pty: &str, prefix: &ServicePrefix, extra: &[&str]) -> Command {
     let mut c = rdbd_port_command(Path::new(pty), "8mm_30dps", out, &out.join("cache"), prefix);
-    c.args(["--duration", "3"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
+    if !extra.contains(&"--duration") {
+        c.args(["--duration", "3"]);
+    }
+    c.args(extra).stdout(Stdio::piped()).stderr(Stdio::piped());
     c
 }
 
@@ -75,8 +76,23 @@ fn f(v: &Value) -> f64 {
 }
 
 /// The report's figure against the set latency `set_us` (+ `jitter_us`,
-/// uniform) and against the board's truth.
+/// uniform) and against the board's truth; its clock drift against the set
+/// one, within `drift_within_ppm`.
 fn check(set_us: f64, jitter_us: f64, report: &Value, truth: &Value) {
+    // Two or three 1 s minima: one window whose best SAMPLE was late moves
+    // a 3 s estimate by hundreds of ppm (-409 seen with a jittery link on
+    // a loaded machine); this bound catches a wrong sign or unit (ppb).
+    check_with_clock(set_us, jitter_us, report, truth, 0.0, 1000.0);
+}
+
+fn check_with_clock(
+    set_us: f64,
+    jitter_us: f64,
+    report: &Value,
+    truth: &Value,
+    drift_ppm: f64,
+    drift_within_ppm: f64,
+) {
     let c = &report["control_latency"];
     let ctx = format!("set {set_us} µs + jitter {jitter_us} µs\nreport {c:#}\ntruth {truth}");
     // Of the run's 3000 cycles: a command the board replaced within its
@@ -122,15 +138,13 @@ fn check(set_us: f64, jitter_us: f64, report: &Value, truth: &Value) {
         .sum();
     assert_eq!(hist, f(&c["commands_measured"]), "{ctx}");
     assert!(c["board_clock_offset_us"].is_number(), "{ctx}");
+    // rdb-sim's board clock is this machine's CLOCK_MONOTONIC at the set
+    // rate (it counts on through the periods a busy machine skips), so the
+    // estimate is the set drift but for the 1 s minima's spread.
     let drift = f(&c["board_clock_drift_ppm"]);
-    // Both clocks are this machine's CLOCK_MONOTONIC, but rdb-sim's board
-    // clock counts the ticks it served: the periods it skipped on a busy
-    // machine make it lose time (their share of the run, in ppm).
-    let (ticks, missed) = (f(&truth["board_ticks"]), f(&truth["missed_periods"]));
-    let lost_ppm = missed / (ticks + missed) * 1e6;
     assert!(
-        drift < 2000.0 && drift > -1.5 * lost_ppm - 2000.0,
-        "drift {drift} ppm, the board lost {lost_ppm:.0} ppm of its ticks\n{ctx}"
+        (drift - drift_ppm).abs() <= drift_within_ppm,
+        "drift {drift} ppm, set {drift_ppm} ± {drift_within_ppm}\n{ctx}"
     );
 }
 
@@ -238,5 +252,72 @@ fn a_protocol_1_0_board_reports_periods_only() {
     assert!(
         text.contains("µs not reported (a protocol 1.0 board)"),
         "{text}"
+    );
+}
+
+/// A board whose clock runs 500 ppm fast (a ceramic resonator's) and wraps
+/// its 32 bits 2 s into the run: the drift is estimated within 50 ppm over
+/// 8 s, the offset the State shows moves by the drift and never jumps at the
+/// wrap, and the latency is measured across it.
+#[test]
+fn a_drifting_board_clock_that_wraps_is_estimated() {
+    let _one = one_at_a_time();
+    let out = temp_dir("latency-clock");
+    let truth_path = out.join("truth.json");
+    let wraps_in_2_s = (u32::MAX - 2_000_000 + 1).to_string();
+    let sim = Sim::start(&[
+        "--clock-drift-ppm",
+        "500",
+        "--clock-offset-us",
+        &wraps_in_2_s,
+        "--latency-truth",
+        truth_path.to_str().unwrap(),
+    ]);
+    let prefix = ServicePrefix::unique("lat");
+    let mut child = rdbd_command(&out, &sim.pty, &prefix, &["--duration", "8"])
+        .spawn()
+        .expect("spawn rdbd");
+    let (node, _) = ipc::create_node("latency-clock-test").expect("iceoryx2 node");
+    let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR)
+        .expect("state subscriber");
+    // (cycle, offset µs) of every state with an estimate.
+    let mut offsets: Vec<(u64, f64)> = Vec::new();
+    wait::until("rdbd's end", LIMIT, || {
+        states
+            .drain(|s| {
+                if s.board_clock_offset_us.is_finite() {
+                    offsets.push((s.cycle, s.board_clock_offset_us));
+                }
+            })
+            .expect("receive state");
+        child.try_wait().expect("rdbd status")
+    });
+    let o = child.wait_with_output().expect("rdbd output");
+    let truth = stop_and_read_truth(sim, &truth_path);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    check_with_clock(0.0, 0.0, &read_report(&out), &truth, 500.0, 50.0);
+    assert!(
+        offsets.len() > 5000,
+        "{} states with an offset",
+        offsets.len()
+    );
+    // The offset (host − board) shrinks 500 µs a second; a wrap taken as
+    // 2^32 µs, or a lost one, would jump by 71 minutes.
+    let worst = offsets
+        .windows(2)
+        .max_by(|a, b| (a[1].1 - a[0].1).abs().total_cmp(&(b[1].1 - b[0].1).abs()))
+        .expect("two offsets");
+    assert!(
+        (worst[1].1 - worst[0].1).abs() < 2_000.0,
+        "the offset jumped from {:?} to {:?} (cycle, µs); first {:?}",
+        worst[0],
+        worst[1],
+        offsets[0]
+    );
+    let (first, last) = (offsets[0], offsets[offsets.len() - 1]);
+    let per_s = (last.1 - first.1) / ((last.0 - first.0) as f64 / 1000.0);
+    assert!(
+        (-700.0..=-300.0).contains(&per_s),
+        "the offset moved {per_s} µs/s, the drift says -500"
     );
 }

@@ -169,6 +169,13 @@ pub struct BoardEndpoint<H: BoardHardware> {
     config: BoardConfig,
     decoder: Decoder,
     streaming: bool,
+    /// This stream (since its START) has sent a SAMPLE: a HELLO then goes
+    /// after the tick's SAMPLE, not before it (see [`Self::on_tick`]).
+    streamed: bool,
+    /// A SAMPLE went out since the last HELLO: a streaming board never
+    /// sends two HELLOs with no SAMPLE between them (what a reset board's
+    /// answers look like).
+    sample_since_hello: bool,
     handshake_ok: bool,
     hello_pending: bool,
     /// `seq` of the next SAMPLE.
@@ -204,6 +211,8 @@ impl<H: BoardHardware> BoardEndpoint<H> {
             config,
             decoder: Decoder::new(),
             streaming: false,
+            streamed: false,
+            sample_since_hello: false,
             handshake_ok: false,
             hello_pending: true,
             seq: 0,
@@ -260,7 +269,10 @@ impl<H: BoardHardware> BoardEndpoint<H> {
 
     /// The sample timer, once per `sample_period_us`, with the board clock in
     /// microseconds (wrapping). In order: read the ADC (if streaming), run
-    /// the watchdog, send a queued HELLO, send this tick's SAMPLE.
+    /// the watchdog, send a queued HELLO and this tick's SAMPLE: the HELLO
+    /// first until the stream (since START) has sent a SAMPLE, after the
+    /// SAMPLE from then on, and then only once a SAMPLE went since the
+    /// previous HELLO.
     pub fn on_tick(&mut self, now_us: u32) {
         if self.stamp_at_tick {
             self.last_command_time_us = now_us;
@@ -272,11 +284,16 @@ impl<H: BoardHardware> BoardEndpoint<H> {
             None
         };
         self.run_watchdog(now_us);
-        if self.hello_pending {
-            let frame = Frame::Hello(self.config.hello());
-            if self.transmit(&frame) {
-                self.hello_pending = false;
-            }
+        // Before a stream's first SAMPLE the HELLO leads (the handshake's
+        // order: HELLO, then SAMPLEs). Once it streams, a HELLO answers the
+        // host's stale-link question and goes after the SAMPLE, and only if
+        // a SAMPLE went since the last HELLO: a streaming board that sends
+        // answers with no SAMPLE between them looks like a reset one
+        // (docs/protocol.md, "Stale link"), so on a link too slow for both
+        // the SAMPLE goes first and a second answer waits for one.
+        let answer_after_sample = self.streamed;
+        if !answer_after_sample {
+            self.send_pending_hello();
         }
         if let Some(adc) = adc {
             self.pending_events |= self.hw.faults() & StatusFlags::HARDWARE;
@@ -297,8 +314,23 @@ impl<H: BoardHardware> BoardEndpoint<H> {
             };
             if self.transmit(&frame) {
                 self.pending_events = StatusFlags::empty();
+                self.sample_since_hello = true;
             }
             self.seq = self.seq.wrapping_add(1);
+            self.streamed = true;
+        }
+        if answer_after_sample && self.sample_since_hello {
+            self.send_pending_hello();
+        }
+    }
+
+    fn send_pending_hello(&mut self) {
+        if self.hello_pending {
+            let frame = Frame::Hello(self.config.hello());
+            if self.transmit(&frame) {
+                self.hello_pending = false;
+                self.sample_since_hello = false;
+            }
         }
     }
 
@@ -436,6 +468,7 @@ impl<H: BoardHardware> BoardEndpoint<H> {
 
     fn stop(&mut self) {
         self.streaming = false;
+        self.streamed = false;
         self.watchdog_tripped = false;
         self.watchdog_fed = false;
         self.set_outputs([0; 3], self.magnets);

@@ -17,6 +17,9 @@ struct MockHardware {
     tx: Vec<u8>,
     /// When set, `uart_write` refuses everything.
     tx_full: bool,
+    /// When set, the UART holds at most this many bytes until drained (a
+    /// link too slow for a SAMPLE and a HELLO in one period).
+    tx_room: Option<usize>,
 }
 
 impl BoardHardware for MockHardware {
@@ -31,7 +34,11 @@ impl BoardHardware for MockHardware {
         self.magnets = magnets;
     }
     fn uart_write(&mut self, frame: &[u8]) -> bool {
-        if self.tx_full {
+        if self.tx_full
+            || self
+                .tx_room
+                .is_some_and(|room| self.tx.len() + frame.len() > room)
+        {
             return false;
         }
         self.tx.extend_from_slice(frame);
@@ -172,7 +179,7 @@ fn hello_on_request_idle_and_streaming() {
     }));
     let out = rig.tick();
     assert!(
-        matches!(out[..], [Frame::Hello(_), Frame::SampleTimed(_)]),
+        matches!(out[..], [Frame::SampleTimed(_), Frame::Hello(_)]),
         "{out:?}"
     );
     assert!(
@@ -182,8 +189,8 @@ fn hello_on_request_idle_and_streaming() {
 }
 
 /// What a host asking a stale link relies on (docs/protocol.md section 6):
-/// a streaming board answers HELLO_REQUEST with HELLO and the same tick's
-/// SAMPLE, its seq going on; a board that reset (its own HELLO lost)
+/// a streaming board answers HELLO_REQUEST with the tick's SAMPLE, its seq
+/// going on, and then the HELLO; a board that reset (its own HELLO lost)
 /// answers with the HELLO alone and then stays silent.
 #[test]
 fn a_stale_links_question_tells_a_reset_from_a_stall() {
@@ -192,8 +199,8 @@ fn a_stale_links_question_tells_a_reset_from_a_stall() {
     let before = stalled.tick_sample().seq;
     stalled.send(&ask);
     match stalled.tick()[..] {
-        [Frame::Hello(_), Frame::Sample(s)] => assert_eq!(s.seq, before + 1),
-        ref other => panic!("expected HELLO then SAMPLE, got {other:?}"),
+        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, before + 1),
+        ref other => panic!("expected SAMPLE then HELLO, got {other:?}"),
     }
     assert_eq!(stalled.tick_sample().seq, before + 2);
 
@@ -206,6 +213,55 @@ fn a_stale_links_question_tells_a_reset_from_a_stall() {
     for _ in 0..20 {
         assert_eq!(reset.tick(), vec![], "an idle board streams nothing");
     }
+}
+
+/// On a link with room for one frame a period, a streaming board asked
+/// whether it reset keeps its SAMPLEs flowing and answers when there is
+/// room, and never sends two answers with no SAMPLE between them: that is
+/// what a reset board looks like, a false reset on a saturated link.
+#[test]
+fn a_saturated_link_keeps_the_samples_and_answers_later() {
+    let mut rig = Rig::streaming(BoardConfig::DEFAULT);
+    let before = rig.tick_sample().seq;
+    let mut buf = [0u8; MAX_WIRE_LEN];
+    let sample_len = Frame::Sample(Sample::default()).encode(&mut buf).unwrap();
+    let hello_len = hello_of(&BoardConfig::DEFAULT).encode(&mut buf).unwrap();
+    assert!(
+        hello_len < sample_len,
+        "HELLO {hello_len} B, SAMPLE {sample_len} B"
+    );
+    let ask = Frame::HelloRequest(HelloRequest { version: HOST_1_0 });
+    // Room for a SAMPLE only: the SAMPLEs go, the answer waits.
+    rig.board.hardware_mut().tx_room = Some(sample_len);
+    rig.send(&ask);
+    for k in 1..=5 {
+        assert_eq!(
+            rig.tick_sample().seq,
+            before + k,
+            "tick {k} of the full link"
+        );
+    }
+    rig.board.hardware_mut().tx_room = None;
+    match rig.tick()[..] {
+        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, before + 6),
+        ref other => panic!("expected SAMPLE then the late HELLO, got {other:?}"),
+    }
+    assert_eq!(rig.tick_sample().seq, before + 7);
+    // Room for a HELLO only: a SAMPLE went since the last answer, so the
+    // answer may go alone (the SAMPLE is a TX overrun) ...
+    rig.board.hardware_mut().tx_room = Some(hello_len);
+    rig.send(&ask);
+    assert_eq!(rig.tick(), vec![hello_of(&BoardConfig::DEFAULT)]);
+    // ... but not a second one before a SAMPLE has gone.
+    rig.send(&ask);
+    assert_eq!(rig.tick(), vec![], "two answers with no SAMPLE between");
+    assert_eq!(rig.tick(), vec![]);
+    rig.board.hardware_mut().tx_room = None;
+    match rig.tick()[..] {
+        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, before + 11),
+        ref other => panic!("expected SAMPLE then the held HELLO, got {other:?}"),
+    }
+    assert_eq!(rig.tick_sample().seq, before + 12, "one answer per request");
 }
 
 #[test]

@@ -1,7 +1,9 @@
 //! The link's latency, for `rdb-sim --pty --link-latency-us/--link-jitter-us`:
 //! a delay line on the board → host bytes, where a USB-serial adapter's
 //! latency timer holds them, and the truth of the control latency it causes,
-//! measured on the board's side, for tests to compare rdbd's figure with.
+//! measured on the board's side, for tests to compare rdbd's figure with;
+//! and the board's clock (`--clock-offset-us/--clock-drift-ppm`), whose
+//! offset and drift against the host's rdbd estimates.
 
 use crate::rng::Rng;
 use rdb_protocol::{Decoder, Frame};
@@ -161,6 +163,39 @@ impl LatencyTruth {
     }
 }
 
+/// The board's microsecond clock, as its timer counts: from `offset_us` at
+/// the start, running `drift_ppm` fast (negative: slow) against the host's
+/// CLOCK_MONOTONIC, wrapping at 2³² µs (71.6 min) as the protocol's clock
+/// does. It counts on while the simulated board stalls or skips periods on
+/// a busy machine, as a hardware timer does.
+#[derive(Debug, Clone, Copy)]
+pub struct BoardClock {
+    start_ns: i64,
+    offset_us: u32,
+    rate: f64,
+}
+
+impl BoardClock {
+    /// The largest drift taken, ppm: a crystal is within ±100, a board's RC
+    /// oscillator within ±1 %; more is a typo.
+    pub const MAX_DRIFT_PPM: f64 = 10_000.0;
+
+    /// A clock that reads `offset_us` at host time `start_ns`.
+    pub fn new(start_ns: i64, offset_us: u32, drift_ppm: f64) -> Self {
+        BoardClock {
+            start_ns,
+            offset_us,
+            rate: 1.0 + drift_ppm * 1e-6,
+        }
+    }
+
+    /// The board's time at host time `now_ns` (never before the start).
+    pub fn at(&self, now_ns: i64) -> u32 {
+        let elapsed_us = ((now_ns - self.start_ns).max(0) as f64 * self.rate / 1000.0) as u64;
+        self.offset_us.wrapping_add(elapsed_us as u32)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,5 +218,25 @@ mod tests {
             seen = out.len();
         }
         assert_eq!(out, (0..100).map(|i| i as u8).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn the_board_clock_counts_from_its_offset_at_its_rate_and_wraps() {
+        let start = 5_000_000_000;
+        let exact = BoardClock::new(start, 7, 0.0);
+        assert_eq!(exact.at(start), 7);
+        assert_eq!(exact.at(start + 1_000_000), 1_007);
+        assert_eq!(exact.at(start - 1_000_000), 7, "never before the start");
+        let fast = BoardClock::new(start, 0, 100.0);
+        assert_eq!(
+            fast.at(start + 10_000_000_000),
+            10_001_000,
+            "100 ppm of 10 s"
+        );
+        let slow = BoardClock::new(start, 0, -250.0);
+        assert_eq!(slow.at(start + 4_000_000_000), 3_999_000);
+        let near_wrap = BoardClock::new(start, u32::MAX - 499, 0.0);
+        assert_eq!(near_wrap.at(start + 500_000), 0, "2^32 wraps to 0");
+        assert_eq!(near_wrap.at(start + 1_500_000), 1_000);
     }
 }

@@ -183,3 +183,30 @@ fn a_late_answer_is_not_a_reset() {
     assert_eq!(resets, 0, "a late answer taken for a reset");
     assert!(samples > 300, "only {samples} samples");
 }
+
+/// The board answers the host's first question alone (its tick's SAMPLE
+/// lost with the stall), the host asks again at once, and the second answer
+/// arrives 80 ms later right behind that tick's SAMPLE, in one read: what a
+/// starved board process did (seen on a loaded machine: board_resets 1 with
+/// no reset). Two answers, but with a SAMPLE between them: a stall.
+#[test]
+fn a_second_answer_behind_its_sample_in_one_read_is_not_a_reset() {
+    let release = Duration::from_millis(100);
+    let (resets, samples) = run_script(move |since, hello, hellos| match hellos {
+        // The first answer alone; the SAMPLEs of the stall lost.
+        0 => {
+            if hello {
+                Fate::Pass
+            } else {
+                Fate::Drop
+            }
+        }
+        // Everything up to the second answer, held and sent together.
+        1 => Fate::HoldUntil(release),
+        // After it: nothing until the held frames are out, then the stream.
+        _ if since < release + Duration::from_millis(5) => Fate::Drop,
+        _ => Fate::Pass,
+    });
+    assert_eq!(resets, 0, "a SAMPLE between two answers taken for a reset");
+    assert!(samples > 300, "only {samples} samples");
+}

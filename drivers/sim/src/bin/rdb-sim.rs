@@ -23,7 +23,7 @@ use drivers::{Calibration, SimTruth};
 use logging::LogFormat;
 use nix::sys::time::TimeSpec;
 use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
-use sim::link::{DelayLine, LatencyTruth};
+use sim::link::{BoardClock, DelayLine, LatencyTruth};
 use sim::pty::Pty;
 use sim::{SimHardware, SimParams, SimRobot, TxFaults};
 use std::fs::File;
@@ -106,6 +106,20 @@ struct Args {
     /// ... plus a uniform random 0..=N µs per burst (order kept).
     #[arg(long, value_name = "N", default_value_t = 0)]
     link_jitter_us: u32,
+    /// The board clock's reading at the start, µs (it wraps at 2^32: e.g.
+    /// 4294000000 wraps 967 ms in), the offset rdbd estimates.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    clock_offset_us: u32,
+    /// The board clock runs this many ppm fast (negative: slow) against the
+    /// host's, as a board's crystal does (±100 ppm at most; an RC oscillator
+    /// up to ±1 %): the drift rdbd estimates.
+    #[arg(
+        long,
+        value_name = "PPM",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    clock_drift_ppm: f64,
     /// The protocol version the board speaks and announces: 1.1 (default:
     /// SAMPLE_TIMED to a 1.1 host) or 1.0 (an older board: plain SAMPLEs).
     #[arg(long, value_name = "VERSION", default_value = "1.1", value_parser = ["1.0", "1.1"])]
@@ -209,6 +223,13 @@ fn check_rates(args: &Args) -> Result<(), String> {
             return Err(format!("{name} must be a probability in [0, 1], got {p}"));
         }
     }
+    let max = BoardClock::MAX_DRIFT_PPM;
+    if !(-max..=max).contains(&args.clock_drift_ppm) {
+        return Err(format!(
+            "--clock-drift-ppm must be within ±{max} ppm, got {}",
+            args.clock_drift_ppm
+        ));
+    }
     Ok(())
 }
 
@@ -304,17 +325,13 @@ fn log_fault_plan(args: &Args) {
 struct Link {
     line: DelayLine,
     truth: LatencyTruth,
-    /// Wall time of the newest tick, and its board time.
-    tick_wall_ns: i64,
-    tick_board_us: u32,
+    clock: BoardClock,
 }
 
 impl Link {
-    /// Board time at wall time `now`: the tick's time plus what passed since,
-    /// never a period or more (the next tick has that time).
+    /// Board time at wall time `now`.
     fn board_us(&self, now: i64) -> u32 {
-        let since = ((now - self.tick_wall_ns) / 1000).clamp(0, PERIOD_NS / 1000 - 1);
-        self.tick_board_us.wrapping_add(since as u32)
+        self.clock.at(now)
     }
 
     /// The host's bytes, applied now.
@@ -406,14 +423,11 @@ fn serve_tick(
     board: &mut BoardEndpoint<SimHardware>,
     link: &mut Link,
     rx: &mut [u8],
-    ticks: u64,
     now: i64,
 ) -> Result<(), String> {
     link.serve_rx(port, board, rx, now)?;
     board.hardware_mut().robot_mut().step_tick();
-    let board_us = (ticks * 1000) as u32;
-    link.tick_wall_ns = now;
-    link.tick_board_us = board_us;
+    let board_us = link.board_us(now);
     let seq = board.next_sample_seq();
     board.on_tick(board_us);
     if board.next_sample_seq() != seq {
@@ -531,9 +545,15 @@ fn run(args: &Args) -> Result<(), String> {
     let mut link = Link {
         line: DelayLine::new(args.link_latency_us, args.link_jitter_us, args.seed),
         truth: LatencyTruth::new(),
-        tick_wall_ns: 0,
-        tick_board_us: 0,
+        clock: BoardClock::new(now_ns(), args.clock_offset_us, args.clock_drift_ppm),
     };
+    if args.clock_offset_us != 0 || args.clock_drift_ppm != 0.0 {
+        info!(
+            offset_us = args.clock_offset_us,
+            drift_ppm = args.clock_drift_ppm,
+            "board clock: set offset and drift"
+        );
+    }
     if !link.line.is_direct() {
         info!(
             latency_us = args.link_latency_us,
@@ -633,7 +653,7 @@ fn run(args: &Args) -> Result<(), String> {
             stall_until = Some(now + args.stall_ms as i64 * 1_000_000);
             debug!(stall_ms = args.stall_ms, "stall injected: board frozen");
         }
-        serve_tick(port, &mut board, &mut link, &mut rx, ticks, now)?;
+        serve_tick(port, &mut board, &mut link, &mut rx, now)?;
         watch.observe(&board, ticks);
         if let Some(w) = truth_log.as_mut() {
             if ticks % 10 == 0 {
