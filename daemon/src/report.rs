@@ -761,8 +761,9 @@ fn write_bus(f: &mut fmt::Formatter<'_>, bus: &BusSummary) -> fmt::Result {
 mod tests {
     use super::*;
 
-    fn report_of(stats: &RunStats) -> serde_json::Value {
-        let report = RunReport::new(
+    /// The report of a run of 8mm_30dps (0.6 m, 12 s) on a test board.
+    fn test_report(stats: &RunStats) -> RunReport {
+        RunReport::new(
             stats,
             ReportContext {
                 trajectory: "8mm_30dps",
@@ -774,8 +775,11 @@ mod tests {
                 health: LinkHealth::default(),
                 realtime: RtStatus::default(),
             },
-        );
-        serde_json::from_str(&report.to_json()).unwrap()
+        )
+    }
+
+    fn report_of(stats: &RunStats) -> serde_json::Value {
+        serde_json::from_str(&test_report(stats).to_json()).unwrap()
     }
 
     #[test]
@@ -807,19 +811,7 @@ mod tests {
         (l.stalls, l.longest_stall_periods, l.write_failures) = (5, 512, 9);
         l.watchdog_trips = 6;
         stats.reapproaches = 8;
-        let report = RunReport::new(
-            &stats,
-            ReportContext {
-                trajectory: "8mm_30dps",
-                board: "test".into(),
-                run_id: 1,
-                end: "Completed".into(),
-                full_distance_m: 0.6,
-                full_duration_s: 12.0,
-                health: LinkHealth::default(),
-                realtime: RtStatus::default(),
-            },
-        );
+        let report = test_report(&stats);
         let text = report.to_string();
         for part in [
             "board resets 1",
@@ -1058,19 +1050,7 @@ mod tests {
         let c = &r["control_latency"];
         assert!(c["us"].is_null(), "{c:#}");
         assert_eq!(c["periods_p50"], 2);
-        let report = RunReport::new(
-            &old,
-            ReportContext {
-                trajectory: "8mm_30dps",
-                board: "test".into(),
-                run_id: 1,
-                end: "Completed".into(),
-                full_distance_m: 0.6,
-                full_duration_s: 12.0,
-                health: LinkHealth::default(),
-                realtime: RtStatus::default(),
-            },
-        );
+        let report = test_report(&old);
         let text = report.to_string();
         assert!(
             text.contains("control latency     p50 2 periods, p99 2, max 2 (10 commands); µs not reported (a protocol 1.0 board)"),
