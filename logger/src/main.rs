@@ -67,6 +67,7 @@ enum Cmd {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     logging::init(cli.log_format);
+    return_large_blocks_to_the_system();
     ipc::route_iceoryx2_log();
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -75,6 +76,26 @@ fn main() -> ExitCode {
         Err(e) => {
             tracing::error!(error = %e, "rdb-log failed");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// Blocks of 128 KiB and more (each file's chunk index, chunk buffers) get
+/// mappings of their own and go back to the system when freed. By default
+/// glibc raises this threshold to the largest block freed, after which such
+/// blocks come from the heap and stay resident when freed: rdb-log, which
+/// lives through many runs, grew by a step at each new file, 1 MiB over an
+/// hour's soak (docs/operating.md, "Soak").
+fn return_large_blocks_to_the_system() {
+    #[cfg(target_env = "gnu")]
+    {
+        // SAFETY: mallopt only sets a tunable of glibc's allocator; it takes
+        // the allocator's own lock and is called once, at start.
+        let set = unsafe { nix::libc::mallopt(nix::libc::M_MMAP_THRESHOLD, 128 * 1024) };
+        if set == 0 {
+            tracing::warn!(
+                "mallopt(M_MMAP_THRESHOLD) refused: memory freed after a run may stay resident"
+            );
         }
     }
 }
