@@ -256,20 +256,22 @@ fn a_protocol_1_0_board_reports_periods_only() {
 }
 
 /// A board whose clock runs 500 ppm fast (a ceramic resonator's) and wraps
-/// its 32 bits 2 s into the run: the drift is estimated within 50 ppm over
-/// 8 s, the offset the State shows moves by the drift and never jumps at the
-/// wrap, and the latency is measured across it.
+/// its 32 bits 5 s after the board starts, inside rdbd's 8 s of streaming
+/// (the States show it): the drift is estimated within 150 ppm (one late
+/// second of seven moves it by ~40), the offset the State shows moves by
+/// the drift and never jumps at the wrap, and the latency is measured
+/// across it.
 #[test]
 fn a_drifting_board_clock_that_wraps_is_estimated() {
     let _one = one_at_a_time();
     let out = temp_dir("latency-clock");
     let truth_path = out.join("truth.json");
-    let wraps_in_2_s = (u32::MAX - 2_000_000 + 1).to_string();
+    let wraps_in_5_s = (u32::MAX - 5_000_000 + 1).to_string();
     let sim = Sim::start(&[
         "--clock-drift-ppm",
         "500",
         "--clock-offset-us",
-        &wraps_in_2_s,
+        &wraps_in_5_s,
         "--latency-truth",
         truth_path.to_str().unwrap(),
     ]);
@@ -280,13 +282,17 @@ fn a_drifting_board_clock_that_wraps_is_estimated() {
     let (node, _) = ipc::create_node("latency-clock-test").expect("iceoryx2 node");
     let states = ipc::state_subscriber(&node, &prefix, SubscribeOptions::STATE_MONITOR)
         .expect("state subscriber");
-    // (cycle, offset µs) of every state with an estimate.
+    // (cycle, offset µs) of every state with an estimate; board times.
     let mut offsets: Vec<(u64, f64)> = Vec::new();
+    let mut board_times: Vec<u32> = Vec::new();
     wait::until("rdbd's end", LIMIT, || {
         states
             .drain(|s| {
                 if s.board_clock_offset_us.is_finite() {
                     offsets.push((s.cycle, s.board_clock_offset_us));
+                }
+                if s.board_seq != 0 {
+                    board_times.push(s.board_time_us);
                 }
             })
             .expect("receive state");
@@ -295,7 +301,9 @@ fn a_drifting_board_clock_that_wraps_is_estimated() {
     let o = child.wait_with_output().expect("rdbd output");
     let truth = stop_and_read_truth(sim, &truth_path);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    check_with_clock(0.0, 0.0, &read_report(&out), &truth, 500.0, 50.0);
+    check_with_clock(0.0, 0.0, &read_report(&out), &truth, 500.0, 150.0);
+    let wraps = board_times.windows(2).filter(|w| w[1] < w[0]).count();
+    assert_eq!(wraps, 1, "the board clock wrapped once while rdbd streamed");
     assert!(
         offsets.len() > 5000,
         "{} states with an offset",

@@ -13,6 +13,12 @@ use crate::frame::{
     PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR, PWM_FULL_SCALE, SAMPLE_PERIOD_US,
 };
 
+/// Ticks a streaming board's HELLO waits behind the SAMPLEs, on a link with
+/// no room for both in a tick, before it goes first (and that tick's SAMPLE
+/// may be lost): 10 ms at 1 kHz, well inside the host's 1 s handshake
+/// timeout and 100 ms retry.
+pub const HELLO_MAX_WAIT_TICKS: u8 = 10;
+
 /// The board's hardware, as the protocol needs it.
 ///
 /// Every method is called from [`BoardEndpoint::on_tick`] or
@@ -176,6 +182,8 @@ pub struct BoardEndpoint<H: BoardHardware> {
     /// sends two HELLOs with no SAMPLE between them (what a reset board's
     /// answers look like).
     sample_since_hello: bool,
+    /// Ticks a HELLO has waited while the stream's SAMPLEs went first.
+    hello_waited: u8,
     handshake_ok: bool,
     hello_pending: bool,
     /// `seq` of the next SAMPLE.
@@ -213,6 +221,7 @@ impl<H: BoardHardware> BoardEndpoint<H> {
             streaming: false,
             streamed: false,
             sample_since_hello: false,
+            hello_waited: 0,
             handshake_ok: false,
             hello_pending: true,
             seq: 0,
@@ -270,9 +279,10 @@ impl<H: BoardHardware> BoardEndpoint<H> {
     /// The sample timer, once per `sample_period_us`, with the board clock in
     /// microseconds (wrapping). In order: read the ADC (if streaming), run
     /// the watchdog, send a queued HELLO and this tick's SAMPLE: the HELLO
-    /// first until the stream (since START) has sent a SAMPLE, after the
-    /// SAMPLE from then on, and then only once a SAMPLE went since the
-    /// previous HELLO.
+    /// first until the stream (since START) has sent a SAMPLE; from then on
+    /// only once a SAMPLE went since the previous HELLO, and after the
+    /// tick's SAMPLE (before it once it has waited
+    /// [`HELLO_MAX_WAIT_TICKS`]).
     pub fn on_tick(&mut self, now_us: u32) {
         if self.stamp_at_tick {
             self.last_command_time_us = now_us;
@@ -290,9 +300,12 @@ impl<H: BoardHardware> BoardEndpoint<H> {
         // a SAMPLE went since the last HELLO: a streaming board that sends
         // answers with no SAMPLE between them looks like a reset one
         // (docs/protocol.md, "Stale link"), so on a link too slow for both
-        // the SAMPLE goes first and a second answer waits for one.
+        // the SAMPLE goes first and a second answer waits for one. A UART
+        // that never takes both in one tick still gets the answer out:
+        // after HELLO_MAX_WAIT_TICKS it goes first.
         let answer_after_sample = self.streamed;
-        if !answer_after_sample {
+        let overdue = self.hello_waited >= HELLO_MAX_WAIT_TICKS;
+        if !answer_after_sample || (overdue && self.sample_since_hello) {
             self.send_pending_hello();
         }
         if let Some(adc) = adc {
@@ -315,13 +328,20 @@ impl<H: BoardHardware> BoardEndpoint<H> {
             if self.transmit(&frame) {
                 self.pending_events = StatusFlags::empty();
                 self.sample_since_hello = true;
+                // Sent, not tried: the host's session begins at a SAMPLE
+                // it received, and HELLOs before that are ignored.
+                self.streamed = true;
             }
             self.seq = self.seq.wrapping_add(1);
-            self.streamed = true;
         }
         if answer_after_sample && self.sample_since_hello {
             self.send_pending_hello();
         }
+        self.hello_waited = if self.hello_pending && self.streamed {
+            self.hello_waited.saturating_add(1)
+        } else {
+            0
+        };
     }
 
     fn send_pending_hello(&mut self) {

@@ -43,7 +43,7 @@ mod error;
 mod frame;
 mod seq;
 
-pub use board::{BoardConfig, BoardCounters, BoardEndpoint, BoardHardware};
+pub use board::{BoardConfig, BoardCounters, BoardEndpoint, BoardHardware, HELLO_MAX_WAIT_TICKS};
 pub use crc::{crc16, crc16_update, CRC_CHECK, CRC_INIT, CRC_POLY};
 pub use decoder::{Decoder, Feed, DECODER_BUF_LEN};
 pub use error::{DecodeError, EncodeError, Error, ErrorKind};

@@ -3,7 +3,8 @@
 use proptest::prelude::*;
 use rdb_protocol::{
     AdcReadings, BoardConfig, BoardEndpoint, BoardHardware, Command, Decoder, Frame, Hello,
-    HelloRequest, MagnetPolicy, Magnets, ProtocolVersion, Sample, StatusFlags, MAX_WIRE_LEN,
+    HelloRequest, MagnetPolicy, Magnets, ProtocolVersion, Sample, StatusFlags,
+    HELLO_MAX_WAIT_TICKS, MAX_WIRE_LEN,
 };
 
 /// Hardware that records what the endpoint did.
@@ -217,12 +218,13 @@ fn a_stale_links_question_tells_a_reset_from_a_stall() {
 
 /// On a link with room for one frame a period, a streaming board asked
 /// whether it reset keeps its SAMPLEs flowing and answers when there is
-/// room, and never sends two answers with no SAMPLE between them: that is
-/// what a reset board looks like, a false reset on a saturated link.
+/// room, or first once the answer has waited `HELLO_MAX_WAIT_TICKS`; and it
+/// never sends two answers with no SAMPLE between them: that is what a
+/// reset board looks like, a false reset on a saturated link.
 #[test]
 fn a_saturated_link_keeps_the_samples_and_answers_later() {
     let mut rig = Rig::streaming(BoardConfig::DEFAULT);
-    let before = rig.tick_sample().seq;
+    let mut seq = rig.tick_sample().seq;
     let mut buf = [0u8; MAX_WIRE_LEN];
     let sample_len = Frame::Sample(Sample::default()).encode(&mut buf).unwrap();
     let hello_len = hello_of(&BoardConfig::DEFAULT).encode(&mut buf).unwrap();
@@ -231,37 +233,76 @@ fn a_saturated_link_keeps_the_samples_and_answers_later() {
         "HELLO {hello_len} B, SAMPLE {sample_len} B"
     );
     let ask = Frame::HelloRequest(HelloRequest { version: HOST_1_0 });
-    // Room for a SAMPLE only: the SAMPLEs go, the answer waits.
-    rig.board.hardware_mut().tx_room = Some(sample_len);
+    let hello = hello_of(&BoardConfig::DEFAULT);
+    let room = |rig: &mut Rig, bytes: Option<usize>| rig.board.hardware_mut().tx_room = bytes;
+
+    // Room for a SAMPLE only: the SAMPLEs go, the answer waits ...
+    room(&mut rig, Some(sample_len));
     rig.send(&ask);
-    for k in 1..=5 {
-        assert_eq!(
-            rig.tick_sample().seq,
-            before + k,
-            "tick {k} of the full link"
-        );
+    for k in 1..=HELLO_MAX_WAIT_TICKS {
+        seq += 1;
+        assert_eq!(rig.tick_sample().seq, seq, "tick {k} of the full link");
     }
-    rig.board.hardware_mut().tx_room = None;
+    // ... and then goes first, that tick's SAMPLE lost (a TX overrun).
+    assert_eq!(rig.tick(), vec![hello.clone()], "the overdue answer");
+    seq += 1;
+    assert_eq!(rig.tick_sample().seq, seq + 1);
+    seq += 1;
+
+    // Room for both: the SAMPLE, then the answer.
+    room(&mut rig, None);
+    rig.send(&ask);
+    seq += 1;
     match rig.tick()[..] {
-        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, before + 6),
-        ref other => panic!("expected SAMPLE then the late HELLO, got {other:?}"),
+        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, seq),
+        ref other => panic!("expected SAMPLE then HELLO, got {other:?}"),
     }
-    assert_eq!(rig.tick_sample().seq, before + 7);
+    seq += 1;
+    assert_eq!(rig.tick_sample().seq, seq);
+
     // Room for a HELLO only: a SAMPLE went since the last answer, so the
-    // answer may go alone (the SAMPLE is a TX overrun) ...
-    rig.board.hardware_mut().tx_room = Some(hello_len);
+    // answer goes, alone ...
+    room(&mut rig, Some(hello_len));
     rig.send(&ask);
-    assert_eq!(rig.tick(), vec![hello_of(&BoardConfig::DEFAULT)]);
-    // ... but not a second one before a SAMPLE has gone.
+    seq += 1;
+    assert_eq!(rig.tick(), vec![hello.clone()]);
+    // ... but not a second one before a SAMPLE has gone, overdue or not.
     rig.send(&ask);
-    assert_eq!(rig.tick(), vec![], "two answers with no SAMPLE between");
-    assert_eq!(rig.tick(), vec![]);
-    rig.board.hardware_mut().tx_room = None;
+    for _ in 0..=HELLO_MAX_WAIT_TICKS {
+        seq += 1;
+        assert_eq!(rig.tick(), vec![], "two answers with no SAMPLE between");
+    }
+    room(&mut rig, None);
+    seq += 1;
     match rig.tick()[..] {
-        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, before + 11),
+        [Frame::Sample(s), Frame::Hello(_)] => assert_eq!(s.seq, seq),
         ref other => panic!("expected SAMPLE then the held HELLO, got {other:?}"),
     }
-    assert_eq!(rig.tick_sample().seq, before + 12, "one answer per request");
+    seq += 1;
+    assert_eq!(rig.tick_sample().seq, seq, "one answer per request");
+}
+
+/// A stream whose first SAMPLE could not be sent has not streamed: a
+/// pending HELLO still goes first (the host ignores HELLOs before its
+/// session's first SAMPLE), not after a SAMPLE, where it would be read as
+/// unsolicited.
+#[test]
+fn a_first_sample_that_was_not_sent_keeps_the_hello_first() {
+    let mut rig = Rig::new(BoardConfig::DEFAULT);
+    rig.tick(); // the boot HELLO
+    rig.send(&Frame::HelloRequest(HelloRequest { version: HOST_1_0 }));
+    rig.send(&Frame::Start);
+    rig.board.hardware_mut().tx_full = true;
+    assert_eq!(rig.tick(), vec![], "nothing fits");
+    rig.board.hardware_mut().tx_full = false;
+    let out = rig.tick();
+    assert!(
+        matches!(
+            out[..],
+            [Frame::Hello(_), Frame::Sample(Sample { seq: 1, .. })]
+        ),
+        "{out:?}"
+    );
 }
 
 #[test]

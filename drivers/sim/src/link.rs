@@ -180,8 +180,15 @@ impl BoardClock {
     /// oscillator within ±1 %; more is a typo.
     pub const MAX_DRIFT_PPM: f64 = 10_000.0;
 
-    /// A clock that reads `offset_us` at host time `start_ns`.
+    /// A clock that reads `offset_us` at host time `start_ns`, `drift_ppm`
+    /// within ±[`Self::MAX_DRIFT_PPM`] (beyond, a rate near or below zero
+    /// would freeze the clock: a caller's bug).
     pub fn new(start_ns: i64, offset_us: u32, drift_ppm: f64) -> Self {
+        assert!(
+            drift_ppm.abs() <= Self::MAX_DRIFT_PPM,
+            "board clock drift {drift_ppm} ppm beyond ±{} ppm",
+            Self::MAX_DRIFT_PPM
+        );
         BoardClock {
             start_ns,
             offset_us,
