@@ -106,6 +106,7 @@ fn paper_fit() {
         evaluations: env("FIT_BENCH_EVALUATIONS", "3")
             .parse()
             .expect("FIT_BENCH_EVALUATIONS: a number"),
+        weights: paper::Weights::default(),
     };
     let start = Instant::now();
     let r = paper::fit_paper(&options, &inputs).expect("the paper fit");

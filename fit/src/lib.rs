@@ -91,6 +91,8 @@ pub enum FitError {
         seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", ")
     )]
     SeedsOverlap { seeds: Vec<u64> },
+    #[error("--weights {value:?}: {why}")]
+    Weights { value: String, why: String },
     #[error("{flag} {value:?}: {why}")]
     Seeds {
         flag: &'static str,

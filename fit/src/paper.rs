@@ -27,8 +27,9 @@
 //!   parameters where the cell's success count does not.
 //!
 //! Each table's term is the mean of its squared residuals, and the loss the
-//! mean of the three terms, so the tables count alike whatever their number
-//! of cells or runs. A cell with no value (no completed run) counts
+//! weighted mean of the three terms ([`Weights`], `--weights`; equal by
+//! default), so the tables count as weighted whatever their number of
+//! cells or runs. A cell with no value (no completed run) counts
 //! [`MISSING_RESIDUAL`] tolerances off. The loss of a parameter set is the
 //! mean over the training seeds; each evaluation replays the same seeds
 //! (common random numbers), so the objective is deterministic and two
@@ -125,7 +126,95 @@ pub const INITIAL_FACTOR: f64 = 1.5;
 /// Nelder-Mead stops when its vertices' losses' standard deviation is below this.
 pub const LOSS_TOLERANCE: f64 = 1e-4;
 
-/// The surrogate loss of one parameter set, each table's term and their mean.
+/// How much each table's term counts in the loss (`--weights`): the loss
+/// is the weighted mean of the terms, so only the ratios matter and equal
+/// weights (the default) are the plain mean.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Weights {
+    pub table2: f64,
+    pub table3: f64,
+    pub table4: f64,
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Weights {
+            table2: 1.0,
+            table3: 1.0,
+            table4: 1.0,
+        }
+    }
+}
+
+impl Weights {
+    /// The weighted mean of the three terms.
+    pub fn total(&self, table2: f64, table3: f64, table4: f64) -> f64 {
+        (self.table2 * table2 + self.table3 * table3 + self.table4 * table4)
+            / (self.table2 + self.table3 + self.table4)
+    }
+
+    /// `T2=W,T3=W,T4=W`, comma-separated, any subset (a table not named
+    /// keeps weight 1); each weight a finite number >= 0, not all 0.
+    pub fn parse(text: &str) -> Result<Weights, FitError> {
+        let bad = |why: String| FitError::Weights {
+            value: text.into(),
+            why,
+        };
+        let mut w = Weights::default();
+        let mut named: Vec<&str> = Vec::new();
+        for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let Some((table, weight)) = part.split_once('=') else {
+                return Err(bad(format!(
+                    "{part:?} is not TABLE=WEIGHT (e.g. T3=3; the tables are T2, T3 and T4)"
+                )));
+            };
+            let table = table.trim();
+            let slot = match table.to_ascii_uppercase().as_str() {
+                "T2" => &mut w.table2,
+                "T3" => &mut w.table3,
+                "T4" => &mut w.table4,
+                _ => {
+                    return Err(bad(format!(
+                        "{table:?} is not a table of the loss (T2, T3 or T4; Table 5 is held out)"
+                    )))
+                }
+            };
+            if named.iter().any(|n| n.eq_ignore_ascii_case(table)) {
+                return Err(bad(format!("{table} is given twice")));
+            }
+            named.push(table);
+            *slot = match weight.trim().parse::<f64>() {
+                Ok(v) if v.is_finite() && v >= 0.0 => v,
+                _ => {
+                    return Err(bad(format!(
+                        "{table}'s weight {:?} is not a finite number >= 0",
+                        weight.trim()
+                    )))
+                }
+            };
+        }
+        if named.is_empty() {
+            return Err(bad("no table given (e.g. T2=1,T3=3,T4=1)".into()));
+        }
+        if w.table2 + w.table3 + w.table4 <= 0.0 {
+            return Err(bad("every weight is 0: nothing would be fitted".into()));
+        }
+        Ok(w)
+    }
+}
+
+impl std::fmt::Display for Weights {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "T2={},T3={},T4={}",
+            self.table2, self.table3, self.table4
+        )
+    }
+}
+
+/// The surrogate loss of one parameter set, each table's term and their
+/// weighted mean.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Loss {
     pub total: f64,
@@ -143,8 +232,9 @@ impl Loss {
     };
 
     /// The surrogate of one grid's runs (`runs` of `grid`, as
-    /// [`experiment::assess`] makes its tables).
-    pub fn of(grid: &GridSpec, runs: &[BatchRun]) -> Loss {
+    /// [`experiment::assess`] makes its tables), the terms weighted by
+    /// `weights`.
+    pub fn of(grid: &GridSpec, runs: &[BatchRun], weights: &Weights) -> Loss {
         let (outcomes, tables, _) = experiment::assess(grid, runs);
         let (mut t2, mut t3, mut t4) = (Vec::new(), Vec::new(), Vec::new());
         let residual = |v: Option<f64>, paper: f64, tolerance: f64| {
@@ -172,7 +262,7 @@ impl Loss {
         let mean_square = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64;
         let (table2, table3, table4) = (mean_square(&t2), mean_square(&t3), mean_square(&t4));
         Loss {
-            total: (table2 + table3 + table4) / 3.0,
+            total: weights.total(table2, table3, table4),
             table2,
             table3,
             table4,
@@ -244,6 +334,8 @@ pub struct PaperOptions {
     /// At most this many evaluations (whole training grids), and at least
     /// the start simplex's n + 1.
     pub evaluations: usize,
+    /// How the tables' terms count in the loss.
+    pub weights: Weights,
 }
 
 impl PaperOptions {
@@ -306,6 +398,8 @@ pub struct PaperReport {
     pub fitted: Vec<PaperFitted>,
     pub params: SimParams,
     pub train_seeds: Vec<u64>,
+    /// The weights the losses below were made with.
+    pub weights: Weights,
     /// On the training seeds, at the start and at the fitted parameters.
     pub loss_before: Loss,
     pub loss_after: Loss,
@@ -383,7 +477,10 @@ impl Surrogate<'_> {
                     run_seeds(&self.train, &self.options.train_seeds, self.inputs, params);
                 self.runs
                     .set(self.runs.get() + per_seed.iter().map(|s| s.1.len()).sum::<usize>());
-                let losses: Vec<Loss> = per_seed.iter().map(|(g, r)| Loss::of(g, r)).collect();
+                let losses: Vec<Loss> = per_seed
+                    .iter()
+                    .map(|(g, r)| Loss::of(g, r, &self.options.weights))
+                    .collect();
                 Loss::mean(&losses)
             }
             Err(e) => {
@@ -567,6 +664,7 @@ pub fn fit_paper(
         fitted,
         params,
         train_seeds: options.train_seeds.clone(),
+        weights: options.weights,
         loss_before,
         loss_after,
         evaluations: seen.len(),
@@ -587,9 +685,10 @@ pub fn write_paper_sim_toml(
 ) -> Result<String, FitError> {
     let mut header = format!(
         "# Fitted to the paper's Tables 2-4 by `rdbd fit --paper` (rdbd {}):\n#   {command}\n\
-         # on training base seeds {:?}: surrogate loss {:.4} -> {:.4}, {} evaluations, {} simulated runs\n",
+         # on training base seeds {:?}, weights {}: surrogate loss {:.4} -> {:.4}, {} evaluations, {} simulated runs\n",
         env!("CARGO_PKG_VERSION"),
         report.train_seeds,
+        report.weights,
         report.loss_before.total,
         report.loss_after.total,
         report.evaluations,
@@ -650,13 +749,22 @@ mod tests {
             let (outcomes, tables, _) = experiment::assess(&g, &runs);
             let cell = &tables.rolling[0];
             let p = cell.paper().unwrap();
-            let l = Loss::of(&g, &runs);
+            let l = Loss::of(&g, &runs, &Weights::default());
             // Tables 2 and 4: the tables' own numbers, in tolerances.
             let t2 = (cell.still_frame_rms_deg.unwrap() / p.rms_deg).ln() / T2_TOLERANCE;
             assert!((l.table2 - t2 * t2).abs() < 1e-12, "{l:?}");
             let t4 = (cell.motor_j_per_m.unwrap() / p.motor_j_per_m).ln() / T4_TOLERANCE;
             assert!((l.table4 - t4 * t4).abs() < 1e-12, "{l:?}");
-            assert_eq!(l.total, (l.table2 + l.table3 + l.table4) / 3.0);
+            assert!((l.total - (l.table2 + l.table3 + l.table4) / 3.0).abs() < 1e-12);
+            // Weighted: the same terms, Table 3 counting three times.
+            let w = Weights::parse("T3=3").unwrap();
+            let lw = Loss::of(&g, &runs, &w);
+            assert_eq!(
+                (lw.table2, lw.table3, lw.table4),
+                (l.table2, l.table3, l.table4)
+            );
+            let weighted = (l.table2 + 3.0 * l.table3 + l.table4) / 5.0;
+            assert!((lw.total - weighted).abs() < 1e-12, "{lw:?}");
             loss.push((l, outcomes[0].max_rolling_angle_deg.unwrap()));
         }
         let ((rolls, a), (stuck, b)) = (loss[0], loss[1]);
@@ -685,6 +793,44 @@ mod tests {
                 let (chosen, off) = default_keys(&zero);
                 assert!(!chosen.contains(&key) && off.contains(&key), "{key}");
             }
+        }
+    }
+
+    #[test]
+    fn weights_are_tables_2_to_4_each_once_finite_and_not_all_zero() {
+        assert_eq!(
+            Weights::parse("T2=1,T3=1,T4=1").unwrap(),
+            Weights::default()
+        );
+        let w = Weights::parse(" t3 = 3 , T4=0.5").unwrap();
+        assert_eq!((w.table2, w.table3, w.table4), (1.0, 3.0, 0.5));
+        assert_eq!(w.to_string(), "T2=1,T3=3,T4=0.5");
+        assert_eq!(Weights::parse(&w.to_string()).unwrap(), w);
+        // The weighted mean: only the ratios count.
+        assert_eq!(w.total(2.0, 4.0, 8.0), (2.0 + 12.0 + 4.0) / 4.5);
+        assert_eq!(
+            Weights::parse("T2=2,T3=2,T4=2")
+                .unwrap()
+                .total(2.0, 4.0, 8.0),
+            Weights::default().total(2.0, 4.0, 8.0)
+        );
+        assert_eq!(
+            Weights::parse("T2=0,T4=0").unwrap().total(2.0, 4.0, 8.0),
+            4.0
+        );
+        for (bad, says) in [
+            ("", "no table"),
+            ("T3", "TABLE=WEIGHT"),
+            ("T5=1", "\"T5\" is not a table"),
+            ("T3=3,t3=1", "given twice"),
+            ("T3=-1", "finite number >= 0"),
+            ("T3=inf", "finite number >= 0"),
+            ("T3=x", "finite number >= 0"),
+            ("T2=0,T3=0,T4=0", "every weight is 0"),
+        ] {
+            let e = Weights::parse(bad).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("--weights {bad:?}")), "{bad}: {e}");
+            assert!(e.contains(says), "{bad}: {e}");
         }
     }
 

@@ -64,6 +64,10 @@ struct PaperArgs {
     /// At most this many evaluations, each a whole grid per training seed (at least parameters + 1).
     #[arg(long, value_name = "N", default_value_t = fit::paper::DEFAULT_EVALUATIONS as u64, value_parser = clap::value_parser!(u64).range(1..=100_000), requires = "paper")]
     evaluations: u64,
+    /// How much each table's term counts in the loss: T2=W,T3=W,T4=W, any subset (a table not
+    /// named keeps 1), the loss their weighted mean [default: equal, T2=1,T3=1,T4=1].
+    #[arg(long, value_name = "T2=W,T3=W,T4=W", requires = "paper")]
+    weights: Option<String>,
     /// Runs per rolling cell [default: the paper's 5]; the gaits keep the paper's 10.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=i64::from(experiment::grid::MAX_RUNS)), requires = "paper")]
     runs: Option<u32>,
@@ -218,6 +222,10 @@ fn paper(
     let a = &args.paper;
     let train_seeds = fit::paper::parse_seeds("--train-seeds", &a.train_seeds)?;
     let test_seeds = fit::paper::parse_seeds("--test-seeds", &a.test_seeds)?;
+    let weights = match &a.weights {
+        Some(w) => fit::paper::Weights::parse(w)?,
+        None => fit::paper::Weights::default(),
+    };
     let mut grid = experiment::Selection {
         runs: None,
         lengths: a.lengths.clone(),
@@ -234,6 +242,7 @@ fn paper(
         train_seeds,
         test_seeds,
         evaluations: a.evaluations as usize,
+        weights,
     };
     // Refused before the paths are made and anything runs.
     let start = options.check()?;
@@ -254,7 +263,7 @@ fn paper(
     };
     tracing::info!(
         "fit --paper: parameters {}; training base seeds {train:?}, held out {test:?}; \
-         {} rolling cells x {} runs per seed, at most {} evaluations",
+         {} rolling cells x {} runs per seed, at most {} evaluations; loss weights {}",
         options.keys.join(", "),
         options
             .grid
@@ -264,6 +273,7 @@ fn paper(
             .count(),
         options.grid.rolling_runs,
         a.evaluations,
+        options.weights,
         train = options.train_seeds,
         test = options.test_seeds,
     );
@@ -302,7 +312,8 @@ fn describe_paper(r: &fit::paper::PaperReport, seconds: f64) -> String {
         )
     };
     s += &format!(
-        "  surrogate loss on the training seeds: {} before, {} after\n",
+        "  surrogate loss on the training seeds (weights {}): {} before, {} after\n",
+        r.weights,
         loss(&r.loss_before),
         loss(&r.loss_after)
     );

@@ -139,7 +139,7 @@ mod replay_command;
 enum Command {
     Calibrate(daemon::calibrate::CalibrateArgs),
     Experiment(Box<experiment_command::ExperimentArgs>),
-    Fit(fit_command::FitArgs),
+    Fit(Box<fit_command::FitArgs>),
 }
 
 /// Why rdbd could not run; each says which flag or file.
