@@ -179,8 +179,8 @@ mod tests {
     #[test]
     fn every_key_reads_what_sim_toml_says_and_sets_only_itself() {
         let p = SimParams::default();
-        assert_eq!(get(&p, "motor.gear_coulomb_nm").unwrap(), 0.004);
-        assert_eq!(get(&p, "rolling.static_torque_nm").unwrap(), 0.00075);
+        assert_eq!(get(&p, "motor.gear_coulomb_nm").unwrap(), 0.00374167);
+        assert_eq!(get(&p, "rolling.static_torque_nm").unwrap(), 0.00111691);
         assert_eq!(get(&p, "initial.theta_deg[1]").unwrap(), 120.0);
         assert_eq!(get(&p, "integration.substeps_per_ms").unwrap(), 10.0);
         for key in known() {
