@@ -19,8 +19,9 @@ build:
 # Length 8 mm at 10 °/s) on the simulated robot, rdb-log records the run into
 # $(OUT)/runs/*.mcap, and rdbd prints the run report (also written as JSON).
 # Simulator seed 3: one of the runs of this cell that roll a full revolution
-# (in the simulator about half do, 3 of 5 on `make experiments`' grid; the
-# paper's robot did 5 of 5); seed 1 stops at 180°.
+# (with the fitted parameters 4 of simulator seeds 1-8 do, 15 of 25 runs at
+# the fit's held-out base seeds 3-7; the paper's robot did 5 of 5); seed 1
+# stops at 179° (issue 20).
 # It builds only the two programs it runs (about 60 % of make build's
 # compile work: 3 min 51 s on a fresh clone here), with make build's features (crate rdb-workspace-hack), so a
 # make build or make test after it compiles no dependency again
