@@ -244,7 +244,7 @@ fn a_saturated_link_keeps_the_samples_and_answers_later() {
         assert_eq!(rig.tick_sample().seq, seq, "tick {k} of the full link");
     }
     // ... and then goes first, that tick's SAMPLE lost (a TX overrun).
-    assert_eq!(rig.tick(), vec![hello.clone()], "the overdue answer");
+    assert_eq!(rig.tick(), vec![hello], "the overdue answer");
     seq += 1;
     assert_eq!(rig.tick_sample().seq, seq + 1);
     seq += 1;
@@ -265,7 +265,7 @@ fn a_saturated_link_keeps_the_samples_and_answers_later() {
     room(&mut rig, Some(hello_len));
     rig.send(&ask);
     seq += 1;
-    assert_eq!(rig.tick(), vec![hello.clone()]);
+    assert_eq!(rig.tick(), vec![hello]);
     // ... but not a second one before a SAMPLE has gone, overdue or not.
     rig.send(&ask);
     for _ in 0..=HELLO_MAX_WAIT_TICKS {
