@@ -128,16 +128,10 @@ impl HostLink {
         self.session_samples > 0
     }
 
-    /// An answering HELLO came and no SAMPLE after it: a streaming board
-    /// sends one in the next tick, if not before the answer in the same one
-    /// (docs/protocol.md section 6), so a board that keeps this up is idle.
-    pub fn answered_idle(&self) -> bool {
-        self.idle_answers > 0
-    }
-
     /// Answering HELLOs since the last SAMPLE, counted frame by frame (so a
-    /// SAMPLE between two answers in one read is seen): a reset board
-    /// answers every request and streams nothing.
+    /// SAMPLE between two answers in one read is seen). A streaming board
+    /// sends a SAMPLE between and after its answers (docs/protocol.md
+    /// section 6); a reset board answers every request and streams nothing.
     pub fn idle_answers(&self) -> u8 {
         self.idle_answers
     }
@@ -515,13 +509,12 @@ mod tests {
         h.expect_hello(true);
         let ev = h.on_bytes(&hello).1;
         assert!(ev.answered_hello && !ev.unsolicited_hello, "{ev:?}");
-        assert!(h.answered_idle(), "no SAMPLE after the answer yet");
-        assert_eq!(h.idle_answers(), 1);
+        assert_eq!(h.idle_answers(), 1, "no SAMPLE after the answer yet");
         // A streaming board's answer comes with the tick's SAMPLE, before
         // it (the stream's start) or after it.
         let both = [hello.clone(), sample(2)].concat();
         h.on_bytes(&both);
-        assert!(!h.answered_idle());
+        assert_eq!(h.idle_answers(), 0);
         // In one read, the SAMPLE between two answers is seen: one answer
         // since the last SAMPLE, not two.
         h.on_bytes(&hello);
@@ -538,7 +531,7 @@ mod tests {
         h.expect_hello(true);
         h.on_bytes(&hello);
         h.discard_samples();
-        assert!(!h.answered_idle());
+        assert_eq!(h.idle_answers(), 0);
         h.on_bytes(&sample(0));
         assert!(h.on_bytes(&hello).1.unsolicited_hello);
     }

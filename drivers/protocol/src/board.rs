@@ -294,15 +294,9 @@ impl<H: BoardHardware> BoardEndpoint<H> {
             None
         };
         self.run_watchdog(now_us);
-        // Before a stream's first SAMPLE the HELLO leads (the handshake's
-        // order: HELLO, then SAMPLEs). Once it streams, a HELLO answers the
-        // host's stale-link question and goes after the SAMPLE, and only if
-        // a SAMPLE went since the last HELLO: a streaming board that sends
-        // answers with no SAMPLE between them looks like a reset one
-        // (docs/protocol.md, "Stale link"), so on a link too slow for both
-        // the SAMPLE goes first and a second answer waits for one. A UART
-        // that never takes both in one tick still gets the answer out:
-        // after HELLO_MAX_WAIT_TICKS it goes first.
+        // Once streaming, a HELLO answers the host's stale-link question;
+        // answers with no SAMPLE between them are what a reset board sends
+        // (docs/protocol.md, "Stale link").
         let answer_after_sample = self.streamed;
         let overdue = self.hello_waited >= HELLO_MAX_WAIT_TICKS;
         if !answer_after_sample || (overdue && self.sample_since_hello) {

@@ -329,11 +329,6 @@ struct Link {
 }
 
 impl Link {
-    /// Board time at wall time `now`.
-    fn board_us(&self, now: i64) -> u32 {
-        self.clock.at(now)
-    }
-
     /// The host's bytes, applied now.
     fn serve_rx(
         &mut self,
@@ -346,7 +341,7 @@ impl Link {
             match port.read(rx) {
                 Ok(0) => return Ok(()),
                 Ok(n) => {
-                    let at = self.board_us(now);
+                    let at = self.clock.at(now);
                     let streaming = board.is_streaming();
                     self.truth.on_host_bytes(&rx[..n], at, streaming);
                     board.on_rx_bytes_at(&rx[..n], at);
@@ -427,7 +422,7 @@ fn serve_tick(
 ) -> Result<(), String> {
     link.serve_rx(port, board, rx, now)?;
     board.hardware_mut().robot_mut().step_tick();
-    let board_us = link.board_us(now);
+    let board_us = link.clock.at(now);
     let seq = board.next_sample_seq();
     board.on_tick(board_us);
     if board.next_sample_seq() != seq {
