@@ -144,7 +144,7 @@ fn rdbd(seconds: u64, cpu: usize, dir: &std::path::Path) -> serde_json::Value {
     let file = std::fs::read_dir(dir)
         .unwrap()
         .filter_map(|e| e.ok())
-        .find(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .find(|e| e.path().to_string_lossy().ends_with("-report.json"))
         .unwrap()
         .path();
     serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap()

@@ -761,12 +761,12 @@ struct RdbdRun {
     report: Option<Value>,
 }
 
-/// The JSON report rdbd wrote into `dir`, if any.
+/// The JSON report rdbd wrote into `dir` (`rdbd-<run>-report.json`), if any.
 fn report_in(dir: &Path) -> Option<Value> {
     let file = fs::read_dir(dir)
         .ok()?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .find(|p| p.extension().is_some_and(|x| x == "json"))?;
+        .find(|p| p.to_string_lossy().ends_with("-report.json"))?;
     serde_json::from_str(&fs::read_to_string(file).ok()?).ok()
 }
 

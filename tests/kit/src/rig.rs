@@ -164,18 +164,51 @@ pub fn missed_beyond_machine(report: &serde_json::Value) -> i64 {
 
 /// The JSON report rdbd wrote into `dir`.
 pub fn read_report(dir: &Path) -> serde_json::Value {
-    let file = std::fs::read_dir(dir)
-        .expect("report dir")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .find(|p| p.extension().is_some_and(|x| x == "json"))
-        .unwrap_or_else(|| panic!("no report in {}", dir.display()));
+    let file = report_file(dir);
     serde_json::from_str(&std::fs::read_to_string(&file).expect("read report"))
         .expect("report is JSON")
+}
+
+/// The one `rdbd-<run>-report.json` in `dir`: by name, not "the first
+/// .json", since tests keep other JSON beside it (rdb-sim's truth), and
+/// directory order is the file system's hash order (a test read the truth
+/// as the report about one run in ten).
+pub fn report_file(dir: &Path) -> std::path::PathBuf {
+    let reports: Vec<_> = std::fs::read_dir(dir)
+        .expect("report dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| is_report_name(p))
+        .collect();
+    match reports.as_slice() {
+        [one] => one.clone(),
+        [] => panic!("no rdbd-*-report.json in {}", dir.display()),
+        more => panic!("{} reports in {}: {more:?}", more.len(), dir.display()),
+    }
+}
+
+fn is_report_name(p: &Path) -> bool {
+    p.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with("rdbd-") && n.ends_with("-report.json"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_report_is_found_by_name_beside_other_json() {
+        let dir = crate::dir::temp_dir("kit-report");
+        // Twenty other JSON files: in hash order the report comes first in
+        // about one directory of 21, so "the first .json" fails here.
+        let mut others: Vec<String> = (0..19).map(|i| format!("truth{i}.json")).collect();
+        others.push("rdbd-1-report.json.tmp".into());
+        for other in &others {
+            std::fs::write(dir.join(other), "{\"control_latency\": null}").unwrap();
+        }
+        std::fs::write(dir.join("rdbd-42-report.json"), "{\"run_id\": 42}").unwrap();
+        assert_eq!(read_report(&dir)["run_id"], 42);
+    }
 
     #[test]
     fn print_value_finds_whole_keys_only() {
