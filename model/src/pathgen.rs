@@ -177,14 +177,25 @@ pub fn envelope(phi: f64) -> (f64, f64) {
 /// jump there, asking 200-270 °/s of joint 3).
 pub const BEHIND_SLACK_MM_PER_DEG2: f64 = 0.005;
 
-/// rdbd's constraint past a joint: the CG must not fall behind the joint in
-/// frame c of the link before it by more than `slack_mm` (r·t ≥ −slack).
+/// How far past a joint the CG must sit in the previous link's frame, as a
+/// fraction of L_max, before the slack lets it go (0.32 mm at 8 mm, 0.08 mm
+/// at 2 mm): a robot that reaches φ_crit a degree late and stops there (the
+/// carpet's static resistance holds it with the CG 1-2° ahead at L ≈ 5 mm)
+/// is then pushed over the joint instead of left on the previous link's arc
+/// as the slack grows (docs/simulator.md, step 14). In proportion to L_max
+/// because the same offset is a larger angle at small L: 0.2-0.3 mm for
+/// every path cost the 2 mm cells runs.
+pub const PAST_THE_JOINT_LEAD_OF_L_MAX: f64 = 0.04;
+
+/// rdbd's constraint past a joint: the CG must sit past the joint in frame
+/// c of the link before it by `lead_mm − slack_mm` (r·t ≥ lead − slack).
 #[derive(Debug, Clone, Copy)]
 struct PastTheJoint {
     /// The link before the joint.
     link: usize,
     /// The joint's direction along the ground, t(φ_crit) = (cos, sin).
     along: Vector2<f64>,
+    lead_mm: f64,
     slack_mm: f64,
 }
 
@@ -197,8 +208,14 @@ struct PastTheJoint {
 /// (docs/simulator.md, "What the corners do to the paths"). So, past joints
 /// 1-3 within their envelope (eq. 6's φ_crit: 60° past joints 1 and 2, 30°
 /// past joint 3; not the feet at 0°/360°), the CG must also be past the joint
-/// in the previous link's frame, less a slack growing as (φ − φ_crit)².
-fn past_the_joint(phi: f64, crit: f64, objective: Objective) -> Option<PastTheJoint> {
+/// in the previous link's frame, by a lead ([`PAST_THE_JOINT_LEAD_OF_L_MAX`])
+/// less a slack growing as (φ − φ_crit)².
+fn past_the_joint(
+    phi: f64,
+    crit: f64,
+    objective: Objective,
+    l_max: f64,
+) -> Option<PastTheJoint> {
     let past = (phi - crit).to_degrees();
     let at_a_joint = crit > 0.0 && crit < 2.0 * PI;
     if objective != Objective::MinArticulation || !at_a_joint || past <= 0.0 {
@@ -207,6 +224,7 @@ fn past_the_joint(phi: f64, crit: f64, objective: Objective) -> Option<PastTheJo
     Some(PastTheJoint {
         link: grounded_link(phi).checked_sub(1)?,
         along: Vector2::new(crit.cos(), crit.sin()),
+        lead_mm: PAST_THE_JOINT_LEAD_OF_L_MAX * l_max,
         slack_mm: BEHIND_SLACK_MM_PER_DEG2 * past * past,
     })
 }
@@ -349,7 +367,7 @@ impl SampleProblem<'_> {
                     g[j] = -b.along.dot(&jac.column(j)) * self.envelope;
                 }
             }
-            -b.along.dot(&r) - b.slack_mm
+            b.lead_mm - b.along.dot(&r) - b.slack_mm
         };
         let mut cons: Vec<&dyn Func<()>> = vec![
             &c_len,
@@ -446,7 +464,7 @@ pub fn generate(
             allow: robot.delta_theta_allow,
             objective: spec.objective,
             bounds,
-            behind: past_the_joint(phi, crit, spec.objective),
+            behind: past_the_joint(phi, crit, spec.objective, spec.l_max),
             memo: Cell::new(None),
             evaluations: Cell::new(0),
         };
