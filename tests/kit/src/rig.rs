@@ -169,10 +169,11 @@ pub fn read_report(dir: &Path) -> serde_json::Value {
         .expect("report is JSON")
 }
 
-/// The one `rdbd-<run>-report.json` in `dir`: by name, not "the first
-/// .json", since tests keep other JSON beside it (rdb-sim's truth), and
-/// directory order is the file system's hash order (a test read the truth
-/// as the report about one run in ten).
+/// The one report rdbd wrote in `dir` (`rdbd-<run>-report.json`, or
+/// `-replay`, `-into-sim`, `-what-if` for its replays): by name, not "the
+/// first .json", since tests keep other JSON beside it (rdb-sim's truth),
+/// and directory order is the file system's hash order (a test read the
+/// truth as the report about one run in ten).
 pub fn report_file(dir: &Path) -> std::path::PathBuf {
     let reports: Vec<_> = std::fs::read_dir(dir)
         .expect("report dir")
@@ -181,7 +182,7 @@ pub fn report_file(dir: &Path) -> std::path::PathBuf {
         .collect();
     match reports.as_slice() {
         [one] => one.clone(),
-        [] => panic!("no rdbd-*-report.json in {}", dir.display()),
+        [] => panic!("no rdbd-*.json report in {}", dir.display()),
         more => panic!("{} reports in {}: {more:?}", more.len(), dir.display()),
     }
 }
@@ -189,7 +190,7 @@ pub fn report_file(dir: &Path) -> std::path::PathBuf {
 fn is_report_name(p: &Path) -> bool {
     p.file_name()
         .and_then(|n| n.to_str())
-        .is_some_and(|n| n.starts_with("rdbd-") && n.ends_with("-report.json"))
+        .is_some_and(|n| n.starts_with("rdbd-") && n.ends_with(".json"))
 }
 
 #[cfg(test)]
@@ -203,6 +204,7 @@ mod tests {
         // about one directory of 21, so "the first .json" fails here.
         let mut others: Vec<String> = (0..19).map(|i| format!("truth{i}.json")).collect();
         others.push("rdbd-1-report.json.tmp".into());
+        others.push("rdb-sim-truth.json".into());
         for other in &others {
             std::fs::write(dir.join(other), "{\"control_latency\": null}").unwrap();
         }
