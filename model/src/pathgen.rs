@@ -210,12 +210,7 @@ struct PastTheJoint {
 /// past joint 3; not the feet at 0°/360°), the CG must also be past the joint
 /// in the previous link's frame, by a lead ([`PAST_THE_JOINT_LEAD_OF_L_MAX`])
 /// less a slack growing as (φ − φ_crit)².
-fn past_the_joint(
-    phi: f64,
-    crit: f64,
-    objective: Objective,
-    l_max: f64,
-) -> Option<PastTheJoint> {
+fn past_the_joint(phi: f64, crit: f64, objective: Objective, l_max: f64) -> Option<PastTheJoint> {
     let past = (phi - crit).to_degrees();
     let at_a_joint = crit > 0.0 && crit < 2.0 * PI;
     if objective != Objective::MinArticulation || !at_a_joint || past <= 0.0 {
@@ -329,6 +324,19 @@ impl SampleProblem<'_> {
         // Aim inside: SLSQP stops within its own tolerance of an active
         // constraint, on either side (seen: +1.5e-5 mm, over FOOT_TOLERANCE).
         e.foot[pair] + FOOT_AIM
+    }
+
+    /// Whether x keeps the inequality constraints (L ≤ L_max, the feet, past
+    /// the joint) within the solver's tolerance.
+    fn satisfies(&self, x: &[f64; 3]) -> bool {
+        const TOL: f64 = 1e-6;
+        let (a, _, _, _) = self.along_across(x);
+        let feet_ok = (0..4).all(|pair| self.foot(x, pair, None) - FOOT_AIM <= TOL);
+        let behind_ok = self.behind.is_none_or(|b| {
+            let (r, _) = self.kin.cg_jacobian(&self.theta(x), b.link);
+            b.lead_mm - b.along.dot(&r) - b.slack_mm <= TOL
+        });
+        a - self.l_max <= TOL && feet_ok && behind_ok
     }
 
     /// Minimises with SLSQP from `start`; returns the best x it reached.
@@ -476,15 +484,25 @@ pub fn generate(
                 let (a, p, _, _) = problem.along_across(x);
                 p.atan2(a).abs() < PSI_TOLERANCE * 0.1
             };
-            // Warm start from sample k−1; where that basin fails, once more from
-            // the nominal shape; where both fail, the closest shape there is.
-            let mut solved = problem.solve(x);
-            if !meets(&solved) {
-                let fresh = problem.solve([0.0; 3]);
-                if meets(&fresh) {
-                    solved = fresh;
+            // Two starts, warm from sample k−1 and from the nominal shape, the
+            // better kept; where both fail, the closest shape there is. The warm
+            // start alone tracks whichever local optimum it is in: near φ_crit
+            // two lie close, and which one it kept changed with the rounding
+            // of one constraint's terms (the 4 mm path 4° apart for 2° of φ,
+            // and a grid cell between 5/5 and 0/5; docs/simulator.md, step 14).
+            let warm = problem.solve(x);
+            let fresh = problem.solve([0.0; 3]);
+            let ok = |y: &[f64; 3]| meets(y) && problem.satisfies(y);
+            let solved = match (ok(&warm), ok(&fresh)) {
+                (false, true) => fresh,
+                // Ties (the same optimum from both) keep the warm start.
+                (true, true)
+                    if problem.objective(&fresh, None) < problem.objective(&warm, None) - 1e-12 =>
+                {
+                    fresh
                 }
-            }
+                _ => warm,
+            };
             x = if meets(&solved) {
                 solved
             } else {

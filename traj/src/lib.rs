@@ -21,7 +21,7 @@ use thiserror::Error;
 pub const GENERATOR: &str = concat!(
     "rdb-model ",
     env!("CARGO_PKG_VERSION"),
-    " slsqp past-the-joint lead"
+    " slsqp two-starts past-the-joint lead"
 );
 
 #[derive(Debug, Error)]
