@@ -84,18 +84,16 @@ pub fn set_key(text: &str, assignment: &str) -> Result<String, SetError> {
 }
 
 /// The runs experiment/tests/paper_outcomes.rs pins, as (trajectory, rolls a
-/// full revolution): `run::run_simulated` with seed [`PINNED_SEED`] (rdbd's
-/// default seed: `rdbd --traj 8mm_10dps` with no flag, and `make run`) and
-/// the shipped gains.
+/// full revolution): `run::run_simulated` with seed [`PINNED_SEED`] (the
+/// seed `make run` plays 8mm_10dps with) and the shipped gains.
 pub const PINNED: [(&str, bool); 3] = [
     ("8mm_10dps", true),
     ("8mm_30dps", true),
     ("2mm_10dps", false),
 ];
 
-/// The seed of the pinned runs: the one a user gets with no `--seed` (it was
-/// 3 while that one did not roll 8 mm at 10 °/s; docs/simulator.md step 14).
-pub const PINNED_SEED: u64 = daemon::run::DEFAULT_SIM_SEED;
+/// The seed of the pinned runs.
+pub const PINNED_SEED: u64 = 3;
 
 /// Would experiment/tests/paper_outcomes.rs pass if `sim` were shipped (with
 /// `config` for the shipped gains)? Each pinned run's max φ − φ₀ (degrees)

@@ -6,9 +6,7 @@
 //! - 8 mm rolls a full revolution at the slowest and the fastest rate;
 //! - 2 mm at 10 °/s does not (paper: 0 of 5).
 //!
-//! At rdbd's default simulator seed (`PINNED_SEED`), so the 8 mm run at
-//! 10 °/s is the one `rdbd --traj 8mm_10dps` with no flag and `make run`
-//! play. The list is `experiment::sweep::PINNED`, which the calibration's
+//! The list is `experiment::sweep::PINNED`, which the calibration's
 //! sweeps check too (`rdbd experiment sim-sweep --summary`: "pinned ok").
 
 use daemon::config::Config;

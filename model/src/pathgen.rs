@@ -177,25 +177,14 @@ pub fn envelope(phi: f64) -> (f64, f64) {
 /// jump there, asking 200-270 °/s of joint 3).
 pub const BEHIND_SLACK_MM_PER_DEG2: f64 = 0.005;
 
-/// How far past a joint the CG must sit in the previous link's frame, as a
-/// fraction of L_max, before the slack lets it go (0.32 mm at 8 mm, 0.08 mm
-/// at 2 mm): a robot that reaches φ_crit a degree late and stops there (the
-/// carpet's static resistance holds it with the CG 1-2° ahead at L ≈ 5 mm)
-/// is then pushed over the joint instead of left on the previous link's arc
-/// as the slack grows (docs/simulator.md, step 14). In proportion to L_max
-/// because the same offset is a larger angle at small L: 0.2-0.3 mm for
-/// every path cost the 2 mm cells runs.
-pub const PAST_THE_JOINT_LEAD_OF_L_MAX: f64 = 0.04;
-
-/// rdbd's constraint past a joint: the CG must sit past the joint in frame
-/// c of the link before it by `lead_mm − slack_mm` (r·t ≥ lead − slack).
+/// rdbd's constraint past a joint: the CG must not fall behind the joint in
+/// frame c of the link before it by more than `slack_mm` (r·t ≥ −slack).
 #[derive(Debug, Clone, Copy)]
 struct PastTheJoint {
     /// The link before the joint.
     link: usize,
     /// The joint's direction along the ground, t(φ_crit) = (cos, sin).
     along: Vector2<f64>,
-    lead_mm: f64,
     slack_mm: f64,
 }
 
@@ -208,9 +197,8 @@ struct PastTheJoint {
 /// (docs/simulator.md, "What the corners do to the paths"). So, past joints
 /// 1-3 within their envelope (eq. 6's φ_crit: 60° past joints 1 and 2, 30°
 /// past joint 3; not the feet at 0°/360°), the CG must also be past the joint
-/// in the previous link's frame, by a lead ([`PAST_THE_JOINT_LEAD_OF_L_MAX`])
-/// less a slack growing as (φ − φ_crit)².
-fn past_the_joint(phi: f64, crit: f64, objective: Objective, l_max: f64) -> Option<PastTheJoint> {
+/// in the previous link's frame, less a slack growing as (φ − φ_crit)².
+fn past_the_joint(phi: f64, crit: f64, objective: Objective) -> Option<PastTheJoint> {
     let past = (phi - crit).to_degrees();
     let at_a_joint = crit > 0.0 && crit < 2.0 * PI;
     if objective != Objective::MinArticulation || !at_a_joint || past <= 0.0 {
@@ -219,7 +207,6 @@ fn past_the_joint(phi: f64, crit: f64, objective: Objective, l_max: f64) -> Opti
     Some(PastTheJoint {
         link: grounded_link(phi).checked_sub(1)?,
         along: Vector2::new(crit.cos(), crit.sin()),
-        lead_mm: PAST_THE_JOINT_LEAD_OF_L_MAX * l_max,
         slack_mm: BEHIND_SLACK_MM_PER_DEG2 * past * past,
     })
 }
@@ -326,19 +313,6 @@ impl SampleProblem<'_> {
         e.foot[pair] + FOOT_AIM
     }
 
-    /// Whether x keeps the inequality constraints (L ≤ L_max, the feet, past
-    /// the joint) within the solver's tolerance.
-    fn satisfies(&self, x: &[f64; 3]) -> bool {
-        const TOL: f64 = 1e-6;
-        let (a, _, _, _) = self.along_across(x);
-        let feet_ok = (0..4).all(|pair| self.foot(x, pair, None) - FOOT_AIM <= TOL);
-        let behind_ok = self.behind.is_none_or(|b| {
-            let (r, _) = self.kin.cg_jacobian(&self.theta(x), b.link);
-            b.lead_mm - b.along.dot(&r) - b.slack_mm <= TOL
-        });
-        a - self.l_max <= TOL && feet_ok && behind_ok
-    }
-
     /// Minimises with SLSQP from `start`; returns the best x it reached.
     fn solve(&self, start: [f64; 3]) -> [f64; 3] {
         let f = |x: &[f64], g: Option<&mut [f64]>, _: &mut ()| self.objective(x, g);
@@ -375,7 +349,7 @@ impl SampleProblem<'_> {
                     g[j] = -b.along.dot(&jac.column(j)) * self.envelope;
                 }
             }
-            b.lead_mm - b.along.dot(&r) - b.slack_mm
+            -b.along.dot(&r) - b.slack_mm
         };
         let mut cons: Vec<&dyn Func<()>> = vec![
             &c_len,
@@ -472,7 +446,7 @@ pub fn generate(
             allow: robot.delta_theta_allow,
             objective: spec.objective,
             bounds,
-            behind: past_the_joint(phi, crit, spec.objective, spec.l_max),
+            behind: past_the_joint(phi, crit, spec.objective),
             memo: Cell::new(None),
             evaluations: Cell::new(0),
         };
@@ -484,25 +458,15 @@ pub fn generate(
                 let (a, p, _, _) = problem.along_across(x);
                 p.atan2(a).abs() < PSI_TOLERANCE * 0.1
             };
-            // Two starts, warm from sample k−1 and from the nominal shape, the
-            // better kept; where both fail, the closest shape there is. The warm
-            // start alone tracks whichever local optimum it is in: near φ_crit
-            // two lie close, and which one it kept changed with the rounding
-            // of one constraint's terms (the 4 mm path 4° apart for 2° of φ,
-            // and a grid cell between 5/5 and 0/5; docs/simulator.md, step 14).
-            let warm = problem.solve(x);
-            let fresh = problem.solve([0.0; 3]);
-            let ok = |y: &[f64; 3]| meets(y) && problem.satisfies(y);
-            let solved = match (ok(&warm), ok(&fresh)) {
-                (false, true) => fresh,
-                // Ties (the same optimum from both) keep the warm start.
-                (true, true)
-                    if problem.objective(&fresh, None) < problem.objective(&warm, None) - 1e-12 =>
-                {
-                    fresh
+            // Warm start from sample k−1; where that basin fails, once more from
+            // the nominal shape; where both fail, the closest shape there is.
+            let mut solved = problem.solve(x);
+            if !meets(&solved) {
+                let fresh = problem.solve([0.0; 3]);
+                if meets(&fresh) {
+                    solved = fresh;
                 }
-                _ => warm,
-            };
+            }
             x = if meets(&solved) {
                 solved
             } else {

@@ -214,14 +214,12 @@ fn behind_joint_mm(kin: &model::Kinematics, theta: &[f64; 3], link: usize, crit_
 
 #[test]
 fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
-    use model::pathgen::{BEHIND_SLACK_MM_PER_DEG2, PAST_THE_JOINT_LEAD_OF_L_MAX};
+    use model::pathgen::BEHIND_SLACK_MM_PER_DEG2;
     // (joint's φ_crit, link before it): a robot a little late is still on
-    // that link's arc, and must find its CG past the joint there by the
-    // lead (a share of L_max) less the slack.
+    // that link's arc, and must not find its CG behind the joint there.
     let joints = [(60.0, 0), (180.0, 1), (300.0, 2)];
     let kin = model::Kinematics::new(&robot());
-    let worst = |p: &JointPath, l_max: f64| -> f64 {
-        let lead = PAST_THE_JOINT_LEAD_OF_L_MAX * l_max;
+    let worst = |p: &JointPath| -> f64 {
         let mut worst: f64 = f64::MIN;
         for s in &p.samples {
             // Past the joint whose envelope the sample is in (eq. 6's φ_crit);
@@ -232,7 +230,7 @@ fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
             let past = s.phi.to_degrees() - crit;
             for &(joint, link) in &joints {
                 if (crit - joint).abs() < 1e-9 && past > 1.0 {
-                    let excess = behind_joint_mm(&kin, &s.theta, link, crit) + lead
+                    let excess = behind_joint_mm(&kin, &s.theta, link, crit)
                         - BEHIND_SLACK_MM_PER_DEG2 * past * past;
                     worst = worst.max(excess);
                 }
@@ -241,7 +239,7 @@ fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
         worst
     };
     for l in [2.0, 8.0] {
-        assert!(worst(path(l), l) < 1e-4, "L {l}: {} mm", worst(path(l), l));
+        assert!(worst(path(l)) < 1e-4, "L {l}: {} mm", worst(path(l)));
     }
     // The paper's plain objective has no such constraint and breaks it (by
     // 0.35 mm at 4 mm): the double well docs/simulator.md describes.
@@ -254,5 +252,5 @@ fn past_a_joint_the_cg_stays_past_it_in_the_previous_links_frame_too() {
         },
         |_, _| {},
     );
-    assert!(worst(&paper, 0.0) > 0.2, "{} mm", worst(&paper, 0.0));
+    assert!(worst(&paper) > 0.2, "{} mm", worst(&paper));
 }

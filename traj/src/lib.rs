@@ -21,7 +21,7 @@ use thiserror::Error;
 pub const GENERATOR: &str = concat!(
     "rdb-model ",
     env!("CARGO_PKG_VERSION"),
-    " slsqp two-starts past-the-joint lead"
+    " slsqp past-the-joint"
 );
 
 #[derive(Debug, Error)]

@@ -231,7 +231,7 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         Some(port) => BoardSource::Serial { port: port.clone() },
         None => BoardSource::Loopback {
             sim_config: cli.sim_config.clone(),
-            seed: cli.seed.unwrap_or(daemon::run::DEFAULT_SIM_SEED),
+            seed: cli.seed.unwrap_or(1),
         },
     };
     let expected = setup::expected_board(&inputs.config.config, &inputs.config.calibration);

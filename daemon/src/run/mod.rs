@@ -38,11 +38,6 @@ pub use strategy::Strategy;
 /// The loop's period: 1 kHz.
 pub const PERIOD_NS: u64 = 1_000_000;
 
-/// The simulator's seed when `rdbd --loopback` is given no `--seed`: the
-/// run `rdbd --traj 8mm_10dps` and `make run` play, which
-/// experiment/tests/paper_outcomes.rs pins.
-pub const DEFAULT_SIM_SEED: u64 = 1;
-
 /// Cycles of zero output sent after a run ends, so the board sees them.
 pub const DRAIN_CYCLES: u32 = 20;
 
