@@ -14,6 +14,10 @@ pub struct PlanDoc {
     pub trajectory: String,
     /// The path objective (`min-articulation` or `max-length`).
     pub objective: String,
+    /// The path generator (`model::Generator`, `two-starts-lead`); absent in
+    /// recordings made before it was recorded, whose paths are `warm-start`.
+    #[serde(default)]
+    pub path_generator: Option<String>,
     /// Revolutions of a rolling path.
     pub revolutions: u32,
     /// Kp per joint at the start, duty per degree (the configuration's, or `--kp`).
@@ -59,6 +63,7 @@ mod tests {
         let p = PlanDoc {
             trajectory: "8mm_30dps".into(),
             objective: "min-articulation".into(),
+            path_generator: Some("two-starts-lead".into()),
             revolutions: 2,
             kp_per_deg: [0.1, 0.125, 0.3],
             max_cycles: Some(6000),
@@ -72,5 +77,11 @@ mod tests {
         assert_eq!(PlanDoc::from_toml(&p.to_toml()).unwrap(), p);
         let e = PlanDoc::from_toml(&format!("{}\ncolour = 1\n", p.to_toml())).unwrap_err();
         assert!(e.to_string().contains("colour"), "{e}");
+        // A plan recorded before the generator was: none, not an error.
+        let old = p
+            .to_toml()
+            .replace("path_generator = \"two-starts-lead\"\n", "");
+        assert!(!old.contains("path_generator"), "{old}");
+        assert_eq!(PlanDoc::from_toml(&old).unwrap().path_generator, None);
     }
 }

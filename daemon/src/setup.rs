@@ -187,11 +187,31 @@ pub fn load_trajectory(
     objective: Objective,
     revolutions: u32,
 ) -> Result<Trajectory, SetupError> {
+    load_generated_trajectory(
+        name,
+        robot,
+        objective,
+        model::Generator::CURRENT,
+        revolutions,
+    )
+}
+
+/// [`load_trajectory`] with the path made by `generator` (a replay's, as
+/// its recording's plan names it).
+pub fn load_generated_trajectory(
+    name: &str,
+    robot: &Robot,
+    objective: Objective,
+    generator: model::Generator,
+    revolutions: u32,
+) -> Result<Trajectory, SetupError> {
     let cache = traj::PathCache::new(traj::default_cache_dir());
     let loaded =
-        traj::load(name, robot, &cache, objective).map_err(|source| SetupError::Trajectory {
-            name: name.to_string(),
-            source,
+        traj::load_generated(name, robot, &cache, objective, generator).map_err(|source| {
+            SetupError::Trajectory {
+                name: name.to_string(),
+                source,
+            }
         })?;
     Ok(match loaded.trajectory {
         Trajectory::Rolling(r) => Trajectory::Rolling(r.with_revolutions(revolutions)),

@@ -105,6 +105,7 @@ fn a_run_whose_bus_thread_panicked_says_so_in_its_report_and_exit_status_and_end
         plan: PlanDoc {
             trajectory: name.into(),
             objective: "min-articulation".into(),
+            path_generator: None,
             revolutions: 1,
             kp_per_deg: [0.1; 3],
             max_cycles: Some(max_cycles),

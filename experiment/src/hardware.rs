@@ -486,6 +486,7 @@ pub fn live_run(
     let plan = PlanDoc {
         trajectory: name.clone(),
         objective: inputs.objective.name().to_string(),
+        path_generator: Some(model::Generator::CURRENT.name().to_string()),
         revolutions: 1,
         kp_per_deg: cfg.config.control.kp_per_deg,
         max_cycles: None,

@@ -7,7 +7,7 @@
 //! tables, the replay's what-if series, rdb-traj's plot inputs) go through
 //! as well: in memory, so this crate still does no I/O.
 
-use crate::pathgen::{Active, JointPath, Objective, PathSample, PathSpec};
+use crate::pathgen::{Active, Generator, JointPath, Objective, PathSample, PathSpec};
 use thiserror::Error;
 
 /// First line of every path file; the number is the format version.
@@ -40,6 +40,7 @@ pub fn to_csv(path: &JointPath, robot_name: &str, robot_hash: u64, generator: &s
     s += &format!("# l_max_mm = {}\n", path.spec.l_max);
     s += &format!("# step_deg = {}\n", path.spec.step_deg);
     s += &format!("# objective = {}\n", path.spec.objective.name());
+    s += &format!("# path_generator = {}\n", path.spec.generator.name());
     s += &format!("# robot = {robot_name:?}\n");
     s += &format!("# robot_hash = {robot_hash:016x}\n");
     s += &format!("# generator = {generator}\n");
@@ -158,6 +159,8 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
     let mut l_max = None;
     let mut step = None;
     let mut objective = None;
+    // Files written before the key existed were made by the warm-start solver.
+    let mut path_generator = Generator::WarmStart;
     let mut robot_name = String::new();
     let mut robot_hash = 0;
     let mut generator = String::new();
@@ -180,6 +183,10 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
                     Objective::from_name(v)
                         .ok_or_else(|| bad(format!("unknown objective {v:?}")))?,
                 )
+            }
+            "path_generator" => {
+                path_generator = Generator::from_name(v)
+                    .ok_or_else(|| bad(format!("unknown path_generator {v:?}")))?
             }
             "robot" => robot_name = v.trim_matches('"').to_string(),
             "robot_hash" => {
@@ -269,6 +276,7 @@ pub fn from_csv(text: &str) -> Result<(JointPath, PathFileHeader), FormatError> 
         l_max: l_max.ok_or(FormatError::MissingKey("l_max_mm"))?,
         step_deg: step.ok_or(FormatError::MissingKey("step_deg"))?,
         objective: objective.ok_or(FormatError::MissingKey("objective"))?,
+        generator: path_generator,
     };
     if !(spec.step_deg > 0.0 && spec.step_deg <= 10.0) {
         return Err(FormatError::Line {
@@ -321,6 +329,7 @@ mod tests {
                 l_max: 4.0,
                 step_deg: 2.0,
                 objective: Objective::MinArticulation,
+                generator: Generator::CURRENT,
             },
             |_, _| {},
         )
@@ -353,7 +362,7 @@ mod tests {
         assert_eq!(from_csv("hello"), Err(FormatError::Magic));
         let broken = text.replacen(",0,", ",x,", 1);
         let e = from_csv(&broken).unwrap_err().to_string();
-        assert!(e.starts_with("line 10:"), "{e}");
+        assert!(e.starts_with("line 11:"), "{e}");
         let truncated: String = text.lines().take(50).map(|l| format!("{l}\n")).collect();
         assert!(matches!(
             from_csv(&truncated),
@@ -361,6 +370,30 @@ mod tests {
         ));
         let no_lmax = text.replace("# l_max_mm = 4\n", "");
         assert_eq!(from_csv(&no_lmax), Err(FormatError::MissingKey("l_max_mm")));
+        let unknown = text.replace(
+            "path_generator = two-starts-lead",
+            "path_generator = simplex",
+        );
+        let e = from_csv(&unknown).unwrap_err().to_string();
+        assert!(e.contains("unknown path_generator \"simplex\""), "{e}");
+    }
+
+    /// A file from before the generator was written says nothing of it: the
+    /// warm-start solver made it, so a cache lookup for today's never takes it.
+    #[test]
+    fn a_path_file_without_its_generator_was_made_by_the_warm_start_solver() {
+        let text = to_csv(&small_path(), "rdb", 1, "test");
+        assert!(
+            text.contains("# path_generator = two-starts-lead\n"),
+            "{text}"
+        );
+        let old = text.replace("# path_generator = two-starts-lead\n", "");
+        let (back, _) = from_csv(&old).unwrap();
+        assert_eq!(back.spec.generator, Generator::WarmStart);
+        assert_eq!(
+            from_csv(&text).unwrap().0.spec.generator,
+            Generator::TwoStartsLead
+        );
     }
 
     /// A path file saved again by a spreadsheet (every field quoted, CRLF,
@@ -380,10 +413,10 @@ mod tests {
             .collect();
         assert_eq!(from_csv(&quoted), from_csv(&text));
         // Line numbers still count every line: the first sample is on
-        // line 11 (the magic line, 7 keys, the header, a blank line).
+        // line 12 (the magic line, 8 keys, the header, a blank line).
         let broken = quoted.replacen(",\"0\",", ",\"x\",", 1);
         let e = from_csv(&broken).unwrap_err().to_string();
-        assert!(e.starts_with("line 11:"), "{e}");
+        assert!(e.starts_with("line 12:"), "{e}");
     }
 
     #[test]

@@ -24,7 +24,7 @@ pub use kinematics::{
 };
 /// The 2-vector type of the kinematics (ᶜr, rim points), for callers without nalgebra.
 pub use nalgebra::Vector2;
-pub use pathgen::{generate, Active, JointPath, Objective, PathSample, PathSpec};
+pub use pathgen::{generate, Active, Generator, JointPath, Objective, PathSample, PathSpec};
 pub use robot::{Robot, RobotError};
 pub use summary::PathSummary;
 pub use trajectory::{RollingPlayback, Setpoint, Trajectory, TrajectoryName};

@@ -48,6 +48,42 @@ impl Objective {
     }
 }
 
+/// Which version of the per-sample solver made a path. A replay rebuilds a
+/// recorded run's path with the generator its plan names, so a recording
+/// made before a change to the solver still verifies bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Generator {
+    /// Until 2026-12-24: warm start from the previous sample (the nominal
+    /// shape only where that fails ψ = φ), the CG at the joint past φ_crit
+    /// less the slack. Recordings whose plan names no generator used it.
+    WarmStart,
+    /// Two starts per sample, the better kept, and the CG past each joint by
+    /// [`PAST_THE_JOINT_LEAD_OF_L_MAX`] less the slack (docs/simulator.md,
+    /// step 14).
+    #[default]
+    TwoStartsLead,
+}
+
+impl Generator {
+    /// What new paths are generated with.
+    pub const CURRENT: Generator = Generator::TwoStartsLead;
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Generator::WarmStart => "warm-start",
+            Generator::TwoStartsLead => "two-starts-lead",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Generator> {
+        match s {
+            "warm-start" => Some(Generator::WarmStart),
+            "two-starts-lead" => Some(Generator::TwoStartsLead),
+            _ => None,
+        }
+    }
+}
+
 /// What to generate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PathSpec {
@@ -56,6 +92,7 @@ pub struct PathSpec {
     /// Resolution in φ, degrees (the default 0.1° gives 3601 samples).
     pub step_deg: f64,
     pub objective: Objective,
+    pub generator: Generator,
 }
 
 impl PathSpec {
@@ -66,6 +103,7 @@ impl PathSpec {
             l_max,
             step_deg: Self::DEFAULT_STEP_DEG,
             objective: Objective::default(),
+            generator: Generator::CURRENT,
         }
     }
 
@@ -210,7 +248,8 @@ struct PastTheJoint {
 /// past joint 3; not the feet at 0°/360°), the CG must also be past the joint
 /// in the previous link's frame, by a lead ([`PAST_THE_JOINT_LEAD_OF_L_MAX`])
 /// less a slack growing as (φ − φ_crit)².
-fn past_the_joint(phi: f64, crit: f64, objective: Objective, l_max: f64) -> Option<PastTheJoint> {
+fn past_the_joint(phi: f64, crit: f64, spec: &PathSpec) -> Option<PastTheJoint> {
+    let (objective, l_max) = (spec.objective, spec.l_max);
     let past = (phi - crit).to_degrees();
     let at_a_joint = crit > 0.0 && crit < 2.0 * PI;
     if objective != Objective::MinArticulation || !at_a_joint || past <= 0.0 {
@@ -219,7 +258,10 @@ fn past_the_joint(phi: f64, crit: f64, objective: Objective, l_max: f64) -> Opti
     Some(PastTheJoint {
         link: grounded_link(phi).checked_sub(1)?,
         along: Vector2::new(crit.cos(), crit.sin()),
-        lead_mm: PAST_THE_JOINT_LEAD_OF_L_MAX * l_max,
+        lead_mm: match spec.generator {
+            Generator::WarmStart => 0.0,
+            Generator::TwoStartsLead => PAST_THE_JOINT_LEAD_OF_L_MAX * l_max,
+        },
         slack_mm: BEHIND_SLACK_MM_PER_DEG2 * past * past,
     })
 }
@@ -472,7 +514,7 @@ pub fn generate(
             allow: robot.delta_theta_allow,
             objective: spec.objective,
             bounds,
-            behind: past_the_joint(phi, crit, spec.objective, spec.l_max),
+            behind: past_the_joint(phi, crit, spec),
             memo: Cell::new(None),
             evaluations: Cell::new(0),
         };
@@ -491,17 +533,36 @@ pub fn generate(
             // of one constraint's terms (the 4 mm path 4° apart for 2° of φ,
             // and a grid cell between 5/5 and 0/5; docs/simulator.md, step 14).
             let warm = problem.solve(x);
-            let fresh = problem.solve([0.0; 3]);
-            let ok = |y: &[f64; 3]| meets(y) && problem.satisfies(y);
-            let solved = match (ok(&warm), ok(&fresh)) {
-                (false, true) => fresh,
-                // Ties (the same optimum from both) keep the warm start.
-                (true, true)
-                    if problem.objective(&fresh, None) < problem.objective(&warm, None) - 1e-12 =>
-                {
-                    fresh
+            // The paper's objective keeps the warm start, as its fmincon did:
+            // every shape at L_max ties, and a restart from the nominal one
+            // would only pick another of them.
+            let two_starts = spec.generator == Generator::TwoStartsLead
+                && spec.objective == Objective::MinArticulation;
+            let solved = match two_starts {
+                false if meets(&warm) => warm,
+                false => {
+                    let fresh = problem.solve([0.0; 3]);
+                    if meets(&fresh) {
+                        fresh
+                    } else {
+                        warm
+                    }
                 }
-                _ => warm,
+                true => {
+                    let fresh = problem.solve([0.0; 3]);
+                    let ok = |y: &[f64; 3]| meets(y) && problem.satisfies(y);
+                    match (ok(&warm), ok(&fresh)) {
+                        (false, true) => fresh,
+                        // Ties (the same optimum from both) keep the warm start.
+                        (true, true)
+                            if problem.objective(&fresh, None)
+                                < problem.objective(&warm, None) - 1e-12 =>
+                        {
+                            fresh
+                        }
+                        _ => warm,
+                    }
+                }
             };
             x = if meets(&solved) {
                 solved

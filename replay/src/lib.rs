@@ -40,7 +40,7 @@ use daemon::setup::{self, LoadedConfig, SetupError};
 use daemon::stats::RunStats;
 use drivers::Plant;
 use ipc::{Event, EventKind, MessageLevel, RunInfoKey, ServicePrefix, State};
-use model::{Objective, Robot, Trajectory};
+use model::{Generator, Objective, Robot, Trajectory};
 use operator::ReplayOperator;
 use recording::{Recording, RecordingError};
 use std::path::PathBuf;
@@ -300,6 +300,19 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
             what: format!("its plan names an unknown objective {:?}", plan.objective),
         })?,
     };
+    // The generator the recorded run's path was made with: a recording from
+    // before the plan named it was made by the warm-start solver.
+    let generator = match &plan.path_generator {
+        None => Generator::WarmStart,
+        Some(g) => Generator::from_name(g).ok_or_else(|| ReplayError::Document {
+            path: recording.path.clone(),
+            what: format!(
+                "its plan names an unknown path generator {g:?} (this rdbd knows {:?} and {:?})",
+                Generator::WarmStart.name(),
+                Generator::TwoStartsLead.name()
+            ),
+        })?,
+    };
     if !(1..=MAX_REVOLUTIONS).contains(&plan.revolutions) {
         return Err(ReplayError::Document {
             path: recording.path.clone(),
@@ -312,19 +325,21 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
     // Not checked against the robot: the recorded run happened, and a replay
     // moves nothing.
     let trajectory =
-        setup::load_trajectory(name, &robot, objective, plan.revolutions).map_err(|e| {
-            match (&what_if.trajectory, e) {
-                // The recording's own trajectory: the file is what is wrong.
-                (None, SetupError::Trajectory { name, source }) => ReplayError::Document {
-                    path: recording.path.clone(),
-                    what: format!("its plan's trajectory {name:?}: {source}"),
-                },
-                (_, e) => e.into(),
-            }
-        })?;
+        setup::load_generated_trajectory(name, &robot, objective, generator, plan.revolutions)
+            .map_err(|e| {
+                match (&what_if.trajectory, e) {
+                    // The recording's own trajectory: the file is what is wrong.
+                    (None, SetupError::Trajectory { name, source }) => ReplayError::Document {
+                        path: recording.path.clone(),
+                        what: format!("its plan's trajectory {name:?}: {source}"),
+                    },
+                    (_, e) => e.into(),
+                }
+            })?;
     let replay_plan = PlanDoc {
         trajectory: name.to_string(),
         objective: objective.name().to_string(),
+        path_generator: Some(generator.name().to_string()),
         kp_per_deg: config.config.control.kp_per_deg,
         board: "replay".into(),
         replay_of_run: Some(recording.run_id),
@@ -646,6 +661,7 @@ mod tests {
         PlanDoc {
             trajectory: "flip_1".into(),
             objective: "min-articulation".into(),
+            path_generator: None,
             revolutions: 1,
             kp_per_deg: [0.1; 3],
             max_cycles: None,
@@ -695,6 +711,40 @@ mod tests {
         });
         assert!(
             e.contains("its plan: revolutions = 0: must be within [1, 100]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_plan_names_the_generator_its_replay_rebuilds_the_path_with() {
+        // None: a recording from before the key, made by the warm-start solver.
+        for (recorded, replayed) in [
+            (None, "warm-start"),
+            (Some("warm-start"), "warm-start"),
+            (Some("two-starts-lead"), "two-starts-lead"),
+        ] {
+            let i = inputs(
+                &recording(PlanDoc {
+                    path_generator: recorded.map(String::from),
+                    ..plan()
+                }),
+                &WhatIf::default(),
+            )
+            .expect("replays");
+            assert_eq!(
+                i.plan.path_generator.as_deref(),
+                Some(replayed),
+                "{recorded:?}"
+            );
+        }
+        let e = refused(PlanDoc {
+            path_generator: Some("simplex".into()),
+            ..plan()
+        });
+        assert!(
+            e.starts_with(
+                "runs/bad-plan.mcap: its plan names an unknown path generator \"simplex\""
+            ),
             "{e}"
         );
     }

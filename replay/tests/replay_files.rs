@@ -15,6 +15,7 @@ fn plan() -> PlanDoc {
     PlanDoc {
         trajectory: "8mm_30dps".into(),
         objective: "min-articulation".into(),
+        path_generator: None,
         revolutions: 1,
         kp_per_deg: [0.1; 3],
         max_cycles: None,

@@ -9,7 +9,7 @@
 
 use model::format::{self, FormatError};
 use model::{
-    generate, Gait, JointPath, Objective, PathSpec, Robot, RollingPlayback, Trajectory,
+    generate, Gait, Generator, JointPath, Objective, PathSpec, Robot, RollingPlayback, Trajectory,
     TrajectoryName,
 };
 use std::io;
@@ -72,18 +72,20 @@ impl PathCache {
 
     fn file_for(&self, robot: &Robot, spec: &PathSpec) -> Option<PathBuf> {
         let key = format!(
-            "{}|{}|{}|{}|{}",
+            "{}|{}|{}|{}|{}|{}",
             GENERATOR,
             robot.to_toml_string(),
             spec.l_max,
             spec.step_deg,
-            spec.objective.name()
+            spec.objective.name(),
+            spec.generator.name()
         );
         let name = format!(
-            "{}mm_{}deg_{}_{:016x}.csv",
+            "{}mm_{}deg_{}_{}_{:016x}.csv",
             spec.l_max,
             spec.step_deg,
             spec.objective.name(),
+            spec.generator.name(),
             format::fnv1a(key.as_bytes())
         );
         self.dir.as_ref().map(|d| d.join(name))
@@ -218,11 +220,24 @@ pub fn load(
     cache: &PathCache,
     objective: Objective,
 ) -> Result<Loaded, CatalogueError> {
+    load_generated(name, robot, cache, objective, Generator::CURRENT)
+}
+
+/// [`load`] with the path made by `generator`: a replay's, as its recording's
+/// plan names it.
+pub fn load_generated(
+    name: &str,
+    robot: &Robot,
+    cache: &PathCache,
+    objective: Objective,
+    generator: Generator,
+) -> Result<Loaded, CatalogueError> {
     let parsed = TrajectoryName::parse(name)?;
     Ok(match parsed {
         TrajectoryName::Rolling { l_max_mm, rate_dps } => {
             let spec = PathSpec {
                 objective,
+                generator,
                 ..PathSpec::new(l_max_mm)
             };
             let path = cache.get(robot, &spec, |_, _| {});

@@ -377,6 +377,7 @@ fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource, simulator: Option<Strin
     let record = PlanDoc {
         trajectory: trajectory_name(cli).to_string(),
         objective: inputs.objective.name().to_string(),
+        path_generator: Some(model::Generator::CURRENT.name().to_string()),
         revolutions: cli.revolutions,
         kp_per_deg: inputs.config.config.control.kp_per_deg,
         max_cycles,

@@ -304,9 +304,9 @@ fn gen(
     let specs: Vec<PathSpec> = lengths
         .iter()
         .map(|&l| PathSpec {
-            l_max: l,
             step_deg: step,
             objective,
+            ..PathSpec::new(l)
         })
         .collect();
     let bars = ProgressBars::new(&specs);
