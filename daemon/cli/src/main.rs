@@ -231,7 +231,7 @@ fn try_main(cli: Cli) -> Result<ExitCode, CliError> {
         Some(port) => BoardSource::Serial { port: port.clone() },
         None => BoardSource::Loopback {
             sim_config: cli.sim_config.clone(),
-            seed: cli.seed.unwrap_or(1),
+            seed: cli.seed.unwrap_or(daemon::run::DEFAULT_SIM_SEED),
         },
     };
     let expected = setup::expected_board(&inputs.config.config, &inputs.config.calibration);
@@ -377,6 +377,7 @@ fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource, simulator: Option<Strin
     let record = PlanDoc {
         trajectory: trajectory_name(cli).to_string(),
         objective: inputs.objective.name().to_string(),
+        path_generator: Some(model::Generator::CURRENT.name().to_string()),
         revolutions: cli.revolutions,
         kp_per_deg: inputs.config.config.control.kp_per_deg,
         max_cycles,
