@@ -151,6 +151,24 @@ fn wait_screen(ui: &mut Child, written: &Mutex<Vec<u8>>, what: &str) -> String {
     )
 }
 
+/// Waits until every one of `all` is on the screen: rdb-mon draws the
+/// state's refusal before its control client is refused, so a screen read
+/// as soon as "E-STOP ONLY" appears may not say "control is full" yet (seen
+/// once in a CI rehearsal).
+fn wait_screen_all(ui: &mut Child, written: &Mutex<Vec<u8>>, all: &[&str]) -> String {
+    wait::until(
+        &format!("{all:?} on rdb-mon's screen"),
+        Duration::from_secs(20),
+        || {
+            let text = screen_text(&written.lock().unwrap());
+            if let Some(status) = ui.try_wait().expect("try_wait") {
+                panic!("rdb-mon's UI exited ({status}) before showing {all:?}:\n{text}");
+            }
+            all.iter().all(|said| text.contains(said)).then_some(text)
+        },
+    )
+}
+
 fn press(ui: &mut Child, key: &str) {
     let stdin = ui.stdin.as_mut().expect("stdin");
     stdin.write_all(key.as_bytes()).expect("a key to rdb-mon");
@@ -196,18 +214,17 @@ fn the_monitor_beyond_every_state_reader_and_control_client_still_estops_from_it
     );
 
     let (mut ui, written) = rdb_mon_tui(&prefix);
-    let screen = wait_screen(&mut ui, &written, "E-STOP ONLY");
-    for said in [
-        "state is full: it already has its 8 readers",
-        "cannot show the run",
-        "control is full",
-        "Press e, then y, to e-stop the run",
-    ] {
-        assert!(
-            screen.contains(said),
-            "{said:?} not on the screen:\n{screen}"
-        );
-    }
+    wait_screen_all(
+        &mut ui,
+        &written,
+        &[
+            "E-STOP ONLY",
+            "state is full: it already has its 8 readers",
+            "cannot show the run",
+            "control is full",
+            "Press e, then y, to e-stop the run",
+        ],
+    );
     press(&mut ui, "e");
     wait_screen(&mut ui, &written, "Send? y/n");
     press(&mut ui, "y");
