@@ -138,23 +138,14 @@ fn rdb_mon_tui(prefix: &ServicePrefix) -> (KillOnDrop, Arc<Mutex<Vec<u8>>>) {
 /// Waits until the screen shows `what`; fails at once if the UI exited.
 #[track_caller]
 fn wait_screen(ui: &mut Child, written: &Mutex<Vec<u8>>, what: &str) -> String {
-    wait::until(
-        &format!("{what:?} on rdb-mon's screen"),
-        Duration::from_secs(20),
-        || {
-            let text = screen_text(&written.lock().unwrap());
-            if let Some(status) = ui.try_wait().expect("try_wait") {
-                panic!("rdb-mon's UI exited ({status}) before showing {what:?}:\n{text}");
-            }
-            text.contains(what).then_some(text)
-        },
-    )
+    wait_screen_all(ui, written, &[what])
 }
 
 /// Waits until every one of `all` is on the screen: rdb-mon draws the
 /// state's refusal before its control client is refused, so a screen read
 /// as soon as "E-STOP ONLY" appears may not say "control is full" yet (seen
 /// once in a CI rehearsal).
+#[track_caller]
 fn wait_screen_all(ui: &mut Child, written: &Mutex<Vec<u8>>, all: &[&str]) -> String {
     wait::until(
         &format!("{all:?} on rdb-mon's screen"),
