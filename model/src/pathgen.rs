@@ -51,7 +51,7 @@ impl Objective {
 /// Which version of the per-sample solver made a path. A replay rebuilds a
 /// recorded run's path with the generator its plan names, so a recording
 /// made before a change to the solver still verifies bit for bit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Generator {
     /// Until 2026-12-24: warm start from the previous sample (the nominal
     /// shape only where that fails ψ = φ), the CG at the joint past φ_crit
@@ -60,13 +60,14 @@ pub enum Generator {
     /// Two starts per sample, the better kept, and the CG past each joint by
     /// [`PAST_THE_JOINT_LEAD_OF_L_MAX`] less the slack (docs/simulator.md,
     /// step 14).
-    #[default]
     TwoStartsLead,
 }
 
 impl Generator {
     /// What new paths are generated with.
     pub const CURRENT: Generator = Generator::TwoStartsLead;
+    /// Every generator this build can run, oldest first.
+    pub const ALL: [Generator; 2] = [Generator::WarmStart, Generator::TwoStartsLead];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -76,11 +77,7 @@ impl Generator {
     }
 
     pub fn from_name(s: &str) -> Option<Generator> {
-        match s {
-            "warm-start" => Some(Generator::WarmStart),
-            "two-starts-lead" => Some(Generator::TwoStartsLead),
-            _ => None,
-        }
+        Generator::ALL.into_iter().find(|g| g.name() == s)
     }
 }
 
@@ -237,6 +234,14 @@ struct PastTheJoint {
     slack_mm: f64,
 }
 
+impl PastTheJoint {
+    /// The constraint's value for the CG at `r` in the previous link's
+    /// frame c: ≤ 0 when it holds (r·t ≥ lead − slack).
+    fn excess_mm(&self, r: &Vector2<f64>) -> f64 {
+        self.lead_mm - self.along.dot(r) - self.slack_mm
+    }
+}
+
 /// Where [`PastTheJoint`] applies (MinArticulation only; the paper's plain
 /// objective keeps eqs 4-10 as they are). Just past φ_crit the paths place
 /// the CG for the next link's frame c, and the cheapest way there is to bend
@@ -376,7 +381,7 @@ impl SampleProblem<'_> {
         let feet_ok = (0..4).all(|pair| self.foot(x, pair, None) - FOOT_AIM <= TOL);
         let behind_ok = self.behind.is_none_or(|b| {
             let (r, _) = self.kin.cg_jacobian(&self.theta(x), b.link);
-            b.lead_mm - b.along.dot(&r) - b.slack_mm <= TOL
+            b.excess_mm(&r) <= TOL
         });
         a - self.l_max <= TOL && feet_ok && behind_ok
     }
@@ -417,7 +422,7 @@ impl SampleProblem<'_> {
                     g[j] = -b.along.dot(&jac.column(j)) * self.envelope;
                 }
             }
-            b.lead_mm - b.along.dot(&r) - b.slack_mm
+            b.excess_mm(&r)
         };
         let mut cons: Vec<&dyn Func<()>> = vec![
             &c_len,
@@ -538,30 +543,26 @@ pub fn generate(
             // would only pick another of them.
             let two_starts = spec.generator == Generator::TwoStartsLead
                 && spec.objective == Objective::MinArticulation;
-            let solved = match two_starts {
-                false if meets(&warm) => warm,
-                false => {
-                    let fresh = problem.solve([0.0; 3]);
-                    if meets(&fresh) {
-                        fresh
-                    } else {
-                        warm
-                    }
+            let solved = if two_starts {
+                let fresh = problem.solve([0.0; 3]);
+                let ok = |y: &[f64; 3]| meets(y) && problem.satisfies(y);
+                let better = |a: &[f64; 3], b: &[f64; 3]| {
+                    problem.objective(a, None) < problem.objective(b, None) - 1e-12
+                };
+                // Ties (the same optimum from both) keep the warm start.
+                match (ok(&warm), ok(&fresh)) {
+                    (false, true) => fresh,
+                    (true, true) if better(&fresh, &warm) => fresh,
+                    _ => warm,
                 }
-                true => {
-                    let fresh = problem.solve([0.0; 3]);
-                    let ok = |y: &[f64; 3]| meets(y) && problem.satisfies(y);
-                    match (ok(&warm), ok(&fresh)) {
-                        (false, true) => fresh,
-                        // Ties (the same optimum from both) keep the warm start.
-                        (true, true)
-                            if problem.objective(&fresh, None)
-                                < problem.objective(&warm, None) - 1e-12 =>
-                        {
-                            fresh
-                        }
-                        _ => warm,
-                    }
+            } else if meets(&warm) {
+                warm
+            } else {
+                let fresh = problem.solve([0.0; 3]);
+                if meets(&fresh) {
+                    fresh
+                } else {
+                    warm
                 }
             };
             x = if meets(&solved) {

@@ -307,9 +307,8 @@ fn inputs(recording: &Recording, what_if: &WhatIf) -> Result<Inputs, ReplayError
         Some(g) => Generator::from_name(g).ok_or_else(|| ReplayError::Document {
             path: recording.path.clone(),
             what: format!(
-                "its plan names an unknown path generator {g:?} (this rdbd knows {:?} and {:?})",
-                Generator::WarmStart.name(),
-                Generator::TwoStartsLead.name()
+                "its plan names an unknown path generator {g:?} (this rdbd knows {:?})",
+                Generator::ALL.map(Generator::name)
             ),
         })?,
     };

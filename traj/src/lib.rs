@@ -16,13 +16,10 @@ use std::io;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
-/// Written into every path file and into the cache key: a new generator version
-/// invalidates old cache entries.
-pub const GENERATOR: &str = concat!(
-    "rdb-model ",
-    env!("CARGO_PKG_VERSION"),
-    " slsqp two-starts past-the-joint lead"
-);
+/// Written into every path file and into the cache key: a new model version
+/// invalidates old cache entries. Which solver made the path is the spec's
+/// `model::Generator` (`# path_generator`, also in the key).
+pub const GENERATOR: &str = concat!("rdb-model ", env!("CARGO_PKG_VERSION"), " slsqp");
 
 #[derive(Debug, Error)]
 pub enum CatalogueError {

@@ -174,7 +174,7 @@ pub fn read_report(dir: &Path) -> serde_json::Value {
 /// first .json", since tests keep other JSON beside it (rdb-sim's truth),
 /// and directory order is the file system's hash order (a test read the
 /// truth as the report about one run in ten).
-pub fn report_file(dir: &Path) -> std::path::PathBuf {
+fn report_file(dir: &Path) -> std::path::PathBuf {
     let reports: Vec<_> = std::fs::read_dir(dir)
         .expect("report dir")
         .filter_map(|e| e.ok().map(|e| e.path()))
