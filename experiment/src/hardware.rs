@@ -52,6 +52,13 @@ pub struct GridSetup {
     pub robot: String,
     /// The path objective, as `--objective` spells it.
     pub objective: String,
+    /// The path generator (`model::Generator::name`). `None`: a state file
+    /// of an rdbd before it was kept, whose paths cannot be told (warm-start
+    /// before 2026-12-24, two-starts-lead after); such a grid resumes with a
+    /// warning and stays `None`, since its runs are not all known to be this
+    /// rdbd's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_generator: Option<String>,
 }
 
 impl GridSetup {
@@ -65,6 +72,7 @@ impl GridSetup {
                 Objective::MaxLength => "paper",
             }
             .to_string(),
+            path_generator: Some(model::Generator::CURRENT.name().to_string()),
         }
     }
 
@@ -88,6 +96,15 @@ impl GridSetup {
                 "--objective: started with {}, now {}",
                 self.objective, now.objective
             ));
+        }
+        if let (Some(started), Some(now)) = (&self.path_generator, &now.path_generator) {
+            if started != now {
+                // No flag picks the generator: the runs so far were played
+                // on paths another rdbd made, and this one cannot make them.
+                d.push(format!(
+                    "paths: started on {started} paths, this rdbd makes {now} paths (finish the grid with the rdbd that started it)"
+                ));
+            }
         }
         d
     }
@@ -130,8 +147,18 @@ impl HardwareState {
     /// naming what differs, if the grid was started with another.
     pub fn load_for(dir: &Path, setup: &GridSetup) -> Result<HardwareState, ExperimentError> {
         let mut state = HardwareState::load(dir)?;
+        let mut setup = setup.clone();
         if let Some(started) = &state.setup {
-            let differs = started.differences(setup);
+            if started.path_generator.is_none() && !state.runs.is_empty() {
+                tracing::warn!(
+                    state = %dir.join(STATE_FILE).display(),
+                    now = setup.path_generator.as_deref().unwrap_or("?"),
+                    "this grid's state does not say which path generator its runs were played on \
+                     (an rdbd before 2026-12-24 made warm-start paths); its next runs use this rdbd's"
+                );
+                setup.path_generator = None;
+            }
+            let differs = started.differences(&setup);
             if !differs.is_empty() {
                 return Err(ExperimentError::State {
                     path: dir.join(STATE_FILE),
@@ -142,7 +169,7 @@ impl HardwareState {
                 });
             }
         }
-        state.setup = Some(setup.clone());
+        state.setup = Some(setup);
         Ok(state)
     }
 
@@ -639,12 +666,19 @@ mod tests {
         .unwrap()
     }
 
-    #[test]
-    fn a_grid_resumes_only_with_the_set_up_it_was_started_with() {
-        let dir = kit::dir::temp_dir("exp-hw-setup");
-        let g = grid(2);
+    /// A grid of `runs` runs in a fresh directory, its first run done and
+    /// the session quit.
+    fn first_run_done(tag: &str, runs: u32) -> (kit::dir::TestDir, GridSpec) {
+        let dir = kit::dir::temp_dir(tag);
+        let g = grid(runs);
         let (_, _, ran) = session(&dir, &g, "\n\nq\n");
         assert_eq!(ran, ["8mm_30dps-run1"]);
+        (dir, g)
+    }
+
+    #[test]
+    fn a_grid_resumes_only_with_the_set_up_it_was_started_with() {
+        let (dir, g) = first_run_done("exp-hw-setup", 2);
         let state_before = std::fs::read_to_string(dir.join(STATE_FILE)).unwrap();
         let mut other = setup();
         other.objective = "paper".into();
@@ -673,12 +707,49 @@ mod tests {
                 && e.contains("--robot: another robot description"),
             "{e}"
         );
+        // A grid started by an rdbd of another path generator.
+        let mut older = setup();
+        older.path_generator = Some("warm-start".into());
+        let e = session_with(&dir, &g, &older, "\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("paths: started on two-starts-lead paths, this rdbd makes warm-start paths"),
+            "{e}"
+        );
         // The same set-up resumes.
         let (end, _, ran) = session(&dir, &g, "\n\n");
         assert_eq!(
             (end, ran),
             (SessionEnd::Finished, vec!["8mm_30dps-run2".to_string()])
         );
+    }
+
+    /// A grid that an rdbd before the path generator was recorded started:
+    /// its runs' paths cannot be told, so it resumes (with a warning), its
+    /// state goes on naming none, and so no later rdbd is refused on it.
+    #[test]
+    fn a_grid_whose_state_names_no_path_generator_resumes_and_keeps_naming_none() {
+        let (dir, g) = first_run_done("exp-hw-generator", 3);
+        let path = dir.join(STATE_FILE);
+        let mut state: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let removed = state["setup"]
+            .as_object_mut()
+            .unwrap()
+            .remove("path_generator");
+        assert_eq!(removed, Some("two-starts-lead".into()));
+        std::fs::write(&path, serde_json::to_string_pretty(&state).unwrap()).unwrap();
+        let (_, _, ran) = session(&dir, &g, "\n\nq\n");
+        assert_eq!(ran, ["8mm_30dps-run2"]);
+        let after = HardwareState::load(&dir).unwrap();
+        assert_eq!(after.runs.len(), 2);
+        assert_eq!(after.setup.unwrap().path_generator, None);
+        // Even against an rdbd of another generator: nothing to compare.
+        let mut other = setup();
+        other.path_generator = Some("warm-start".into());
+        let (_, _, ran) = session_with(&dir, &g, &other, "\n\n").unwrap();
+        assert_eq!(ran, ["8mm_30dps-run3"]);
     }
 
     #[test]
