@@ -36,6 +36,7 @@ const FIELDS: &[Field] = fields![
     motor.gear_coulomb_nm: true,
     motor.gear_load_friction: true,
     motor.gear_viscous_nm_s: true,
+    motor.worm_pitch_radius_mm: true,
     motor.bridge_quiescent_a: true,
     motor.backlash_deg: true,
     motor.compliance_rad_per_nm: true,
@@ -176,11 +177,29 @@ pub fn select(selection: &str) -> Result<Vec<&'static str>, KeyError> {
 mod tests {
     use super::*;
 
+    /// The value the shipped sim.toml's text gives `name` (its one line
+    /// `name = value`), read from the text, not through SimParams.
+    fn in_shipped_text(name: &str) -> f64 {
+        let values: Vec<f64> = sim::DEFAULT_SIM_TOML
+            .lines()
+            .filter_map(|l| l.split_once('='))
+            .filter(|(k, _)| k.trim() == name)
+            .map(|(_, v)| v.trim().parse().unwrap())
+            .collect();
+        assert_eq!(values.len(), 1, "{name}: {values:?}");
+        values[0]
+    }
+
     #[test]
     fn every_key_reads_what_sim_toml_says_and_sets_only_itself() {
         let p = SimParams::default();
-        assert_eq!(get(&p, "motor.gear_coulomb_nm").unwrap(), 0.00374167);
-        assert_eq!(get(&p, "rolling.static_torque_nm").unwrap(), 0.00111691);
+        for (key, name) in [
+            ("motor.gear_coulomb_nm", "gear_coulomb_nm"),
+            ("rolling.static_torque_nm", "static_torque_nm"),
+            ("motor.gear_load_friction", "gear_load_friction"),
+        ] {
+            assert_eq!(get(&p, key).unwrap(), in_shipped_text(name), "{key}");
+        }
         assert_eq!(get(&p, "initial.theta_deg[1]").unwrap(), 120.0);
         assert_eq!(get(&p, "integration.substeps_per_ms").unwrap(), 10.0);
         for key in known() {

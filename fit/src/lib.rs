@@ -730,9 +730,10 @@ mod tests {
 
     #[test]
     fn the_written_sim_toml_keeps_the_start_file_and_takes_the_fitted_values() {
+        let shipped = SimParams::default().rolling.viscous_nm_s;
         let f = Fitted {
             key: "rolling.viscous_nm_s",
-            start: 0.00222074,
+            start: shipped,
             value: 0.003_123_456_789,
             low: 0.003,
             high: 0.0032,
@@ -748,7 +749,7 @@ mod tests {
         let p = SimParams::from_toml_str(&text).unwrap();
         assert_eq!(p.rolling.viscous_nm_s, 0.00312346);
         assert_eq!(
-            keys::set(&p, "rolling.viscous_nm_s", 0.00222074).unwrap(),
+            keys::set(&p, "rolling.viscous_nm_s", shipped).unwrap(),
             SimParams::default()
         );
     }
@@ -757,7 +758,7 @@ mod tests {
     fn an_invalid_fitted_value_is_refused_before_it_is_written() {
         let f = Fitted {
             key: "rolling.kinetic_torque_nm",
-            start: 0.000480146,
+            start: SimParams::default().rolling.kinetic_torque_nm,
             value: 0.01,
             low: 0.009,
             high: 0.011,

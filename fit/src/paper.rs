@@ -81,11 +81,13 @@ pub const DEFAULT_TEST_SEEDS: &str = "3-7";
 pub const DEFAULT_EVALUATIONS: usize = 50;
 
 /// The drive's and the carpet's physics beyond [`keys::DEFAULT_SELECTION`]
-/// (the worm's backlash and compliance, the carpet pile's stiffness), which
+/// (the worm's backlash, compliance and running friction, the carpet pile's
+/// stiffness), which
 /// `--paper` fits too by default where the simulator has them.
-pub const PHYSICS_KEYS: [&str; 3] = [
+pub const PHYSICS_KEYS: [&str; 4] = [
     "motor.backlash_deg",
     "motor.compliance_rad_per_nm",
+    "motor.worm_pitch_radius_mm",
     "rolling.pile_stiffness_nm_per_rad",
 ];
 

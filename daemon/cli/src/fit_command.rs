@@ -31,8 +31,9 @@ pub struct FitArgs {
     #[command(flatten)]
     paper: PaperArgs,
     /// The parameters to fit: dotted sim.toml keys, comma-separated, `*` and `?` as wildcards
-    /// [default: the drive's friction and the carpet; with --paper also the worm's backlash and
-    /// compliance and the carpet pile's stiffness, where the start file has them above 0].
+    /// [default: the drive's friction and the carpet; with --paper also the worm's backlash,
+    /// compliance and pitch radius (its running friction) and the carpet pile's stiffness, where
+    /// the start file has them above 0].
     #[arg(long, value_name = "KEYS")]
     params: Option<String>,
     /// Write the fitted parameters as a sim.toml (the start file with the fitted values).

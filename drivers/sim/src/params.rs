@@ -53,14 +53,27 @@ pub struct Motor {
     pub gear_load_friction: f64,
     /// Viscous friction at the motor shaft, N·m·s/rad.
     pub gear_viscous_nm_s: f64,
+    /// Pitch radius of the worm, mm: with it the worm's friction (the
+    /// Coulomb and the load part, which are their values at rest, breakaway)
+    /// follows the mesh's friction coefficient as the sliding speed
+    /// ω_motor·r raises it (AGMA's worm-gear law, [`worm_friction_scale`]).
+    /// 0: the friction is the same at every speed, and the value of a file
+    /// written before the key was (a lab's fitted sim.toml, a recording's
+    /// simulator): it loads and runs as it did ([`KEYS_OFF_WHEN_ABSENT`]).
+    #[serde(default)]
+    pub worm_pitch_radius_mm: f64,
     /// Quiescent supply current of one H-bridge, A.
     pub bridge_quiescent_a: f64,
     /// Backlash of the gear train at its output, the FULL width of the dead
     /// band between the gear's output and the link, degrees (the play one
-    /// rocks the link through by hand). Needs a compliance > 0.
+    /// rocks the link through by hand). Needs a compliance > 0. Off (0) when
+    /// absent ([`KEYS_OFF_WHEN_ABSENT`]).
+    #[serde(default)]
     pub backlash_deg: f64,
     /// Compliance of gear train and link structure between the gear's output
-    /// and the link, rad/(N·m): 1/k of the torsional spring (0: rigid).
+    /// and the link, rad/(N·m): 1/k of the torsional spring (0: rigid, also
+    /// when absent).
+    #[serde(default)]
     pub compliance_rad_per_nm: f64,
 }
 
@@ -70,6 +83,57 @@ impl Motor {
     pub fn is_rigid(&self) -> bool {
         self.compliance_rad_per_nm == 0.0
     }
+
+    /// The worm's friction at gear output rate `gear_rate` (rad/s) as a
+    /// share of its friction at rest: [`worm_friction_scale`] of the
+    /// worm's sliding speed, 1 without a pitch radius.
+    pub fn worm_friction_share(&self, gear_rate: f64) -> f64 {
+        if self.worm_pitch_radius_mm == 0.0 {
+            return 1.0;
+        }
+        let sliding_m_s = (gear_rate * self.gear_ratio).abs() * self.worm_pitch_radius_mm * 1e-3;
+        worm_friction_scale(sliding_m_s)
+    }
+}
+
+/// The keys a file may leave out: each law was added after files without
+/// it were written (labs' fitted sim.toml files, recordings' simulator
+/// documents), and its absence is its off value, 0, the physics those files
+/// ran with. Every other key is required.
+pub const KEYS_OFF_WHEN_ABSENT: [&str; 5] = [
+    "motor.worm_pitch_radius_mm",
+    "motor.backlash_deg",
+    "motor.compliance_rad_per_nm",
+    "rolling.contact_patch_half_angle_deg",
+    "rolling.pile_stiffness_nm_per_rad",
+];
+
+/// Feet per minute in one m/s.
+const FT_PER_MIN_PER_M_PER_S: f64 = 196.850_393_7;
+
+/// The friction coefficient of a worm mesh (steel worm, bronze gear) at
+/// sliding speed `v` (m/s), as a share of its value at rest (0.150): AGMA's
+/// law (ANSI/AGMA 6034-B92; Shigley's Mechanical Engineering Design, eq.
+/// 15-38), with V_s in ft/min:
+///
+/// ```text
+/// f = 0.150                                   V_s = 0
+/// f = 0.124·exp(−0.074·V_s^0.645)             0 < V_s ≤ 10 ft/min
+/// f = 0.103·exp(−0.110·V_s^0.450) + 0.012     V_s > 10 ft/min
+/// ```
+///
+/// A worm that starts at 30 % efficiency runs at about twice that once it
+/// slides at a few m/s: the breakaway friction is not the running one.
+pub fn worm_friction_scale(v: f64) -> f64 {
+    let vs = v.abs() * FT_PER_MIN_PER_M_PER_S;
+    let f = if vs == 0.0 {
+        0.150
+    } else if vs <= 10.0 {
+        0.124 * (-0.074 * vs.powf(0.645)).exp()
+    } else {
+        0.103 * (-0.110 * vs.powf(0.450)).exp() + 0.012
+    };
+    f / 0.150
 }
 
 /// `[magnet]`.
@@ -92,13 +156,15 @@ pub struct Rolling {
     pub viscous_nm_s: f64,
     /// Half-width of the rim's contact patch in the pile, as a rolling angle,
     /// degrees: across a joint the load passes from one link's arc to the
-    /// next over ± this (0: rigid arcs meeting in a point).
+    /// next over ± this (0: rigid arcs meeting in a point, also when absent).
+    #[serde(default)]
     pub contact_patch_half_angle_deg: f64,
     /// Stiffness σ of the carpet pile's Dahl law on φ, N·m/rad
     /// ([`crate::pile`]): the pile deflects elastically up to the
     /// saturation `kinetic_torque_nm`, with hysteresis (`static_torque_nm`
     /// then unused). 0: no pile law, Coulomb stick-slip (static threshold,
-    /// kinetic while rolling).
+    /// kinetic while rolling; also when absent).
+    #[serde(default)]
     pub pile_stiffness_nm_per_rad: f64,
     /// g, m/s².
     pub gravity_m_s2: f64,
@@ -239,6 +305,10 @@ impl SimParams {
         let non_negative = [
             ("motor.gear_coulomb_nm", self.motor.gear_coulomb_nm),
             ("motor.gear_viscous_nm_s", self.motor.gear_viscous_nm_s),
+            (
+                "motor.worm_pitch_radius_mm",
+                self.motor.worm_pitch_radius_mm,
+            ),
             ("motor.bridge_quiescent_a", self.motor.bridge_quiescent_a),
             ("motor.backlash_deg", self.motor.backlash_deg),
             (

@@ -560,7 +560,8 @@ impl SimRobot {
             };
             let force =
                 n * kt * self.params.supply.voltage_v * self.duty[j] / ra - damping * v - tau;
-            let friction = n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs();
+            let friction = m.worm_friction_share(v)
+                * (n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs());
             let dir = if v != 0.0 {
                 signum0(v)
             } else if force.abs() > friction {
@@ -747,11 +748,13 @@ impl SimRobot {
         // Friction: at the joints N·τ_c + μ·|τ_j| (τ_j the torque the gear
         // passes on), on the carpet the static threshold / kinetic value.
         let joint_friction = |tau: f64| n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs();
+        // Sliding, the worm's friction at its speed (at rest, breaking away:
+        // all of it).
         let kinetic = |k: usize, tau: &[f64; 3]| {
             if k == 0 {
                 carpet.kinetic_torque_nm
             } else {
-                joint_friction(tau[k - 1])
+                m.worm_friction_share(vel[k]) * joint_friction(tau[k - 1])
             }
         };
         let holding = |k: usize, tau: &[f64; 3]| {
@@ -1113,8 +1116,10 @@ mod tests {
     }
 
     /// What the shipped file's header promises: every key is required (the
-    /// error names the missing one), and every value says where it comes
-    /// from. `[integration]` is the integrator's step, not the robot's.
+    /// error names the missing one) but those added after files without
+    /// them were written, which are off when absent, and every value says
+    /// where it comes from. `[integration]` is the integrator's step, not
+    /// the robot's.
     #[test]
     fn every_shipped_key_is_required_and_names_its_source() {
         SimParams::default();
@@ -1150,6 +1155,22 @@ mod tests {
                 .filter(|l| l.split_once('=').map(|(k, _)| k.trim()) != Some(name))
                 .map(|l| format!("{l}\n"))
                 .collect();
+            if crate::params::KEYS_OFF_WHEN_ABSENT.contains(&key.as_str()) {
+                // Absent reads as the same file with the key at 0, its off value.
+                let zeroed: String = DEFAULT_SIM_TOML
+                    .lines()
+                    .map(|l| match l.split_once('=') {
+                        Some((k, _)) if k.trim() == name => format!("{name} = 0.0\n"),
+                        _ => format!("{l}\n"),
+                    })
+                    .collect();
+                assert_eq!(
+                    SimParams::from_toml_str(&without).expect(key),
+                    SimParams::from_toml_str(&zeroed).expect(key),
+                    "{key}: off when absent"
+                );
+                continue;
+            }
             let e = SimParams::from_toml_str(&without).expect_err(key);
             assert!(e.to_string().contains(name), "{key}: {e}");
         }
@@ -1315,6 +1336,123 @@ mod tests {
         assert!((70.0..95.0).contains(&w), "{w} deg/s");
         let (im, _) = s.supply_currents();
         assert!(im > 0.1 && im < 1.0, "{im} A");
+    }
+
+    /// AGMA's worm friction law as published (Shigley eq. 15-38), at the
+    /// sliding speeds the robot's worms see (0-3 m/s).
+    #[test]
+    fn the_worm_friction_share_is_agmas_law() {
+        use crate::params::worm_friction_scale as f;
+        let ft_min = |v: f64| v / 196.850_393_7;
+        assert_eq!(f(0.0), 1.0);
+        // Sliding at all: the kinetic branch's 0.124 at V_s → 0.
+        assert!((f(1e-9) - 0.124 / 0.150).abs() < 1e-4, "{}", f(1e-9));
+        // The two branches meet at 10 ft/min within 0.002 of μ.
+        let (below, above) = (f(ft_min(10.0)), f(ft_min(10.0) * (1.0 + 1e-9)));
+        assert!((below - above).abs() * 0.150 < 0.002, "{below} {above}");
+        // The law's values worked by hand: 100 ft/min (0.51 m/s) μ = 0.0550,
+        // 1000 ft/min (5.1 m/s) μ = 0.0208.
+        assert!(
+            (f(ft_min(100.0)) * 0.150 - 0.0550).abs() < 5e-5,
+            "{}",
+            f(ft_min(100.0)) * 0.150
+        );
+        assert!(
+            (f(ft_min(1000.0)) * 0.150 - 0.0208).abs() < 5e-5,
+            "{}",
+            f(ft_min(1000.0)) * 0.150
+        );
+        // It falls with speed, and a direction does not matter.
+        let mut last = f(1e-6);
+        for k in 1..=300 {
+            let v = 0.01 * f64::from(k);
+            assert!(f(v) < last, "at {v} m/s");
+            assert_eq!(f(v), f(-v));
+            last = f(v);
+        }
+        // Without a pitch radius the friction is the same at every speed.
+        let m = SimParams::default().motor;
+        let off = crate::params::Motor {
+            worm_pitch_radius_mm: 0.0,
+            ..m
+        };
+        assert_eq!(off.worm_friction_share(1.5), 1.0);
+    }
+
+    /// With the worm's pitch radius set, the friction at rest (breakaway)
+    /// is what the Coulomb and load parameters say, and the running friction
+    /// follows AGMA's law: the same duty breaks a joint away at the same
+    /// threshold, and at full speed it runs faster on less current.
+    #[test]
+    fn a_sliding_worm_runs_on_less_friction_than_it_breaks_away_from() {
+        let with_radius = |r: f64| {
+            let mut p = SimParams::default().nominal().rigid();
+            p.motor.worm_pitch_radius_mm = r;
+            let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+            s.set_magnets(Magnets::BOTH); // the joints only
+            s
+        };
+        // The smallest duty (in 0.1 % steps) that moves joint 1 from rest.
+        let breakaway = |r: f64| {
+            (1..200i16)
+                .map(|k| k * 10)
+                .find(|&d| {
+                    let mut s = with_radius(r);
+                    let t0 = s.theta();
+                    s.set_duty([d, 0, 0]);
+                    s.step_ms(50);
+                    s.theta() != t0
+                })
+                .expect("some duty moves the joint")
+        };
+        assert_eq!(breakaway(0.0), breakaway(3.0));
+        let full_speed = |r: f64| {
+            let mut s = with_radius(r);
+            s.set_duty([PWM_FULL_SCALE, 0, 0]);
+            s.step_ms(300);
+            (s.joint_speed()[0], s.supply_currents().0)
+        };
+        let (w_const, i_const) = full_speed(0.0);
+        let (w_agma, i_agma) = full_speed(3.0);
+        assert!(w_agma > w_const, "{w_agma} against {w_const} rad/s");
+        // The compliant drive steps its gears on their own (`step_gears`):
+        // the same law there.
+        let compliant = |r: f64| {
+            let mut p = SimParams::default().nominal();
+            p.motor.compliance_rad_per_nm = 1e-3;
+            p.motor.worm_pitch_radius_mm = r;
+            let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+            s.set_magnets(Magnets::BOTH);
+            s.set_duty([PWM_FULL_SCALE, 0, 0]);
+            s.step_ms(300);
+            (s.joint_speed()[0], s.supply_currents().0)
+        };
+        let (wc_const, ic_const) = compliant(0.0);
+        let (wc_agma, ic_agma) = compliant(3.0);
+        assert!(
+            wc_agma > wc_const,
+            "compliant: {wc_agma} against {wc_const} rad/s"
+        );
+        assert!(
+            (ic_agma - i_agma).abs() < 0.05 * i_agma && (ic_const - i_const).abs() < 0.05 * i_const,
+            "compliant {ic_agma} and {ic_const} A, rigid {i_agma} and {i_const} A"
+        );
+        // The unloaded joint's current is the Coulomb part's and the
+        // viscous part's: the Coulomb part falls to the law's share at
+        // about 770 rad/s × 3 mm (2.3 m/s: 0.2 of its value at rest).
+        let m = SimParams::default().motor;
+        let kt = m.torque_constant_nm_per_a;
+        let viscous_a = m.gear_viscous_nm_s * w_agma * m.gear_ratio / kt;
+        let coulomb_a = i_agma - viscous_a - 3.0 * m.bridge_quiescent_a;
+        let share = crate::params::worm_friction_scale(w_agma * m.gear_ratio * 3e-3);
+        assert!((0.15..0.3).contains(&share), "{share}");
+        assert!(
+            (coulomb_a - share * m.gear_coulomb_nm / kt).abs()
+                < 0.1 * share * m.gear_coulomb_nm / kt,
+            "Coulomb current {coulomb_a} A, the law's {} A",
+            share * m.gear_coulomb_nm / kt
+        );
+        assert!(i_agma < 0.7 * i_const, "{i_agma} against {i_const} A");
     }
 
     #[test]
@@ -1967,7 +2105,16 @@ mod tests {
     /// still takes τ_c + (μ − 1)·|τ|/N pushing forward (self-locking).
     #[test]
     fn lifting_costs_more_than_lowering_through_the_worm() {
-        let p = SimParams::default();
+        // With the friction the same at every speed, and with the worm's
+        // running friction (a 3 mm worm).
+        for r in [0.0, 3.0] {
+            let mut p = SimParams::default();
+            p.motor.worm_pitch_radius_mm = r;
+            lift_and_lower(p);
+        }
+    }
+
+    fn lift_and_lower(p: SimParams) {
         let (kt, n, mu, tc) = (
             p.motor.torque_constant_nm_per_a,
             p.motor.gear_ratio,
@@ -1975,7 +2122,12 @@ mod tests {
             p.motor.gear_coulomb_nm,
         );
         for (duty, lifting) in [(4000i16, true), (-4000, false)] {
-            let mut s = nominal(1);
+            let mut s = SimRobot::new(
+                p.nominal().rigid(),
+                &Robot::default_rdb(),
+                Calibration::default(),
+                1,
+            );
             // Links 1..3 stretched out straight and level from foot one:
             // joint 1 carries them; positive θ₁ lifts them.
             s.set_joint_angles([0.0; 3]);
@@ -1987,15 +2139,19 @@ mod tests {
             let i = s.motor_current[0];
             assert!(w != 0.0 && w.signum() == f64::from(duty).signum());
             let viscous = p.motor.gear_viscous_nm_s * n * w;
+            // The worm's friction at its speed (all of it without a pitch
+            // radius); the load's own torque is not friction.
+            let share = p.motor.worm_friction_share(w);
             let want = if lifting {
-                tc + (1.0 + mu) * tau.abs() / n
+                share * (tc + mu * tau.abs() / n) + tau.abs() / n
             } else {
-                tc + (mu - 1.0) * tau.abs() / n
+                share * (tc + mu * tau.abs() / n) - tau.abs() / n
             };
             let got = (kt * i - viscous) * w.signum();
             assert!(
-                (got - want).abs() < 0.05 * want,
-                "lifting {lifting}: k_t·i = {got} N·m, gear needs {want}"
+                (got - want).abs() < 0.05 * want.abs(),
+                "r {} mm, lifting {lifting}: k_t·i = {got} N·m, gear needs {want}",
+                p.motor.worm_pitch_radius_mm
             );
         }
     }
