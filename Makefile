@@ -20,8 +20,8 @@ build:
 # $(OUT)/runs/*.mcap, and rdbd prints the run report (also written as JSON).
 # No seed: rdbd's default simulator seed 1, the run a user gets from
 # `rdbd --traj 8mm_10dps` (it rolls 359.8°; 7 of simulator seeds 1-8 roll,
-# 75 of 100 runs at held-out base seeds 3-22; the paper's robot 5 of 5;
-# docs/simulator.md, step 14).
+# 86 of 100 runs at held-out base seeds 3-22; the paper's robot 5 of 5;
+# docs/simulator.md, step 16).
 # It builds only the two programs it runs (about 60 % of make build's
 # compile work: 3 min 51 s on a fresh clone here), with make build's features (crate rdb-workspace-hack), so a
 # make build or make test after it compiles no dependency again
