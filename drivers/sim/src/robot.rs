@@ -267,6 +267,7 @@ impl SimRobot {
         sim.x_mm = robot.rolling_radius() * sim.phi;
         sim.x0_mm = sim.x_mm;
         sim.update_cg();
+        sim.load_drive_springs();
         sim
     }
 
@@ -318,7 +319,8 @@ impl SimRobot {
     pub fn set_joint_angles(&mut self, theta: [f64; 3]) {
         self.theta = theta;
         self.theta_dot = [0.0; 3];
-        // The drive's spring unloaded, each gear in the middle of its play.
+        // The drive's spring unloaded, each gear in the middle of its play
+        // (`set_phi` loads it).
         self.gear = theta;
         self.gear_dot = [0.0; 3];
         self.contact = None; // a new shape: no contact hop, no impact
@@ -331,7 +333,8 @@ impl SimRobot {
         self.gear_dot = theta_dot;
     }
 
-    /// Puts the robot at rolling angle `phi` (rad) at rest.
+    /// Puts the robot at rolling angle `phi` (rad) at rest, a compliant
+    /// drive loaded by the links' weight there (as [`Self::new`] sets it down).
     pub fn set_phi(&mut self, phi: f64) {
         self.phi = phi;
         self.phi_dot = 0.0;
@@ -339,6 +342,7 @@ impl SimRobot {
         self.base = model::grounded_link(phi);
         self.contact = None;
         self.update_cg();
+        self.load_drive_springs();
     }
 
     /// Sets the rolling rate φ̇ (rad/s), e.g. a test's initial swing.
@@ -620,8 +624,13 @@ impl SimRobot {
         }
     }
 
-    fn substep(&mut self, dt: f64) {
-        let hold = self.hold();
+    /// The links' ground support for this step (moving the contact to the
+    /// rim feature now on the ground) and their equations of motion under
+    /// `hold`.
+    fn support_and_dynamics(
+        &mut self,
+        hold: Hold,
+    ) -> (Option<(Feature, Option<ContactPatch>, Support)>, Dynamics) {
         let support = if hold == Hold::Rolling {
             self.anchor = None;
             let (feature, q, centre, patch) = self.update_contact();
@@ -661,6 +670,40 @@ impl SimRobot {
             }
             _ => Dynamics::default(),
         };
+        (support, dynamics)
+    }
+
+    /// The torque each drive passes to hold the links still in their shape,
+    /// N·m (positive along +θ): −Q of the links at rest, φ held by the
+    /// carpet, as the rigid drive passes it. On a copy, so the contact
+    /// search leaves this robot as it was.
+    fn static_load(&self) -> [f64; 3] {
+        let mut probe = self.clone();
+        probe.theta_dot = [0.0; 3];
+        probe.phi_dot = 0.0;
+        let (_, d) = probe.support_and_dynamics(probe.hold());
+        [0, 1, 2].map(|j| -d.q[j + 1])
+    }
+
+    /// Sets a compliant drive down loaded: each gear turned from its link by
+    /// the play and the deflection that hold the link's load (b + |τ|·c
+    /// toward τ), the links where they are. Unloaded, the links would sag
+    /// onto their springs in the first milliseconds and the sag's reaction
+    /// would turn the body (docs/simulator.md, "Backlash and compliance").
+    fn load_drive_springs(&mut self) {
+        let Some((k, half)) = self.drive_spring() else {
+            return;
+        };
+        let tau = self.static_load();
+        for (j, t) in tau.iter().enumerate() {
+            self.gear[j] = self.theta[j] + signum0(*t) * (half + t.abs() / k);
+            self.gear_dot[j] = self.theta_dot[j];
+        }
+    }
+
+    fn substep(&mut self, dt: f64) {
+        let hold = self.hold();
+        let (support, dynamics) = self.support_and_dynamics(hold);
         if let Some((k, half)) = self.drive_spring() {
             self.step_gears(dt, k, half);
         }
@@ -1423,6 +1466,9 @@ mod tests {
             p.motor.worm_pitch_radius_mm = r;
             let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
             s.set_magnets(Magnets::BOTH);
+            // Held by both magnets the links load no drive: unloaded
+            // springs, as the rigid drive's joints carry nothing.
+            s.set_joint_angles(s.theta());
             s.set_duty([PWM_FULL_SCALE, 0, 0]);
             s.step_ms(300);
             (s.joint_speed()[0], s.supply_currents().0)
@@ -2378,8 +2424,10 @@ mod tests {
     fn a_drive_with_backlash_and_compliance_creates_no_energy() {
         for (backlash, compliance) in [(1.0, 0.02), (2.0, 0.002), (0.5, 0.05)] {
             let mut s = compliant(backlash, compliance);
-            s.set_joint_angles([134.0, 125.0, 134.0].map(f64::to_radians));
             s.set_phi(125f64.to_radians());
+            // After set_phi, which loads the springs: unloaded, each gear in
+            // the middle of its play, so the links swing across it.
+            s.set_joint_angles([134.0, 125.0, 134.0].map(f64::to_radians));
             s.set_joint_rates([0.5, -0.6, 0.4]);
             s.set_phi_rate(0.3);
             // The links swing against gears that the worm stops at once.
@@ -2453,6 +2501,49 @@ mod tests {
             );
         }
         assert!(tau[0].abs() > 0.3, "joint 1 carries {} N·m", tau[0]);
+    }
+
+    /// Set down on a compliant drive the robot stays as it was put: the
+    /// springs start loaded by the links' weight, so the links do not sag
+    /// and the body does not turn. Unloaded (each gear in the middle of its
+    /// play, as `set_joint_angles` leaves it) the same robot sags and turns.
+    #[test]
+    fn a_robot_set_down_on_a_compliant_drive_stays_put() {
+        let settle = |unloaded: bool| {
+            let mut s = compliant(0.5, 0.005);
+            let (theta0, phi0) = (s.theta(), s.phi());
+            if unloaded {
+                s.set_joint_angles(theta0);
+            }
+            s.step_ms(300);
+            let sag = (0..3)
+                .map(|j| (s.theta()[j] - theta0[j]).abs())
+                .fold(0.0, f64::max);
+            (sag, (s.phi() - phi0).abs(), s.joint_torques())
+        };
+        let (sag, turn, tau) = settle(false);
+        assert!(
+            sag < 1e-9 && turn < 1e-9,
+            "loaded: the links sagged {sag} rad, the body turned {turn} rad"
+        );
+        // The springs pass what the rigid drive holds the same shape with.
+        let mut rigid = nominal(1);
+        rigid.step_tick();
+        for (j, (t, load)) in tau.iter().zip(rigid.joint_torques()).enumerate() {
+            assert!(
+                (t - load).abs() < 1e-6 * load.abs().max(1e-3),
+                "joint {}: the spring passes {t} N·m, the rigid drive {load}",
+                j + 1
+            );
+        }
+        assert!(tau[0].abs() > 0.3, "joint 1 carries {} N·m", tau[0]);
+        // Unloaded, each link falls through half its play and more
+        // (8.5 mrad at 0.5°, 0.005 rad/(N·m)) and the body turns by 0.6 mrad.
+        let (sag, turn, _) = settle(true);
+        assert!(
+            sag > 0.25f64.to_radians() && turn > 1e-4,
+            "unloaded: sagged {sag} rad, turned {turn} rad: the test sees nothing"
+        );
     }
 
     /// A reversal crosses the play: the link at rest against the face its gear
