@@ -60,7 +60,11 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
     );
     assert_ne!(truth[0], shipped.motor.gear_coulomb_nm);
 
-    // A few seconds of a run on the moved simulator, recorded by rdb-log.
+    // Six seconds of a run on the moved simulator, recorded by rdb-log. In
+    // three (the first 90° of ψ) the robot has rolled too little to tell
+    // the drive's friction from the carpet's: their correlation sat at the
+    // 0.95 limit and the test passed or failed with the recording's last
+    // samples.
     let file = support::record(
         dir.path(),
         "8mm_30dps",
@@ -68,7 +72,7 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
             "--sim-config".as_ref(),
             moved_file.as_os_str(),
             "--duration".as_ref(),
-            "3".as_ref(),
+            "6".as_ref(),
         ],
         LIMIT,
     );
