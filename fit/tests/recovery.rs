@@ -63,8 +63,8 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
     // Six seconds of a run on the moved simulator, recorded by rdb-log. In
     // three (the first 90° of ψ) the robot has rolled too little to tell
     // the drive's friction from the carpet's: their correlation sat at the
-    // 0.95 limit and the test passed or failed with the recording's last
-    // samples.
+    // 0.95 limit, and as the recordings differ a little from run to run the
+    // test failed in about one run of four.
     let file = support::record(
         dir.path(),
         "8mm_30dps",

@@ -84,6 +84,13 @@ impl Motor {
         self.compliance_rad_per_nm == 0.0
     }
 
+    /// The worm's friction at rest (what a joint breaks away from) with the
+    /// gear passing `load_nm` to its link, N·m at the gear's output:
+    /// N·τ_c + μ·|τ|.
+    pub fn breakaway_friction_nm(&self, load_nm: f64) -> f64 {
+        self.gear_ratio * self.gear_coulomb_nm + self.gear_load_friction * load_nm.abs()
+    }
+
     /// The worm's friction at gear output rate `gear_rate` (rad/s) as a
     /// share of its friction at rest: [`worm_friction_scale`] of the
     /// worm's sliding speed, 1 without a pitch radius.
@@ -109,7 +116,7 @@ pub const KEYS_OFF_WHEN_ABSENT: [&str; 5] = [
 ];
 
 /// Feet per minute in one m/s.
-const FT_PER_MIN_PER_M_PER_S: f64 = 196.850_393_7;
+pub(crate) const FT_PER_MIN_PER_M_PER_S: f64 = 196.850_393_7;
 
 /// The friction coefficient of a worm mesh (steel worm, bronze gear) at
 /// sliding speed `v` (m/s), as a share of its value at rest (0.150): AGMA's

@@ -564,8 +564,7 @@ impl SimRobot {
             };
             let force =
                 n * kt * self.params.supply.voltage_v * self.duty[j] / ra - damping * v - tau;
-            let friction = m.worm_friction_share(v)
-                * (n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs());
+            let friction = m.worm_friction_share(v) * m.breakaway_friction_nm(tau);
             let dir = if v != 0.0 {
                 signum0(v)
             } else if force.abs() > friction {
@@ -790,21 +789,20 @@ impl SimRobot {
         }
         // Friction: at the joints N·τ_c + μ·|τ_j| (τ_j the torque the gear
         // passes on), on the carpet the static threshold / kinetic value.
-        let joint_friction = |tau: f64| n * m.gear_coulomb_nm + m.gear_load_friction * tau.abs();
         // Sliding, the worm's friction at its speed (at rest, breaking away:
         // all of it).
         let kinetic = |k: usize, tau: &[f64; 3]| {
             if k == 0 {
                 carpet.kinetic_torque_nm
             } else {
-                m.worm_friction_share(vel[k]) * joint_friction(tau[k - 1])
+                m.worm_friction_share(vel[k]) * m.breakaway_friction_nm(tau[k - 1])
             }
         };
         let holding = |k: usize, tau: &[f64; 3]| {
             if k == 0 {
                 carpet.static_torque_nm
             } else {
-                joint_friction(tau[k - 1])
+                m.breakaway_friction_nm(tau[k - 1])
             }
         };
         // A coordinate moving slides against kinetic friction (the load part
@@ -1386,7 +1384,7 @@ mod tests {
     #[test]
     fn the_worm_friction_share_is_agmas_law() {
         use crate::params::worm_friction_scale as f;
-        let ft_min = |v: f64| v / 196.850_393_7;
+        let ft_min = |v: f64| v / crate::params::FT_PER_MIN_PER_M_PER_S;
         assert_eq!(f(0.0), 1.0);
         // Sliding at all: the kinetic branch's 0.124 at V_s → 0.
         assert!((f(1e-9) - 0.124 / 0.150).abs() < 1e-4, "{}", f(1e-9));
@@ -2537,8 +2535,8 @@ mod tests {
             );
         }
         assert!(tau[0].abs() > 0.3, "joint 1 carries {} N·m", tau[0]);
-        // Unloaded, each link falls through half its play and more
-        // (8.5 mrad at 0.5°, 0.005 rad/(N·m)) and the body turns by 0.6 mrad.
+        // Unloaded, a link falls through half its play and more (8.5 mrad at
+        // 0.5°, 0.005 rad/(N·m)) and the body turns by 0.6 mrad.
         let (sag, turn, _) = settle(true);
         assert!(
             sag > 0.25f64.to_radians() && turn > 1e-4,
