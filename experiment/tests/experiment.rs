@@ -612,6 +612,13 @@ fn sim_sweep_refuses_bad_flags_by_name_and_traces_one_run() {
             "invalid value '0' for '--every <MS>'",
         ),
         (&["--kp", "strong"], "invalid value 'strong' for '--kp"),
+        // The gain is checked as rdbd's is (it ran the grid on any number).
+        (&["--kp", "-1"], "--kp -1: must be within [0, 1]"),
+        (&["--kp", "NaN"], "--kp NaN: must be within [0, 1]"),
+        (
+            &["--trace", "flip", "--every", "-5"],
+            "invalid value '-5' for '--every <MS>'",
+        ),
         (&["--run", "2"], "--trace <CELL>"),
         (&["--summary", "--trace", "flip"], "cannot be used with"),
         (&["--no-gaits", "--gaits", "flip"], "cannot be used with"),

@@ -108,10 +108,17 @@ fn bad_flags_and_files_get_errors_that_name_them() {
     let out = temp_dir("flags");
     let bad_config = out.join("bad.toml");
     std::fs::write(&bad_config, "[control]\nkp_per_deg = 1\n").unwrap();
-    let cases: [(&[&str], &str); 7] = [
+    let cases: [(&[&str], &str); 9] = [
         (&["--traj", "8mm_500dps"], "rate 500"),
         (&["--traj", "eight"], "unknown trajectory"),
         (&["--kp", "7"], "--kp 7"),
+        // A negative number is the option's value, refused by its own
+        // range, not an unknown flag `-0.1`.
+        (&["--kp", "-0.1"], "--kp -0.1: must be within [0, 1]"),
+        (
+            &["--rt-priority", "-1"],
+            "invalid value '-1' for '--rt-priority",
+        ),
         (&["--rt-priority", "0"], "--rt-priority"),
         (&["--cpu", "999"], "--cpu 999"),
         (&["--config", bad_config.to_str().unwrap()], "bad.toml"),

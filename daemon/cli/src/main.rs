@@ -3,7 +3,7 @@
 //! A thin command line over the `daemon` library: parse, load and check the
 //! inputs, open the board, run, report.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use daemon::live::{new_run_id, LiveOptions, LiveOutcome, LivePlan};
 use daemon::plan::PlanDoc;
 use daemon::report::{ReportContext, RunReport};
@@ -176,8 +176,23 @@ impl From<experiment::GridError> for CliError {
     }
 }
 
+/// Every option that takes a value takes a negative number as that value
+/// (`--kp -0.1`, `--evaluations -1`), in every subcommand: the option's own
+/// check then refuses it, naming the option and its range, where clap
+/// would otherwise read `-1` as an unknown flag.
+fn negative_numbers_are_values(command: clap::Command) -> clap::Command {
+    command
+        .mut_args(|arg| {
+            let takes_values = arg.get_action().takes_values();
+            arg.allow_negative_numbers(takes_values)
+        })
+        .mut_subcommands(negative_numbers_are_values)
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let mut command = negative_numbers_are_values(Cli::command());
+    let cli = Cli::from_arg_matches(&command.get_matches_mut())
+        .unwrap_or_else(|e| e.format(&mut command).exit());
     logging::init(cli.log_format);
     ipc::route_iceoryx2_log();
     match try_main(cli) {
@@ -311,19 +326,26 @@ struct Inputs {
     objective: Objective,
 }
 
+/// `--kp` (rdbd's and `experiment sim-sweep`'s): every joint's gain, within
+/// the configuration's own bounds (a NaN or a negative gain is refused).
+fn set_kp(config: &mut LoadedConfig, kp: f64) -> Result<(), CliError> {
+    let (lo, hi) = (config.config.control.kp_min, config.config.control.kp_max);
+    if !(lo..=hi).contains(&kp) {
+        return Err(CliError::Flag {
+            flag: "--kp",
+            value: kp.to_string(),
+            why: format!("must be within [{lo}, {hi}] duty per degree (control.kp_min/kp_max)"),
+        });
+    }
+    config.config.control.kp_per_deg = [kp; 3];
+    Ok(())
+}
+
 fn load_inputs(cli: &Cli) -> Result<Inputs, CliError> {
     let robot = setup::load_robot(cli.robot.as_deref())?;
     let mut config = setup::load_config(cli.config.as_deref())?;
     if let Some(kp) = cli.kp {
-        let (lo, hi) = (config.config.control.kp_min, config.config.control.kp_max);
-        if !(lo..=hi).contains(&kp) {
-            return Err(CliError::Flag {
-                flag: "--kp",
-                value: kp.to_string(),
-                why: format!("must be within [{lo}, {hi}] duty per degree (control.kp_min/kp_max)"),
-            });
-        }
-        config.config.control.kp_per_deg = [kp; 3];
+        set_kp(&mut config, kp)?;
     }
     if let Some(d) = cli.duration {
         if !(d > 0.0 && d.is_finite()) {

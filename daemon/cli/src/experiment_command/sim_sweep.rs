@@ -183,7 +183,7 @@ pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
     let robot = setup::load_robot(None)?;
     let mut config = setup::load_config(a.config.as_deref())?;
     if let Some(k) = a.kp {
-        config.config.control.kp_per_deg = [k; 3];
+        crate::set_kp(&mut config, k)?;
     }
     if let Some(name) = &a.trace {
         trace(a, name, &robot, &config, sim)?;
