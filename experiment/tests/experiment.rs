@@ -612,7 +612,7 @@ fn sim_sweep_refuses_bad_flags_by_name_and_traces_one_run() {
             "invalid value '0' for '--every <MS>'",
         ),
         (&["--kp", "strong"], "invalid value 'strong' for '--kp"),
-        // The gain is checked as rdbd's is (it ran the grid on any number).
+        // The gain is checked against the configuration's bounds, as rdbd's is.
         (&["--kp", "-1"], "--kp -1: must be within [0, 1]"),
         (&["--kp", "NaN"], "--kp NaN: must be within [0, 1]"),
         (

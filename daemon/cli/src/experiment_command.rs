@@ -89,7 +89,6 @@ pub struct SelectionArgs {
     #[arg(
         long,
         value_name = "N",
-        allow_negative_numbers = true,
         value_parser = clap::value_parser!(u32).range(1..=i64::from(experiment::grid::MAX_RUNS))
     )]
     pub runs: Option<u32>,
@@ -113,7 +112,7 @@ pub struct SelectionArgs {
     #[arg(long, value_name = "GAIT,...", value_delimiter = ',')]
     pub gaits: Option<Vec<String>>,
     /// Base seed: every run's simulator seed is derived from it, the cell and the run [default: 1].
-    #[arg(long, value_name = "SEED", allow_negative_numbers = true)]
+    #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
 }
 
