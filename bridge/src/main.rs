@@ -79,7 +79,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = cmdline::parse();
     logging::init(cli.log_format);
     ipc::route_iceoryx2_log();
     match try_main(cli) {

@@ -29,8 +29,8 @@ struct Cli {
     /// Exit after the first run file is finished.
     #[arg(long)]
     once: bool,
-    /// Poll period of the subscription, ms (1..=5 keeps 1 kHz without loss).
-    #[arg(long, default_value_t = 1)]
+    /// Poll period of the subscription, ms, 1 to 50 (1..=5 keeps 1 kHz without loss).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=50))]
     poll_ms: u64,
     /// Log format on stderr: text, or json (one object per line). RUST_LOG filters.
     #[arg(long, global = true, default_value_t = LogFormat::Text)]
@@ -65,7 +65,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = cmdline::parse();
     logging::init(cli.log_format);
     return_large_blocks_to_the_system();
     ipc::route_iceoryx2_log();
@@ -128,7 +128,7 @@ fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     let opts = LogOptions {
         prefix,
         recorder: RecorderConfig::new(cli.out_dir.clone()),
-        poll: Duration::from_millis(cli.poll_ms.clamp(1, 50)),
+        poll: Duration::from_millis(cli.poll_ms),
         once: cli.once,
     };
     // stdout: the path alone, for scripts; the recorder logs the details.

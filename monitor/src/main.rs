@@ -36,6 +36,10 @@ terminal, so while it is up its log is held back (in memory) and written to
 stderr when it closes, or, with --log-file FILE, appended to FILE as it
 happens (follow it with `tail -f FILE` in another terminal).";
 
+/// The longest plot window: 600 s at up to 200 points a second is 120 000
+/// points held and drawn (a window of days would grow without bound).
+const MAX_WINDOW_S: f64 = 600.0;
+
 #[derive(Parser, Debug)]
 #[command(
     version,
@@ -50,14 +54,14 @@ struct Cli {
     #[arg(long)]
     print: bool,
     /// With --print: exit after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = cmdline::positive)]
     duration: Option<f64>,
-    /// Plot window, seconds.
-    #[arg(long, default_value_t = 10.0)]
+    /// Plot window, seconds (up to 600: the history is held in memory).
+    #[arg(long, default_value_t = 10.0, value_parser = cmdline::in_range(0.0, true, MAX_WINDOW_S))]
     window: f64,
-    /// Kp step of +/- (0.1 = 10 %).
-    #[arg(long, default_value_t = 0.1)]
-    kp_step: f32,
+    /// Kp step of +/-, within (0, 1] (0.1 = 10 %: + multiplies Kp by 1.1, - divides it by 1.1).
+    #[arg(long, default_value_t = 0.1, value_parser = cmdline::in_range(0.0, true, 1.0))]
+    kp_step: f64,
     /// Send one request and print the answer: pause, resume, stop, estop,
     /// kp=VALUE (all joints) or kp=VALUE@J (joint 1..3).
     #[arg(long)]
@@ -169,7 +173,7 @@ fn main() -> ExitCode {
 }
 
 fn try_main() -> Result<ExitCode, Box<dyn std::error::Error>> {
-    let cli = Cli::parse();
+    let cli: Cli = cmdline::parse();
     let ui = !cli.print && cli.send.is_none();
     let on_terminal = std::io::stdout().is_terminal();
     // Stderr is set aside before the subscriber is made, so that it sees no
@@ -420,7 +424,7 @@ fn tui(
 ) -> Result<(), Box<dyn std::error::Error>> {
     let mut model = Model::new(cli.window);
     let mut watch = Watch::default();
-    let mut keys = Keys::new(cli.kp_step);
+    let mut keys = Keys::new(cli.kp_step as f32);
     let mut pending: Vec<Pending> = Vec::new();
     // An e-stop-only screen says it already.
     let mut status = match estop_only {

@@ -10,7 +10,7 @@
 //!   or Foxglove: none of mcap, zstd, plotters, indicatif, foxglove;
 //! * rdb-bridge and rdb-contract do not depend on rdb-log (the contract is
 //!   not the recorder);
-//! * rdb-sim, rdb-traj-cli and rdb-logging do not link iceoryx2.
+//! * rdb-sim, rdb-traj-cli, rdb-logging and rdb-cmdline do not link iceoryx2.
 //!
 //! `RDB_WORKSPACE_DIR` checks another tree (e.g. an old checkout) instead of
 //! this one.
@@ -162,7 +162,7 @@ fn root() -> PathBuf {
 #[test]
 fn each_crate_links_only_what_its_layer_allows() {
     let g = Graph::load(&root());
-    let rules: [(&str, &[&str]); 9] = [
+    let rules: [(&str, &[&str]); 10] = [
         (
             "rdb-daemon",
             &["mcap", "zstd", "plotters", "indicatif", "foxglove"],
@@ -176,6 +176,7 @@ fn each_crate_links_only_what_its_layer_allows() {
         ("rdb-sim", &["iceoryx2"]),
         ("rdb-traj-cli", &["iceoryx2"]),
         ("rdb-logging", &["iceoryx2"]),
+        ("rdb-cmdline", &["iceoryx2"]),
     ];
     let broken: Vec<String> = rules
         .iter()

@@ -3,8 +3,10 @@
 //! refused at once, naming the file and what it is, by every program that
 //! reads one, under a memory limit that turns a blow-up into a failure; a
 //! replay of a FIFO answers SIGTERM; a path cache entry symlinked to
-//! /dev/zero is generated again; and output into a closed pipe (`| head`,
-//! `| true`) ends quietly instead of panicking.
+//! /dev/zero is generated again; output into a closed pipe (`| head`,
+//! `| true`) ends quietly instead of panicking; and a numeric option given
+//! a negative number, NaN or a value out of its range is refused at once by
+//! every program, naming the option (or taken, where it is meaningful).
 
 use kit::dir::temp_dir;
 use kit::process::{bin, wait_with_limit};
@@ -342,4 +344,128 @@ fn a_run_with_stderr_a_closed_pipe_still_ends_and_reports() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).expect("report JSON");
     assert!(json["bus"]["panicked"].is_null(), "{}", json["bus"]);
+}
+
+/// Negative numbers, NaN and out-of-range numbers on every program's
+/// command line. Before: clap read a negative value as an unknown flag
+/// (`rdb-traj scene closed --phi -10` refused a meaningful angle as
+/// `unexpected argument '-1' found`), `--duration nan` (rdb-mon,
+/// rdb-sim) and `--reset-after-s nan` were taken and never came, rdb-mon
+/// took a window or Kp step of 0 or less, rdb-sim a stall every 0 s, and
+/// rdb-log clamped `--poll-ms 100` to 50 without a word. Now each is refused
+/// at once (an exit status, not a signal from the test's time limit), the message naming the option and the value, and a
+/// negative value that means something is taken.
+#[test]
+fn bad_numbers_are_refused_naming_the_option_and_negative_ones_are_values() {
+    let dir = temp_dir("hostile-numbers");
+    let png = dir.path().join("scene.png");
+    let png = png.to_str().unwrap();
+    let refused: &[(&str, &[&str], &str)] = &[
+        (
+            "rdb-mon",
+            &["--print", "--duration", "nan"],
+            "'nan' for '--duration",
+        ),
+        (
+            "rdb-mon",
+            &["--print", "--duration", "-1"],
+            "'-1' for '--duration",
+        ),
+        (
+            "rdb-mon",
+            &["--print", "--window", "0"],
+            "'0' for '--window",
+        ),
+        (
+            "rdb-mon",
+            &["--print", "--window", "1e9"],
+            "'1e9' for '--window",
+        ),
+        ("rdb-mon", &["--kp-step", "-0.1"], "'-0.1' for '--kp-step"),
+        ("rdb-mon", &["--kp-step", "inf"], "'inf' for '--kp-step"),
+        (
+            "rdb-log",
+            &["--once", "--poll-ms", "100"],
+            "'100' for '--poll-ms",
+        ),
+        (
+            "rdb-log",
+            &["--once", "--poll-ms", "-1"],
+            "'-1' for '--poll-ms",
+        ),
+        ("rdb-bridge", &["--poll-ms", "-1"], "'-1' for '--poll-ms"),
+        (
+            "rdb-sim",
+            &["--pty", "--duration-s", "nan"],
+            "'nan' for '--duration-s",
+        ),
+        (
+            "rdb-sim",
+            &["--pty", "--duration-s", "-1"],
+            "'-1' for '--duration-s",
+        ),
+        (
+            "rdb-sim",
+            &["--pty", "--reset-after-s", "nan"],
+            "'nan' for '--reset-after-s",
+        ),
+        (
+            "rdb-sim",
+            &["--pty", "--stall-ms", "5", "--stall-every-s", "0"],
+            "'0' for '--stall-every-s",
+        ),
+        (
+            "rdb-sim",
+            &["--pty", "--clock-drift-ppm", "-20000"],
+            "--clock-drift-ppm must be within",
+        ),
+        ("rdb-traj", &["gen", "-2"], "L_max -2 mm is outside"),
+        (
+            "rdb-traj",
+            &["gen", "--step", "-1"],
+            "--step -1: must be in",
+        ),
+        (
+            "rdb-traj",
+            &["scene", "closed", "--phi", "nan", "--out", png],
+            "--phi NaN",
+        ),
+        (
+            "rdbd",
+            &["--loopback", "--traj", "8mm_10dps", "--kp", "-0.1"],
+            "--kp -0.1: must be within",
+        ),
+    ];
+    for (program, args, says) in refused {
+        let o = output(limited(program, args, dir.path()));
+        let err = stderr(&o);
+        let refused_at_once = !o.status.success() && o.status.code().is_some();
+        assert!(refused_at_once, "{program} {args:?}: {}\n{err}", o.status);
+        assert!(
+            err.contains(says),
+            "{program} {args:?}: expected {says:?} in:\n{err}"
+        );
+        assert!(
+            !err.contains("unexpected argument"),
+            "{program} {args:?}:\n{err}"
+        );
+    }
+    // Negative values that mean something are taken.
+    let o = output(limited(
+        "rdb-traj",
+        &["scene", "closed", "--phi", "-10", "--out", png],
+        dir.path(),
+    ));
+    assert!(o.status.success(), "{}\n{}", o.status, stderr(&o));
+    assert!(
+        std::fs::metadata(png).unwrap().len() > 1000,
+        "the PNG written"
+    );
+    let o = output(limited(
+        "rdb-sim",
+        &["--pty", "--clock-drift-ppm", "-50", "--duration-s", "0.2"],
+        dir.path(),
+    ));
+    assert!(o.status.success(), "{}\n{}", o.status, stderr(&o));
+    assert!(stderr(&o).contains("drift_ppm=-50"), "{}", stderr(&o));
 }

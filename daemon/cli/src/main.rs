@@ -3,7 +3,7 @@
 //! A thin command line over the `daemon` library: parse, load and check the
 //! inputs, open the board, run, report.
 
-use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use clap::{Parser, Subcommand};
 use daemon::live::{new_run_id, LiveOptions, LiveOutcome, LivePlan};
 use daemon::plan::PlanDoc;
 use daemon::report::{ReportContext, RunReport};
@@ -176,23 +176,10 @@ impl From<experiment::GridError> for CliError {
     }
 }
 
-/// Every option that takes a value takes a negative number as that value
-/// (`--kp -0.1`, `--evaluations -1`), in every subcommand: the option's own
-/// check then refuses it, naming the option and its range, where clap
-/// would otherwise read `-1` as an unknown flag.
-fn negative_numbers_are_values(command: clap::Command) -> clap::Command {
-    command
-        .mut_args(|arg| {
-            let takes_values = arg.get_action().takes_values();
-            arg.allow_negative_numbers(takes_values)
-        })
-        .mut_subcommands(negative_numbers_are_values)
-}
-
 fn main() -> ExitCode {
-    let mut command = negative_numbers_are_values(Cli::command());
-    let cli = Cli::from_arg_matches(&command.get_matches_mut())
-        .unwrap_or_else(|e| e.format(&mut command).exit());
+    // An option's value may be a negative number (`--kp -0.1` is refused by
+    // --kp's own range, naming it, not read as an unknown flag `-0.1`).
+    let cli: Cli = cmdline::parse();
     logging::init(cli.log_format);
     ipc::route_iceoryx2_log();
     match try_main(cli) {

@@ -124,7 +124,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = cmdline::parse();
     logging::init(cli.log_format);
     match try_main(cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -66,10 +66,10 @@ struct Args {
     #[arg(long, value_name = "N", default_value_t = 0)]
     stall_ms: u64,
     /// ... every S seconds.
-    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = cmdline::positive)]
     stall_every_s: f64,
     /// Close the pty master after S seconds: the host sees EIO / hang-up.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
     disconnect_after_s: Option<f64>,
     /// After a disconnect, open a new pty after N ms (a board plugged in
     /// again: fresh reset), print its `PTY` line and update --link.
@@ -77,14 +77,14 @@ struct Args {
     reopen_after_ms: Option<u64>,
     /// Reset the board after S seconds (as a brown-out would): PWM 0,
     /// magnets off, idle, an unsolicited HELLO; the robot keeps its state.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
     reset_after_s: Option<f64>,
     /// Lose the HELLO the reset sends (as a dropped frame would): the host
     /// must ask (HELLO_REQUEST) to learn of the reset.
     #[arg(long, requires = "reset_after_s")]
     lose_reset_hello: bool,
     /// Stop after S seconds.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
     duration_s: Option<f64>,
     /// Announce an N-bit ADC in HELLO (default 12). Only the announcement:
     /// the counts stay those of the shipped 12-bit calibration. For testing
@@ -113,12 +113,7 @@ struct Args {
     /// The board clock runs this many ppm fast (negative: slow) against the
     /// host's, as a board's crystal does (±100 ppm at most; an RC oscillator
     /// up to ±1 %): the drift rdbd estimates.
-    #[arg(
-        long,
-        value_name = "PPM",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_name = "PPM", default_value_t = 0.0)]
     clock_drift_ppm: f64,
     /// The protocol version the board speaks and announces: 1.1 (default:
     /// SAMPLE_TIMED to a 1.1 host) or 1.0 (an older board: plain SAMPLEs).
@@ -144,7 +139,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = cmdline::parse();
     logging::init(args.log_format);
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
