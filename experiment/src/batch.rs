@@ -236,8 +236,20 @@ pub fn prepare(
     config: &Config,
     objective: Objective,
 ) -> Result<Vec<Prepared>, ExperimentError> {
+    prepare_cells(grid.cells(), robot, config, objective)
+}
+
+/// [`prepare`] for some of a grid's cells (`rdbd experiment sim-sweep
+/// --only`): a cell left out is neither loaded nor checked, so a servo that
+/// cannot follow one cell's path refuses only a selection that runs it.
+pub fn prepare_cells(
+    cells: impl IntoIterator<Item = Cell>,
+    robot: &Robot,
+    config: &Config,
+    objective: Objective,
+) -> Result<Vec<Prepared>, ExperimentError> {
     let cache = traj::PathCache::new(traj::default_cache_dir());
-    grid.cells()
+    cells
         .into_iter()
         .map(|cell| {
             let name = cell.name();

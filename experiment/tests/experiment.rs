@@ -631,6 +631,12 @@ fn sim_sweep_refuses_bad_flags_by_name_and_traces_one_run() {
             &["--only", "9mm_10dps", "--runs", "1"],
             "--only 9mm_10dps: not a cell of the selected grid",
         ),
+        // A gain at which the servo cannot follow 6 mm at 30 °/s's path
+        // refuses a selection that plays it, naming the cell.
+        (
+            &["--kp", "0.2", "--only", "6mm_30dps", "--runs", "1"],
+            "cell 6mm_30dps of the grid: sample",
+        ),
     ] {
         let out = sweep(args);
         let err = String::from_utf8_lossy(&out.stderr);
@@ -638,6 +644,31 @@ fn sim_sweep_refuses_bad_flags_by_name_and_traces_one_run() {
         assert!(err.contains(says), "{args:?}: {err}");
         assert!(out.stdout.is_empty(), "{args:?}: nothing ran");
     }
+    // ... and only such a selection: before, --only 8mm_10dps was refused
+    // for 6 mm at 30 °/s's path too, every cell of the grid being checked.
+    let out = sweep(&[
+        "--kp",
+        "0.2",
+        "--only",
+        "8mm_10dps",
+        "--runs",
+        "1",
+        "--summary",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("| T3 0/1 |") || text.contains("| T3 1/1 |"),
+        "{text}"
+    );
+    assert!(
+        text.contains("30:---- 20:---- 10:---"),
+        "one cell run: {text}"
+    );
     let help = Command::new(kit::process::bin("rdbd"))
         .args(["experiment", "--help"])
         .output()

@@ -66,7 +66,7 @@ pub struct SimSweepArgs {
     /// Proportional gain, PWM duty per degree of error, for all joints (overrides the config).
     #[arg(long, value_name = "DUTY_PER_DEG")]
     kp: Option<f64>,
-    /// Run only these cells of the selected grid, comma-separated (each run keeps its seed; the scorecard judges the cells run).
+    /// Run only these cells of the selected grid, comma-separated (each run keeps its seed; only their paths are checked against the servo; the scorecard judges the cells run).
     #[arg(
         long,
         value_name = "CELL,...",
@@ -213,7 +213,13 @@ pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
         .into_iter()
         .filter(|s| a.only.is_empty() || a.only.contains(&s.cell.name()))
         .collect();
-    let cells = batch::prepare(&grid, &robot, &config.config, Objective::MinArticulation)?;
+    // With --only, only those cells' paths are loaded and checked: a path
+    // the servo cannot follow refuses the cells that play it, not the rest.
+    let selected = grid
+        .cells()
+        .into_iter()
+        .filter(|c| a.only.is_empty() || a.only.contains(&c.name()));
+    let cells = batch::prepare_cells(selected, &robot, &config.config, Objective::MinArticulation)?;
     let inputs = batch::BatchInputs {
         robot: &robot,
         config: &config.config,
