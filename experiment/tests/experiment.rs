@@ -592,6 +592,39 @@ fn sim_sweep_prints_what_rdbd_experiment_prints() {
     assert!(summary.trim_end().ends_with("pinned ok"), "{summary}");
 }
 
+/// Regression: the paper objective's 4 mm paths bend joint 3 to its limit,
+/// and the simulator's switch over the feet made energy with the joints
+/// that far off nominal: at base seed 3 every 4 mm run at 20 and 30 °/s
+/// "rolled" 9 000-10¹¹ degrees (the robot spun up revolution after
+/// revolution). A path played once cannot roll the robot twice round.
+#[test]
+fn the_paper_objectives_paths_roll_no_robot_twice_round() {
+    let out = Command::new(kit::process::bin("rdbd"))
+        .args(["experiment", "sim-sweep", "--objective", "paper"])
+        .args(["--lengths", "4", "--rates", "20,30", "--gaits", "none"])
+        .args(["--runs", "5", "--seed", "3"])
+        .output()
+        .expect("rdbd runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut runs = 0;
+    for cell in ["4mm_20dps", "4mm_30dps"] {
+        let line = text
+            .lines()
+            .find_map(|l| l.trim().strip_prefix(&format!("{cell}: ")))
+            .unwrap_or_else(|| panic!("no max φ − φ0 line for {cell}:\n{text}"));
+        for max in line.split(' ').map(num) {
+            assert!((-360.0..720.0).contains(&max), "{cell}: {max}° in\n{text}");
+            runs += 1;
+        }
+    }
+    assert_eq!(runs, 10, "{text}");
+}
+
 /// `rdbd experiment sim-sweep`'s flags are clap's: a bad one is refused
 /// with the flag named (exit 2), before anything runs, and the mode stays
 /// out of `rdbd experiment --help`; `--trace` prints one run's series at

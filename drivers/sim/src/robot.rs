@@ -1090,10 +1090,15 @@ impl SimRobot {
             let v = s.chain.potential(&pose, s.phi, p, g);
             (v, s.chain.inertia_between(&pose, p, p))
         };
-        let (v_from, _) = on(self, self.base);
-        let (v_to, inertia) = on(self, to);
+        let (v_from, inertia_from) = on(self, self.base);
+        let (v_to, inertia_to) = on(self, to);
         let climb = v_to - v_from;
-        let rolling = 0.5 * inertia * self.phi_dot * self.phi_dot;
+        // The rolling energy it brings is about the contact it leaves: with
+        // the joints far off nominal the inertia about the other foot's
+        // contact differs severalfold, and keeping φ̇ across the switch
+        // made ½·ΔI·φ̇² (the paper objective's 4 mm path, joint 3 at 150°:
+        // +1.6 J at 720 °/s, a robot spinning up to 10⁵ °/s).
+        let rolling = 0.5 * inertia_from * self.phi_dot * self.phi_dot;
         if climb > 0.0 && rolling <= climb {
             // Held on the feet, on the side it came from (φ = 0 is link 0's).
             let turn = (self.phi / std::f64::consts::TAU).round() * std::f64::consts::TAU;
@@ -1101,9 +1106,10 @@ impl SimRobot {
             self.phi_dot = 0.0;
             return;
         }
-        if climb > 0.0 {
-            self.phi_dot = self.phi_dot.signum() * (2.0 * (rolling - climb) / inertia).sqrt();
-        }
+        // A climb is paid from it, a drop absorbed by the landing: the same
+        // or less rolling energy about the new contact.
+        let left = rolling - climb.max(0.0);
+        self.phi_dot = self.phi_dot.signum() * (2.0 * left / inertia_to).sqrt();
         self.base = to;
         self.contact = None;
     }
@@ -2295,6 +2301,42 @@ mod tests {
         }
         // Both ways out: over the step, and held by the feet below it.
         assert!((1..4).contains(&crossed), "{crossed} of 4 crossed the feet");
+    }
+
+    /// Regression: with the joints far off nominal (the paper objective's
+    /// 4 mm path bends joint 3 to its 150° limit and joint 1 to 94-113°)
+    /// the inertia about the other foot's contact differs severalfold, and
+    /// the switch kept φ̇: each crossing at speed made ½·ΔI·φ̇² (+1.6 J at
+    /// 720 °/s; `rdbd experiment --objective paper` rolled 10¹¹ degrees).
+    /// Now, frictionless, a frozen shape rolls revolution after revolution
+    /// over the feet at 300-500 °/s without gaining energy.
+    #[test]
+    fn rolling_over_the_feet_at_speed_far_off_nominal_creates_no_energy() {
+        for theta in [
+            [100.0, 121.6, 150.0],
+            [113.3, 121.6, 149.5],
+            [120.0, 120.0, 150.0],
+            [100.0, 120.0, 120.0],
+        ] {
+            let mut s = frictionless();
+            s.set_joint_angles(theta.map(f64::to_radians));
+            s.set_phi(100f64.to_radians());
+            s.set_phi_rate(500f64.to_radians());
+            let e0 = s.mechanical_energy_j();
+            let (mut hi, mut crossings, mut base) = (e0, 0, s.base_link());
+            for _ in 0..3000 {
+                s.step_tick();
+                hi = hi.max(s.mechanical_energy_j());
+                if (base, s.base_link()) == (3, 0) {
+                    crossings += 1;
+                }
+                base = s.base_link();
+            }
+            assert!(crossings >= 3, "{theta:?}: {crossings} crossings");
+            // ~1.7 J, of which ~0.4 J rolling; the step of a switch inside
+            // a tick leaves at most ~0.5 mJ. Before: +0.3-1.6 J a crossing.
+            assert!(hi - e0 < 1e-3, "{theta:?}: +{} J", hi - e0);
+        }
     }
 
     #[test]

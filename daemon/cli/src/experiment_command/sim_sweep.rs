@@ -63,6 +63,9 @@ pub struct SimSweepArgs {
     /// Configuration file (gains, limits, calibration) [default: the shipped daemon/config/rdbd.toml].
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Path objective: least articulation at L_max, or the paper's plain max-L (the pinned runs keep rdbd's default).
+    #[arg(long, default_value = "min-articulation", value_parser = ["min-articulation", "paper"])]
+    objective: String,
     /// Proportional gain, PWM duty per degree of error, for all joints (overrides the config).
     #[arg(long, value_name = "DUTY_PER_DEG")]
     kp: Option<f64>,
@@ -177,6 +180,12 @@ fn sim_params(a: &SimSweepArgs) -> Result<sim::SimParams, SweepError> {
     Ok(sim::SimParams::from_toml_str(&text)?)
 }
 
+impl SimSweepArgs {
+    fn objective(&self) -> Objective {
+        Objective::from_name(&self.objective).unwrap_or_default()
+    }
+}
+
 /// `rdbd experiment sim-sweep`: the grid (or one traced run), printed.
 pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
     let sim = sim_params(a)?;
@@ -219,7 +228,7 @@ pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
         .cells()
         .into_iter()
         .filter(|c| a.only.is_empty() || a.only.contains(&c.name()));
-    let cells = batch::prepare_cells(selected, &robot, &config.config, Objective::MinArticulation)?;
+    let cells = batch::prepare_cells(selected, &robot, &config.config, a.objective())?;
     let inputs = batch::BatchInputs {
         robot: &robot,
         config: &config.config,
@@ -244,7 +253,7 @@ pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
                         .collect::<String>()
                 ),
                 config: config.name.clone(),
-                objective: Objective::MinArticulation.name().to_string(),
+                objective: a.objective().name().to_string(),
                 energy_window: experiment::EnergyWindow::Playback,
             };
             let o = experiment::write_batch(dir, &grid, &runs, &robot, &cells, &from)?;
@@ -351,7 +360,7 @@ fn trace(
         },
         ..GridSpec::paper()
     };
-    let prepared = batch::prepare(&one, robot, &config.config, Objective::MinArticulation)?;
+    let prepared = batch::prepare(&one, robot, &config.config, a.objective())?;
     let t = &prepared[0].trajectory;
     let mut board = Traced {
         board: batch::sim_board(sim, robot, &config.calibration, seed),
