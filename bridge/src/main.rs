@@ -189,33 +189,35 @@ fn serve_recordings(opts: PlaybackOptions) -> Result<(), Box<dyn std::error::Err
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clap::CommandFactory;
+
+    /// The parser `main` uses (negative numbers as values).
+    fn parse<const N: usize>(args: [&str; N]) -> Result<Cli, clap::Error> {
+        cmdline::try_parse_from(args)
+    }
 
     #[test]
     fn the_command_line_is_well_formed_and_listens_on_loopback_by_default() {
-        Cli::command().debug_assert();
-        let cli = Cli::try_parse_from(["rdb-bridge"]).unwrap();
+        cmdline::assert_command::<Cli>();
+        let cli = parse(["rdb-bridge"]).unwrap();
         let addr = listen_addr(&cli.listen).unwrap();
         assert!(addr.ip().is_loopback());
         assert_eq!(addr.port(), 8765);
         assert!(!cli.allow_control);
         // The poll period: 1 to 50 ms, anything else refused by name.
         assert_eq!(
-            Cli::try_parse_from(["rdb-bridge", "--poll-ms", "50"])
-                .unwrap()
-                .poll_ms,
+            parse(["rdb-bridge", "--poll-ms", "50"]).unwrap().poll_ms,
             50
         );
         for bad in ["0", "51", "x"] {
-            let e = Cli::try_parse_from(["rdb-bridge", "--poll-ms", bad])
+            let e = parse(["rdb-bridge", "--poll-ms", bad])
                 .unwrap_err()
                 .to_string();
             assert!(e.contains("--poll-ms"), "{bad}: {e}");
         }
         // --run needs --runs; --runs does not take --allow-control.
-        assert!(Cli::try_parse_from(["rdb-bridge", "--run", "x"]).is_err());
-        assert!(Cli::try_parse_from(["rdb-bridge", "--runs", "d", "--allow-control"]).is_err());
-        let cli = Cli::try_parse_from(["rdb-bridge", "--runs", "d", "--run", "x"]).unwrap();
+        assert!(parse(["rdb-bridge", "--run", "x"]).is_err());
+        assert!(parse(["rdb-bridge", "--runs", "d", "--allow-control"]).is_err());
+        let cli = parse(["rdb-bridge", "--runs", "d", "--run", "x"]).unwrap();
         assert_eq!(
             (cli.runs.unwrap(), cli.run.unwrap()),
             ("d".into(), "x".to_string())

@@ -5,7 +5,10 @@
 //!   `-1`, unless the option allows negative numbers. Every option that
 //!   takes a value takes one here, in every subcommand, so a negative value
 //!   reaches the option's own check and is refused (or taken) naming the
-//!   option, not reported as `unexpected argument '-1' found`.
+//!   option, not reported as `unexpected argument '-1' found`. What clap
+//!   counts as a negative number: a minus, digits and at most one point
+//!   (`-10`, `-0.5`, `-1e3`); `-1e-3`, `-.5`, `-inf` and a list starting
+//!   with one (`-2,4`) are still read as flags: write `--phi=-1e-3`.
 //! * Value parsers ([`finite`], [`positive`], [`non_negative`],
 //!   [`in_range`]) for `f64` options: `nan` and `inf` parse as `f64`, and a
 //!   NaN passes every `<`/`>` check written as "refuse if below": these

@@ -282,7 +282,7 @@ pub struct BatchInputs<'a> {
     /// it and the loop converts with it, as in a loopback run.
     pub calibration: &'a Calibration,
     pub sim: sim::SimParams,
-    /// Every cell of the grid ([`prepare`]).
+    /// Every cell the runs play ([`prepare`], or [`prepare_cells`] for some).
     pub cells: &'a [Prepared],
 }
 

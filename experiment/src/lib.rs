@@ -63,7 +63,7 @@ pub enum ExperimentError {
         source: std::io::Error,
     },
     /// A cell of the selection cannot be played on this robot.
-    #[error("cell {cell} of the grid: {problem}; leave it out of --lengths, --rates or --gaits")]
+    #[error("cell {cell} of the grid: {problem}; leave it out of --lengths, --rates or --gaits (sim-sweep: or of --only)")]
     Cell { cell: String, problem: String },
     /// The state file of a hardware grid cannot be used.
     #[error("{}: {problem}", path.display())]

@@ -59,8 +59,8 @@ struct Cli {
     /// Plot window, seconds (up to 600: the history is held in memory).
     #[arg(long, default_value_t = 10.0, value_parser = cmdline::in_range(0.0, true, MAX_WINDOW_S))]
     window: f64,
-    /// Kp step of +/-, within (0, 1] (0.1 = 10 %: + multiplies Kp by 1.1, - divides it by 1.1).
-    #[arg(long, default_value_t = 0.1, value_parser = cmdline::in_range(0.0, true, 1.0))]
+    /// Kp step of +/-, 0.001 to 1 (0.1 = 10 %: + multiplies Kp by 1.1, - divides it by 1.1).
+    #[arg(long, default_value_t = 0.1, value_parser = cmdline::in_range(0.001, false, 1.0))]
     kp_step: f64,
     /// Send one request and print the answer: pause, resume, stop, estop,
     /// kp=VALUE (all joints) or kp=VALUE@J (joint 1..3).

@@ -349,12 +349,13 @@ fn a_run_with_stderr_a_closed_pipe_still_ends_and_reports() {
 /// Negative numbers, NaN and out-of-range numbers on every program's
 /// command line. Before: clap read a negative value as an unknown flag
 /// (`rdb-traj scene closed --phi -10` refused a meaningful angle as
-/// `unexpected argument '-1' found`), `--duration nan` (rdb-mon,
-/// rdb-sim) and `--reset-after-s nan` were taken and never came, rdb-mon
+/// `unexpected argument '-1' found`), `--duration nan` (rdb-mon),
+/// `--duration-s nan` (rdb-sim) and `--reset-after-s nan` were taken and never came, rdb-mon
 /// took a window or Kp step of 0 or less, rdb-sim a stall every 0 s, and
 /// rdb-log clamped `--poll-ms 100` to 50 without a word. Now each is refused
-/// at once (an exit status, not a signal from the test's time limit), the message naming the option and the value, and a
-/// negative value that means something is taken.
+/// at once (an exit status, not a signal from the test's time limit),
+/// the message naming the option and the value, and a negative value
+/// that means something is taken.
 #[test]
 fn bad_numbers_are_refused_naming_the_option_and_negative_ones_are_values() {
     let dir = temp_dir("hostile-numbers");

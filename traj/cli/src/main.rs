@@ -466,20 +466,21 @@ fn show(robot: &Robot, cache: &PathCache, objective: Objective, what: &str) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clap::CommandFactory;
 
     #[test]
     fn the_command_line_is_well_formed() {
-        Cli::command().debug_assert();
+        cmdline::assert_command::<Cli>();
     }
 
     #[test]
     fn log_format_is_text_by_default_json_on_request_and_nothing_else() {
-        let cli = Cli::try_parse_from(["rdb-traj", "list"]).unwrap();
+        let cli = cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "list"]).unwrap();
         assert_eq!(cli.log_format, LogFormat::Text);
-        let cli = Cli::try_parse_from(["rdb-traj", "list", "--log-format", "json"]).unwrap();
+        let cli =
+            cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "list", "--log-format", "json"])
+                .unwrap();
         assert_eq!(cli.log_format, LogFormat::Json);
-        let e = Cli::try_parse_from(["rdb-traj", "--log-format", "xml", "list"])
+        let e = cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "--log-format", "xml", "list"])
             .err()
             .unwrap()
             .to_string();
@@ -499,8 +500,8 @@ mod tests {
 
     #[test]
     fn plot_replay_needs_a_csv_and_takes_out_and_title() {
-        assert!(Cli::try_parse_from(["rdb-traj", "plot-replay"]).is_err());
-        let cli = Cli::try_parse_from([
+        assert!(cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "plot-replay"]).is_err());
+        let cli = cmdline::try_parse_from::<Cli, _, _>([
             "rdb-traj",
             "plot-replay",
             "r.csv",
@@ -520,12 +521,13 @@ mod tests {
 
     #[test]
     fn plot_experiments_takes_a_directory_and_defaults_to_out_experiments() {
-        let cli = Cli::try_parse_from(["rdb-traj", "plot-experiments", "grid"]).unwrap();
+        let cli =
+            cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "plot-experiments", "grid"]).unwrap();
         let Command::PlotExperiments { dir } = cli.command else {
             panic!("not plot-experiments")
         };
         assert_eq!(dir, PathBuf::from("grid"));
-        let cli = Cli::try_parse_from(["rdb-traj", "plot-experiments"]).unwrap();
+        let cli = cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "plot-experiments"]).unwrap();
         let Command::PlotExperiments { dir } = cli.command else {
             panic!("not plot-experiments")
         };
@@ -534,6 +536,6 @@ mod tests {
 
     #[test]
     fn plot_needs_something_to_plot() {
-        assert!(Cli::try_parse_from(["rdb-traj", "plot"]).is_err());
+        assert!(cmdline::try_parse_from::<Cli, _, _>(["rdb-traj", "plot"]).is_err());
     }
 }
