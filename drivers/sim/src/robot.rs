@@ -181,6 +181,62 @@ enum Hold {
 /// Contact ties closer than this (mm) count as the same height.
 const CONTACT_TOL_MM: f64 = 1e-9;
 
+/// The links' kinetic energy ½·q̇ᵀ·M·q̇ as a function of φ̇ alone, the
+/// joints' rates held: a·φ̇² + b·φ̇ + c, J.
+#[derive(Debug, Clone, Copy)]
+struct KineticInPhiDot {
+    a: f64,
+    b: f64,
+    c: f64,
+}
+
+impl KineticInPhiDot {
+    fn of(m: &[[f64; 4]; 4], theta_dot: &[f64; 3]) -> KineticInPhiDot {
+        let b = (0..3).map(|j| m[0][j + 1] * theta_dot[j]).sum();
+        let c = (0..3)
+            .flat_map(|j| (0..3).map(move |k| (j, k)))
+            .map(|(j, k)| 0.5 * theta_dot[j] * m[j + 1][k + 1] * theta_dot[k])
+            .sum();
+        KineticInPhiDot {
+            a: 0.5 * m[0][0],
+            b,
+            c,
+        }
+    }
+
+    /// The φ̇ of the least energy.
+    fn least_phi_dot(&self) -> f64 {
+        if self.a > 0.0 {
+            -self.b / (2.0 * self.a)
+        } else {
+            0.0
+        }
+    }
+
+    fn at(&self, phi_dot: f64) -> f64 {
+        (self.a * phi_dot + self.b) * phi_dot + self.c
+    }
+
+    /// The φ̇ at which the energy is `energy`, on the side of `near` (the
+    /// root nearer it); `None` when no φ̇ gives that little.
+    fn phi_dot_for(&self, energy: f64, near: f64) -> Option<f64> {
+        let disc = self.b * self.b - 4.0 * self.a * (self.c - energy);
+        if !(disc >= 0.0 && self.a > 0.0) {
+            return None;
+        }
+        let root = disc.sqrt();
+        let (lo, hi) = (
+            (-self.b - root) / (2.0 * self.a),
+            (-self.b + root) / (2.0 * self.a),
+        );
+        Some(if (near - lo).abs() <= (near - hi).abs() {
+            lo
+        } else {
+            hi
+        })
+    }
+}
+
 fn signum0(x: f64) -> f64 {
     if x > 0.0 {
         1.0
@@ -1080,6 +1136,8 @@ impl SimRobot {
     /// drop is absorbed by the landing. The switch never makes energy.
     fn cross_the_feet(&mut self, to: usize) {
         let g = self.drawn.rolling.gravity_m_s2;
+        // The potential, and the kinetic energy as a function of φ̇ (the
+        // joints keep their rates), on base `base`.
         let on = |s: &SimRobot, base: usize| {
             let p = s
                 .kin
@@ -1088,30 +1146,43 @@ impl SimRobot {
                 / 1000.0;
             let pose = s.chain.pose(&s.theta, base, true);
             let v = s.chain.potential(&pose, s.phi, p, g);
-            (v, s.chain.inertia_between(&pose, p, p))
+            let support = Support::Ground {
+                phi: s.phi,
+                phi_dot: s.phi_dot,
+                contact: p,
+                centre: p,
+            };
+            let m = s.chain.dynamics(&pose, &s.theta_dot, support, g).m;
+            (v, KineticInPhiDot::of(&m, &s.theta_dot))
         };
-        let (v_from, inertia_from) = on(self, self.base);
-        let (v_to, inertia_to) = on(self, to);
+        let (v_from, kinetic_from) = on(self, self.base);
+        let (v_to, kinetic_to) = on(self, to);
         let climb = v_to - v_from;
-        // The rolling energy it brings is about the contact it leaves: with
-        // the joints far off nominal the inertia about the other foot's
-        // contact differs severalfold, and keeping φ̇ across the switch
-        // made ½·ΔI·φ̇² (the paper objective's 4 mm path, joint 3 at 150°:
-        // +1.6 J at 720 °/s, a robot spinning up to 10⁵ °/s).
-        let rolling = 0.5 * inertia_from * self.phi_dot * self.phi_dot;
-        if climb > 0.0 && rolling <= climb {
-            // Held on the feet, on the side it came from (φ = 0 is link 0's).
-            let turn = (self.phi / std::f64::consts::TAU).round() * std::f64::consts::TAU;
-            self.phi = if self.base == 0 { turn } else { turn - 1e-9 };
-            self.phi_dot = 0.0;
-            return;
+        // The energy it brings is about the contact it leaves, and φ̇ after
+        // the switch is what leaves that energy (less a climb; a drop is
+        // absorbed by the landing) about the new one. With the joints far
+        // off nominal the inertias about the two feet's contacts differ
+        // severalfold: keeping φ̇ across the switch made ½·ΔI·φ̇² (the
+        // paper objective's 4 mm path, joint 3 at 150°: +1.6 J at 720 °/s,
+        // a robot spinning up to 10⁵ °/s).
+        let left = kinetic_from.at(self.phi_dot) - climb.max(0.0);
+        // After a drop the robot lands whatever the joints do: at least at
+        // the least energy the new support has (the joints' rates alone).
+        let landing = (climb <= 0.0).then(|| kinetic_to.least_phi_dot());
+        match kinetic_to.phi_dot_for(left, self.phi_dot).or(landing) {
+            Some(phi_dot) => {
+                self.phi_dot = phi_dot;
+                self.base = to;
+                self.contact = None;
+            }
+            None => {
+                // Not enough to climb the step: held on the feet, on the
+                // side it came from (φ = 0 is link 0's).
+                let turn = (self.phi / std::f64::consts::TAU).round() * std::f64::consts::TAU;
+                self.phi = if self.base == 0 { turn } else { turn - 1e-9 };
+                self.phi_dot = 0.0;
+            }
         }
-        // A climb is paid from it, a drop absorbed by the landing: the same
-        // or less rolling energy about the new contact.
-        let left = rolling - climb.max(0.0);
-        self.phi_dot = self.phi_dot.signum() * (2.0 * left / inertia_to).sqrt();
-        self.base = to;
-        self.contact = None;
     }
 
     fn step_walking(&mut self) {
