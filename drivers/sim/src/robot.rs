@@ -2411,6 +2411,36 @@ mod tests {
     }
 
     #[test]
+    fn the_feet_switchs_phi_dot_has_the_energy_asked_on_the_side_asked() {
+        // M of a robot whose joints move: φ̇ and θ̇ couple.
+        let m = [
+            [0.02, 0.004, -0.002, 0.001],
+            [0.004, 0.3, 0.0, 0.0],
+            [-0.002, 0.0, 0.3, 0.0],
+            [0.001, 0.0, 0.0, 0.3],
+        ];
+        let k = KineticInPhiDot::of(&m, &[0.5, -0.2, 0.3]);
+        // The same as ½·q̇ᵀ·M·q̇ at any φ̇.
+        for w in [-7.0, -0.3, 0.0, 2.0, 12.0] {
+            let q = [w, 0.5, -0.2, 0.3];
+            let full: f64 = (0..4)
+                .flat_map(|i| (0..4).map(move |j| (i, j)))
+                .map(|(i, j)| 0.5 * q[i] * m[i][j] * q[j])
+                .sum();
+            assert!((k.at(w) - full).abs() < 1e-12, "{w}: {} vs {full}", k.at(w));
+        }
+        for near in [-10.0, 10.0] {
+            let w = k.phi_dot_for(1.0, near).unwrap();
+            assert!((k.at(w) - 1.0).abs() < 1e-9);
+            assert_eq!(w.signum(), near.signum(), "the root on near's side");
+        }
+        // Less than the joints' rates alone hold: no φ̇ gives it.
+        let least = k.at(k.least_phi_dot());
+        assert!(k.phi_dot_for(least - 1e-6, 1.0).is_none());
+        assert!(k.phi_dot_for(least + 1e-6, 1.0).is_some());
+    }
+
+    #[test]
     fn deterministic_for_a_seed() {
         let run = |seed| {
             let mut s = SimRobot::default_rdb(seed);
