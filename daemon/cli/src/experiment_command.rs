@@ -130,10 +130,8 @@ impl SelectionArgs {
 
 impl ExperimentArgs {
     fn objective(&self) -> Objective {
-        match self.objective.as_str() {
-            "paper" => Objective::MaxLength,
-            _ => Objective::MinArticulation,
-        }
+        // clap's value list admits only names Objective knows.
+        Objective::from_name(&self.objective).unwrap_or_default()
     }
 }
 

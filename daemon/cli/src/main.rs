@@ -280,10 +280,10 @@ fn trajectory_name(cli: &Cli) -> &str {
 
 /// `--objective`, if given.
 fn objective(cli: &Cli) -> Option<Objective> {
-    cli.objective.as_deref().map(|o| match o {
-        "paper" => Objective::MaxLength,
-        _ => Objective::MinArticulation,
-    })
+    // clap's value list admits only names Objective knows.
+    cli.objective
+        .as_deref()
+        .map(|o| Objective::from_name(o).unwrap_or_default())
 }
 
 /// The catalogue on stdout. A reader that stops reading (`| head`) ends the
