@@ -315,6 +315,10 @@ impl<'a> Records<'a> {
             let start = self.offset;
             self.offset += RECORD_HEAD + data.len();
             if opcode == mcap::records::op::CHUNK {
+                if let Err(e) = records_fit_in_chunk(data) {
+                    // A damaged chunk: said, and read on after it.
+                    return Some(Err(e));
+                }
                 // Whole and checked before its first record (a chunk
                 // that declares CRC 0 has none to check).
                 let reader = LinearReader::new_with_options(
@@ -353,6 +357,49 @@ impl Iterator for Records<'_> {
             None => self.next_outer(),
         }
     }
+}
+
+/// mcap's reader takes an uncompressed chunk's records on trust: one that
+/// runs past the chunk's records length underflows its count of what is
+/// left (a panic with overflow checks, found by `make fuzz`; a count that
+/// wraps without). So each record of an uncompressed chunk must fit in what
+/// is left of the chunk's records before mcap reads them. `data` is the
+/// chunk record's body: start and end time, uncompressed size (u64 each),
+/// CRC (u32), compression (u32 length and bytes), records length (u64),
+/// records. A header too short to hold that is left to mcap to report.
+fn records_fit_in_chunk(data: &[u8]) -> McapResult<()> {
+    let u64_at = |at: usize| {
+        data.get(at..at.checked_add(8)?)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    };
+    let Some(name) = data.get(28..32) else {
+        return Ok(());
+    };
+    let name_len = u32::from_le_bytes(name.try_into().expect("4 bytes")) as usize;
+    let Some(at) = 32usize.checked_add(name_len) else {
+        return Ok(());
+    };
+    let (Some(records_len), true) = (u64_at(at), name_len == 0) else {
+        return Ok(());
+    };
+    let records = &data[at + 8..];
+    let (mut rest, mut pos) = (records_len, 0usize);
+    while rest > 0 {
+        let Some(len) = records.get(pos + 1..pos + 9) else {
+            return if rest < 9 {
+                Err(mcap::McapError::UnexpectedEoc)
+            } else {
+                Ok(())
+            };
+        };
+        let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
+        if rest < 9 || len > rest - 9 {
+            return Err(mcap::McapError::UnexpectedEoc);
+        }
+        rest -= 9 + len;
+        pos = pos.saturating_add(9).saturating_add(len as usize);
+    }
+    Ok(())
 }
 
 /// A chunk record whose length is still the writer's placeholder (all
