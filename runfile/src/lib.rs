@@ -375,11 +375,12 @@ fn records_fit_in_chunk(data: &[u8]) -> McapResult<()> {
     let Some(name) = data.get(28..32) else {
         return Ok(());
     };
-    let name_len = u32::from_le_bytes(name.try_into().expect("4 bytes")) as usize;
-    let Some(at) = 32usize.checked_add(name_len) else {
+    if name != [0; 4] {
+        // Compressed: mcap counts the compressed bytes it feeds itself.
         return Ok(());
-    };
-    let (Some(records_len), true) = (u64_at(at), name_len == 0) else {
+    }
+    let at = 32;
+    let Some(records_len) = u64_at(at) else {
         return Ok(());
     };
     let records = &data[at + 8..];

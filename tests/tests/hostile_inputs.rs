@@ -350,8 +350,8 @@ fn a_run_with_stderr_a_closed_pipe_still_ends_and_reports() {
 /// command line. Before: clap read a negative value as an unknown flag
 /// (`rdb-traj scene closed --phi -10` refused a meaningful angle as
 /// `unexpected argument '-1' found`), `--duration nan` (rdb-mon),
-/// `--duration-s nan` (rdb-sim) and `--reset-after-s nan` were taken and never came, rdb-mon
-/// took a window or Kp step of 0 or less, rdb-sim a stall every 0 s, and
+/// `--duration-s nan` (rdb-sim) and `--reset-after-s nan` were taken and
+/// never came, rdb-mon took a window or Kp step of 0 or less, rdb-sim a stall every 0 s, and
 /// rdb-log clamped `--poll-ms 100` to 50 without a word. Now each is refused
 /// at once (an exit status, not a signal from the test's time limit),
 /// the message naming the option and the value, and a negative value
@@ -361,60 +361,33 @@ fn bad_numbers_are_refused_naming_the_option_and_negative_ones_are_values() {
     let dir = temp_dir("hostile-numbers");
     let png = dir.path().join("scene.png");
     let png = png.to_str().unwrap();
-    let refused: &[(&str, &[&str], &str)] = &[
-        (
-            "rdb-mon",
-            &["--print", "--duration", "nan"],
-            "'nan' for '--duration",
-        ),
-        (
-            "rdb-mon",
-            &["--print", "--duration", "-1"],
-            "'-1' for '--duration",
-        ),
-        (
-            "rdb-mon",
-            &["--print", "--window", "0"],
-            "'0' for '--window",
-        ),
-        (
-            "rdb-mon",
-            &["--print", "--window", "1e9"],
-            "'1e9' for '--window",
-        ),
-        ("rdb-mon", &["--kp-step", "-0.1"], "'-0.1' for '--kp-step"),
-        ("rdb-mon", &["--kp-step", "inf"], "'inf' for '--kp-step"),
-        (
-            "rdb-log",
-            &["--once", "--poll-ms", "100"],
-            "'100' for '--poll-ms",
-        ),
-        (
-            "rdb-log",
-            &["--once", "--poll-ms", "-1"],
-            "'-1' for '--poll-ms",
-        ),
-        ("rdb-bridge", &["--poll-ms", "-1"], "'-1' for '--poll-ms"),
+    // Refused by the option's value parser: clap's message names both.
+    let by_clap: &[(&str, &[&str], &str, &str)] = &[
+        ("rdb-mon", &["--print"], "--duration", "nan"),
+        ("rdb-mon", &["--print"], "--duration", "-1"),
+        ("rdb-mon", &["--print"], "--window", "0"),
+        ("rdb-mon", &["--print"], "--window", "1e9"),
+        ("rdb-mon", &[], "--kp-step", "-0.1"),
+        ("rdb-mon", &[], "--kp-step", "inf"),
+        ("rdb-log", &["--once"], "--poll-ms", "100"),
+        ("rdb-log", &["--once"], "--poll-ms", "-1"),
+        ("rdb-bridge", &[], "--poll-ms", "-1"),
+        ("rdb-sim", &["--pty"], "--duration-s", "nan"),
+        ("rdb-sim", &["--pty"], "--duration-s", "-1"),
+        ("rdb-sim", &["--pty"], "--reset-after-s", "nan"),
         (
             "rdb-sim",
-            &["--pty", "--duration-s", "nan"],
-            "'nan' for '--duration-s",
+            &["--pty", "--stall-ms", "5"],
+            "--stall-every-s",
+            "0",
         ),
-        (
-            "rdb-sim",
-            &["--pty", "--duration-s", "-1"],
-            "'-1' for '--duration-s",
-        ),
-        (
-            "rdb-sim",
-            &["--pty", "--reset-after-s", "nan"],
-            "'nan' for '--reset-after-s",
-        ),
-        (
-            "rdb-sim",
-            &["--pty", "--stall-ms", "5", "--stall-every-s", "0"],
-            "'0' for '--stall-every-s",
-        ),
+    ];
+    let by_clap = by_clap.iter().map(|&(program, before, option, value)| {
+        let args = [before, &[option, value]].concat();
+        (program, args, format!("'{value}' for '{option}"))
+    });
+    // Refused by the program's own check of the value.
+    let own: &[(&str, &[&str], &str)] = &[
         (
             "rdb-sim",
             &["--pty", "--clock-drift-ppm", "-20000"],
@@ -437,7 +410,11 @@ fn bad_numbers_are_refused_naming_the_option_and_negative_ones_are_values() {
             "--kp -0.1: must be within",
         ),
     ];
-    for (program, args, says) in refused {
+    let own = own
+        .iter()
+        .map(|&(program, args, says)| (program, args.to_vec(), says.to_string()));
+    let refused: Vec<_> = by_clap.chain(own).collect();
+    for (program, args, says) in &refused {
         let o = output(limited(program, args, dir.path()));
         let err = stderr(&o);
         let refused_at_once = !o.status.success() && o.status.code().is_some();

@@ -1133,7 +1133,9 @@ impl SimRobot {
     /// several millimetres: a step in the potential energy. The feet take
     /// that step (they are not modelled): the robot climbs it with its
     /// rolling energy or, without enough, stops on them where it was; a
-    /// drop is absorbed by the landing. The switch never makes energy.
+    /// drop is absorbed by the landing. The switch makes no energy, but
+    /// for the joints' own motion: after a drop the robot lands with at
+    /// least the kinetic energy the joints' rates alone hold.
     fn cross_the_feet(&mut self, to: usize) {
         let g = self.drawn.rolling.gravity_m_s2;
         // The potential, and the kinetic energy as a function of φ̇ (the
