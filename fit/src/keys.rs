@@ -46,6 +46,7 @@ const FIELDS: &[Field] = fields![
     rolling.viscous_nm_s: true,
     rolling.contact_patch_half_angle_deg: true,
     rolling.pile_stiffness_nm_per_rad: true,
+    rolling.joint_crossing_loss: true,
     rolling.gravity_m_s2: true,
     sensors.pot_noise_counts: false,
     sensors.shunt_noise_counts: false,
@@ -249,7 +250,7 @@ mod tests {
             select("rolling.viscous_nm_s, motor.gear_c*").unwrap(),
             ["motor.gear_coulomb_nm", "rolling.viscous_nm_s"]
         );
-        assert_eq!(select("rolling.*").unwrap().len(), 6);
+        assert_eq!(select("rolling.*").unwrap().len(), 7);
         assert_eq!(
             select(DEFAULT_SELECTION).unwrap(),
             DEFAULT_SELECTION.split(',').collect::<Vec<_>>()

@@ -84,11 +84,12 @@ pub const DEFAULT_EVALUATIONS: usize = 50;
 /// (the worm's backlash, compliance and running friction, the carpet pile's
 /// stiffness), which
 /// `--paper` fits too by default where the simulator has them.
-pub const PHYSICS_KEYS: [&str; 4] = [
+pub const PHYSICS_KEYS: [&str; 5] = [
     "motor.backlash_deg",
     "motor.compliance_rad_per_nm",
     "motor.worm_pitch_radius_mm",
     "rolling.pile_stiffness_nm_per_rad",
+    "rolling.joint_crossing_loss",
 ];
 
 /// What `--paper` fits when `--params` is not given: the default selection

@@ -60,11 +60,15 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
     );
     assert_ne!(truth[0], shipped.motor.gear_coulomb_nm);
 
-    // Six seconds of a run on the moved simulator, recorded by rdb-log. In
+    // Eight seconds of a run on the moved simulator, recorded by rdb-log. In
     // three (the first 90° of ψ) the robot has rolled too little to tell
     // the drive's friction from the carpet's: their correlation sat at the
     // 0.95 limit, and as the recordings differ a little from run to run the
-    // test failed in about one run of four.
+    // test failed in about one run of four. In six (to ψ = 180°, the rim
+    // just across joint 1) the joint crossings' loss of docs/simulator.md's
+    // step 19 left the fit in a local minimum (the friction +10 %, the
+    // carpet +29 %, at 2.6e3 times the noise); eight take it over the
+    // crossing and back to the truth.
     let file = support::record(
         dir.path(),
         "8mm_30dps",
@@ -72,7 +76,7 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
             "--sim-config".as_ref(),
             moved_file.as_os_str(),
             "--duration".as_ref(),
-            "6".as_ref(),
+            "8".as_ref(),
         ],
         LIMIT,
     );
@@ -114,6 +118,8 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
             "{key} not identifiable: {shown}"
         );
     }
+    // It followed the recording: no note of a fit far above the noise.
+    assert!(!shown.contains("NOTE the fit ends at"), "{shown}");
     // Everything else is the shipped file's.
     let mut back = fitted;
     back.motor.gear_coulomb_nm = shipped.motor.gear_coulomb_nm;
@@ -124,6 +130,42 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
     assert!(
         header.contains(&format!("fit {}", file.display())),
         "{header}"
+    );
+}
+
+#[test]
+fn a_fit_that_cannot_follow_its_recording_says_so() {
+    // The recording's drive has another gear ratio, which the fit is not
+    // asked to move: no carpet makes the simulator follow it.
+    let dir = temp_dir("fit-mismatch");
+    let other = sim::DEFAULT_SIM_TOML.replace("\ngear_ratio = 500.0\n", "\ngear_ratio = 350.0\n");
+    assert_ne!(other, sim::DEFAULT_SIM_TOML);
+    let other_file = dir.join("other-sim.toml");
+    std::fs::write(&other_file, &other).unwrap();
+    let file = support::record(
+        dir.path(),
+        "8mm_30dps",
+        &[
+            "--sim-config".as_ref(),
+            other_file.as_os_str(),
+            "--duration".as_ref(),
+            "3".as_ref(),
+        ],
+        LIMIT,
+    );
+    let o = fit(
+        &[
+            file.as_os_str(),
+            "--params".as_ref(),
+            "rolling.viscous_nm_s".as_ref(),
+        ],
+        &dir.join("cache"),
+    );
+    let shown = text(&o);
+    assert!(o.status.success(), "{shown}");
+    assert!(
+        shown.contains("NOTE the fit ends at") && shown.contains("times the sensors' noise"),
+        "{shown}"
     );
 }
 

@@ -32,8 +32,8 @@ pub struct FitArgs {
     paper: PaperArgs,
     /// The parameters to fit: dotted sim.toml keys, comma-separated, `*` and `?` as wildcards
     /// [default: the drive's friction and the carpet; with --paper also the worm's backlash,
-    /// compliance and pitch radius (its running friction) and the carpet pile's stiffness, where
-    /// the start file has them above 0].
+    /// compliance and pitch radius (its running friction), the carpet pile's stiffness and the
+    /// joint crossings' loss, where the start file has them above 0].
     #[arg(long, value_name = "KEYS")]
     params: Option<String>,
     /// Write the fitted parameters as a sim.toml (the start file with the fitted values).
@@ -433,5 +433,18 @@ fn describe(r: &FitReport) -> String {
     if let Some(e) = &r.held_out_errors {
         errors("held-out recordings", e);
     }
+    if r.fit_errors.cost_after > FAR_ABOVE_NOISE {
+        s += &format!(
+            "  NOTE the fit ends at {:.3e} times the sensors' noise (mean square): a local \
+             minimum of the residuals, or physics the simulator lacks; the intervals hold \
+             only for a simulator that follows the recordings. A longer recording (the rim \
+             across a joint or more) or another start (--sim-config) tells which\n",
+            r.fit_errors.cost_after
+        );
+    }
     s
 }
+
+/// A fit that follows its recordings ends near 1 (the residuals are the
+/// sensors' noise); one ending above this (3× the noise's RMS) did not.
+const FAR_ABOVE_NOISE: f64 = 9.0;

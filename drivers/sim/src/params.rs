@@ -107,12 +107,13 @@ impl Motor {
 /// it were written (labs' fitted sim.toml files, recordings' simulator
 /// documents), and its absence is its off value, 0, the physics those files
 /// ran with. Every other key is required.
-pub const KEYS_OFF_WHEN_ABSENT: [&str; 5] = [
+pub const KEYS_OFF_WHEN_ABSENT: [&str; 6] = [
     "motor.worm_pitch_radius_mm",
     "motor.backlash_deg",
     "motor.compliance_rad_per_nm",
     "rolling.contact_patch_half_angle_deg",
     "rolling.pile_stiffness_nm_per_rad",
+    "rolling.joint_crossing_loss",
 ];
 
 /// Feet per minute in one m/s.
@@ -173,6 +174,12 @@ pub struct Rolling {
     /// kinetic while rolling; also when absent).
     #[serde(default)]
     pub pile_stiffness_nm_per_rad: f64,
+    /// Share of the rolling energy (above the least the joints' motion
+    /// leaves) lost each time the rim crosses a joint from one link's arc to
+    /// the next: the joint's housing striking the carpet, 0 to < 1 (0: a
+    /// sharp corner crossed without loss, also when absent).
+    #[serde(default)]
+    pub joint_crossing_loss: f64,
     /// g, m/s².
     pub gravity_m_s2: f64,
 }
@@ -405,6 +412,15 @@ impl SimParams {
                 key: "rolling.contact_patch_half_angle_deg",
                 requirement: "< 30 (half of link 0's arc)",
                 value: patch,
+            });
+        }
+        // All of it lost would stop the robot dead at every joint.
+        let loss = self.rolling.joint_crossing_loss;
+        if !(loss.is_finite() && (0.0..1.0).contains(&loss)) {
+            return Err(SimError::Invalid {
+                key: "rolling.joint_crossing_loss",
+                requirement: "0 to < 1 (a share of the rolling energy)",
+                value: loss,
             });
         }
         if self.rolling.kinetic_torque_nm > self.rolling.static_torque_nm {

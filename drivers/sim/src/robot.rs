@@ -217,6 +217,15 @@ impl KineticInPhiDot {
         (self.a * phi_dot + self.b) * phi_dot + self.c
     }
 
+    /// φ̇ after an impact that takes the share `loss` (0 to 1) of the energy
+    /// above the least, `at(least_phi_dot())`: that excess scales by
+    /// 1 − loss, so no loss makes energy (scaling φ̇ itself would, when the
+    /// joints' motion is against it), and the side of the least φ̇ is kept.
+    fn after_losing(&self, phi_dot: f64, loss: f64) -> f64 {
+        let least = self.least_phi_dot();
+        least + (1.0 - loss).sqrt() * (phi_dot - least)
+    }
+
     /// The φ̇ at which the energy is `energy`, on the side of `near` (the
     /// root nearer it); `None` when no φ̇ gives that little.
     fn phi_dot_for(&self, energy: f64, near: f64) -> Option<f64> {
@@ -522,9 +531,17 @@ impl SimRobot {
     /// Mechanical energy while rolling, J: kinetic energy of the links and
     /// the motor rotors plus the links' potential energy above the ground.
     /// With no friction anywhere and the motors unpowered it is conserved,
-    /// except for the loss when the contact hops across a notch
+    /// except for the loss when the contact hops across a notch and, with
+    /// `rolling.joint_crossing_loss` > 0, when the rim crosses a joint
     /// (docs/simulator.md).
     pub fn mechanical_energy_j(&self) -> f64 {
+        let (kinetic, potential) = self.energies_j();
+        kinetic + potential
+    }
+
+    /// The kinetic energy (links, rotors, drive springs) and the potential
+    /// of [`SimRobot::mechanical_energy_j`], J.
+    fn energies_j(&self) -> (f64, f64) {
         let p = match self.contact_patch() {
             Some(patch) => patch.centre + self.bottom_of_arc(),
             None => self
@@ -554,7 +571,10 @@ impl SimRobot {
             .map(|w| 0.5 * m.rotor_inertia_kgm2 * (m.gear_ratio * w).powi(2))
             .sum();
         let springs: f64 = (0..3).map(|j| self.spring_energy_j(j)).sum();
-        d.kinetic(&qdot) + rotors + springs + self.chain.potential(&pose, self.phi, p, g)
+        (
+            d.kinetic(&qdot) + rotors + springs,
+            self.chain.potential(&pose, self.phi, p, g),
+        )
     }
 
     /// The stiffness k (N·m/rad) and half the dead band b (rad) of the drive
@@ -989,6 +1009,7 @@ impl SimRobot {
             } else {
                 self.make_base(p.neighbour, Vector2::zeros());
             }
+            self.cross_a_joint();
             patch = self.contact_patch();
         }
         if let Some(patch) = patch {
@@ -1019,7 +1040,11 @@ impl SimRobot {
             }
         }
         let q = match feature {
-            Feature::Arc(link) if link != self.base => self.make_base(link, q),
+            Feature::Arc(link) if link != self.base => {
+                let q = self.make_base(link, q);
+                self.cross_a_joint();
+                q
+            }
             _ => q,
         };
         self.contact = Some((feature, q));
@@ -1136,6 +1161,36 @@ impl SimRobot {
     /// drop is absorbed by the landing. The switch makes no energy, but
     /// for the joints' own motion: after a drop the robot lands with at
     /// least the kinetic energy the joints' rates alone hold.
+    /// The rim has left one link's arc for the next one's over the joint
+    /// between them (the base is the new link): the landing on the new arc,
+    /// the joint's housing on the pile, keeps `1 − rolling.joint_crossing_loss`
+    /// of the rolling's energy above the least the joints' own motion leaves
+    /// ([`KineticInPhiDot::after_losing`]; 0, off: rigid arcs meeting in a
+    /// sharp corner are crossed without loss, docs/simulator.md "Joint
+    /// crossings").
+    fn cross_a_joint(&mut self) {
+        // A file holds it below 1; a fit's trial may not (all is lost then).
+        let loss = self.drawn.rolling.joint_crossing_loss.clamp(0.0, 1.0);
+        if loss == 0.0 {
+            return;
+        }
+        let p = self
+            .kin
+            .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM)
+            .point()
+            / 1000.0;
+        let pose = self.chain.pose(&self.theta, self.base, true);
+        let support = Support::Ground {
+            phi: self.phi,
+            phi_dot: self.phi_dot,
+            contact: p,
+            centre: p,
+        };
+        let g = self.drawn.rolling.gravity_m_s2;
+        let m = self.chain.dynamics(&pose, &self.theta_dot, support, g).m;
+        self.phi_dot = KineticInPhiDot::of(&m, &self.theta_dot).after_losing(self.phi_dot, loss);
+    }
+
     fn cross_the_feet(&mut self, to: usize) {
         let g = self.drawn.rolling.gravity_m_s2;
         // The potential, and the kinetic energy as a function of φ̇ (the
@@ -1340,6 +1395,18 @@ mod tests {
         );
         let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
         assert!(err.contains("rolling.pile_stiffness_nm_per_rad"), "{err}");
+    }
+
+    #[test]
+    fn a_joint_crossing_loss_outside_0_to_1_is_rejected() {
+        for bad in ["-0.1", "1.0", "nan"] {
+            let text = DEFAULT_SIM_TOML.replace(
+                "joint_crossing_loss = ",
+                &format!("joint_crossing_loss = {bad} #"),
+            );
+            let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
+            assert!(err.contains("rolling.joint_crossing_loss"), "{bad}: {err}");
+        }
     }
 
     #[test]
@@ -1631,6 +1698,8 @@ mod tests {
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = viscous_nm_s;
         p.rolling.contact_patch_half_angle_deg = patch_deg;
+        // Rigid arcs meet in sharp corners: the geometry alone keeps energy.
+        p.rolling.joint_crossing_loss = 0.0;
         SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
     }
 
@@ -2440,6 +2509,79 @@ mod tests {
         let least = k.at(k.least_phi_dot());
         assert!(k.phi_dot_for(least - 1e-6, 1.0).is_none());
         assert!(k.phi_dot_for(least + 1e-6, 1.0).is_some());
+    }
+
+    #[test]
+    fn a_joint_crossing_takes_the_share_asked_of_the_energy_above_the_least() {
+        let m = [
+            [0.02, 0.004, -0.002, 0.001],
+            [0.004, 0.3, 0.0, 0.0],
+            [-0.002, 0.0, 0.3, 0.0],
+            [0.001, 0.0, 0.0, 0.3],
+        ];
+        let k = KineticInPhiDot::of(&m, &[0.5, -0.2, 0.3]);
+        let least = k.least_phi_dot();
+        let e_least = k.at(least);
+        for w in [-7.0, -0.3, 0.0, 2.0, 12.0] {
+            for loss in [0.0, 0.25, 0.93, 1.0] {
+                let after = k.after_losing(w, loss);
+                let (before_j, after_j) = (k.at(w) - e_least, k.at(after) - e_least);
+                assert!(
+                    (after_j - (1.0 - loss) * before_j).abs() < 1e-12,
+                    "{w} {loss}: {after_j} vs {before_j}"
+                );
+                // On the side it was (of the least φ̇), never past it.
+                assert!((after - least) * (w - least) >= 0.0, "{w} {loss}: {after}");
+            }
+        }
+        // A φ̇ between rest and the least (the joints' motion drives the
+        // body): scaling φ̇ would make energy there, the excess never does.
+        let against = least * 0.5;
+        assert!(least != 0.0);
+        assert!(k.at(against * 0.93f64.sqrt()) > k.at(against));
+        assert!(k.at(k.after_losing(against, 0.93)) < k.at(against));
+    }
+
+    #[test]
+    fn the_housing_takes_its_share_at_every_joint_crossing_and_makes_no_energy() {
+        // Frictionless, a convex corner at joint 2: without the loss the
+        // swing keeps its energy (`energy_is_conserved_rolling_over_...`);
+        // with it each crossing lands on the next arc with 1 − loss of its
+        // kinetic energy (the joints still: the least is at rest).
+        let th = shape_near_joint_2(4.0);
+        let psi = Kinematics::new(&Robot::default_rdb())
+            .cg_offset(&th, 2)
+            .angle;
+        let mut p = SimParams::default().nominal().rigid();
+        p.rolling.static_torque_nm = 0.0;
+        p.rolling.kinetic_torque_nm = 0.0;
+        p.rolling.viscous_nm_s = 0.0;
+        p.rolling.contact_patch_half_angle_deg = 0.0;
+        p.rolling.joint_crossing_loss = 0.4;
+        let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+        s.set_joint_angles(th);
+        s.set_phi(psi + 35f64.to_radians());
+        let mut e = s.mechanical_energy_j();
+        let mut crossings = 0;
+        let mut base = s.base_link();
+        for _ in 0..4000 {
+            let kinetic = s.energies_j().0;
+            s.step_tick();
+            let now = s.mechanical_energy_j();
+            assert!(now - e < 1e-6, "energy grew by {} J", now - e);
+            if s.base_link() != base {
+                crossings += 1;
+                base = s.base_link();
+                // The tick's own steps move it a little more.
+                let lost = e - now;
+                assert!(
+                    (lost / kinetic - 0.4).abs() < 0.05,
+                    "crossing {crossings}: lost {lost} J of {kinetic} J"
+                );
+            }
+            e = now;
+        }
+        assert!(crossings >= 2, "{crossings} crossings");
     }
 
     #[test]
