@@ -46,7 +46,7 @@ const FIELDS: &[Field] = fields![
     rolling.viscous_nm_s: true,
     rolling.contact_patch_half_angle_deg: true,
     rolling.pile_stiffness_nm_per_rad: true,
-    rolling.joint_crossing_loss: true,
+    rolling.joint_crossing_decrement: true,
     rolling.gravity_m_s2: true,
     sensors.pot_noise_counts: false,
     sensors.shunt_noise_counts: false,

@@ -82,14 +82,14 @@ pub const DEFAULT_EVALUATIONS: usize = 50;
 
 /// The drive's and the carpet's physics beyond [`keys::DEFAULT_SELECTION`]
 /// (the worm's backlash, compliance and running friction, the carpet pile's
-/// stiffness), which
+/// stiffness, the joint crossings' decrement), which
 /// `--paper` fits too by default where the simulator has them.
 pub const PHYSICS_KEYS: [&str; 5] = [
     "motor.backlash_deg",
     "motor.compliance_rad_per_nm",
     "motor.worm_pitch_radius_mm",
     "rolling.pile_stiffness_nm_per_rad",
-    "rolling.joint_crossing_loss",
+    "rolling.joint_crossing_decrement",
 ];
 
 /// What `--paper` fits when `--params` is not given: the default selection

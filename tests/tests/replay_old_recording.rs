@@ -56,8 +56,9 @@ fn a_recording_made_before_the_stall_keys_replays_and_verifies() {
     }
 }
 
-/// Its simulator document has no `backlash_deg`, `compliance_rad_per_nm`
-/// or `pile_stiffness_nm_per_rad` (laws added after it was recorded): a
+/// Its simulator document has no `backlash_deg`, `compliance_rad_per_nm`,
+/// `pile_stiffness_nm_per_rad` or `joint_crossing_decrement` (laws added
+/// after it was recorded): a
 /// replay into the simulator refused it ("missing field"); those laws are
 /// off when absent, as that rdbd ran, and the simulator it describes still
 /// makes the recorded run, sample for sample.
@@ -70,6 +71,7 @@ fn a_recording_made_before_the_newer_simulator_keys_replays_into_the_simulator_i
         "backlash_deg",
         "compliance_rad_per_nm",
         "pile_stiffness_nm_per_rad",
+        "joint_crossing_decrement",
     ] {
         assert!(!simulator.contains(key), "{key} in {simulator}");
     }

@@ -33,7 +33,7 @@ pub struct FitArgs {
     /// The parameters to fit: dotted sim.toml keys, comma-separated, `*` and `?` as wildcards
     /// [default: the drive's friction and the carpet; with --paper also the worm's backlash,
     /// compliance and pitch radius (its running friction), the carpet pile's stiffness and the
-    /// joint crossings' loss, where the start file has them above 0].
+    /// joint crossings' decrement, where the start file has them above 0].
     #[arg(long, value_name = "KEYS")]
     params: Option<String>,
     /// Write the fitted parameters as a sim.toml (the start file with the fitted values).
@@ -433,13 +433,15 @@ fn describe(r: &FitReport) -> String {
     if let Some(e) = &r.held_out_errors {
         errors("held-out recordings", e);
     }
-    if r.fit_errors.cost_after > FAR_ABOVE_NOISE {
+    // NaN too: a fit that ends there followed nothing.
+    let cost = r.fit_errors.cost_after;
+    if cost.is_nan() || cost > FAR_ABOVE_NOISE {
         s += &format!(
             "  NOTE the fit ends at {:.3e} times the sensors' noise (mean square): a local \
              minimum of the residuals, or physics the simulator lacks; the intervals hold \
              only for a simulator that follows the recordings. A longer recording (the rim \
              across a joint or more) or another start (--sim-config) tells which\n",
-            r.fit_errors.cost_after
+            cost
         );
     }
     s

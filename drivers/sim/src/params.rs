@@ -113,7 +113,7 @@ pub const KEYS_OFF_WHEN_ABSENT: [&str; 6] = [
     "motor.compliance_rad_per_nm",
     "rolling.contact_patch_half_angle_deg",
     "rolling.pile_stiffness_nm_per_rad",
-    "rolling.joint_crossing_loss",
+    "rolling.joint_crossing_decrement",
 ];
 
 /// Feet per minute in one m/s.
@@ -174,12 +174,14 @@ pub struct Rolling {
     /// kinetic while rolling; also when absent).
     #[serde(default)]
     pub pile_stiffness_nm_per_rad: f64,
-    /// Share of the rolling energy (above the least the joints' motion
-    /// leaves) lost each time the rim crosses a joint from one link's arc to
-    /// the next: the joint's housing striking the carpet, 0 to < 1 (0: a
-    /// sharp corner crossed without loss, also when absent).
+    /// Logarithmic decrement δ of the rolling at each joint crossing, the
+    /// rim going from one link's arc to the next: φ̇'s excess over the
+    /// least-energy rate the joints' motion leaves scales by e^(−δ), its
+    /// energy by e^(−2δ) (the joint's housing landing on the carpet). 0: a
+    /// sharp corner crossed without loss, also when absent; ≥ 0 unbounded,
+    /// so `rdbd fit` moves it in log space like any other.
     #[serde(default)]
-    pub joint_crossing_loss: f64,
+    pub joint_crossing_decrement: f64,
     /// g, m/s².
     pub gravity_m_s2: f64,
 }
@@ -341,6 +343,10 @@ impl SimParams {
                 "rolling.contact_patch_half_angle_deg",
                 self.rolling.contact_patch_half_angle_deg,
             ),
+            (
+                "rolling.joint_crossing_decrement",
+                self.rolling.joint_crossing_decrement,
+            ),
             ("sensors.pot_noise_counts", self.sensors.pot_noise_counts),
             (
                 "sensors.shunt_noise_counts",
@@ -412,15 +418,6 @@ impl SimParams {
                 key: "rolling.contact_patch_half_angle_deg",
                 requirement: "< 30 (half of link 0's arc)",
                 value: patch,
-            });
-        }
-        // All of it lost would stop the robot dead at every joint.
-        let loss = self.rolling.joint_crossing_loss;
-        if !(loss.is_finite() && (0.0..1.0).contains(&loss)) {
-            return Err(SimError::Invalid {
-                key: "rolling.joint_crossing_loss",
-                requirement: "0 to < 1 (a share of the rolling energy)",
-                value: loss,
             });
         }
         if self.rolling.kinetic_torque_nm > self.rolling.static_torque_nm {

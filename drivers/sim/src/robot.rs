@@ -21,7 +21,9 @@
 //!   base link's and its neighbours' arcs (`Kinematics::rim_contact`): an arc
 //!   bottom (rolling) or a joint corner (pivoting). A new arc becomes the base
 //!   (φ and φ̇ re-expressed in its frame c); a contact hop across a notch is a
-//!   plastic impact about the new point. With a contact patch
+//!   plastic impact about the new point; with
+//!   `rolling.joint_crossing_decrement` > 0 each crossing of a joint takes a
+//!   share of the rolling energy (the housing landing on the carpet). With a contact patch
 //!   (`rolling.contact_patch_half_angle_deg` > 0) the arcs share the load
 //!   across a joint instead (`ContactPatch`). At the feet, where the ring is open,
 //!   the base switches between links 0 and 3 by φ alone (eq. 1), paying the
@@ -217,13 +219,14 @@ impl KineticInPhiDot {
         (self.a * phi_dot + self.b) * phi_dot + self.c
     }
 
-    /// φ̇ after an impact that takes the share `loss` (0 to 1) of the energy
-    /// above the least, `at(least_phi_dot())`: that excess scales by
-    /// 1 − loss, so no loss makes energy (scaling φ̇ itself would, when the
-    /// joints' motion is against it), and the side of the least φ̇ is kept.
-    fn after_losing(&self, phi_dot: f64, loss: f64) -> f64 {
+    /// φ̇ after an impact of logarithmic decrement `decrement` (≥ 0): its
+    /// excess over the least-energy φ̇ scales by e^(−decrement), so the
+    /// energy above the least, `at(least_phi_dot())`, by e^(−2·decrement).
+    /// No decrement makes energy (scaling φ̇ itself would, when the joints'
+    /// motion drives the body), and the side of the least φ̇ is kept.
+    fn after_decrement(&self, phi_dot: f64, decrement: f64) -> f64 {
         let least = self.least_phi_dot();
-        least + (1.0 - loss).sqrt() * (phi_dot - least)
+        least + (-decrement).exp() * (phi_dot - least)
     }
 
     /// The φ̇ at which the energy is `energy`, on the side of `near` (the
@@ -532,7 +535,7 @@ impl SimRobot {
     /// the motor rotors plus the links' potential energy above the ground.
     /// With no friction anywhere and the motors unpowered it is conserved,
     /// except for the loss when the contact hops across a notch and, with
-    /// `rolling.joint_crossing_loss` > 0, when the rim crosses a joint
+    /// `rolling.joint_crossing_decrement` > 0, when the rim crosses a joint
     /// (docs/simulator.md).
     pub fn mechanical_energy_j(&self) -> f64 {
         let (kinetic, potential) = self.energies_j();
@@ -542,13 +545,7 @@ impl SimRobot {
     /// The kinetic energy (links, rotors, drive springs) and the potential
     /// of [`SimRobot::mechanical_energy_j`], J.
     fn energies_j(&self) -> (f64, f64) {
-        let p = match self.contact_patch() {
-            Some(patch) => patch.centre + self.bottom_of_arc(),
-            None => self
-                .kin
-                .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM)
-                .point(),
-        } / 1000.0;
+        let p = self.contact_point_mm() / 1000.0;
         let pose = self.chain.pose(&self.theta, self.base, true);
         let g = self.params.rolling.gravity_m_s2;
         let support = Support::Ground {
@@ -575,6 +572,18 @@ impl SimRobot {
             d.kinetic(&qdot) + rotors + springs,
             self.chain.potential(&pose, self.phi, p, g),
         )
+    }
+
+    /// The point of the ground the robot turns about (mm, base frame c):
+    /// the patch's, or the rim's lowest point.
+    fn contact_point_mm(&self) -> Vector2<f64> {
+        match self.contact_patch() {
+            Some(patch) => patch.centre + self.bottom_of_arc(),
+            None => self
+                .kin
+                .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM)
+                .point(),
+        }
     }
 
     /// The stiffness k (N·m/rad) and half the dead band b (rad) of the drive
@@ -1151,6 +1160,34 @@ impl SimRobot {
         })
     }
 
+    /// The rim has left one link's arc for the next one's over the joint
+    /// between them (the base is the new link): the landing on the new arc,
+    /// the joint's housing on the pile, takes the logarithmic decrement
+    /// `rolling.joint_crossing_decrement` = δ off the rolling: φ̇'s excess
+    /// over the least-energy rate the joints' motion leaves scales by e^(−δ)
+    /// ([`KineticInPhiDot::after_decrement`]; 0, off: rigid arcs meeting in
+    /// a sharp convex corner are crossed without loss, docs/simulator.md
+    /// "Joint crossings"). Across a notch it comes on top of the hop's
+    /// plastic impact (`update_contact`), which the same housing makes.
+    fn cross_a_joint(&mut self) {
+        let decrement = self.drawn.rolling.joint_crossing_decrement;
+        if decrement.is_nan() || decrement <= 0.0 {
+            return;
+        }
+        let p = self.contact_point_mm() / 1000.0;
+        let pose = self.chain.pose(&self.theta, self.base, true);
+        let support = Support::Ground {
+            phi: self.phi,
+            phi_dot: self.phi_dot,
+            contact: p,
+            centre: p,
+        };
+        let g = self.drawn.rolling.gravity_m_s2;
+        let m = self.chain.dynamics(&pose, &self.theta_dot, support, g).m;
+        let kinetic = KineticInPhiDot::of(&m, &self.theta_dot);
+        self.phi_dot = kinetic.after_decrement(self.phi_dot, decrement);
+    }
+
     /// Hands the robot over the feet from the base to link `to` (0 or 3), by
     /// φ alone. With the joints off nominal the two feet's arcs are two
     /// circles, so that puts the robot down on the other arc turned by the
@@ -1161,36 +1198,6 @@ impl SimRobot {
     /// drop is absorbed by the landing. The switch makes no energy, but
     /// for the joints' own motion: after a drop the robot lands with at
     /// least the kinetic energy the joints' rates alone hold.
-    /// The rim has left one link's arc for the next one's over the joint
-    /// between them (the base is the new link): the landing on the new arc,
-    /// the joint's housing on the pile, keeps `1 − rolling.joint_crossing_loss`
-    /// of the rolling's energy above the least the joints' own motion leaves
-    /// ([`KineticInPhiDot::after_losing`]; 0, off: rigid arcs meeting in a
-    /// sharp corner are crossed without loss, docs/simulator.md "Joint
-    /// crossings").
-    fn cross_a_joint(&mut self) {
-        // A file holds it below 1; a fit's trial may not (all is lost then).
-        let loss = self.drawn.rolling.joint_crossing_loss.clamp(0.0, 1.0);
-        if loss == 0.0 {
-            return;
-        }
-        let p = self
-            .kin
-            .rim_contact(&self.theta, self.base, self.phi, CONTACT_TOL_MM)
-            .point()
-            / 1000.0;
-        let pose = self.chain.pose(&self.theta, self.base, true);
-        let support = Support::Ground {
-            phi: self.phi,
-            phi_dot: self.phi_dot,
-            contact: p,
-            centre: p,
-        };
-        let g = self.drawn.rolling.gravity_m_s2;
-        let m = self.chain.dynamics(&pose, &self.theta_dot, support, g).m;
-        self.phi_dot = KineticInPhiDot::of(&m, &self.theta_dot).after_losing(self.phi_dot, loss);
-    }
-
     fn cross_the_feet(&mut self, to: usize) {
         let g = self.drawn.rolling.gravity_m_s2;
         // The potential, and the kinetic energy as a function of φ̇ (the
@@ -1398,14 +1405,17 @@ mod tests {
     }
 
     #[test]
-    fn a_joint_crossing_loss_outside_0_to_1_is_rejected() {
-        for bad in ["-0.1", "1.0", "nan"] {
+    fn a_negative_or_infinite_joint_crossing_decrement_is_rejected() {
+        for bad in ["-0.1", "nan", "inf"] {
             let text = DEFAULT_SIM_TOML.replace(
-                "joint_crossing_loss = ",
-                &format!("joint_crossing_loss = {bad} #"),
+                "joint_crossing_decrement = ",
+                &format!("joint_crossing_decrement = {bad} #"),
             );
             let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
-            assert!(err.contains("rolling.joint_crossing_loss"), "{bad}: {err}");
+            assert!(
+                err.contains("rolling.joint_crossing_decrement"),
+                "{bad}: {err}"
+            );
         }
     }
 
@@ -1699,7 +1709,7 @@ mod tests {
         p.rolling.viscous_nm_s = viscous_nm_s;
         p.rolling.contact_patch_half_angle_deg = patch_deg;
         // Rigid arcs meet in sharp corners: the geometry alone keeps energy.
-        p.rolling.joint_crossing_loss = 0.0;
+        p.rolling.joint_crossing_decrement = 0.0;
         SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
     }
 
@@ -2481,19 +2491,23 @@ mod tests {
         }
     }
 
+    /// M of a robot whose joints move, and their rates: φ̇ and θ̇ couple.
+    const COUPLED_M: [[f64; 4]; 4] = [
+        [0.02, 0.004, -0.002, 0.001],
+        [0.004, 0.3, 0.0, 0.0],
+        [-0.002, 0.0, 0.3, 0.0],
+        [0.001, 0.0, 0.0, 0.3],
+    ];
+    const COUPLED_RATES: [f64; 3] = [0.5, -0.2, 0.3];
+
     #[test]
     fn the_feet_switchs_phi_dot_has_the_energy_asked_on_the_side_asked() {
-        // M of a robot whose joints move: φ̇ and θ̇ couple.
-        let m = [
-            [0.02, 0.004, -0.002, 0.001],
-            [0.004, 0.3, 0.0, 0.0],
-            [-0.002, 0.0, 0.3, 0.0],
-            [0.001, 0.0, 0.0, 0.3],
-        ];
-        let k = KineticInPhiDot::of(&m, &[0.5, -0.2, 0.3]);
+        let m = COUPLED_M;
+        let k = KineticInPhiDot::of(&m, &COUPLED_RATES);
         // The same as ½·q̇ᵀ·M·q̇ at any φ̇.
         for w in [-7.0, -0.3, 0.0, 2.0, 12.0] {
-            let q = [w, 0.5, -0.2, 0.3];
+            let [a, b, c] = COUPLED_RATES;
+            let q = [w, a, b, c];
             let full: f64 = (0..4)
                 .flat_map(|i| (0..4).map(move |j| (i, j)))
                 .map(|(i, j)| 0.5 * q[i] * m[i][j] * q[j])
@@ -2512,42 +2526,39 @@ mod tests {
     }
 
     #[test]
-    fn a_joint_crossing_takes_the_share_asked_of_the_energy_above_the_least() {
-        let m = [
-            [0.02, 0.004, -0.002, 0.001],
-            [0.004, 0.3, 0.0, 0.0],
-            [-0.002, 0.0, 0.3, 0.0],
-            [0.001, 0.0, 0.0, 0.3],
-        ];
-        let k = KineticInPhiDot::of(&m, &[0.5, -0.2, 0.3]);
+    fn a_joint_crossings_decrement_takes_its_share_of_the_energy_above_the_least() {
+        let k = KineticInPhiDot::of(&COUPLED_M, &COUPLED_RATES);
         let least = k.least_phi_dot();
         let e_least = k.at(least);
         for w in [-7.0, -0.3, 0.0, 2.0, 12.0] {
-            for loss in [0.0, 0.25, 0.93, 1.0] {
-                let after = k.after_losing(w, loss);
+            for decrement in [0.0, 0.25, 1.33, 40.0] {
+                let after = k.after_decrement(w, decrement);
                 let (before_j, after_j) = (k.at(w) - e_least, k.at(after) - e_least);
+                let kept = (-2.0 * decrement).exp();
                 assert!(
-                    (after_j - (1.0 - loss) * before_j).abs() < 1e-12,
-                    "{w} {loss}: {after_j} vs {before_j}"
+                    (after_j - kept * before_j).abs() < 1e-12,
+                    "{w} {decrement}: {after_j} vs {before_j}"
                 );
                 // On the side it was (of the least φ̇), never past it.
-                assert!((after - least) * (w - least) >= 0.0, "{w} {loss}: {after}");
+                assert!(
+                    (after - least) * (w - least) >= 0.0,
+                    "{w} {decrement}: {after}"
+                );
             }
         }
         // A φ̇ between rest and the least (the joints' motion drives the
-        // body): scaling φ̇ would make energy there, the excess never does.
+        // body): scaling φ̇ would make energy there, the decrement does not.
         let against = least * 0.5;
         assert!(least != 0.0);
-        assert!(k.at(against * 0.93f64.sqrt()) > k.at(against));
-        assert!(k.at(k.after_losing(against, 0.93)) < k.at(against));
+        assert!(k.at(against * (-1.33f64).exp()) > k.at(against));
+        assert!(k.at(k.after_decrement(against, 1.33)) < k.at(against));
     }
 
-    #[test]
-    fn the_housing_takes_its_share_at_every_joint_crossing_and_makes_no_energy() {
-        // Frictionless, a convex corner at joint 2: without the loss the
-        // swing keeps its energy (`energy_is_conserved_rolling_over_...`);
-        // with it each crossing lands on the next arc with 1 − loss of its
-        // kinetic energy (the joints still: the least is at rest).
+    /// Frictionless, a convex corner at joint 2, the crossings' decrement
+    /// `decrement` and the contact patch `patch_deg` wide: the swing's
+    /// energy at each tick and the kinetic energy before it, and the ticks at
+    /// which the base changed.
+    fn swing_with_decrement(decrement: f64, patch_deg: f64) -> (Vec<(f64, f64)>, Vec<usize>) {
         let th = shape_near_joint_2(4.0);
         let psi = Kinematics::new(&Robot::default_rdb())
             .cg_offset(&th, 2)
@@ -2556,32 +2567,93 @@ mod tests {
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = 0.0;
-        p.rolling.contact_patch_half_angle_deg = 0.0;
-        p.rolling.joint_crossing_loss = 0.4;
+        p.rolling.contact_patch_half_angle_deg = patch_deg;
+        p.rolling.joint_crossing_decrement = decrement;
         let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
         s.set_joint_angles(th);
         s.set_phi(psi + 35f64.to_radians());
-        let mut e = s.mechanical_energy_j();
-        let mut crossings = 0;
+        let (mut energies, mut switches) = (vec![(s.mechanical_energy_j(), 0.0)], Vec::new());
         let mut base = s.base_link();
-        for _ in 0..4000 {
+        for tick in 1..=4000 {
             let kinetic = s.energies_j().0;
             s.step_tick();
-            let now = s.mechanical_energy_j();
-            assert!(now - e < 1e-6, "energy grew by {} J", now - e);
+            energies.push((s.mechanical_energy_j(), kinetic));
             if s.base_link() != base {
-                crossings += 1;
+                switches.push(tick);
                 base = s.base_link();
-                // The tick's own steps move it a little more.
-                let lost = e - now;
-                assert!(
-                    (lost / kinetic - 0.4).abs() < 0.05,
-                    "crossing {crossings}: lost {lost} J of {kinetic} J"
-                );
             }
-            e = now;
         }
-        assert!(crossings >= 2, "{crossings} crossings");
+        (energies, switches)
+    }
+
+    #[test]
+    fn the_housing_takes_its_share_at_every_joint_crossing_and_makes_no_energy() {
+        // Without the decrement the swing keeps its energy
+        // (`energy_is_conserved_rolling_over_...`); with it each crossing
+        // lands on the next arc with e^(−2δ) of its kinetic energy (the
+        // joints still: the least is at rest). δ = 0.2554: 0.6 kept.
+        let (energies, switches) = swing_with_decrement(0.2554, 0.0);
+        assert!(switches.len() >= 2, "{switches:?}");
+        for w in energies.windows(2) {
+            assert!(
+                w[1].0 - w[0].0 < 1e-6,
+                "energy grew by {} J",
+                w[1].0 - w[0].0
+            );
+        }
+        for &tick in &switches {
+            let (before, (after, kinetic)) = (energies[tick - 1].0, energies[tick]);
+            // The tick's own steps move it a little more.
+            let lost = before - after;
+            assert!(
+                (lost / kinetic - 0.4).abs() < 0.05,
+                "tick {tick}: lost {lost} J of {kinetic} J"
+            );
+        }
+        // With the contact patch the base changes inside the patch, where
+        // the load has passed to the next arc: it still only loses, and
+        // more than the patch alone does.
+        let (patched, switches) = swing_with_decrement(0.2554, 8.0);
+        let (alone, _) = swing_with_decrement(0.0, 8.0);
+        assert!(!switches.is_empty());
+        for w in patched.windows(2) {
+            assert!(
+                w[1].0 - w[0].0 < 1e-5,
+                "energy grew by {} J",
+                w[1].0 - w[0].0
+            );
+        }
+        let last = |e: &[(f64, f64)]| e.last().unwrap().0;
+        assert!(last(&patched) < last(&alone) - 1e-4);
+    }
+
+    #[test]
+    fn the_feet_are_not_a_joint_crossing() {
+        // Rolling over the feet (links 0 and 3) at speed with a decrement
+        // set: the feet keep the energy as without it (`cross_the_feet`).
+        let run = |decrement: f64| {
+            let mut p = SimParams::default().nominal().rigid();
+            p.rolling.static_torque_nm = 0.0;
+            p.rolling.kinetic_torque_nm = 0.0;
+            p.rolling.viscous_nm_s = 0.0;
+            p.rolling.joint_crossing_decrement = decrement;
+            let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
+            s.set_phi(350f64.to_radians());
+            s.set_phi_rate(200f64.to_radians());
+            let mut feet = 0;
+            let mut base = s.base_link();
+            for _ in 0..150 {
+                s.step_tick();
+                if (base, s.base_link()) == (3, 0) || (base, s.base_link()) == (0, 3) {
+                    feet += 1;
+                }
+                base = s.base_link();
+            }
+            (feet, s.mechanical_energy_j())
+        };
+        let (feet, kept) = run(2.0);
+        assert!(feet >= 1, "{feet} feet crossings");
+        assert_eq!(run(0.0), (feet, kept));
     }
 
     #[test]
