@@ -65,7 +65,7 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
     // the drive's friction from the carpet's: their correlation sat at the
     // 0.95 limit, and as the recordings differ a little from run to run the
     // test failed in about one run of four. In six (to ψ = 180°, the rim
-    // just across joint 1) the joint crossings' decrement of
+    // up to joint 2) the joint crossings' decrement of
     // docs/simulator.md's step 19 leaves the fit in a local minimum (the
     // friction +9.5 %, the carpet +14 %, at 2.4e3 times the noise); eight
     // take it over the crossing and back to the truth.

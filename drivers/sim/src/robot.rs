@@ -1013,12 +1013,14 @@ impl SimRobot {
         if let Some(p) = patch.filter(|p| p.share > 0.5) {
             // The neighbour carries more: its frame c becomes the base's
             // (the same patch, seen from there, has it carry less).
+            // Without a last contact the robot was just set down (or came
+            // over the feet, or off a magnet): a new base, not a crossing.
             if let Some((f, q)) = self.contact {
                 self.contact = Some((f, self.make_base(p.neighbour, q)));
+                self.cross_a_joint();
             } else {
                 self.make_base(p.neighbour, Vector2::zeros());
             }
-            self.cross_a_joint();
             patch = self.contact_patch();
         }
         if let Some(patch) = patch {
@@ -1051,7 +1053,10 @@ impl SimRobot {
         let q = match feature {
             Feature::Arc(link) if link != self.base => {
                 let q = self.make_base(link, q);
-                self.cross_a_joint();
+                // As above: only a contact that was on another arc crosses.
+                if self.contact.is_some() {
+                    self.cross_a_joint();
+                }
                 q
             }
             _ => q,
