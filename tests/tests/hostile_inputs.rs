@@ -351,9 +351,10 @@ fn a_run_with_stderr_a_closed_pipe_still_ends_and_reports() {
 /// (`rdb-traj scene closed --phi -10` refused a meaningful angle as
 /// `unexpected argument '-1' found`), `--duration nan` (rdb-mon),
 /// `--duration-s nan` (rdb-sim) and `--reset-after-s nan` were taken and
-/// never came, rdb-mon took a window or Kp step of 0 or less, rdb-sim a stall every 0 s, and
-/// rdb-log clamped `--poll-ms 100` to 50 without a word. Now each is refused
-/// at once (an exit status, not a signal from the test's time limit),
+/// never came, rdb-mon took a window or Kp step of 0 or less, rdb-sim a
+/// stall every 0 s, and rdb-log clamped `--poll-ms 100` to 50 without a
+/// word. Now each is refused at once (an exit status, not a signal from
+/// the test's time limit),
 /// the message naming the option and the value, and a negative value
 /// that means something is taken.
 #[test]

@@ -23,8 +23,9 @@
 //!   (φ and φ̇ re-expressed in its frame c); a contact hop across a notch is a
 //!   plastic impact about the new point; with
 //!   `rolling.joint_crossing_decrement` > 0 each crossing of a joint takes a
-//!   share of the rolling energy (the housing landing on the carpet). With a contact patch
-//!   (`rolling.contact_patch_half_angle_deg` > 0) the arcs share the load
+//!   share of the rolling energy (the housing landing on the carpet). With a
+//!   contact patch (`rolling.contact_patch_half_angle_deg` > 0) the arcs
+//!   share the load
 //!   across a joint instead (`ContactPatch`). At the feet, where the ring is open,
 //!   the base switches between links 0 and 3 by φ alone (eq. 1), paying the
 //!   step in potential energy that makes out of the rolling energy (or
@@ -1179,18 +1180,23 @@ impl SimRobot {
         if decrement.is_nan() || decrement <= 0.0 {
             return;
         }
-        let p = self.contact_point_mm() / 1000.0;
-        let pose = self.chain.pose(&self.theta, self.base, true);
+        let kinetic = self.kinetic_in_phi_dot(self.base, self.contact_point_mm() / 1000.0);
+        self.phi_dot = kinetic.after_decrement(self.phi_dot, decrement);
+    }
+
+    /// The links' kinetic energy as a function of φ̇, the joints keeping
+    /// their rates, with `base` on the ground at `contact` (m, its frame c).
+    fn kinetic_in_phi_dot(&self, base: usize, contact: Vector2<f64>) -> KineticInPhiDot {
+        let pose = self.chain.pose(&self.theta, base, true);
         let support = Support::Ground {
             phi: self.phi,
             phi_dot: self.phi_dot,
-            contact: p,
-            centre: p,
+            contact,
+            centre: contact,
         };
         let g = self.drawn.rolling.gravity_m_s2;
         let m = self.chain.dynamics(&pose, &self.theta_dot, support, g).m;
-        let kinetic = KineticInPhiDot::of(&m, &self.theta_dot);
-        self.phi_dot = kinetic.after_decrement(self.phi_dot, decrement);
+        KineticInPhiDot::of(&m, &self.theta_dot)
     }
 
     /// Hands the robot over the feet from the base to link `to` (0 or 3), by
@@ -1215,14 +1221,7 @@ impl SimRobot {
                 / 1000.0;
             let pose = s.chain.pose(&s.theta, base, true);
             let v = s.chain.potential(&pose, s.phi, p, g);
-            let support = Support::Ground {
-                phi: s.phi,
-                phi_dot: s.phi_dot,
-                contact: p,
-                centre: p,
-            };
-            let m = s.chain.dynamics(&pose, &s.theta_dot, support, g).m;
-            (v, KineticInPhiDot::of(&m, &s.theta_dot))
+            (v, s.kinetic_in_phi_dot(base, p))
         };
         let (v_from, kinetic_from) = on(self, self.base);
         let (v_to, kinetic_to) = on(self, to);
@@ -1708,14 +1707,25 @@ mod tests {
     /// The nominal robot on a carpet with viscous resistance `viscous_nm_s`
     /// only, and the contact patch `patch_deg` wide (0: rigid).
     fn viscous_carpet(viscous_nm_s: f64, patch_deg: f64) -> SimRobot {
+        SimRobot::new(
+            viscous_carpet_params(viscous_nm_s, patch_deg),
+            &Robot::default_rdb(),
+            Calibration::default(),
+            1,
+        )
+    }
+
+    /// The parameters of [`viscous_carpet`]; the joint crossings take no
+    /// decrement (rigid arcs meet in sharp corners: the geometry alone keeps
+    /// energy).
+    fn viscous_carpet_params(viscous_nm_s: f64, patch_deg: f64) -> SimParams {
         let mut p = SimParams::default().nominal().rigid();
         p.rolling.static_torque_nm = 0.0;
         p.rolling.kinetic_torque_nm = 0.0;
         p.rolling.viscous_nm_s = viscous_nm_s;
         p.rolling.contact_patch_half_angle_deg = patch_deg;
-        // Rigid arcs meet in sharp corners: the geometry alone keeps energy.
         p.rolling.joint_crossing_decrement = 0.0;
-        SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1)
+        p
     }
 
     /// A shape with joint 2 off nominal by `dtheta_deg` whose CG, with link 2
@@ -1737,17 +1747,24 @@ mod tests {
         best.unwrap().1
     }
 
-    /// Swings across the joint-2 corner (φ = 180°) with joint 2 off nominal by
-    /// `dtheta_deg`; returns (energy at start, min and max energy on the way,
-    /// number of base-link changes, min φ reached).
-    fn swing_across_joint_2(dtheta_deg: f64, patch_deg: f64) -> (f64, f64, f64, usize, f64) {
-        let mut s = frictionless_with_patch(patch_deg);
+    /// Sets `s` down in the shape of [`shape_near_joint_2`] with joint 2 off
+    /// by `dtheta_deg`, at φ = ψ + 35° (ψ its CG's angle, link 2 grounded):
+    /// it swings across the joint.
+    fn set_swinging_across_joint_2(s: &mut SimRobot, dtheta_deg: f64) {
         let th = shape_near_joint_2(dtheta_deg);
         s.set_joint_angles(th);
         let psi = Kinematics::new(&Robot::default_rdb())
             .cg_offset(&th, 2)
             .angle;
         s.set_phi(psi + 35f64.to_radians());
+    }
+
+    /// Swings across the joint-2 corner (φ = 180°) with joint 2 off nominal by
+    /// `dtheta_deg`; returns (energy at start, min and max energy on the way,
+    /// number of base-link changes, min φ reached).
+    fn swing_across_joint_2(dtheta_deg: f64, patch_deg: f64) -> (f64, f64, f64, usize, f64) {
+        let s = &mut frictionless_with_patch(patch_deg);
+        set_swinging_across_joint_2(s, dtheta_deg);
         let e0 = s.mechanical_energy_j();
         let (mut lo, mut hi, mut switches, mut phi_min) = (e0, e0, 0, s.phi());
         let mut base = s.base_link();
@@ -2509,9 +2526,9 @@ mod tests {
     fn the_feet_switchs_phi_dot_has_the_energy_asked_on_the_side_asked() {
         let m = COUPLED_M;
         let k = KineticInPhiDot::of(&m, &COUPLED_RATES);
+        let [a, b, c] = COUPLED_RATES;
         // The same as ½·q̇ᵀ·M·q̇ at any φ̇.
         for w in [-7.0, -0.3, 0.0, 2.0, 12.0] {
-            let [a, b, c] = COUPLED_RATES;
             let q = [w, a, b, c];
             let full: f64 = (0..4)
                 .flat_map(|i| (0..4).map(move |j| (i, j)))
@@ -2564,19 +2581,10 @@ mod tests {
     /// energy at each tick and the kinetic energy before it, and the ticks at
     /// which the base changed.
     fn swing_with_decrement(decrement: f64, patch_deg: f64) -> (Vec<(f64, f64)>, Vec<usize>) {
-        let th = shape_near_joint_2(4.0);
-        let psi = Kinematics::new(&Robot::default_rdb())
-            .cg_offset(&th, 2)
-            .angle;
-        let mut p = SimParams::default().nominal().rigid();
-        p.rolling.static_torque_nm = 0.0;
-        p.rolling.kinetic_torque_nm = 0.0;
-        p.rolling.viscous_nm_s = 0.0;
-        p.rolling.contact_patch_half_angle_deg = patch_deg;
+        let mut p = viscous_carpet_params(0.0, patch_deg);
         p.rolling.joint_crossing_decrement = decrement;
         let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
-        s.set_joint_angles(th);
-        s.set_phi(psi + 35f64.to_radians());
+        set_swinging_across_joint_2(&mut s, 4.0);
         let (mut energies, mut switches) = (vec![(s.mechanical_energy_j(), 0.0)], Vec::new());
         let mut base = s.base_link();
         for tick in 1..=4000 {
@@ -2597,15 +2605,15 @@ mod tests {
         // (`energy_is_conserved_rolling_over_...`); with it each crossing
         // lands on the next arc with e^(−2δ) of its kinetic energy (the
         // joints still: the least is at rest). δ = 0.2554: 0.6 kept.
+        let never_grows = |energies: &[(f64, f64)], tolerance: f64| {
+            for w in energies.windows(2) {
+                let grew = w[1].0 - w[0].0;
+                assert!(grew < tolerance, "energy grew by {grew} J");
+            }
+        };
         let (energies, switches) = swing_with_decrement(0.2554, 0.0);
         assert!(switches.len() >= 2, "{switches:?}");
-        for w in energies.windows(2) {
-            assert!(
-                w[1].0 - w[0].0 < 1e-6,
-                "energy grew by {} J",
-                w[1].0 - w[0].0
-            );
-        }
+        never_grows(&energies, 1e-6);
         for &tick in &switches {
             let (before, (after, kinetic)) = (energies[tick - 1].0, energies[tick]);
             // The tick's own steps move it a little more.
@@ -2621,13 +2629,7 @@ mod tests {
         let (patched, switches) = swing_with_decrement(0.2554, 8.0);
         let (alone, _) = swing_with_decrement(0.0, 8.0);
         assert!(!switches.is_empty());
-        for w in patched.windows(2) {
-            assert!(
-                w[1].0 - w[0].0 < 1e-5,
-                "energy grew by {} J",
-                w[1].0 - w[0].0
-            );
-        }
+        never_grows(&patched, 1e-5);
         let last = |e: &[(f64, f64)]| e.last().unwrap().0;
         assert!(last(&patched) < last(&alone) - 1e-4);
     }
@@ -2637,10 +2639,7 @@ mod tests {
         // Rolling over the feet (links 0 and 3) at speed with a decrement
         // set: the feet keep the energy as without it (`cross_the_feet`).
         let run = |decrement: f64| {
-            let mut p = SimParams::default().nominal().rigid();
-            p.rolling.static_torque_nm = 0.0;
-            p.rolling.kinetic_torque_nm = 0.0;
-            p.rolling.viscous_nm_s = 0.0;
+            let mut p = viscous_carpet_params(0.0, 0.0);
             p.rolling.joint_crossing_decrement = decrement;
             let mut s = SimRobot::new(p, &Robot::default_rdb(), Calibration::default(), 1);
             s.set_phi(350f64.to_radians());
