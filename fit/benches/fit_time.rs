@@ -148,6 +148,8 @@ fn recording_fit() {
         start: start_params,
         hold_out: 0,
         patience: 10,
+        // What `rdbd fit` does by default: two further starts a parameter.
+        restarts: 4,
     };
     let start = Instant::now();
     let r = fit::fit(&[file], &options).expect("the recording fit");

@@ -56,6 +56,16 @@ pub const ROLLING_ANGLE_SCALE_DEG: f64 = 0.1;
 pub const MAX_RELATIVE_HALF_WIDTH: f64 = 0.10;
 pub const MAX_CORRELATION: f64 = 0.95;
 
+/// A fit that follows its recordings ends near a mean square of 1 (the
+/// residuals are the sensors' noise); one that ends above this (3× the
+/// noise's RMS) did not: a local minimum, or physics the simulator lacks.
+pub const FAR_ABOVE_NOISE: f64 = 9.0;
+
+/// The further starts of a fit that ends far above the noise: the first
+/// start with one parameter at a time divided, then multiplied, by this
+/// (the paper fit's first simplex steps by the same factor).
+pub const RESTART_FACTOR: f64 = 1.5;
+
 /// Why a fit could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum FitError {
@@ -414,6 +424,38 @@ pub struct FitOptions {
     /// At most this many simulations per parameter and recording (the
     /// optimiser's patience).
     pub patience: usize,
+    /// At most this many further starts ([`further_starts`]) when a fit
+    /// ends above [`FAR_ABOVE_NOISE`]; the first that ends below it stops
+    /// them, and the least mean square of all is the result.
+    pub restarts: usize,
+}
+
+/// One start of a fit and where it ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Start {
+    /// "the start", or the parameter moved and how ("rolling.viscous_nm_s ÷1.5").
+    pub what: String,
+    /// Mean squared scaled residual at its end (1 is the sensor noise).
+    pub cost: f64,
+    pub simulations: usize,
+}
+
+/// The further starts in the order they are tried, in log space relative
+/// to the first, each with its description: every parameter divided by
+/// [`RESTART_FACTOR`], then multiplied, one at a time (2 per parameter).
+pub fn further_starts(keys: &[&'static str]) -> Vec<(String, DVector<f64>)> {
+    let step = RESTART_FACTOR.ln();
+    let n = keys.len();
+    keys.iter()
+        .enumerate()
+        .flat_map(|(k, key)| {
+            [(-step, '÷'), (step, '×')].map(|(dx, sign)| {
+                let mut x = DVector::zeros(n);
+                x[k] = dx;
+                (format!("{key} {sign}{RESTART_FACTOR}"), x)
+            })
+        })
+        .collect()
 }
 
 /// One fitted parameter.
@@ -454,9 +496,15 @@ pub struct FitReport {
     pub held_out_errors: Option<Errors>,
     /// The singular values of the scaled Jacobian at the optimum.
     pub singular_values: Vec<f64>,
-    /// The optimiser's reason to stop, and the simulations it took.
+    /// The optimiser's reason to stop (on the start the result came from),
+    /// and the simulations every start took together.
     pub termination: String,
     pub simulations: usize,
+    /// Each start tried, the first one first; more than one when the first
+    /// ended above [`FAR_ABOVE_NOISE`].
+    pub starts: Vec<Start>,
+    /// Which of `starts` the result is.
+    pub best_start: usize,
 }
 
 fn errors(cases: &[Case], before: &SimParams, after: &SimParams) -> Result<Errors, FitError> {
@@ -513,11 +561,97 @@ pub fn fit(files: &[PathBuf], options: &FitOptions) -> Result<FitReport, FitErro
         .collect::<Result<Vec<_>, _>>()?;
     let (fit_cases, held_out) = cases.split_at(files.len() - options.hold_out);
     let n = options.keys.len();
+    let first = minimize_from(fit_cases, options, DVector::zeros(n))?;
+    let mut starts = vec![Start {
+        what: "the start".into(),
+        cost: first.cost,
+        simulations: first.simulations,
+    }];
+    let mut best = first;
+    let mut best_start = 0;
+    if best.cost.is_nan() || best.cost > FAR_ABOVE_NOISE {
+        for (what, x0) in further_starts(&options.keys)
+            .into_iter()
+            .take(options.restarts)
+        {
+            tracing::info!(
+                "fit: ended at {:.3e} times the noise; starting again with {what}",
+                best.cost
+            );
+            let m = minimize_from(fit_cases, options, x0)?;
+            starts.push(Start {
+                what,
+                cost: m.cost,
+                simulations: m.simulations,
+            });
+            // NaN never wins: a start that followed nothing is not a result.
+            let better = m.cost < best.cost || best.cost.is_nan();
+            let done = m.cost <= FAR_ABOVE_NOISE;
+            if better {
+                best = m;
+                best_start = starts.len() - 1;
+            }
+            if done {
+                break;
+            }
+        }
+    }
+    let Minimized {
+        problem,
+        termination,
+        ..
+    } = best;
+    let params = params_at(&options.start, &options.keys, problem.x.as_slice());
+    let r = problem
+        .residuals()
+        .expect("the optimum's residuals were computed");
+    let j = problem
+        .jacobian()
+        .ok_or_else(|| problem.error.take().expect("a failed Jacobian says why"))?;
+    let (fitted, singular_values) = intervals(&options.keys, &options.start, &params, &r, &j);
+    // The intervals' Jacobian counts with the start it was taken at.
+    starts[best_start].simulations = problem.evaluations.load(Ordering::Relaxed) * fit_cases.len();
+    let fit_errors = errors(fit_cases, &options.start, &params)?;
+    let held_out_errors = if held_out.is_empty() {
+        None
+    } else {
+        Some(errors(held_out, &options.start, &params)?)
+    };
+    Ok(FitReport {
+        fitted,
+        params,
+        fit_files: fit_cases.iter().map(|c| c.path.clone()).collect(),
+        held_out_files: held_out.iter().map(|c| c.path.clone()).collect(),
+        fit_errors,
+        held_out_errors,
+        singular_values,
+        termination,
+        simulations: starts.iter().map(|s| s.simulations).sum(),
+        starts,
+        best_start,
+    })
+}
+
+/// One Levenberg-Marquardt run and where it ended.
+struct Minimized<'a> {
+    problem: Problem<'a>,
+    termination: String,
+    /// Mean squared scaled residual at the end.
+    cost: f64,
+    simulations: usize,
+}
+
+/// Levenberg-Marquardt from `x0` (log space relative to `options.start`).
+fn minimize_from<'a>(
+    cases: &'a [Case],
+    options: &'a FitOptions,
+    x0: DVector<f64>,
+) -> Result<Minimized<'a>, FitError> {
     let problem = Problem {
-        cases: fit_cases,
+        cases,
         start: options.start,
         keys: &options.keys,
-        x: DVector::zeros(n),
+        x: x0,
         seen: RefCell::new(Vec::new()),
         error: RefCell::new(None),
         evaluations: AtomicUsize::new(0),
@@ -535,30 +669,16 @@ pub fn fit(files: &[PathBuf], options: &FitOptions) -> Result<FitReport, FitErro
     if let Some(e) = problem.error.take() {
         return Err(e);
     }
-    let params = params_at(&options.start, &options.keys, problem.x.as_slice());
     let r = problem
         .residuals()
         .expect("the optimum's residuals were computed");
-    let j = problem
-        .jacobian()
-        .ok_or_else(|| problem.error.take().expect("a failed Jacobian says why"))?;
-    let (fitted, singular_values) = intervals(&options.keys, &options.start, &params, &r, &j);
-    let fit_errors = errors(fit_cases, &options.start, &params)?;
-    let held_out_errors = if held_out.is_empty() {
-        None
-    } else {
-        Some(errors(held_out, &options.start, &params)?)
-    };
-    Ok(FitReport {
-        fitted,
-        params,
-        fit_files: fit_cases.iter().map(|c| c.path.clone()).collect(),
-        held_out_files: held_out.iter().map(|c| c.path.clone()).collect(),
-        fit_errors,
-        held_out_errors,
-        singular_values,
+    let cost = r.norm_squared() / r.len().max(1) as f64;
+    let simulations = problem.evaluations.load(Ordering::Relaxed) * cases.len();
+    Ok(Minimized {
+        problem,
         termination: format!("{:?}", report.termination),
-        simulations: problem.evaluations.load(Ordering::Relaxed) * fit_cases.len(),
+        cost,
+        simulations,
     })
 }
 
@@ -654,6 +774,14 @@ pub fn write_sim_toml(
             f.start
         );
     }
+    if let Some(start) = report.starts.get(report.best_start) {
+        header += &format!(
+            "#   mean square {:.4e} on the fitted recordings (1 = the sensors' noise), from {} of {} start(s)\n",
+            report.fit_errors.cost_after,
+            start.what,
+            report.starts.len()
+        );
+    }
     header += "#\n";
     let values: Vec<(&str, f64)> = report.fitted.iter().map(|f| (f.key, f.value)).collect();
     Ok(sim_toml_with(start_text, &values, &header)?.0)
@@ -725,6 +853,8 @@ mod tests {
             singular_values: vec![],
             termination: String::new(),
             simulations: 0,
+            starts: vec![],
+            best_start: 0,
         }
     }
 
@@ -800,5 +930,24 @@ mod tests {
         // σ = 1/sqrt(Σ 10²) = 1/200 in log space.
         assert!((f[0].log_sd - 0.005).abs() < 1e-12, "{f:?}");
         assert!((f[0].high / f[0].value - (0.01f64).exp()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn further_starts_move_one_parameter_at_a_time_both_ways() {
+        let keys = ["motor.gear_coulomb_nm", "rolling.viscous_nm_s"];
+        let starts = further_starts(&keys);
+        let step = RESTART_FACTOR.ln();
+        let expected = [
+            ("motor.gear_coulomb_nm ÷1.5", [-step, 0.0]),
+            ("motor.gear_coulomb_nm ×1.5", [step, 0.0]),
+            ("rolling.viscous_nm_s ÷1.5", [0.0, -step]),
+            ("rolling.viscous_nm_s ×1.5", [0.0, step]),
+        ];
+        assert_eq!(starts.len(), expected.len());
+        for ((what, x), (want, wx)) in starts.iter().zip(expected) {
+            assert_eq!(what, want);
+            assert_eq!(x.as_slice(), wx);
+        }
+        assert!(further_starts(&[]).is_empty());
     }
 }

@@ -162,6 +162,7 @@ fn bad_paper_flags_are_refused_by_name_before_any_run() {
     );
     // Recording-only flags and --paper-only flags do not mix.
     refused(&["--paper", "--hold-out", "1"], &["--hold-out"]);
+    refused(&["--paper", "--restarts", "1"], &["--restarts"]);
     refused(&["run.mcap", "--train-seeds", "1"], &["--paper"]);
     refused(&[], &["no recording given"]);
 }

@@ -8,6 +8,7 @@ mod support;
 
 use kit::dir::temp_dir;
 use sim::SimParams;
+use std::ffi::OsStr;
 use std::time::Duration;
 use support::{fit, text};
 
@@ -109,9 +110,11 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
             truth[i],
             100.0 * error
         );
+        // The parameter table's line (a list of further starts, indented
+        // deeper, may name the key too).
         let line = shown
             .lines()
-            .find(|l| l.trim_start().starts_with(key))
+            .find(|l| l.starts_with(&format!("  {key} ")))
             .unwrap_or_else(|| panic!("no line for {key}: {shown}"));
         assert!(
             line.trim_end().ends_with("yes"),
@@ -131,6 +134,69 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
         header.contains(&format!("fit {}", file.display())),
         "{header}"
     );
+}
+
+#[test]
+fn a_fit_that_lands_in_a_local_minimum_starts_again_and_recovers_the_truth() {
+    // Six seconds of the recovery test's run: from the shipped parameters
+    // Levenberg-Marquardt stops in a local minimum (docs/simulator.md's step
+    // 19, the friction about +9.5 %, the carpet +14 %, thousands of times
+    // the noise), measured on five recordings of it; a further start gets
+    // out of it.
+    let dir = temp_dir("fit-restart");
+    let (moved, truth) = moved_sim_toml();
+    let moved_file = dir.join("moved-sim.toml");
+    std::fs::write(&moved_file, &moved).unwrap();
+    let file = support::record(
+        dir.path(),
+        "8mm_30dps",
+        &[
+            "--sim-config".as_ref(),
+            moved_file.as_os_str(),
+            "--duration".as_ref(),
+            "6".as_ref(),
+        ],
+        LIMIT,
+    );
+    let keys = "motor.gear_coulomb_nm,rolling.viscous_nm_s";
+    let run = |extra: &[&str]| {
+        let out = dir.join(format!("fitted-{}.toml", extra.len()));
+        let mut args = vec![
+            file.as_os_str(),
+            "--params".as_ref(),
+            keys.as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ];
+        args.extend(extra.iter().map(OsStr::new));
+        let o = fit(&args, &dir.join("cache"));
+        let shown = text(&o);
+        assert!(o.status.success(), "{shown}");
+        let fitted = SimParams::from_toml_str(&std::fs::read_to_string(&out).unwrap())
+            .unwrap_or_else(|e| panic!("{e}: {shown}"));
+        let got = [fitted.motor.gear_coulomb_nm, fitted.rolling.viscous_nm_s];
+        (shown, got)
+    };
+    let within = |got: [f64; 2]| (0..2).all(|i| (got[i] / truth[i] - 1.0).abs() <= 0.10);
+
+    // One start only: the local minimum, and the report says so.
+    let (one, got) = run(&["--restarts", "0"]);
+    assert!(
+        one.contains("NOTE the fit ends at") && one.contains("after 1 start(s)"),
+        "{one}"
+    );
+    assert!(!within(got), "{got:?} {truth:?}: {one}");
+    // By default it starts again and ends at the truth, below the noise
+    // bound, and says which start it took.
+    let (again, got) = run(&[]);
+    assert!(within(got), "{got:?} against {truth:?}: {again}");
+    assert!(!again.contains("NOTE the fit ends at"), "{again}");
+    let starts = again
+        .lines()
+        .find(|l| l.contains(" starts (the first ended above 9 times"))
+        .unwrap_or_else(|| panic!("no line of starts: {again}"));
+    assert!(starts.contains("the result is motor."), "{again}");
+    assert!(again.contains("    the start "), "{again}");
 }
 
 #[test]
@@ -167,6 +233,9 @@ fn a_fit_that_cannot_follow_its_recording_says_so() {
         shown.contains("NOTE the fit ends at") && shown.contains("times the sensors' noise"),
         "{shown}"
     );
+    // It tried its further starts (two for one parameter) before saying so.
+    assert!(shown.contains("after 3 start(s)"), "{shown}");
+    assert!(shown.contains("3 starts (the first ended above"), "{shown}");
 }
 
 #[test]

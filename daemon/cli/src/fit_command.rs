@@ -45,9 +45,15 @@ pub struct FitArgs {
     /// Hold the last N recordings out of the fit and report the error on them.
     #[arg(long, default_value_t = 0, value_name = "N", conflicts_with = "paper")]
     hold_out: usize,
-    /// The optimiser's patience: at most this many times (parameters + 1) simulations per recording.
+    /// The optimiser's patience: at most this many times (parameters + 1) simulations per recording and start.
     #[arg(long, default_value_t = 10, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1000), conflicts_with = "paper")]
     patience: u64,
+    /// Further starts when the fit ends far above the sensors' noise (a mean square above 9):
+    /// each parameter in turn divided, then multiplied, by 1.5 from the start; the first that
+    /// ends below 9 stops them, the least mean square of all is the result; 0: none
+    /// [default: 2 per fitted parameter].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(0..=100), conflicts_with = "paper")]
+    restarts: Option<u64>,
 }
 
 /// `rdbd fit --paper`'s flags.
@@ -184,11 +190,13 @@ fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
         args.files.len(),
         keys.join(", ")
     );
+    let restarts = args.restarts.map_or(2 * keys.len(), |n| n as usize);
     let options = FitOptions {
         keys,
         start,
         hold_out: args.hold_out,
         patience: args.patience as usize,
+        restarts,
     };
     let report = fit::fit(&args.files, &options)?;
     say(&describe(&report));
@@ -389,6 +397,20 @@ fn describe(r: &FitReport) -> String {
         r.simulations,
         r.termination
     );
+    if r.starts.len() > 1 {
+        s += &format!(
+            "  {} starts (the first ended above {} times the sensors' noise); the result is {}:\n",
+            r.starts.len(),
+            fit::FAR_ABOVE_NOISE,
+            r.starts[r.best_start].what
+        );
+        for start in &r.starts {
+            s += &format!(
+                "    {:<44} mean square {:.4e}, {} simulations\n",
+                start.what, start.cost, start.simulations
+            );
+        }
+    }
     s += &format!(
         "  {:<38} {:>12} {:>12}   {:<27} identifiable\n",
         "parameter", "start", "fitted", "95 % interval"
@@ -435,18 +457,16 @@ fn describe(r: &FitReport) -> String {
     }
     // NaN too: a fit that ends there followed nothing.
     let cost = r.fit_errors.cost_after;
-    if cost.is_nan() || cost > FAR_ABOVE_NOISE {
+    if cost.is_nan() || cost > fit::FAR_ABOVE_NOISE {
         s += &format!(
-            "  NOTE the fit ends at {:.3e} times the sensors' noise (mean square): a local \
-             minimum of the residuals, or physics the simulator lacks; the intervals hold \
-             only for a simulator that follows the recordings. A longer recording (the rim \
-             across a joint or more) or another start (--sim-config) tells which\n",
-            cost
+            "  NOTE the fit ends at {:.3e} times the sensors' noise (mean square) after {} \
+             start(s): a local minimum of the residuals, or physics the simulator lacks; the \
+             intervals hold only for a simulator that follows the recordings. A longer \
+             recording (the rim across a joint or more), more starts (--restarts) or another \
+             start (--sim-config) tells which\n",
+            cost,
+            r.starts.len()
         );
     }
     s
 }
-
-/// A fit that follows its recordings ends near 1 (the residuals are the
-/// sensors' noise); one ending above this (3× the noise's RMS) did not.
-const FAR_ABOVE_NOISE: f64 = 9.0;
