@@ -25,6 +25,7 @@ fn bench(c: &mut Criterion) {
             fresh: true,
             theta: start,
             motor_current: 0.2,
+            ..Measurement::default()
         };
         for tick in 0..100 {
             m.theta = c.update(&m, tick).theta_ref;

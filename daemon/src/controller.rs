@@ -9,6 +9,7 @@
 
 use crate::config::{AfterStall, Config, MagnetPolicy};
 use crate::link_watch::LinkWatch;
+use drivers::protocol::StatusFlags;
 use model::{Robot, Setpoint, Trajectory};
 
 /// The visible state machine (the shared-memory contract's `Mode`):
@@ -41,6 +42,15 @@ pub enum Fault {
     EStop,
     /// A stall (`safety.stall_periods`) with `safety.after_stall = "fault"`.
     Stall,
+    /// The board reports its motor supply out of range (SUPPLY_FAULT).
+    SupplyFault,
+    /// The board reports a magnet driver's fault (MAGNET_FAULT) while a
+    /// magnet is commanded on: a foot may not hold.
+    MagnetFault,
+    /// Samples come but the board's echo of the newest COMMAND it applied
+    /// (`last_command_seq`) has not moved for `safety.link_fault_ms` worth
+    /// of them: it does not get or does not apply rdbd's COMMANDs.
+    CommandsNotApplied,
 }
 
 impl Fault {
@@ -57,6 +67,8 @@ impl Fault {
             Fault::EStop => fault::ESTOP,
             // A stall is a deadline missed by far, as an overrun.
             Fault::Stall => fault::DEADLINE,
+            Fault::SupplyFault | Fault::MagnetFault => fault::BOARD_STATUS,
+            Fault::CommandsNotApplied => fault::BOARD_WATCHDOG,
         }
     }
 
@@ -75,6 +87,15 @@ impl Fault {
             Fault::Stall => {
                 "stall: no command or no sample for more than safety.stall_periods \
                  (safety.after_stall = \"fault\")"
+            }
+            Fault::SupplyFault => "the board reports its motor supply out of range (SUPPLY_FAULT)",
+            Fault::MagnetFault => {
+                "the board reports a magnet driver's fault (MAGNET_FAULT) with a magnet on: \
+                 a foot may not hold"
+            }
+            Fault::CommandsNotApplied => {
+                "the board applies no COMMAND: its echo (last_command_seq) stood still for \
+                 safety.link_fault_ms of samples (its receive line, or commands refused)"
             }
         }
     }
@@ -122,6 +143,11 @@ pub struct Measurement {
     pub theta: [f64; 3],
     /// Motor supply current (A).
     pub motor_current: f64,
+    /// The sample's status flags.
+    pub board_status: StatusFlags,
+    /// The sample's `last_command_seq`, the newest COMMAND the board
+    /// applied; `None` from a board that does not echo (tests, benches).
+    pub command_echo: Option<u32>,
 }
 
 /// What the controller decided for one cycle.
@@ -161,6 +187,10 @@ struct State {
     link: LinkWatch,
     /// Fresh samples in a row above the current limit.
     overcurrent_samples: u32,
+    /// The newest command echo seen, and the fresh samples since it moved
+    /// (samples, not ticks: a stall of the host sends no COMMAND to echo).
+    echo: Option<u32>,
+    echo_still_samples: u64,
     last_theta: [f64; 3],
     magnets: [bool; 2],
     kp: [f64; 3],
@@ -252,6 +282,8 @@ impl<'t> Controller<'t> {
                 playback_ticks: 0,
                 link: LinkWatch::new(s, period_ns).stale_until_a_sample(),
                 overcurrent_samples: 0,
+                echo: None,
+                echo_still_samples: 0,
                 last_theta: [0.0; 3],
                 magnets: trajectory.setpoint(0.0).magnets,
                 kp: c.kp_per_deg,
@@ -498,6 +530,26 @@ impl<'t> Controller<'t> {
                 return self.fail(Fault::JointLimit(j as u8 + 1), tick);
             }
         }
+        if m.board_status.contains(StatusFlags::SUPPLY_FAULT) {
+            return self.fail(Fault::SupplyFault, tick);
+        }
+        // With the magnets off (rolling) a magnet driver's fault holds
+        // nothing up: recorded in the state, not a reason to stop.
+        let magnet_on = self.s.magnets.iter().any(|&on| on);
+        if magnet_on && m.board_status.contains(StatusFlags::MAGNET_FAULT) {
+            return self.fail(Fault::MagnetFault, tick);
+        }
+        if let Some(echo) = m.command_echo {
+            if self.s.echo == Some(echo) {
+                self.s.echo_still_samples += 1;
+            } else {
+                self.s.echo = Some(echo);
+                self.s.echo_still_samples = 0;
+            }
+            if self.s.echo_still_samples >= self.s.link.fault_ticks() {
+                return self.fail(Fault::CommandsNotApplied, tick);
+            }
+        }
         if m.motor_current > self.p.current_limit {
             self.s.overcurrent_samples += 1;
             if self.s.overcurrent_samples >= self.p.overcurrent_samples {
@@ -547,6 +599,7 @@ mod tests {
             fresh: true,
             theta,
             motor_current: 0.1,
+            ..Measurement::default()
         }
     }
 
@@ -889,6 +942,82 @@ mod tests {
             (o.mode, o.fault, o.duty, o.magnets),
             (Mode::Fault, Fault::EStop, [0.0; 3], [true, true])
         );
+    }
+
+    /// Review (2026-12-25): the board's SUPPLY_FAULT and MAGNET_FAULT were
+    /// recorded and never acted on. A supply fault stops any run at once; a
+    /// magnet driver's fault stops a run with a magnet on (a foot may not
+    /// hold), not a rolling one that uses none.
+    #[test]
+    fn a_supply_fault_stops_every_run_and_a_magnet_fault_one_holding_a_magnet() {
+        let robot = robot();
+        let cfg = Config::default_config();
+        let flagged = |status| Measurement {
+            board_status: status,
+            ..meas(robot.nominal_joints())
+        };
+        let roll = rolling(30.0);
+        let gait = Trajectory::Gait(Gait::new(&robot, GaitKind::Flip, 2));
+        for (traj, status, want) in [
+            (&roll, StatusFlags::SUPPLY_FAULT, Fault::SupplyFault),
+            (&gait, StatusFlags::SUPPLY_FAULT, Fault::SupplyFault),
+            (&roll, StatusFlags::MAGNET_FAULT, Fault::None),
+            (&gait, StatusFlags::MAGNET_FAULT, Fault::MagnetFault),
+            (
+                &gait,
+                StatusFlags::WATCHDOG_TRIPPED | StatusFlags::ADC_OVERRUN,
+                Fault::None,
+            ),
+        ] {
+            let mut c = Controller::new(traj, &cfg, &robot, PERIOD_NS);
+            c.update(&meas(robot.nominal_joints()), 0);
+            let o = c.update(&flagged(status), 1);
+            assert_eq!(o.fault, want, "{status:?} on {traj:?}");
+            if want != Fault::None {
+                assert_eq!((o.mode, o.duty), (Mode::Fault, [0.0; 3]));
+                assert_eq!(o.fault.flags(), ipc::fault::BOARD_STATUS);
+            }
+        }
+    }
+
+    /// Review (2026-12-25): a board that streamed but applied no COMMAND
+    /// (its receive line dead, `last_command_seq` stuck) was driven to the
+    /// end of the run. The echo must move within `safety.link_fault_ms` of
+    /// samples; a host's own stall (no COMMAND sent) does not count.
+    #[test]
+    fn samples_whose_command_echo_stands_still_fault_after_the_link_fault_time() {
+        let traj = rolling(30.0);
+        let cfg = Config::default_config();
+        let limit = u64::from(cfg.safety.link_fault_ms); // samples at 1 kHz
+        let echoing = |theta, echo| Measurement {
+            command_echo: Some(echo),
+            ..meas(theta)
+        };
+        let start = robot().nominal_joints();
+        // An echo that moves every sample: no fault in 3 s.
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
+        for k in 0..3000 {
+            let o = c.update(&echoing(start, k as u32), k);
+            assert_eq!(o.fault, Fault::None, "{k}");
+        }
+        // One that stops: the fault after `limit` samples of it, not before.
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
+        for k in 0..limit {
+            let o = c.update(&echoing(start, 41), k);
+            assert_eq!(o.fault, Fault::None, "{k}");
+        }
+        let o = c.update(&echoing(start, 41), limit);
+        assert_eq!((o.mode, o.fault), (Mode::Fault, Fault::CommandsNotApplied));
+        assert_eq!(o.fault.flags(), ipc::fault::BOARD_WATCHDOG);
+        // A stall of the host (ticks skipped, no COMMAND sent) followed by
+        // the board's old echo once, then a moving one: no fault.
+        let mut c = Controller::new(&traj, &cfg, &robot(), PERIOD_NS);
+        c.update(&echoing(start, 5), 0);
+        c.update(&echoing(start, 6), 1);
+        let o = c.update(&echoing(start, 6), 2_000);
+        assert_ne!(o.fault, Fault::CommandsNotApplied);
+        let o = c.update(&echoing(start, 7), 2_001);
+        assert_ne!(o.fault, Fault::CommandsNotApplied);
     }
 
     #[test]

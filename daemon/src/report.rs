@@ -86,6 +86,9 @@ pub struct Timing {
 pub struct Link {
     pub samples_received: u64,
     pub samples_lost: u64,
+    /// SAMPLEs that repeated the one before (same seq): counted, not taken
+    /// as new readings.
+    pub samples_repeated: u64,
     /// The board reset (seq went backwards, or an unsolicited HELLO): its
     /// outputs went off, its magnets released.
     pub board_resets: u64,
@@ -474,6 +477,7 @@ impl RunReport {
             link: Link {
                 samples_received: ctx.health.samples_received,
                 samples_lost: ctx.health.samples_lost,
+                samples_repeated: ctx.health.duplicates,
                 board_resets: link.board_resets,
                 crc_errors: link.crc_errors,
                 frame_errors: link.frame_errors,
@@ -663,9 +667,10 @@ impl fmt::Display for RunReport {
         let l = &self.link;
         writeln!(
             f,
-            "  link                {} samples, {} lost; board resets {}, CRC errors {}, frame errors {}, reconnects {}",
+            "  link                {} samples, {} lost, {} repeated; board resets {}, CRC errors {}, frame errors {}, reconnects {}",
             l.samples_received,
             l.samples_lost,
+            l.samples_repeated,
             l.board_resets,
             l.crc_errors,
             l.frame_errors,

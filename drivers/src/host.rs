@@ -9,10 +9,14 @@ use rdb_protocol::{
     SeqEvent, SeqTracker, StatusFlags, MAX_WIRE_LEN,
 };
 
-/// Status bits that report events (cleared by the board once sent): these are
-/// OR-ed over SAMPLEs superseded before a read, so none is lost.
+/// Status bits that report events (cleared by the board once sent), and the
+/// hardware faults the reference endpoint latches like them
+/// (docs/protocol.md section 5): these are OR-ed over SAMPLEs superseded
+/// before a read, so none is lost.
 const EVENT_FLAGS: StatusFlags = StatusFlags::from_bits(
-    StatusFlags::ADC_OVERRUN.bits()
+    StatusFlags::SUPPLY_FAULT.bits()
+        | StatusFlags::MAGNET_FAULT.bits()
+        | StatusFlags::ADC_OVERRUN.bits()
         | StatusFlags::RX_CRC_ERROR.bits()
         | StatusFlags::RX_FRAME_ERROR.bits()
         | StatusFlags::TX_OVERRUN.bits()
@@ -155,6 +159,19 @@ impl HostLink {
                     let Some((s, applied_us)) = frame.sample() else {
                         continue;
                     };
+                    self.health.samples_received += 1;
+                    let order = self.seq.observe(s.seq);
+                    if order == SeqEvent::Duplicate {
+                        // The same SAMPLE again (a board or adapter that
+                        // repeats itself): not news. Taken as fresh, a
+                        // board stuck on one SAMPLE would be driven on
+                        // frozen readings while the link looked alive.
+                        self.health.duplicates += 1;
+                        // Stuck, not idle: it streams, so its answers to a
+                        // HELLO_REQUEST do not say it reset.
+                        self.idle_answers = 0;
+                        continue;
+                    }
                     self.latency.on_sample(
                         s.seq,
                         s.board_time_us,
@@ -166,14 +183,12 @@ impl HostLink {
                     got_sample = true;
                     self.session_samples += 1;
                     self.idle_answers = 0;
-                    self.health.samples_received += 1;
-                    match self.seq.observe(s.seq) {
-                        SeqEvent::First | SeqEvent::InOrder => {}
+                    match order {
+                        SeqEvent::First | SeqEvent::InOrder | SeqEvent::Duplicate => {}
                         SeqEvent::Gap { lost } => {
                             self.health.samples_lost += u64::from(lost);
                             self.lost_since = self.lost_since.saturating_add(lost);
                         }
-                        SeqEvent::Duplicate => self.health.duplicates += 1,
                         SeqEvent::Backwards => {
                             self.health.board_resets += 1;
                             ev.backwards = true;
@@ -630,6 +645,50 @@ mod tests {
         assert!(s.status.contains(StatusFlags::RX_CRC_ERROR));
         assert_eq!(h.take_sample(), None);
         assert_eq!(h.health.samples_lost, 2);
+    }
+
+    /// Regression (review, 2026-12-25): a board repeating one SAMPLE every
+    /// millisecond was taken as fresh each time, and rdbd drove on the
+    /// frozen readings with the link counted as healthy.
+    #[test]
+    fn a_repeated_sample_is_counted_and_is_not_news() {
+        let mut h = HostLink::new();
+        let (got, _) = h.on_bytes(&sample(7));
+        assert!(got);
+        assert_eq!(h.take_sample().map(|s| s.seq), Some(7));
+        for n in 1..=3 {
+            let (got, _) = h.on_bytes(&sample(7));
+            assert!(!got, "repeat {n} taken as a new sample");
+            assert_eq!(h.take_sample(), None);
+            assert_eq!(h.health.duplicates, n);
+        }
+        // The next number is in order: nothing lost, nothing reset.
+        assert!(h.on_bytes(&sample(8)).0);
+        let s = h.take_sample().unwrap();
+        assert_eq!((s.seq, s.received, s.lost), (8, 1, 0));
+        assert_eq!((h.health.samples_received, h.health.board_resets), (5, 0));
+    }
+
+    /// docs/protocol.md section 5: the hardware faults are latched like
+    /// events, so one in a SAMPLE superseded before the read still shows.
+    #[test]
+    fn a_supply_or_magnet_fault_in_a_superseded_sample_is_kept() {
+        for fault in [StatusFlags::SUPPLY_FAULT, StatusFlags::MAGNET_FAULT] {
+            let mut h = HostLink::new();
+            let mut bytes = wire(Frame::Sample(Sample {
+                seq: 1,
+                status: fault,
+                ..Sample::default()
+            }));
+            bytes.extend(sample(2));
+            h.on_bytes(&bytes);
+            let s = h.take_sample().unwrap();
+            assert_eq!(s.seq, 2);
+            assert!(s.status.contains(fault), "{fault:?} lost: {:?}", s.status);
+            // Taken once: the next read has it only if the board says so again.
+            h.on_bytes(&sample(3));
+            assert!(!h.take_sample().unwrap().status.contains(fault));
+        }
     }
 
     #[test]

@@ -70,8 +70,9 @@ pub mod fault {
     /// bit clears when samples return), or, latched, none for
     /// `safety.link_fault_ms`.
     pub const LINK_LOST: u32 = 1 << 0;
-    /// Reserved: rdbd does not set it (the board's status word is
-    /// `State::board_status`).
+    /// The board applies none of rdbd's COMMANDs: SAMPLEs came for
+    /// `safety.link_fault_ms` of them with `last_command_seq` standing still
+    /// (its watchdog trips; the board's status word is `State::board_status`).
     pub const BOARD_WATCHDOG: u32 = 1 << 1;
     /// A joint left its limits (robot description) plus
     /// `safety.joint_limit_margin_deg`.
@@ -86,7 +87,8 @@ pub mod fault {
     pub const DEADLINE: u32 = 1 << 5;
     /// Emergency stop requested (control request, or a second Ctrl-C).
     pub const ESTOP: u32 = 1 << 6;
-    /// Reserved: rdbd does not set it (see `State::board_status`).
+    /// The board reported SUPPLY_FAULT, or MAGNET_FAULT with a magnet on
+    /// (the flags themselves are in `State::board_status`).
     pub const BOARD_STATUS: u32 = 1 << 7;
     /// Reserved: rdbd does not set it (a board reset or protocol error shows
     /// in `State::read_error`, and as `LINK_LOST` once samples stop).

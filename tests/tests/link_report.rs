@@ -17,8 +17,19 @@ const LIMIT: Duration = Duration::from_secs(90);
 
 /// `rdbd --port <sim> --traj 8mm_30dps <extra>`, publishing under `prefix`.
 fn rdbd_command(out: &Path, sim: &Sim, prefix: &ServicePrefix, extra: &[&str]) -> Command {
+    rdbd_traj_command("8mm_30dps", out, sim, prefix, extra)
+}
+
+/// `rdbd --port <sim> --traj <traj> <extra>`, publishing under `prefix`.
+fn rdbd_traj_command(
+    traj: &str,
+    out: &Path,
+    sim: &Sim,
+    prefix: &ServicePrefix,
+    extra: &[&str],
+) -> Command {
     let mut c = Command::new(bin("rdbd"));
-    c.args(["--port", &sim.pty, "--traj", "8mm_30dps"])
+    c.args(["--port", &sim.pty, "--traj", traj])
         .args(extra)
         .arg("--out-dir")
         .arg(out)
@@ -168,4 +179,61 @@ fn crc_and_frame_errors_and_stalls_are_counted_by_kind_in_the_text_report() {
     assert!(stalls >= 2, "{text}");
     let longest = r["link"]["longest_stall_ms"].as_f64().unwrap();
     assert!((90.0..400.0).contains(&longest), "{longest} ms\n{text}");
+}
+
+/// Review (2026-12-25): what a board says of itself, or a board that has
+/// stopped listening, went unnoticed: a held SUPPLY_FAULT, a deaf board
+/// (streams on, its watchdog trips, `last_command_seq` stands still) and
+/// a board repeating one SAMPLE ran to the end of the path at full duty.
+/// Each now ends the run in a fault that names it, within about a second.
+#[test]
+fn a_board_that_reports_a_fault_goes_deaf_or_repeats_itself_stops_the_run_by_name() {
+    for (flag, traj, end) in [
+        (
+            "--supply-fault-after-s",
+            "8mm_30dps",
+            "motor supply out of range (SUPPLY_FAULT)",
+        ),
+        (
+            "--magnet-fault-after-s",
+            "flip",
+            "magnet driver's fault (MAGNET_FAULT)",
+        ),
+        (
+            "--deaf-after-s",
+            "8mm_30dps",
+            "the board applies no COMMAND",
+        ),
+        ("--repeat-sample-after-s", "8mm_30dps", "link lost"),
+    ] {
+        let out = temp_dir("board-says");
+        let sim = Sim::start(&[flag, "1"]);
+        let prefix = ServicePrefix::unique("lnk");
+        let mut child =
+            rdbd_traj_command(traj, &out, &sim, &prefix, &["--no-ipc", "--duration", "6"])
+                .spawn()
+                .expect("spawn rdbd");
+        wait_with_limit(&mut child, LIMIT);
+        let o = child.wait_with_output().expect("rdbd output");
+        drop(sim);
+        let text = String::from_utf8_lossy(&o.stdout);
+        let why = format!(
+            "{flag} on {traj}:\n{text}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert_eq!(o.status.code(), Some(1), "{why}");
+        let r = read_report(&out);
+        let reported = r["end"].as_str().unwrap();
+        assert!(reported.contains(end), "{reported}: {why}");
+        // Within a second or so of the fault, not at the end of the path.
+        let ran = r["duration_s"].as_f64().unwrap_or(f64::NAN);
+        assert!(ran < 4.0, "{ran} s: {why}");
+        assert_eq!(r["final_mode"], "Fault", "{why}");
+        if flag == "--repeat-sample-after-s" {
+            assert!(
+                r["link"]["samples_repeated"].as_u64().unwrap() > 100,
+                "{why}"
+            );
+        }
+    }
 }

@@ -177,6 +177,8 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized, S: Strategy + ?
             fresh: read == ReadOutcome::Fresh,
             theta: carry.sensed.theta,
             motor_current: carry.sensed.motor_current_a,
+            board_status: carry.sensed.raw.status,
+            command_echo: Some(carry.sensed.raw.last_command_seq),
         };
         carry.acks.clear();
         take_requests(strategy, operator, cycle, tick, &mut carry.acks);

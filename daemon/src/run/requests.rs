@@ -318,6 +318,7 @@ mod tests {
             fresh: true,
             theta: start,
             motor_current: 0.0,
+            ..Measurement::default()
         };
         for tick in 0..10 {
             c.update(&m, tick);

@@ -4,7 +4,7 @@ use crate::error::DecodeError;
 use crate::frame::{Frame, MAX_INNER_LEN};
 
 /// Size of the decoder's only buffer: one inner frame, [`MAX_INNER_LEN`]
-/// (1 type + 24 payload + 2 CRC = 27 bytes). COBS is undone as bytes arrive,
+/// (1 type + 28 payload, SAMPLE_TIMED's, + 2 CRC = 31 bytes). COBS is undone as bytes arrive,
 /// so the encoded form is never stored.
 pub const DECODER_BUF_LEN: usize = MAX_INNER_LEN;
 

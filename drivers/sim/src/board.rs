@@ -26,7 +26,8 @@ use drivers::{
     Board, BoardError, ErrorKind, LinkHealth, RawCommand, RawSample, SimHooks, SimTruth,
 };
 use rdb_protocol::{
-    AdcReadings, BoardConfig, BoardEndpoint, BoardHardware, Frame, Hello, Magnets, MAX_WIRE_LEN,
+    AdcReadings, BoardConfig, BoardEndpoint, BoardHardware, Frame, Hello, Magnets, StatusFlags,
+    MAX_WIRE_LEN,
 };
 use std::time::Duration;
 
@@ -58,6 +59,11 @@ pub struct SimHardware {
     rng: Rng,
     /// Frames still to lose on purpose ([`SimHardware::lose_next_frames`]).
     lose_next: u32,
+    /// The hardware fault lines ([`SimHardware::set_fault_lines`]).
+    fault_lines: StatusFlags,
+    /// Repeating one frame ([`SimHardware::repeat_frames`]): the frame, once
+    /// the first after the switch was written.
+    repeating: Option<Option<Vec<u8>>>,
 }
 
 impl SimHardware {
@@ -69,7 +75,23 @@ impl SimHardware {
             faults,
             rng: Rng::new(seed ^ 0xFA17_FA17),
             lose_next: 0,
+            fault_lines: StatusFlags::empty(),
+            repeating: None,
         }
+    }
+
+    /// Holds the hardware's fault lines (supply, magnet driver) as `lines`
+    /// says from now on (rdb-sim's `--board-fault-after-s`); the endpoint
+    /// reads them every streamed tick ([`BoardHardware::faults`]).
+    pub fn set_fault_lines(&mut self, lines: StatusFlags) {
+        self.fault_lines = lines & StatusFlags::HARDWARE;
+    }
+
+    /// From now on every frame sent is the next one, over and over: a
+    /// board (or USB stack) stuck re-sending one SAMPLE (rdb-sim's
+    /// `--repeat-sample-after-s`). Allocates once, at the first frame.
+    pub fn repeat_frames(&mut self) {
+        self.repeating = Some(None);
     }
 
     /// The robot.
@@ -123,7 +145,19 @@ impl BoardHardware for SimHardware {
         self.robot.set_magnets(magnets);
     }
 
+    fn faults(&mut self) -> StatusFlags {
+        self.fault_lines
+    }
+
     fn uart_write(&mut self, frame: &[u8]) -> bool {
+        let stuck;
+        let frame = match &mut self.repeating {
+            None => frame,
+            Some(first) => {
+                stuck = first.get_or_insert_with(|| frame.to_vec()).clone();
+                &stuck[..]
+            }
+        };
         if self.tx.len() + frame.len() > TX_BUFFER_LEN {
             return false;
         }

@@ -18,7 +18,7 @@
 //! closes (tests use that so that a dead test never leaves a simulator behind).
 
 use clap::Parser;
-use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint, MagnetPolicy};
+use drivers::protocol::{BoardConfig, BoardCounters, BoardEndpoint, MagnetPolicy, StatusFlags};
 use drivers::{Calibration, SimTruth};
 use logging::LogFormat;
 use nix::sys::time::TimeSpec;
@@ -83,6 +83,24 @@ struct Args {
     /// must ask (HELLO_REQUEST) to learn of the reset.
     #[arg(long, requires = "reset_after_s")]
     lose_reset_hello: bool,
+    /// Hold the motor supply's fault line after S seconds (a brown-out the
+    /// supervisor sees): SUPPLY_FAULT in every SAMPLE from then on.
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
+    supply_fault_after_s: Option<f64>,
+    /// Hold the magnet driver's fault line after S seconds (an open coil):
+    /// MAGNET_FAULT in every SAMPLE from then on.
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
+    magnet_fault_after_s: Option<f64>,
+    /// The board goes deaf after S seconds (its receive line dies): it
+    /// streams on, gets no COMMAND, its watchdog trips and
+    /// last_command_seq stands still.
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
+    deaf_after_s: Option<f64>,
+    /// After S seconds the board sends its next SAMPLE over and over (a
+    /// firmware or USB stack stuck on one frame): the same seq and readings
+    /// every tick.
+    #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
+    repeat_sample_after_s: Option<f64>,
     /// Stop after S seconds.
     #[arg(long, value_name = "S", value_parser = cmdline::non_negative)]
     duration_s: Option<f64>,
@@ -298,7 +316,11 @@ fn log_fault_plan(args: &Args) {
         || args.drop_rate > 0.0
         || args.stall_ms > 0
         || args.disconnect_after_s.is_some()
-        || args.reset_after_s.is_some();
+        || args.reset_after_s.is_some()
+        || args.supply_fault_after_s.is_some()
+        || args.magnet_fault_after_s.is_some()
+        || args.deaf_after_s.is_some()
+        || args.repeat_sample_after_s.is_some();
     if any {
         info!(
             corrupt_rate = args.corrupt_rate,
@@ -309,6 +331,10 @@ fn log_fault_plan(args: &Args) {
             reopen_after_ms = args.reopen_after_ms,
             reset_after_s = args.reset_after_s,
             lose_reset_hello = args.lose_reset_hello,
+            supply_fault_after_s = args.supply_fault_after_s,
+            magnet_fault_after_s = args.magnet_fault_after_s,
+            deaf_after_s = args.deaf_after_s,
+            repeat_sample_after_s = args.repeat_sample_after_s,
             "fault injection on"
         );
     }
@@ -321,6 +347,9 @@ struct Link {
     line: DelayLine,
     truth: LatencyTruth,
     clock: BoardClock,
+    /// The board's receive line is dead (`--deaf-after-s`): the host's
+    /// bytes are read from the pty and dropped.
+    deaf: bool,
 }
 
 impl Link {
@@ -335,6 +364,7 @@ impl Link {
         loop {
             match port.read(rx) {
                 Ok(0) => return Ok(()),
+                Ok(_) if self.deaf => {}
                 Ok(n) => {
                     let at = self.clock.at(now);
                     let streaming = board.is_streaming();
@@ -402,6 +432,50 @@ impl Link {
                 .map_or(until, |d| d.min(until))
                 .max(now);
             port.wait_readable(wake - now);
+        }
+    }
+}
+
+/// The board's injected misbehaviour (`--supply-fault-after-s`,
+/// `--magnet-fault-after-s`, `--deaf-after-s`, `--repeat-sample-after-s`),
+/// each switched on once at its time and kept (over a reset too).
+#[derive(Debug, Default)]
+struct Misbehaviour {
+    fault_lines: StatusFlags,
+    deaf: bool,
+    repeating: bool,
+}
+
+impl Misbehaviour {
+    fn at(
+        &mut self,
+        args: &Args,
+        elapsed_s: f64,
+        board: &mut BoardEndpoint<SimHardware>,
+        link: &mut Link,
+    ) {
+        let due = |after: Option<f64>| after.is_some_and(|a| elapsed_s >= a);
+        let mut lines = self.fault_lines;
+        if due(args.supply_fault_after_s) {
+            lines |= StatusFlags::SUPPLY_FAULT;
+        }
+        if due(args.magnet_fault_after_s) {
+            lines |= StatusFlags::MAGNET_FAULT;
+        }
+        if lines != self.fault_lines {
+            self.fault_lines = lines;
+            warn!(faults = ?lines, "fault line held: the board reports it in every SAMPLE");
+        }
+        board.hardware_mut().set_fault_lines(self.fault_lines);
+        if !self.deaf && due(args.deaf_after_s) {
+            self.deaf = true;
+            warn!("receive line dead: the host's bytes are dropped");
+        }
+        link.deaf = self.deaf;
+        if !self.repeating && due(args.repeat_sample_after_s) {
+            self.repeating = true;
+            board.hardware_mut().repeat_frames();
+            warn!("stuck: the next frame is sent over and over");
         }
     }
 }
@@ -536,7 +610,9 @@ fn run(args: &Args) -> Result<(), String> {
         line: DelayLine::new(args.link_latency_us, args.link_jitter_us, args.seed),
         truth: LatencyTruth::new(),
         clock: BoardClock::new(now_ns(), args.clock_offset_us, args.clock_drift_ppm),
+        deaf: false,
     };
+    let mut misbehaving = Misbehaviour::default();
     if args.clock_offset_us != 0 || args.clock_drift_ppm != 0.0 {
         info!(
             offset_us = args.clock_offset_us,
@@ -629,6 +705,7 @@ fn run(args: &Args) -> Result<(), String> {
                 );
             }
         }
+        misbehaving.at(args, elapsed_s, &mut board, &mut link);
         let Some(port) = pty.as_ref() else {
             continue;
         };
