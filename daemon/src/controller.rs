@@ -148,6 +148,9 @@ pub struct Measurement {
     /// The sample's `last_command_seq`, the newest COMMAND the board
     /// applied; `None` from a board that does not echo (tests, benches).
     pub command_echo: Option<u32>,
+    /// Deadlines this cycle's wake-up skipped, where the loop reports them
+    /// at once (`LoopParams::stall_seen_at_wake`); else 0.
+    pub missed: u64,
 }
 
 /// What the controller decided for one cycle.
@@ -421,7 +424,7 @@ impl<'t> Controller<'t> {
     pub fn update(&mut self, m: &Measurement, tick: u64) -> Output {
         // Ticks count deadlines, so a stall that skipped periods advances
         // playback by the real time that passed.
-        let link = self.s.link.update(m.fresh, tick);
+        let link = self.s.link.update(m.fresh, tick, m.missed);
         let passed = link.passed;
         if m.fresh {
             self.s.last_theta = m.theta;

@@ -69,10 +69,15 @@ impl LinkWatch {
         self.silent
     }
 
-    /// One cycle at `tick`, its sample `fresh` or not.
-    pub fn update(&mut self, fresh: bool, tick: u64) -> LinkCheck {
-        let passed = self.last_tick.map_or(1, |t| tick.saturating_sub(t).max(1));
-        self.last_tick = Some(tick);
+    /// One cycle at `tick`, its sample `fresh` or not, its wake-up `missed`
+    /// deadlines late (0 when the loop does not say: the skipped ticks are
+    /// then seen at the next cycle's tick). Seen at once, the cycle that
+    /// ends a stall is already a stalled one: its command is the stall's
+    /// answer (a re-approach from where the robot is), not the old path's.
+    pub fn update(&mut self, fresh: bool, tick: u64, missed: u64) -> LinkCheck {
+        let at = tick.saturating_add(missed);
+        let passed = self.last_tick.map_or(1, |t| at.saturating_sub(t).max(1));
+        self.last_tick = Some(at);
         let silence = if fresh { self.silent } else { 0 };
         self.silent = if fresh {
             0
@@ -114,19 +119,19 @@ mod tests {
     #[test]
     fn missing_samples_make_the_link_stale_then_lost_and_a_sample_ends_it() {
         let mut w = watch(1_000_000);
-        assert!(!w.update(true, 0).stale);
+        assert!(!w.update(true, 0, 0).stale);
         // One tick without a sample is not stale yet; the second is.
-        assert!(!w.update(false, 1).stale);
-        let c = w.update(false, 2);
+        assert!(!w.update(false, 1, 0).stale);
+        let c = w.update(false, 2, 0);
         assert!(c.stale && !c.lost, "{c:?}");
         for tick in 3..500 {
-            assert!(!w.update(false, tick).lost, "{tick}");
+            assert!(!w.update(false, tick, 0).lost, "{tick}");
         }
-        let c = w.update(false, 500);
+        let c = w.update(false, 500, 0);
         assert!(c.stale && c.lost && !c.stalled, "{c:?}");
         assert_eq!(w.silent_ticks(), 500);
         // The sample that ends it tells how long the silence was: a stall.
-        let c = w.update(true, 501);
+        let c = w.update(true, 501, 0);
         assert_eq!(c.silence, 500);
         assert!(!c.stale && !c.lost && c.stalled, "{c:?}");
         assert_eq!(w.silent_ticks(), 0);
@@ -135,31 +140,50 @@ mod tests {
     #[test]
     fn a_late_wake_up_counts_the_ticks_it_skipped() {
         let mut w = watch(1_000_000);
-        w.update(true, 0);
+        w.update(true, 0, 0);
         // 50 ticks skipped is the limit, not beyond it.
-        let c = w.update(true, 51);
+        let c = w.update(true, 51, 0);
         assert_eq!((c.passed, c.silence), (51, 0));
         assert!(!c.stalled && !c.stale, "{c:?}");
-        let c = w.update(true, 103);
+        let c = w.update(true, 103, 0);
         assert!(c.stalled && !c.stale, "{c:?}");
         // Without a sample the skipped ticks are silent ones too.
-        let c = w.update(false, 700);
+        let c = w.update(false, 700, 0);
         assert!(c.stale && c.lost && c.stalled, "{c:?}");
         // A tick that does not advance counts as one.
-        assert_eq!(w.update(false, 700).passed, 1);
+        assert_eq!(w.update(false, 700, 0).passed, 1);
         assert_eq!(w.silent_ticks(), 598);
+    }
+
+    /// Review (2026-12-25): after a 2 s stop of the host the wake-up that
+    /// ended it still sent the old path's P output; told how late it woke,
+    /// the watch says stalled on that cycle, and the next is a normal one.
+    #[test]
+    fn a_late_wake_up_told_its_missed_deadlines_is_a_stall_at_once() {
+        let mut w = watch(1_000_000);
+        w.update(true, 0, 0);
+        let c = w.update(true, 1, 2005);
+        assert_eq!(c.passed, 2006);
+        assert!(c.stalled && !c.stale, "{c:?}");
+        // The next deadline is tick 2007: one tick on, nothing skipped twice.
+        let c = w.update(true, 2007, 0);
+        assert_eq!(c.passed, 1);
+        assert!(!c.stalled, "{c:?}");
+        // Within the limit it is no stall, as before.
+        let c = w.update(true, 2008, 50);
+        assert!(!c.stalled && c.passed == 51, "{c:?}");
     }
 
     #[test]
     fn stale_until_a_sample_comes() {
         let mut w = watch(1_000_000).stale_until_a_sample();
-        let c = w.update(false, 0);
+        let c = w.update(false, 0, 0);
         assert!(c.stale && c.lost, "{c:?}");
-        let c = w.update(true, 1);
+        let c = w.update(true, 1, 0);
         assert!(!c.stale && !c.lost, "{c:?}");
         assert_eq!(c.silence, u64::from(u32::MAX / 2) + 1);
         // And from then on as any other watch.
-        assert!(!w.update(false, 2).stale);
-        assert!(w.update(false, 3).stale);
+        assert!(!w.update(false, 2, 0).stale);
+        assert!(w.update(false, 3, 0).stale);
     }
 }

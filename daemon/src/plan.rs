@@ -28,6 +28,11 @@ pub struct PlanDoc {
     pub period_ns: u64,
     /// Cycles of zero output after the end.
     pub drain_cycles: u32,
+    /// The loop told the controller of a late wake-up's skipped deadlines
+    /// on that cycle (`LoopParams::stall_seen_at_wake`); absent (false) in
+    /// recordings made before 2026-12-25, whose loop saw them a cycle later.
+    #[serde(default)]
+    pub stall_seen_at_wake: bool,
     /// Where the samples came from: `loopback`, `serial` or `replay`.
     pub board: String,
     /// The simulator's seed (loopback).
@@ -69,6 +74,7 @@ mod tests {
             max_cycles: Some(6000),
             period_ns: 1_000_000,
             drain_cycles: 20,
+            stall_seen_at_wake: true,
             board: "loopback".into(),
             seed: Some(7),
             replay_of_run: None,

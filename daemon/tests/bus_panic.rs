@@ -111,6 +111,7 @@ fn a_run_whose_bus_thread_panicked_says_so_in_its_report_and_exit_status_and_end
             max_cycles: Some(max_cycles),
             period_ns: daemon::run::PERIOD_NS,
             drain_cycles: daemon::run::DRAIN_CYCLES,
+            stall_seen_at_wake: true,
             board: "loopback".into(),
             seed: Some(1),
             replay_of_run: None,

@@ -519,6 +519,7 @@ pub fn live_run(
         max_cycles: None,
         period_ns: daemon::run::PERIOD_NS,
         drain_cycles: daemon::run::DRAIN_CYCLES,
+        stall_seen_at_wake: true,
         board: source.kind().to_string(),
         seed: None,
         replay_of_run: None,

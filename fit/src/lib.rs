@@ -713,7 +713,6 @@ pub fn intervals(
         }
         cov += v.transpose() * v * (s2 / (sv * sv));
     }
-    let half = |k: usize| 2.0 * cov[(k, k)].sqrt();
     let fitted_values: Vec<Fitted> = (0..n)
         .map(|k| {
             let value = keys::get(fitted, keys[k]).expect("known");
@@ -736,8 +735,10 @@ pub fn intervals(
                 key: keys[k],
                 start: keys::get(start, keys[k]).expect("known"),
                 value,
-                low: value * (-half(k)).exp(),
-                high: value * half(k).exp(),
+                // From log_sd, so a parameter the data say nothing of gets
+                // 0..inf, not the interval of the other directions.
+                low: value * (-2.0 * log_sd).exp(),
+                high: value * (2.0 * log_sd).exp(),
                 log_sd,
                 max_correlation,
                 identifiable,
@@ -760,12 +761,15 @@ pub fn write_sim_toml(
         env!("CARGO_PKG_VERSION")
     );
     for f in &report.fitted {
+        let interval = if f.high.is_finite() && f.low > 0.0 {
+            format!("{:.4e}..{:.4e}", f.low, f.high)
+        } else {
+            "unbounded".to_string()
+        };
         header += &format!(
-            "#   {} = {:.5e} (95 % {:.4e}..{:.4e}{}), from {:.5e}\n",
+            "#   {} = {:.5e} (95 % {interval}{}), from {:.5e}\n",
             f.key,
             f.value,
-            f.low,
-            f.high,
             if f.identifiable {
                 ""
             } else {
@@ -923,6 +927,15 @@ mod tests {
         assert_eq!(sv.len(), 3);
         assert!(!f[0].identifiable && !f[2].identifiable, "{f:?}");
         assert!(f[0].log_sd.is_infinite());
+        // Review (2026-12-25): the interval of an unseen parameter was the
+        // other directions' (a few 1e-4 wide); it is unbounded.
+        for unseen in [&f[0], &f[2]] {
+            assert_eq!(
+                (unseen.low, unseen.high),
+                (0.0, f64::INFINITY),
+                "{unseen:?}"
+            );
+        }
         assert!(!f[1].identifiable, "{f:?}");
         // The two that can be told apart, alone.
         let (f, _) = intervals(&keys[..1], &p, &p, &r, &j.columns(0, 1).into_owned());

@@ -2,6 +2,7 @@
 //! woke, so the pacer counts the same missed periods at the same cycles, and
 //! that (optionally) keeps pace with real time at a chosen speed.
 
+use daemon::run::requests::{StopLevel, StopSignal};
 use daemon::timing::{Clock, MonotonicClock};
 
 /// How fast a replay goes.
@@ -40,13 +41,17 @@ impl std::fmt::Display for Speed {
 /// How far ahead of real time a paced replay may run before it sleeps.
 const BURST_NS: u64 = 1_000_000;
 
+/// The longest single sleep of a paced replay: a slow one (`--speed
+/// 0.001` sleeps a second per cycle) still sees Ctrl-C within this.
+const SLEEP_SLICE_NS: u64 = 50_000_000;
+
 /// Virtual time on the recorded grid.
 ///
 /// Each sleep is one wake-up of the loop: the `i`-th returns when the `i`-th
 /// recorded cycle woke, its deadline (`t_run_ns`) plus its wake latency, so
 /// `Pacer::wait` sees exactly the recorded missed periods (a 187 ms stall
 /// comes back as 187 missed). Past the recording it wakes on time.
-pub struct ReplayClock {
+pub struct ReplayClock<'s> {
     /// When each recorded cycle woke, on the run's clock (0 at the start), ns.
     wakes_at: Vec<u64>,
     wakes: usize,
@@ -55,9 +60,12 @@ pub struct ReplayClock {
     /// Real time when virtual time was 0.
     real_start_ns: Option<u64>,
     real: MonotonicClock,
+    /// Once it is raised the replay stops keeping pace: the orderly stop's
+    /// cycles run at once instead of at the chosen speed.
+    stop: Option<&'s StopSignal>,
 }
 
-impl ReplayClock {
+impl<'s> ReplayClock<'s> {
     /// A clock over the recorded cycles' `(t_run_ns, wake_latency_ns)`.
     pub fn new(cycles: impl Iterator<Item = (u64, u64)>, speed: Speed) -> Self {
         ReplayClock {
@@ -67,7 +75,21 @@ impl ReplayClock {
             speed,
             real_start_ns: None,
             real: MonotonicClock,
+            stop: None,
         }
+    }
+
+    /// The same clock, no longer pacing once `stop` is raised (Ctrl-C,
+    /// SIGTERM): a stopped replay ends at once at any speed.
+    pub fn stopped_by(self, stop: &'s StopSignal) -> ReplayClock<'s> {
+        ReplayClock {
+            stop: Some(stop),
+            ..self
+        }
+    }
+
+    fn stopping(&self) -> bool {
+        self.stop.is_some_and(|s| s.level() != StopLevel::None)
     }
 
     /// Waits in real time until virtual `t` is due at this speed. Only when
@@ -79,14 +101,23 @@ impl ReplayClock {
             return;
         };
         let start = *self.real_start_ns.get_or_insert_with(|| self.real.now_ns());
-        let due = start + (virtual_ns as f64 / speed) as u64;
-        if due >= self.real.now_ns() + BURST_NS {
-            self.real.sleep_until_ns(due);
+        let due = start.saturating_add((virtual_ns as f64 / speed).min(u64::MAX as f64) as u64);
+        if due < self.real.now_ns() + BURST_NS {
+            return;
+        }
+        // In slices, so a stop that comes meanwhile is seen.
+        while !self.stopping() {
+            let now = self.real.now_ns();
+            if now >= due {
+                break;
+            }
+            self.real
+                .sleep_until_ns(due.min(now.saturating_add(SLEEP_SLICE_NS)));
         }
     }
 }
 
-impl Clock for ReplayClock {
+impl Clock for ReplayClock<'_> {
     fn now_ns(&mut self) -> u64 {
         self.now_ns
     }
@@ -153,6 +184,30 @@ mod tests {
             "{:?}",
             t0.elapsed()
         );
+    }
+
+    /// Review (2026-12-25): at `--speed 0.001` Ctrl-C took 20 s (the orderly
+    /// stop's cycles paced at that speed), at 1e-9 it never stopped.
+    #[test]
+    fn a_raised_stop_ends_the_pacing_of_a_slow_replay() {
+        let (done_tx, done) = std::sync::mpsc::channel();
+        let stop: &'static StopSignal = Box::leak(Box::new(StopSignal::new()));
+        let waiter = std::thread::spawn(move || {
+            let recorded = (1..=100u64).map(|t| (t * 1_000_000, 0));
+            // One recorded millisecond is 11.6 days of real time.
+            let mut clock = ReplayClock::new(recorded, Speed::Times(1e-9)).stopped_by(stop);
+            let mut pacer = Pacer::new(1_000_000, 0);
+            for _ in 0..100 {
+                pacer.wait(&mut clock);
+            }
+            done_tx.send(()).unwrap();
+        });
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        stop.raise(StopLevel::Orderly);
+        // Generous: this bounds a hang, it does not time the clock.
+        let finished = done.recv_timeout(std::time::Duration::from_secs(30));
+        assert!(finished.is_ok(), "the paced waits did not see the stop");
+        waiter.join().unwrap();
     }
 
     #[test]

@@ -434,6 +434,7 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
         cycle_limit: Some(recording.states.len() as u64),
         period_ns: inputs.plan.period_ns,
         drain_cycles: inputs.plan.drain_cycles,
+        stall_seen_at_wake: inputs.plan.stall_seen_at_wake,
         ..LoopParams::new(
             inputs.config.calibration.clone(),
             &inputs.robot,
@@ -454,7 +455,8 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
             .iter()
             .map(|s| (s.t_run_ns, s.timing.wake_latency_ns)),
         speed,
-    );
+    )
+    .stopped_by(stop);
     let mut operator = ReplayOperator::new(&recording.requests, control, stop);
     let mut stats = RunStats::new(params.period_ns);
     let started = Instant::now();
@@ -511,7 +513,12 @@ pub fn replay(options: &ReplayOptions, stop: &StopSignal) -> Result<ReplayOutcom
     let distance_m = daemon::report::paper_distance_m(&inputs.trajectory, &inputs.robot);
     let replayed_s = replayed.len() as f64 * params.period_ns as f64 * 1e-9;
     Ok(ReplayOutcome {
-        realtime_factor: replayed_s.max(recording.duration_s()) / wall_s.max(1e-9),
+        // An interrupted replay played only what it replayed.
+        realtime_factor: if interrupted_at.is_some() {
+            replayed_s
+        } else {
+            replayed_s.max(recording.duration_s())
+        } / wall_s.max(1e-9),
         recording,
         replayed,
         stats,
@@ -666,6 +673,7 @@ mod tests {
             max_cycles: None,
             period_ns: daemon::run::PERIOD_NS,
             drain_cycles: daemon::run::DRAIN_CYCLES,
+            stall_seen_at_wake: true,
             board: "loopback".into(),
             seed: Some(1),
             replay_of_run: None,

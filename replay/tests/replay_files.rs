@@ -21,6 +21,7 @@ fn plan() -> PlanDoc {
         max_cycles: None,
         period_ns: 1_000_000,
         drain_cycles: 20,
+        stall_seen_at_wake: true,
         board: "loopback".into(),
         seed: Some(1),
         replay_of_run: None,

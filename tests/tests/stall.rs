@@ -90,11 +90,30 @@ fn a_stalled_host_reapproaches_and_the_run_stays_one_recording() {
         .expect("the stall in the recording")
         + 1;
     assert_eq!(run.states[after].mode(), Some(Mode::Approach));
+    // Review (2026-12-25): the wake-up that ended the stall itself (its
+    // deadline the old one, 2 s late) still played the path, Running at the
+    // old P output; it is the approach's first cycle now.
+    let woke = run
+        .states
+        .iter()
+        .position(|s| s.timing.wake_latency_ns > 1_000_000_000)
+        .expect("the late wake-up in the recording");
+    assert_eq!(
+        woke + 1,
+        after,
+        "the late wake-up is the cycle before the jump"
+    );
+    assert_eq!(
+        run.states[woke].mode(),
+        Some(Mode::Approach),
+        "the late wake-up's command, duty {:?}",
+        run.states[woke].duty
+    );
     let back = run.states[after..]
         .iter()
         .position(|s| s.mode() == Some(Mode::Running))
         .expect("playback resumes after the approach");
-    let max_duty = run.states[after..after + back]
+    let max_duty = run.states[woke..after + back]
         .iter()
         .flat_map(|s| s.duty.map(f32::abs))
         .fold(0.0, f32::max);

@@ -388,6 +388,16 @@ fn command_line() -> String {
         .join(" ")
 }
 
+/// A fitted value's 95 % interval, or `unbounded` for one the data do not
+/// bound.
+fn interval_text(f: &fit::Fitted) -> String {
+    if f.high.is_finite() && f.low > 0.0 {
+        format!("{:.4e}..{:.4e}", f.low, f.high)
+    } else {
+        "unbounded".to_string()
+    }
+}
+
 /// The report for people.
 fn describe(r: &FitReport) -> String {
     let mut s = format!(
@@ -418,6 +428,9 @@ fn describe(r: &FitReport) -> String {
     for f in &r.fitted {
         let why = match (f.identifiable, f.max_correlation) {
             (true, _) => "yes".to_string(),
+            (false, _) if f.log_sd.is_infinite() => {
+                "NO: the data say nothing of it (no information along it)".to_string()
+            }
             (false, Some((other, rho))) if rho.abs() > fit::MAX_CORRELATION => {
                 format!("NO: correlated {rho:+.3} with {other}")
             }
@@ -427,8 +440,11 @@ fn describe(r: &FitReport) -> String {
             ),
         };
         s += &format!(
-            "  {:<38} {:>12.5e} {:>12.5e}   {:.4e}..{:.4e}   {why}\n",
-            f.key, f.start, f.value, f.low, f.high
+            "  {:<38} {:>12.5e} {:>12.5e}   {:<27} {why}\n",
+            f.key,
+            f.start,
+            f.value,
+            interval_text(f)
         );
     }
     s += &format!(

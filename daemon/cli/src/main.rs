@@ -392,6 +392,7 @@ fn plan(cli: &Cli, inputs: Inputs, source: &BoardSource, simulator: Option<Strin
         max_cycles,
         period_ns: daemon::run::PERIOD_NS,
         drain_cycles: daemon::run::DRAIN_CYCLES,
+        stall_seen_at_wake: true,
         board: source.kind().to_string(),
         seed: source.seed(),
         replay_of_run: None,

@@ -99,7 +99,12 @@ fn replay_lines(outcome: &ReplayOutcome, options: &ReplayOptions) -> String {
         outcome.replayed.len(),
         rec.cycles_in_file,
         options.speed,
-        rec.duration_s(),
+        // A replay stopped early played only what it replayed.
+        if outcome.interrupted_at.is_some() {
+            outcome.replayed.len() as f64 * rec.plan.period_ns as f64 * 1e-9
+        } else {
+            rec.duration_s()
+        },
         outcome.wall_s,
         outcome.realtime_factor
     );

@@ -402,7 +402,7 @@ impl Strategy for Calibrator {
     }
 
     fn update(&mut self, m: &Measurement, raw: &RawSample, tick: u64) -> Output {
-        let link = self.link.update(m.fresh, tick);
+        let link = self.link.update(m.fresh, tick, m.missed);
         // Ticks since the previous cycle: more than one after a stall.
         let elapsed = link.passed;
         let link_stale = link.stale;

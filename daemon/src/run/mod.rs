@@ -65,6 +65,11 @@ pub struct LoopParams {
     /// End the loop after this many cycles, whatever the mode: a replay's
     /// recording has no more.
     pub cycle_limit: Option<u64>,
+    /// The strategy learns of a late wake-up's skipped deadlines on that
+    /// cycle (`Measurement::missed`), so the cycle that ends a stall sends
+    /// the stall's answer. Off only to replay recordings made before
+    /// (their plan says), whose loop saw the skip one cycle later.
+    pub stall_seen_at_wake: bool,
 }
 
 impl LoopParams {
@@ -87,6 +92,7 @@ impl LoopParams {
             drain_cycles: DRAIN_CYCLES,
             max_cycles: None,
             cycle_limit: None,
+            stall_seen_at_wake: true,
         }
     }
 }
@@ -179,6 +185,11 @@ pub fn run_loop<C: Clock, X: Bus + ?Sized, O: Operator + ?Sized, S: Strategy + ?
             motor_current: carry.sensed.motor_current_a,
             board_status: carry.sensed.raw.status,
             command_echo: Some(carry.sensed.raw.last_command_seq),
+            missed: if params.stall_seen_at_wake {
+                wake.missed
+            } else {
+                0
+            },
         };
         carry.acks.clear();
         take_requests(strategy, operator, cycle, tick, &mut carry.acks);
