@@ -248,7 +248,11 @@ pub fn run<A: AdcInputs>(
             .pull_up()
     });
 
-    // TIM3: up-counting PWM mode 1 on CH1-3, preloaded compare registers.
+    // TIM3: up-counting PWM mode 1 on CH1-3. The compare registers are NOT
+    // preloaded: `Io::set_pwm` writes 0 before it flips a bridge's
+    // direction, and that 0 must take effect at once, not at the next
+    // update event (with preload the old magnitude drove the new way round
+    // for up to a PWM period). A write mid-period changes that period only.
     let tim3 = &dp.TIM3;
     let max = (platform.tim3_hz / PWM_HZ - 1).min(u32::from(u16::MAX)) as u16;
     tim3.psc().write(|w| w.psc().set(0));
@@ -257,14 +261,14 @@ pub fn run<A: AdcInputs>(
         w.oc1m()
             .pwm_mode1()
             .oc1pe()
-            .enabled()
+            .disabled()
             .oc2m()
             .pwm_mode1()
             .oc2pe()
-            .enabled()
+            .disabled()
     });
     tim3.ccmr2_output()
-        .modify(|_, w| w.oc3m().pwm_mode1().oc3pe().enabled());
+        .modify(|_, w| w.oc3m().pwm_mode1().oc3pe().disabled());
     for ch in 0..3 {
         tim3.ccr(ch).write(|w| w.ccr().set(0));
     }
@@ -448,10 +452,19 @@ fn USART1() {
 
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
-    // The endpoint never panics on input; should anything else, stop the
-    // motors' timer so the bridges see 0 % while the watchdog of a
-    // debugger-free board cannot help.
+    // The endpoint never panics on input; should anything else, force the
+    // motors' PWM outputs inactive so the bridges see 0 %: TIM3 is a
+    // hardware timer and would go on at the last duty, and the protocol
+    // watchdog ran in the main loop that stops here.
     cortex_m::interrupt::disable();
+    // SAFETY: nothing runs after the panic handler (interrupts are off and
+    // it never returns), so this is the only user of TIM3 from here on.
+    let tim3 = unsafe { pac::TIM3::steal() };
+    // OCxM is not preloaded: the outputs go low at once, whatever the
+    // compare registers hold.
+    tim3.ccmr1_output()
+        .modify(|_, w| w.oc1m().force_inactive().oc2m().force_inactive());
+    tim3.ccmr2_output().modify(|_, w| w.oc3m().force_inactive());
     loop {
         cortex_m::asm::wfi();
     }
