@@ -183,8 +183,9 @@ fn read(path: &Path) -> Result<Loaded, String> {
                 "damaged after {} messages: {e}{}",
                 messages.len(),
                 if cut {
-                    " (cut short: rdb-log was stopped, or is still writing it; \
-                     `rdb-log --recover` makes a readable copy)"
+                    " (cut short after it was written, e.g. a copy that did not finish; \
+                     the unfinished run file of a killed rdb-log is a `.part`, which \
+                     `rdb-log recover FILE.part` finishes)"
                 } else {
                     ""
                 }

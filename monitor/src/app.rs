@@ -100,6 +100,16 @@ impl Keys {
     }
 }
 
+/// Whether a key's requests may all go now, beside `unanswered` ones: a
+/// client has at most `MAX_ACTIVE_REQUESTS_PER_CLIENT` unanswered, and a
+/// key's requests go all or none (+/- on all joints is three: sent in
+/// part, they left the joints at different gains). An e-stop is always
+/// tried.
+pub fn all_fit(unanswered: usize, reqs: &[ControlRequest]) -> bool {
+    reqs.iter().any(|r| r.kind() == Some(ControlKind::EStop))
+        || unanswered + reqs.len() <= ipc::control_qos::MAX_ACTIVE_REQUESTS_PER_CLIENT
+}
+
 /// Status text of a response.
 pub fn describe(label: &str, r: &ControlResponse) -> String {
     let mode = Mode::from_u8(r.mode).map(Mode::name).unwrap_or("?");
@@ -170,6 +180,32 @@ pub const ALL_JOINTS: u8 = JOINT_ALL;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Review (2026-12-25): 60 presses of `+` 2 ms apart left Kp at
+    /// 0.673/0.505/0.161: three requests a press, four unanswered at most,
+    /// and the ones that did not fit were dropped one by one.
+    #[test]
+    fn a_keys_requests_go_all_or_none_and_an_estop_always() {
+        let mut keys = Keys::new(0.1);
+        let Action::Send(_, all) = keys.on_key('+', Some([0.1; 3])) else {
+            panic!("+ on all joints sends");
+        };
+        assert_eq!(all.len(), 3);
+        let max = ipc::control_qos::MAX_ACTIVE_REQUESTS_PER_CLIENT;
+        assert!(all_fit(max - 3, &all));
+        for unanswered in max - 2..=max + 1 {
+            assert!(!all_fit(unanswered, &all), "{unanswered}");
+        }
+        let Action::Send(_, one) = keys.on_key('p', None) else {
+            panic!("p sends");
+        };
+        assert!(all_fit(max - 1, &one) && !all_fit(max, &one));
+        keys.on_key('e', None);
+        let Action::Send(_, estop) = keys.on_key('y', None) else {
+            panic!("a confirmed e-stop sends");
+        };
+        assert!(all_fit(max + 10, &estop));
+    }
 
     #[test]
     fn a_full_control_service_is_named_and_the_estop_said_to_work() {

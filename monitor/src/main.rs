@@ -501,6 +501,24 @@ fn tui(
                         Action::Quit => return Ok(()),
                         Action::None => {}
                         Action::Send(label, reqs) => {
+                            // All of a key's requests or none: +/- on all
+                            // joints is three, and a client has at most
+                            // MAX_ACTIVE_REQUESTS_PER_CLIENT unanswered, so
+                            // a fast repeat sent part of them and left the
+                            // joints at different gains. (An e-stop is one
+                            // request and always tried.)
+                            if !rdb_mon::app::all_fit(pending.len(), &reqs) {
+                                warn!(
+                                    request = label,
+                                    unanswered = pending.len(),
+                                    "not sent: earlier requests still unanswered"
+                                );
+                                status = format!(
+                                    "{label}: not sent, {} earlier request(s) still unanswered; press again",
+                                    pending.len()
+                                );
+                                continue;
+                            }
                             for r in reqs {
                                 let estop = r.kind() == Some(ControlKind::EStop);
                                 let sent = match client.as_mut() {

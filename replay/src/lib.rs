@@ -132,7 +132,10 @@ impl ReplayOutcome {
             verified: self
                 .verification
                 .as_ref()
-                .map(|d| d.is_none() && self.interrupted_at.is_none()),
+                // A cut file verifies only what it holds: not the run.
+                .map(|d| {
+                    d.is_none() && self.interrupted_at.is_none() && self.recording.cut.is_none()
+                }),
             divergence,
             interrupted_at_cycle: self.interrupted_at,
             what_if: options.what_if.any().then(|| options.what_if.describe()),

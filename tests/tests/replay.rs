@@ -245,10 +245,16 @@ fn a_file_cut_at_half_its_size_replays_its_first_part_and_says_where_it_stopped(
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let out = dir.join("out");
     let (o, json) = replay(&cut, &["--verify", "--speed", "max", "--no-ipc"], &out);
-    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    // Verified only as far as the file goes (review, 2026-12-25: it exited
+    // 0 and said "every command ... equal" for half a run): status 3.
+    assert_eq!(o.status.code(), Some(3), "{}\n{}", stdout(&o), stderr(&o));
     let text = stdout(&o);
     assert!(
         text.contains("stopped early") && text.contains("damaged after cycle"),
+        "{text}"
+    );
+    assert!(
+        text.contains("verify              OK UP TO cycle") && !text.contains("every command"),
         "{text}"
     );
     let r = json.expect("replay report");
@@ -258,8 +264,10 @@ fn a_file_cut_at_half_its_size_replays_its_first_part_and_says_where_it_stopped(
         replayed > 1000 && replayed < executed,
         "{replayed} of {executed} cycles"
     );
-    // What is there replays exactly.
-    assert_eq!(r["replay"]["verified"], true, "{r:#}");
+    // What is there replays exactly, which is not the run verified.
+    assert_eq!(r["replay"]["verified"], false, "{r:#}");
+    assert!(r["replay"]["divergence"].is_null(), "{r:#}");
+    assert!(r["replay"]["cut"].is_string(), "{r:#}");
 }
 
 #[test]
@@ -469,7 +477,7 @@ fn a_bit_flipped_in_a_chunks_data_is_reported_as_damage_not_as_a_divergence() {
         &["--verify", "--speed", "max", "--no-ipc"],
         &dir.join("out"),
     );
-    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    assert_eq!(o.status.code(), Some(3), "{}\n{}", stdout(&o), stderr(&o));
     let text = stdout(&o);
     assert!(
         text.contains("stopped early")
@@ -483,10 +491,9 @@ fn a_bit_flipped_in_a_chunks_data_is_reported_as_damage_not_as_a_divergence() {
         stderr(&o)
     );
     let r = json.expect("replay report");
-    assert_eq!(
-        r["replay"]["verified"], true,
-        "what is before the damage: {r:#}"
-    );
+    // What is before the damage is equal; the run is not verified.
+    assert_eq!(r["replay"]["verified"], false, "{r:#}");
+    assert!(r["replay"]["divergence"].is_null(), "{r:#}");
     let replayed = r["replay"]["cycles_replayed"].as_u64().unwrap();
     assert!(
         replayed > 0 && replayed < 2000,

@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Exit status of a `--verify` replay stopped by Ctrl-C or SIGTERM before
-/// its end without a divergence before the stop: verified up to there only.
+/// its end, or of a file that ends early (damaged, cut, a gap), without a
+/// divergence before: verified up to there only.
 const VERIFY_INTERRUPTED: u8 = 3;
 
 /// Runs the replay the flags ask for; exit code 0, 1 when `--verify` found a
@@ -81,6 +82,7 @@ pub fn run(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         _ if bus_panicked => ExitCode::from(daemon::live::BUS_PANICKED),
         _ if !written => ExitCode::from(REPORT_NOT_WRITTEN),
         (Some(None), Some(_)) => ExitCode::from(VERIFY_INTERRUPTED),
+        (Some(None), None) if outcome.recording.cut.is_some() => ExitCode::from(VERIFY_INTERRUPTED),
         _ => ExitCode::SUCCESS,
     })
 }
@@ -112,6 +114,10 @@ fn replay_lines(outcome: &ReplayOutcome, options: &ReplayOptions) -> String {
         out.push_str(&format!("\n  stopped early       {cut}"));
     }
     match (&outcome.verification, outcome.interrupted_at) {
+        (Some(None), None) if rec.cut.is_some() => out.push_str(&format!(
+            "\n  verify              OK UP TO cycle {}, where the file ends early (above): equal to the recording that far, bit for bit; the rest of the run is not in the file",
+            outcome.replayed.len()
+        )),
         (Some(None), None) => out.push_str(
             "\n  verify              OK: every command, mode change, request and state equal to the recording, bit for bit",
         ),
