@@ -91,6 +91,9 @@ impl ConfigFile {
         };
         let calibration = Calibration::from_toml_str(&text).map_err(|e| invalid(e.into()))?;
         let config = Config::from_toml_str(&text).map_err(|e| invalid(e.into()))?;
+        // Before the session, not after the operator's measurements: a
+        // read-only place would lose them at the end.
+        probe_writable(path)?;
         Ok(ConfigFile {
             path: path.to_owned(),
             name,
@@ -177,21 +180,58 @@ pub fn with_pots(text: &str, pots: &Pots) -> Result<String, ConfigTextError> {
     Ok(out)
 }
 
-/// Writes `text` to `path` through a temporary file in the same directory and
-/// a rename, so that a crash never leaves half a file.
-pub fn write_atomically(path: &Path, text: &str) -> Result<(), ConfigFileError> {
-    let mut tmp = path.as_os_str().to_owned();
+/// The file a write to `path` replaces: a symlink's target (the link is
+/// kept), else `path` itself.
+fn target_of(path: &Path) -> PathBuf {
+    std::fs::canonicalize(path).unwrap_or_else(|_| path.to_owned())
+}
+
+/// The temporary file beside `target` that [`write_atomically`] renames.
+fn temporary_for(target: &Path) -> PathBuf {
+    let mut tmp = target.as_os_str().to_owned();
     tmp.push(".rdbd-calibrate-tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|source| {
-            let _ = std::fs::remove_file(&tmp);
-            ConfigFileError::Write {
-                path: path.to_owned(),
-                source,
-            }
+    PathBuf::from(tmp)
+}
+
+/// Creates and removes the temporary file [`write_atomically`] will write:
+/// whether the file can be written, known before the session.
+fn probe_writable(path: &Path) -> Result<(), ConfigFileError> {
+    let tmp = temporary_for(&target_of(path));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .and_then(|_| std::fs::remove_file(&tmp))
+        .map_err(|source| ConfigFileError::Write {
+            path: path.to_owned(),
+            source,
         })
+}
+
+/// Writes `text` to `path` through a temporary file in the same directory,
+/// synced, and a rename, so that a crash never leaves half a file. A
+/// symlink's target is written (the link stays a link) and an existing
+/// file keeps its permissions.
+pub fn write_atomically(path: &Path, text: &str) -> Result<(), ConfigFileError> {
+    use std::io::Write;
+    let target = target_of(path);
+    let tmp = temporary_for(&target);
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        if let Ok(old) = std::fs::metadata(&target) {
+            f.set_permissions(old.permissions())?;
+        }
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, &target)
+    };
+    write().map_err(|source| {
+        let _ = std::fs::remove_file(&tmp);
+        ConfigFileError::Write {
+            path: path.to_owned(),
+            source,
+        }
+    })
 }
 
 #[cfg(test)]
@@ -286,5 +326,40 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("writing ") && e.contains("x.toml"), "{e}");
+    }
+
+    /// Review (2026-12-25): an unwritable place was found only after the
+    /// whole session (the operator's measurements lost), a symlinked
+    /// configuration was replaced by a plain file and a 600 file came back
+    /// 644.
+    #[test]
+    fn the_file_is_known_writable_before_the_session_and_keeps_its_link_and_mode() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = kit::dir::temp_dir("calibrate-config-link");
+        let real = dir.join("real.toml");
+        std::fs::write(&real, base_config_text(None, "real.toml").unwrap()).unwrap();
+        std::fs::set_permissions(&real, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let link = dir.join("link.toml");
+        std::os::unix::fs::symlink(&real, &link).unwrap();
+        let file = ConfigFile::load(&link).unwrap();
+        let p = pots([1699.5, 2010.25, 3000.0], [0.1000123, -0.08, 0.0995]);
+        file.write_pots(&p).unwrap();
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(ConfigFile::load(&real).unwrap().calibration.pots(), &p);
+        let mode = std::fs::metadata(&real).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+        // A directory that cannot take the file: refused at load, by name.
+        let e = ConfigFile::load(&dir.join("missing").join("x.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("writing ") && e.contains("x.toml"), "{e}");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            2,
+            "no probe left"
+        );
     }
 }
