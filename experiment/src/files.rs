@@ -12,6 +12,7 @@
 //! state.json           a hardware grid's finished runs, for resuming it
 //! manifest.txt         every file a grid wrote here ([`MANIFEST`]): only these
 //!                      are ever replaced or removed by a later grid
+//! .rdbd-new-grid/      a simulated grid while it is written ([`STAGING_DIR`])
 //! fig4_paths.png, fig6_rolling_angle.png, table5_energy.png
 //!                      the plots ([`PLOTS`], drawn by `rdb-traj plot-experiments DIR`)
 //! ```
@@ -72,6 +73,45 @@ pub const PLOTS: [&str; 3] = [
     "fig6_rolling_angle.png",
     "table5_energy.png",
 ];
+
+/// Where a simulated grid is written, inside its `--out`, before it
+/// replaces the grid there ([`replace_grid`]): a grid that fails while it
+/// writes (a full disk) leaves the earlier one whole. A leftover one, from
+/// a grid killed while it wrote, is the grid's own and is removed.
+pub const STAGING_DIR: &str = ".rdbd-new-grid";
+
+/// A fresh, empty [`STAGING_DIR`] in `dir` (created with `dir`).
+pub fn fresh_staging(dir: &Path) -> Result<PathBuf, ExperimentError> {
+    let staging = dir.join(STAGING_DIR);
+    match std::fs::remove_dir_all(&staging) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io_error(&staging)(e)),
+        _ => {}
+    }
+    std::fs::create_dir_all(&staging).map_err(io_error(&staging))?;
+    Ok(staging)
+}
+
+/// Replaces the grid in `dir` by the one written into `staging`: the
+/// earlier grid's files removed ([`clear_earlier_grid`]), the new ones
+/// moved in (renames in one file system: no space needed), its manifest
+/// last, the staging folder removed.
+pub fn replace_grid(dir: &Path, staging: &Path) -> Result<(), ExperimentError> {
+    clear_earlier_grid(dir)?;
+    for rel in manifest(staging)? {
+        let (from, to) = (staging.join(&rel), dir.join(&rel));
+        if let Some(parent) = to.parent() {
+            std::fs::create_dir_all(parent).map_err(io_error(parent))?;
+        }
+        match std::fs::rename(&from, &to) {
+            // Claimed, not written yet: the plots, drawn into `dir` later.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            r => r.map_err(io_error(&to))?,
+        }
+    }
+    let to = dir.join(MANIFEST);
+    std::fs::rename(staging.join(MANIFEST), &to).map_err(io_error(&to))?;
+    std::fs::remove_dir_all(staging).map_err(io_error(staging))
+}
 
 /// The list of every file a grid wrote into its directory, one path
 /// relative to it per line: what a later grid may replace or remove.
@@ -181,6 +221,9 @@ pub fn check_only_grid_files(dir: &Path) -> Result<(), ExperimentError> {
             }
             continue;
         }
+        if name == STAGING_DIR {
+            continue;
+        }
         if name != RUNS_DIR && name != PATHS_DIR {
             return Err(foreign(name));
         }
@@ -202,7 +245,19 @@ pub fn check_only_grid_files(dir: &Path) -> Result<(), ExperimentError> {
 /// file no grid wrote ([`check_only_grid_files`]).
 pub fn clear_earlier_grid(dir: &Path) -> Result<(), ExperimentError> {
     check_only_grid_files(dir)?;
-    for rel in manifest(dir)? {
+    let listed = manifest(dir)?;
+    // All refused before one is removed: a listed name that is a folder
+    // (an edited manifest) stopped the removal half-way.
+    for rel in &listed {
+        let p = dir.join(rel);
+        if p.is_dir() {
+            return Err(io_error(&p)(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("{MANIFEST} lists it and it is a folder, not a file a grid wrote: nothing was removed"),
+            )));
+        }
+    }
+    for rel in listed {
         let p = dir.join(&rel);
         match std::fs::remove_file(&p) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
@@ -428,6 +483,9 @@ mod tests {
             outside.to_str().unwrap(),
             "runs/",
             "other/a.json",
+            // A folder of the grid's listed as a file (review, 2026-12-25:
+            // the files listed before it were removed, then it failed).
+            "runs",
         ] {
             std::fs::write(
                 grid.join(MANIFEST),
@@ -436,7 +494,8 @@ mod tests {
             .unwrap();
             let e = clear_earlier_grid(&grid).unwrap_err().to_string();
             assert!(
-                e.contains("line 3") && e.contains("nothing was removed"),
+                (e.contains("line 3") || e.contains("it is a folder"))
+                    && e.contains("nothing was removed"),
                 "{bad}: {e}"
             );
             assert!(outside.exists(), "{bad}");
@@ -451,5 +510,47 @@ mod tests {
         clear_earlier_grid(&grid).unwrap();
         assert!(!grid.join(RUNS_DIR).join("a.json").exists());
         assert!(outside.exists());
+    }
+
+    /// Review (2026-12-25): a grid that failed while it wrote (a full disk)
+    /// had already removed the earlier grid and left a partial one that
+    /// looked whole. It is written into the staging folder first and
+    /// replaces the earlier one only when all of it is there.
+    #[test]
+    fn a_staged_grid_replaces_the_earlier_one_only_when_it_is_moved_in() {
+        let root = kit::dir::temp_dir("staging");
+        let dir = root.join("grid");
+        write(&dir, "tables.md", "old tables").unwrap();
+        write(&dir, "runs/old-run1.json", "{}").unwrap();
+        let staging = fresh_staging(&dir).unwrap();
+        write(&staging, "tables.md", "new tables").unwrap();
+        write(&staging, "runs/new-run1.json", "{}").unwrap();
+        claim(&staging, &["fig4_paths.png"]).unwrap(); // claimed, drawn later
+                                                       // Until it is moved in (a failed grid never is), the earlier one stands.
+        assert_eq!(
+            std::fs::read_to_string(dir.join("tables.md")).unwrap(),
+            "old tables"
+        );
+        assert!(dir.join("runs/old-run1.json").exists());
+        // The staging folder is the grid's own: no foreign file.
+        check_only_grid_files(&dir).unwrap();
+        replace_grid(&dir, &staging).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join("tables.md")).unwrap(),
+            "new tables"
+        );
+        assert!(dir.join("runs/new-run1.json").exists());
+        assert!(!dir.join("runs/old-run1.json").exists());
+        assert!(!staging.exists());
+        assert_eq!(
+            manifest(&dir).unwrap(),
+            ["tables.md", "runs/new-run1.json", "fig4_paths.png"]
+        );
+        // A leftover staging folder (a grid killed while writing) is replaced.
+        std::fs::create_dir_all(dir.join(STAGING_DIR).join("runs")).unwrap();
+        std::fs::write(dir.join(STAGING_DIR).join("runs/x.json"), "{}").unwrap();
+        check_only_grid_files(&dir).unwrap();
+        let again = fresh_staging(&dir).unwrap();
+        assert_eq!(std::fs::read_dir(&again).unwrap().count(), 0);
     }
 }

@@ -138,27 +138,43 @@ pub fn write_batch(
             dir: dir.to_owned(),
         });
     }
-    files::clear_earlier_grid(dir)?;
-    for r in runs {
-        files::write(dir, &files::report_file(&r.spec.key()), &r.report.to_json())?;
+    // Refused before anything is written; the earlier grid stays whole
+    // until the new one is all written (into the staging folder).
+    files::check_only_grid_files(dir)?;
+    let staging = files::fresh_staging(dir)?;
+    let written = (|| {
+        let at = staging.as_path();
+        for r in runs {
+            files::write(at, &files::report_file(&r.spec.key()), &r.report.to_json())?;
+        }
+        let (outcomes, tables, scorecard) = assess(grid, runs);
+        files::write_tables(at, &tables, &scorecard, &outcomes, from)?;
+        let series: Vec<(Cell, u32, &[TracePoint])> = runs
+            .iter()
+            .map(|r| (r.spec.cell, r.spec.run, r.trace.as_slice()))
+            .collect();
+        files::write(
+            at,
+            files::ROLLING_ANGLE_CSV,
+            &files::rolling_angle_csv(&series),
+        )?;
+        files::write_paths(at, robot, cells)?;
+        Ok(BatchOutcome {
+            tables,
+            scorecard,
+            outcomes,
+        })
+    })();
+    match written {
+        Ok(outcome) => {
+            files::replace_grid(dir, &staging)?;
+            Ok(outcome)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            Err(e)
+        }
     }
-    let (outcomes, tables, scorecard) = assess(grid, runs);
-    files::write_tables(dir, &tables, &scorecard, &outcomes, from)?;
-    let series: Vec<(Cell, u32, &[TracePoint])> = runs
-        .iter()
-        .map(|r| (r.spec.cell, r.spec.run, r.trace.as_slice()))
-        .collect();
-    files::write(
-        dir,
-        files::ROLLING_ANGLE_CSV,
-        &files::rolling_angle_csv(&series),
-    )?;
-    files::write_paths(dir, robot, cells)?;
-    Ok(BatchOutcome {
-        tables,
-        scorecard,
-        outcomes,
-    })
 }
 
 /// The tables and scorecard of a hardware grid's finished runs, written
