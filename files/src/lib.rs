@@ -14,12 +14,15 @@
 //! error, and [`is_closed_pipe`] tells a closed pipe (the end of the
 //! output) from a real error (a full disk).
 //!
+//! Output files: [`same_file`] tells a program that an output it was given
+//! is one of its inputs (which the write would destroy).
+//!
 //! std and thiserror only: the simulator and rdb-traj use it without
 //! linking the shared-memory stack.
 
 use std::fs::{File, Metadata};
 use std::io::{self, Read};
-use std::os::unix::fs::FileTypeExt;
+use std::os::unix::fs::{FileTypeExt, MetadataExt};
 use std::path::Path;
 
 /// The largest file of one kind a program reads, and how messages name it.
@@ -175,6 +178,16 @@ pub fn read_to_string(path: &Path, bound: Bound) -> io::Result<String> {
         .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e.utf8_error()))
 }
 
+/// Whether `a` and `b` are the same file once symlinks are followed (same
+/// device and inode: `./x`, `x`, a symlink or a hard link to it all are);
+/// false when either does not exist.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
 /// Whether `e`, or an error it wraps, is a write into a pipe whose reader
 /// has gone (`| head`, `| true`): the end of the output, not a failure.
 pub fn is_closed_pipe(e: &(dyn std::error::Error + 'static)) -> bool {
@@ -327,6 +340,25 @@ mod tests {
         std::fs::write(&f, b"name = \"caf\xe9\"").unwrap();
         let e = read_to_string(&f, CONFIG).unwrap_err();
         assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+    }
+
+    #[test]
+    fn same_file_sees_through_dot_slash_symlinks_and_hard_links() {
+        let d = dir();
+        let f = d.path().join("run.mcap");
+        std::fs::write(&f, "x").unwrap();
+        let link = d.path().join("link.mcap");
+        std::os::unix::fs::symlink(&f, &link).unwrap();
+        let hard = d.path().join("hard.mcap");
+        std::fs::hard_link(&f, &hard).unwrap();
+        let dotted = d.path().join(".").join("run.mcap");
+        for other in [&f, &link, &hard, &dotted] {
+            assert!(same_file(&f, other), "{}", other.display());
+        }
+        let copy = d.path().join("copy.mcap");
+        std::fs::write(&copy, "x").unwrap();
+        assert!(!same_file(&f, &copy));
+        assert!(!same_file(&f, &d.path().join("missing")));
     }
 
     #[test]

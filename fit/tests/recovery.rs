@@ -276,4 +276,32 @@ fn bad_input_is_refused_by_name() {
     );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("--hold-out 1"), "{}", text(&o));
+
+    // An --out that is one of the recordings (by another name: `./`, a
+    // symlink) was written over it: refused before the fit, the file kept.
+    let link = dir.join("link.toml");
+    std::os::unix::fs::symlink(&not_mcap, &link).unwrap();
+    let dotted = dir.join(".").join("notes.mcap");
+    for out in [&not_mcap, &dotted, &link] {
+        let o = fit(
+            &[
+                missing.as_os_str(),
+                not_mcap.as_os_str(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ],
+            &cache,
+        );
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        let says = format!(
+            "--out {}: is the recording {} given to fit",
+            out.display(),
+            not_mcap.display()
+        );
+        assert!(text(&o).contains(&says), "{}", text(&o));
+        assert_eq!(
+            std::fs::read_to_string(&not_mcap).unwrap(),
+            "not a recording"
+        );
+    }
 }

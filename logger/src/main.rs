@@ -73,11 +73,24 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         // `rdb-log export RUN --csv /dev/stdout | head`: the reader has all it wanted.
         Err(e) if files::is_closed_pipe(e.as_ref()) => ExitCode::SUCCESS,
+        Err(e) if refused(e.as_ref()) => {
+            tracing::error!(error = %e, "rdb-log refused its arguments: nothing written");
+            ExitCode::from(2)
+        }
         Err(e) => {
             tracing::error!(error = %e, "rdb-log failed");
             ExitCode::FAILURE
         }
     }
+}
+
+/// Arguments refused before any file is written (exit 2, as a usage
+/// error): an output that is the input.
+fn refused(e: &(dyn std::error::Error + 'static)) -> bool {
+    matches!(
+        e.downcast_ref::<rdb_log::read::ReadError>(),
+        Some(rdb_log::read::ReadError::CsvIsInput { .. })
+    )
 }
 
 /// Blocks of 128 KiB and more (each file's chunk index, chunk buffers) get

@@ -114,3 +114,39 @@ fn export_pins_the_header_and_a_row() {
     assert_eq!(row2[col("mode_code")], "200");
     assert_eq!(row2[col("has_truth")], "0");
 }
+
+/// Before: `rdb-log export run.mcap --csv ./run.mcap` wrote the CSV over
+/// the recording. Refused (exit 2) by name, through `./` and a symlink, and
+/// the recording is left as it was.
+#[test]
+fn export_refuses_a_csv_that_is_the_run_file_itself() {
+    let dir = kit::dir::temp_dir("log-csv-self");
+    let mut f = RunFile::create(&dir, "csv").unwrap();
+    f.write_state(&state()).unwrap();
+    let mcap = f.finish(Default::default(), "csv").unwrap();
+    let bytes = std::fs::read(&mcap).unwrap();
+    let link = dir.join("link.csv");
+    std::os::unix::fs::symlink(&mcap, &link).unwrap();
+    let dotted = mcap
+        .parent()
+        .unwrap()
+        .join(".")
+        .join(mcap.file_name().unwrap());
+    for csv in [&mcap, &dotted, &link] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_rdb-log"))
+            .arg("export")
+            .arg(&mcap)
+            .arg("--csv")
+            .arg(csv)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}: {err}", csv.display());
+        assert!(
+            err.contains(&format!("--csv {}: is the run file", csv.display())),
+            "{err}"
+        );
+        assert_eq!(std::fs::read(&mcap).unwrap(), bytes, "{}", csv.display());
+    }
+    assert!(export_csv(&mcap, &dotted).is_err());
+}

@@ -84,6 +84,20 @@ pub enum ReadError {
         /// This build's `ipc::IPC_VERSION`.
         expected: u32,
     },
+    /// The CSV to write is the run file itself (`./run.mcap`, a symlink
+    /// to it): writing it would destroy the recording.
+    #[error(
+        "--csv {}: is the run file being exported ({}); writing the CSV over it would destroy \
+         the recording: give another --csv",
+        csv.display(),
+        run.display()
+    )]
+    CsvIsInput {
+        /// The CSV path given.
+        csv: PathBuf,
+        /// The run file.
+        run: PathBuf,
+    },
     /// A message is not the JSON its schema says.
     #[error("{path}: message {index} on {topic}: {detail}")]
     Message {
@@ -109,7 +123,10 @@ impl ReadError {
             | ReadError::Mcap { .. }
             | ReadError::Damaged { .. }
             | ReadError::Message { .. } => true,
-            ReadError::Io { .. } | ReadError::Csv { .. } | ReadError::IpcVersion { .. } => false,
+            ReadError::Io { .. }
+            | ReadError::Csv { .. }
+            | ReadError::IpcVersion { .. }
+            | ReadError::CsvIsInput { .. } => false,
         }
     }
 }
@@ -684,7 +701,14 @@ pub fn csv_columns() -> Vec<String> {
 
 /// Writes one row per recorded cycle with named columns ([`csv_columns`]);
 /// non-finite numbers as `NaN`, booleans as 0/1. Returns the number of rows.
+/// Refuses a `csv_path` that is `mcap_path` itself.
 pub fn export_csv(mcap_path: &Path, csv_path: &Path) -> Result<usize, ReadError> {
+    if files::same_file(mcap_path, csv_path) {
+        return Err(ReadError::CsvIsInput {
+            csv: csv_path.to_owned(),
+            run: mcap_path.to_owned(),
+        });
+    }
     let run = read_run(mcap_path)?;
     let err = |source| ReadError::Csv {
         path: csv_path.to_owned(),

@@ -119,6 +119,13 @@ enum FitCommandError {
         source: std::io::Error,
     },
     #[error(
+        "--out {}: is the recording {} given to fit; writing the sim.toml over it would destroy \
+         it: give another --out",
+        out.display(),
+        input.display()
+    )]
+    OutIsInput { out: PathBuf, input: PathBuf },
+    #[error(
         "--paper fits to the paper's tables, not to recordings, but recording(s) were given ({}): give either --paper or RUN.mcap files",
         files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ")
     )]
@@ -178,6 +185,13 @@ fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
         None => sim::DEFAULT_SIM_TOML.to_string(),
     };
     if let Some(out) = &args.out {
+        // Same device and inode: `./run.mcap` and a symlink to it count.
+        if let Some(input) = args.files.iter().find(|f| files::same_file(f, out)) {
+            return Err(FitCommandError::OutIsInput {
+                out: out.clone(),
+                input: input.clone(),
+            });
+        }
         let dir = out.parent().filter(|d| !d.as_os_str().is_empty());
         setup::check_dir_of("--out", dir.unwrap_or(std::path::Path::new(".")))?;
     }
