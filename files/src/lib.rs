@@ -14,16 +14,18 @@
 //! error, and [`is_closed_pipe`] tells a closed pipe (the end of the
 //! output) from a real error (a full disk).
 //!
-//! Output files: [`same_file`] tells a program that an output it was given
-//! is one of its inputs (which the write would destroy).
+//! Output files: [`write_atomically`] writes through a temporary file
+//! beside the output, fsynced, then renamed over it, so a full disk or a
+//! crash leaves the old file whole; [`same_file`] tells a program that an
+//! output it was given is one of its inputs (which the write would destroy).
 //!
 //! std and thiserror only: the simulator and rdb-traj use it without
 //! linking the shared-memory stack.
 
 use std::fs::{File, Metadata};
-use std::io::{self, Read};
+use std::io::{self, BufWriter, Read, Write};
 use std::os::unix::fs::{FileTypeExt, MetadataExt};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The largest file of one kind a program reads, and how messages name it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -186,6 +188,70 @@ pub fn same_file(a: &Path, b: &Path) -> bool {
         (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
         _ => false,
     }
+}
+
+/// Writes `path` with `write`, through a temporary file in the same
+/// directory that is fsynced and then renamed over `path`: a write that
+/// fails (a full disk) removes the temporary file and leaves an existing
+/// `path` as it was, and a crash leaves the old file or the new one, never
+/// half of it. A symlink keeps pointing at the file it names, which is
+/// replaced; an existing file's permissions are kept. A `path` that exists
+/// and is not a regular file (`/dev/stdout`, a FIFO) is written in place:
+/// there is no old content to keep, and a rename would replace the device.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> io::Result<()> {
+    let target = match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => {
+            let mut out = BufWriter::new(File::create(path)?);
+            write(&mut out)?;
+            return out.flush();
+        }
+        // The file a symlink names, so the link stays a link.
+        Ok(_) => std::fs::canonicalize(path)?,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => path.to_owned(),
+        Err(e) => return Err(e),
+    };
+    let tmp = temporary_beside(&target);
+    let written = write_and_rename(&tmp, &target, write);
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
+}
+
+/// `dir/.name.tmp<pid>`: hidden, and one per process.
+fn temporary_beside(target: &Path) -> PathBuf {
+    let name = target.file_name().unwrap_or_default().to_string_lossy();
+    target.with_file_name(format!(".{name}.tmp{}", std::process::id()))
+}
+
+fn write_and_rename(
+    tmp: &Path,
+    target: &Path,
+    write: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> io::Result<()> {
+    // create_new: never through a file (or symlink) already there.
+    let file = File::options().write(true).create_new(true).open(tmp)?;
+    if let Ok(old) = std::fs::metadata(target) {
+        file.set_permissions(old.permissions())?;
+    }
+    let mut out = BufWriter::new(file);
+    write(&mut out)?;
+    let file = out.into_inner().map_err(io::IntoInnerError::into_error)?;
+    // On disk before the rename: otherwise a crash can leave the new name
+    // on an empty file.
+    file.sync_all()?;
+    std::fs::rename(tmp, target)?;
+    // The rename itself, durable; a directory that cannot be opened for
+    // it (no read permission) leaves that to the file system.
+    if let Some(dir) = target.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
 /// Whether `e`, or an error it wraps, is a write into a pipe whose reader
@@ -359,6 +425,50 @@ mod tests {
         std::fs::write(&copy, "x").unwrap();
         assert!(!same_file(&f, &copy));
         assert!(!same_file(&f, &d.path().join("missing")));
+    }
+
+    #[test]
+    fn a_failed_atomic_write_leaves_the_old_file_whole_and_no_temporary() {
+        let d = dir();
+        let f = d.path().join("sim.toml");
+        std::fs::write(&f, "old\n").unwrap();
+        let e = write_atomically(&f, |w| {
+            w.write_all(b"half")?;
+            Err(io::Error::from_raw_os_error(28)) // ENOSPC
+        })
+        .unwrap_err();
+        assert_eq!(e.raw_os_error(), Some(28));
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "old\n");
+        let names: Vec<_> = std::fs::read_dir(d.path()).unwrap().collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+
+        write_atomically(&f, |w| w.write_all(b"new\n")).unwrap();
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "new\n");
+        let fresh = d.path().join("fresh.csv");
+        write_atomically(&fresh, |w| w.write_all(b"a,b\n")).unwrap();
+        assert_eq!(std::fs::read_to_string(&fresh).unwrap(), "a,b\n");
+    }
+
+    #[test]
+    fn an_atomic_write_through_a_symlink_replaces_its_file_and_keeps_the_link() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = dir();
+        let f = d.path().join("real.csv");
+        std::fs::write(&f, "old").unwrap();
+        std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o640)).unwrap();
+        let link = d.path().join("link.csv");
+        std::os::unix::fs::symlink(&f, &link).unwrap();
+        write_atomically(&link, |w| w.write_all(b"new")).unwrap();
+        assert!(std::fs::symlink_metadata(&link).unwrap().is_symlink());
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "new");
+        let mode = std::fs::metadata(&f).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o640);
+        // Not a regular file: written in place, not replaced.
+        write_atomically(Path::new("/dev/null"), |w| w.write_all(b"gone")).unwrap();
+        assert!(std::fs::metadata("/dev/null")
+            .unwrap()
+            .file_type()
+            .is_char_device());
     }
 
     #[test]

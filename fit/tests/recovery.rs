@@ -9,6 +9,7 @@ mod support;
 use kit::dir::temp_dir;
 use sim::SimParams;
 use std::ffi::OsStr;
+use std::process::{Command, Stdio};
 use std::time::Duration;
 use support::{fit, text};
 
@@ -236,6 +237,38 @@ fn a_fit_that_cannot_follow_its_recording_says_so() {
     // It tried its further starts (two for one parameter) before saying so.
     assert!(shown.contains("after 3 start(s)"), "{shown}");
     assert!(shown.contains("3 starts (the first ended above"), "{shown}");
+
+    // A disk that fills while --out is written (RLIMIT_FSIZE: writes past
+    // 1 KiB fail with EFBIG, SIGXFSZ ignored) left the old file cut short;
+    // through a temporary file and a rename it stays whole.
+    let out = dir.join("sim.toml");
+    std::fs::write(&out, "# the old fit\n").unwrap();
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg("trap '' XFSZ; ulimit -f 2 && exec \"$0\" \"$@\"")
+        .arg(kit::process::bin("rdbd"))
+        .arg("fit")
+        .arg(&file)
+        .args(["--params", "rolling.viscous_nm_s", "--restarts", "0"])
+        .args(["--patience", "1", "--out"])
+        .arg(&out)
+        .env("RDBD_CACHE_DIR", dir.join("cache"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let shown = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{shown}");
+    assert!(
+        shown.contains(&format!("--out {}: ", out.display())),
+        "{shown}"
+    );
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "# the old fit\n");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.unwrap().file_name().into_string().ok())
+        .filter(|n| n.contains("sim.toml."))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
 }
 
 #[test]

@@ -150,3 +150,44 @@ fn export_refuses_a_csv_that_is_the_run_file_itself() {
     }
     assert!(export_csv(&mcap, &dotted).is_err());
 }
+
+/// Before: the CSV was written in place, so a disk that filled up during
+/// an export over an existing CSV left it cut short. Now it goes through a
+/// temporary file and a rename: the old CSV stays whole and no temporary
+/// file is left. The full disk is RLIMIT_FSIZE (writes past 32 KiB fail
+/// with EFBIG; SIGXFSZ ignored so the write returns the error).
+#[test]
+fn an_export_that_runs_out_of_space_leaves_the_old_csv_whole() {
+    let dir = kit::dir::temp_dir("log-csv-full");
+    let mut f = RunFile::create(&dir, "csv").unwrap();
+    for cycle in 0..1000 {
+        f.write_state(&State { cycle, ..state() }).unwrap();
+    }
+    let mcap = f.finish(Default::default(), "csv").unwrap();
+    let csv = dir.join("run.csv");
+    std::fs::write(&csv, "the old export\n").unwrap();
+    let o = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("trap '' XFSZ; ulimit -f 64 && exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_rdb-log"))
+        .arg("export")
+        .arg(&mcap)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains(&csv.display().to_string()), "{err}");
+    let kept = std::fs::read_to_string(&csv).unwrap();
+    assert!(kept == "the old export\n", "cut: {} bytes", kept.len());
+    let mut names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 2, "no temporary file left: {names:?}");
+    // Without the limit it replaces the old CSV.
+    assert_eq!(export_csv(&mcap, &csv).unwrap(), 1000);
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 1001);
+}

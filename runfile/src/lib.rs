@@ -710,20 +710,34 @@ pub fn export_csv(mcap_path: &Path, csv_path: &Path) -> Result<usize, ReadError>
         });
     }
     let run = read_run(mcap_path)?;
-    let err = |source| ReadError::Csv {
-        path: csv_path.to_owned(),
-        source,
-    };
-    let mut w = csv::Writer::from_path(csv_path).map_err(err)?;
-    w.write_record(csv_columns()).map_err(err)?;
-    for s in &run.states {
-        let row = csv_fields(s);
-        w.write_record(row.iter().map(|(_, v)| csv_cell(v)))
-            .map_err(err)?;
-    }
-    w.flush().map_err(|source| ReadError::Io {
-        path: csv_path.to_owned(),
-        source,
+    let mut failed = None;
+    // Through a temporary file and a rename, so a full disk leaves an
+    // existing CSV as it was (/dev/stdout is written in place).
+    files::write_atomically(csv_path, |out| {
+        let mut w = csv::Writer::from_writer(out);
+        let rows = std::iter::once(csv_columns()).chain(
+            run.states
+                .iter()
+                .map(|s| csv_fields(s).iter().map(|(_, v)| csv_cell(v)).collect()),
+        );
+        for row in rows {
+            w.write_record(row).map_err(|e| {
+                let io = std::io::Error::other(e.to_string());
+                failed = Some(e);
+                io
+            })?;
+        }
+        w.flush()
+    })
+    .map_err(|source| match failed.take() {
+        Some(source) => ReadError::Csv {
+            path: csv_path.to_owned(),
+            source,
+        },
+        None => ReadError::Io {
+            path: csv_path.to_owned(),
+            source,
+        },
     })?;
     Ok(run.states.len())
 }

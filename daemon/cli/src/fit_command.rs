@@ -223,10 +223,15 @@ fn try_run(args: &FitArgs) -> Result<(), FitCommandError> {
     Ok(())
 }
 
+/// Through a temporary file and a rename: a full disk leaves an existing
+/// `out` as it was, not cut short.
 fn write_out(out: &std::path::Path, text: String) -> Result<(), FitCommandError> {
-    std::fs::write(out, text).map_err(|source| FitCommandError::Write {
-        path: out.to_owned(),
-        source,
+    use std::io::Write;
+    files::write_atomically(out, |w| w.write_all(text.as_bytes())).map_err(|source| {
+        FitCommandError::Write {
+            path: out.to_owned(),
+            source,
+        }
     })?;
     say(&format!(
         "wrote {} (rdbd --sim-config {} takes it)",
