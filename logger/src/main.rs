@@ -50,15 +50,18 @@ enum Cmd {
         csv: PathBuf,
     },
     /// Finish a `.part` run file left by a killed rdb-log (or a full disk):
-    /// every complete message, the run's documents, and where it stopped.
-    /// Prints the finished file's path.
+    /// every complete message, the run's documents, and where it stopped,
+    /// into a new finished file. Prints the finished file's path. Without
+    /// --out the `.part` is removed once that file is written whole; a file
+    /// not named `.part` (a finished `.mcap`) is refused.
     Recover {
         /// The unfinished file (`.run_<id>_<pid>.mcap.part`).
         part: PathBuf,
-        /// Output [default: the finished run's name, beside the file].
+        /// Output, never overwritten; the `.part` is kept [default: the finished run's name,
+        /// beside the file, and the `.part` removed].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Keep the `.part` (it is removed once the output is written).
+        /// Keep the `.part` (without --out it is removed once the output is written).
         #[arg(long)]
         keep: bool,
     },
@@ -85,11 +88,17 @@ fn main() -> ExitCode {
 }
 
 /// Arguments refused before any file is written (exit 2, as a usage
-/// error): an output that is the input.
+/// error): an output that is the input, a file to recover that is not a
+/// `.part`, is still being written, or an --out that exists.
 fn refused(e: &(dyn std::error::Error + 'static)) -> bool {
     matches!(
         e.downcast_ref::<rdb_log::read::ReadError>(),
         Some(rdb_log::read::ReadError::CsvIsInput { .. })
+    ) || matches!(
+        e.downcast_ref::<RecoverError>(),
+        Some(
+            RecoverError::NotPart { .. } | RecoverError::InUse { .. } | RecoverError::Exists { .. }
+        )
     )
 }
 
@@ -180,9 +189,11 @@ fn recover(part: &std::path::Path, out: Option<PathBuf>, keep: bool) -> Result<(
             });
         }
     }
+    // With --out the input stays: the user named where the result goes,
+    // not that the original may go.
     let opts = RecoverOptions {
+        keep_part: keep || out.is_some(),
         out,
-        keep_part: keep,
     };
     let r = rdb_log::recover::recover(part, &opts)?;
     if let Some(aside) = &r.set_aside {

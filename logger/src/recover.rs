@@ -69,6 +69,18 @@ pub enum RecoverError {
         /// The pid in its name.
         pid: u32,
     },
+    /// Not named as an unfinished run file: a finished recording (whose
+    /// recovery would rewrite it and remove it) or something else.
+    #[error(
+        "{}: not an unfinished run file (rdb-log's `.run_<id>_<pid>.mcap.part`): a finished \
+         recording needs no recovery, and recover removes the file it finishes; to recover a \
+         copy of one (to skip a damaged chunk), name the copy `.run_<id>_<pid>.mcap.part`",
+        path.display()
+    )]
+    NotPart {
+        /// File.
+        path: PathBuf,
+    },
     /// The output exists already.
     #[error("--out {}: exists; not overwritten", path.display())]
     Exists {
@@ -117,7 +129,8 @@ pub struct RecoverOptions {
     /// The output; default: `<stamp>_<trajectory>_<run_id>.mcap` beside the
     /// `.part` (the name a finished run gets).
     pub out: Option<PathBuf>,
-    /// Keep the `.part` (default: removed once the output is on disk).
+    /// Keep the `.part` (default: removed once the output is on disk; one
+    /// that held no complete message is kept whatever this says).
     pub keep_part: bool,
 }
 
@@ -198,10 +211,29 @@ impl RunFacts {
 
 /// Writes a finished MCAP file from the readable part of `part`: every
 /// complete message, byte for byte, and the `rdb_run` metadata record.
+/// Refuses a file whose name does not end in `.part` ([`is_part_name`]).
 /// Does not check who wrote `part` (see [`process_alive`]).
 pub fn recover(part: &Path, opts: &RecoverOptions) -> Result<Recovered, RecoverError> {
+    // What it is first (a FIFO, missing), as every reader says it.
+    files::check(part, files::RECORDING).map_err(|source| ReadError::Io {
+        path: part.to_owned(),
+        source,
+    })?;
     let name = part.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    if !is_part_name(name) {
+        return Err(RecoverError::NotPart {
+            path: part.to_owned(),
+        });
+    }
     recover_as(part, name, opts)
+}
+
+/// Whether `file_name` is that of an unfinished run file: rdb-log's
+/// `.run_<id>_<pid>.mcap.part`, or a copy of one under another `.part`
+/// name. A finished run file (`.mcap`) is not: the recovery of one would
+/// rewrite it and remove the original.
+pub fn is_part_name(file_name: &str) -> bool {
+    file_name.ends_with(".part")
 }
 
 /// [`recover`], the metadata naming the `.part` `name`.
@@ -272,14 +304,17 @@ pub fn recover_bytes(
     if out.is_none() {
         let _ = std::fs::remove_file(&tmp);
     }
-    result.out = out;
     // A `.part` damaged beyond its cut end is kept whole: something after
-    // the damage may still be of use to someone with other tools.
-    match (damaged, opts.keep_part) {
-        (_, true) => {}
-        (false, false) => remove(part)?,
-        (true, false) => result.set_aside = Some(set_aside(part)?),
+    // the damage may still be of use to someone with other tools. One that
+    // gave nothing is kept too: only a finished file on disk replaces it
+    // (a start removes those of its dead processes itself).
+    match (damaged, opts.keep_part, &out) {
+        (_, true, _) => {}
+        (false, false, Some(_)) => remove(part)?,
+        (false, false, None) => {}
+        (true, false, _) => result.set_aside = Some(set_aside(part)?),
     }
+    result.out = out;
     Ok(result)
 }
 
@@ -655,11 +690,15 @@ pub fn recover_dead_parts(dir: &Path) -> Vec<Recovered> {
                         damage = %r.stopped_at,
                         "cannot read an unfinished run file: set aside, nothing recovered from it"
                     ),
-                    (None, None) => tracing::warn!(
-                        from = %path.display(),
-                        stopped_at = %r.stopped_at,
-                        "removed an unfinished run file that held no complete message"
-                    ),
+                    (None, None) => {
+                        // Nothing in it: removed, so no later start tries it again.
+                        let _ = std::fs::remove_file(&claimed);
+                        tracing::warn!(
+                            from = %path.display(),
+                            stopped_at = %r.stopped_at,
+                            "removed an unfinished run file that held no complete message"
+                        )
+                    }
                 }
                 done.push(r);
             }

@@ -186,7 +186,7 @@ fn recover_finishes_a_part_up_to_the_damage() {
     let o = rdb_log(&["recover", s(&part), "--out", s(&out)]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert_eq!(text(&o.stdout).trim(), s(&out), "the path alone on stdout");
-    assert!(!part.exists(), "the .part is removed once recovered");
+    assert!(part.exists(), "with --out the .part is kept");
 
     let run = read_run(&out).unwrap();
     assert_eq!(
@@ -264,6 +264,54 @@ fn recover_refuses_the_file_of_a_living_process_and_what_is_not_a_run_file() {
     let o = rdb_log(&["recover", s(&missing)]);
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains(s(&missing)));
+}
+
+/// Before: `rdb-log recover RUN.mcap` took a finished run file, wrote it
+/// again under another name and removed the original, `--out` too; and a
+/// `.part` that gave nothing was removed. Now a file not named `.part` is
+/// refused (exit 2) and left as it was, `--out` keeps its input, and the
+/// input goes only once a finished file replaces it.
+#[test]
+fn recover_refuses_a_finished_run_and_removes_only_what_it_replaced() {
+    let d = temp_dir("log-recover-finished");
+    let mut f = RunFile::create(&d, "run").unwrap();
+    for c in 0..100 {
+        f.write_state(&state(96, c)).unwrap();
+    }
+    let finished = f.finish(Default::default(), "run").unwrap();
+    let bytes = std::fs::read(&finished).unwrap();
+    let out = d.join("again.mcap");
+    for args in [vec![s(&finished)], vec![s(&finished), "--out", s(&out)]] {
+        let o = rdb_log(&[&["recover"], &args[..]].concat());
+        let err = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("{}: not an unfinished run file", s(&finished))),
+            "{err}"
+        );
+        assert_eq!(std::fs::read(&finished).unwrap(), bytes, "{args:?}");
+        assert!(!out.exists());
+    }
+    assert_eq!(named(&d, ".mcap").len(), 1, "nothing written beside it");
+
+    // A .part with nothing in it but the magic: nothing written, so kept.
+    let empty = d.join(format!(".run_97_{}.mcap.part", dead_pid()));
+    std::fs::write(&empty, mcap::MAGIC).unwrap();
+    let o = rdb_log(&["recover", s(&empty)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(text(&o.stderr).contains("nothing to recover"));
+    assert!(empty.exists(), "kept: nothing replaced it");
+
+    // --out keeps the .part; without it the .part goes once recovered.
+    let part = part_of_a_killed_logger(&d, 98, dead_pid(), 1000);
+    let o = rdb_log(&["recover", s(&part), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(read_run(&out).is_ok());
+    assert!(part.exists(), "--out keeps the input");
+    let o = rdb_log(&["recover", s(&part)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(read_run(Path::new(text(&o.stdout).trim())).is_ok());
+    assert!(!part.exists(), "removed once a finished file replaced it");
 }
 
 #[test]
@@ -532,9 +580,9 @@ fn a_bit_flipped_in_a_chunks_data_is_damage_not_altered_cycles() {
     // Recovery skips the damaged chunk and keeps every other.
     let part = d.join(format!(".run_95_{}.mcap.part", dead_pid()));
     std::fs::copy(&damaged, &part).unwrap();
-    let out = d.join("recovered.mcap");
-    let o = rdb_log(&["recover", s(&part), "--out", s(&out)]);
+    let o = rdb_log(&["recover", s(&part)]);
     assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = PathBuf::from(text(&o.stdout).trim());
     let recovered = read_run(&out).unwrap().states;
     assert_unaltered(&recovered, &original, "recovered");
     assert!(
