@@ -448,3 +448,55 @@ fn bad_numbers_are_refused_naming_the_option_and_negative_ones_are_values() {
     assert!(o.status.success(), "{}\n{}", o.status, stderr(&o));
     assert!(stderr(&o).contains("drift_ppm=-50"), "{}", stderr(&o));
 }
+
+/// Before: `rdb-sim --link notes.txt` renamed its link over the file, which
+/// was lost. A --link path that exists and is not a symlink is refused at
+/// start, naming it, and left as it was; an old symlink (rdb-sim's last
+/// one, or a dangling one) is still replaced, its target untouched.
+#[test]
+fn a_link_path_that_is_not_a_symlink_is_refused_and_an_old_symlink_replaced() {
+    let dir = temp_dir("hostile-link");
+    let d = dir.path();
+    let notes = d.join("notes.txt");
+    std::fs::write(&notes, "mine\n").unwrap();
+    let sub = d.join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    for (path, what) in [(&notes, "a regular file"), (&sub, "a directory")] {
+        let link = path.to_str().unwrap();
+        let o = output(limited(
+            "rdb-sim",
+            &["--pty", "--link", link, "--duration-s", "0.2"],
+            d,
+        ));
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{link}: {err}");
+        assert!(
+            err.contains(&format!(
+                "--link {link}: exists and is not a symlink ({what})"
+            )),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read_to_string(&notes).unwrap(), "mine\n");
+    assert!(sub.is_dir());
+
+    let target = d.join("old-target");
+    std::fs::write(&target, "kept\n").unwrap();
+    let link = d.join("board");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let o = output(limited(
+        "rdb-sim",
+        &[
+            "--pty",
+            "--link",
+            link.to_str().unwrap(),
+            "--duration-s",
+            "0.2",
+        ],
+        d,
+    ));
+    assert!(o.status.success(), "{}\n{}", o.status, stderr(&o));
+    let now = std::fs::read_link(&link).unwrap();
+    assert!(now.starts_with("/dev/pts"), "{}", now.display());
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "kept\n");
+}

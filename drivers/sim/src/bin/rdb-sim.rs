@@ -52,7 +52,8 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Also make PATH a symlink to the current pty slave (updated on
-    /// reopen), so a host can reconnect to a stable path.
+    /// reopen), so a host can reconnect to a stable path. An old symlink
+    /// there is replaced; anything else there is refused.
     #[arg(long, value_name = "PATH")]
     link: Option<PathBuf>,
     /// Flip one random bit of each transmitted byte with probability P.
@@ -204,8 +205,13 @@ fn sleep_until(deadline_ns: i64) {
 fn open_pty(link: Option<&PathBuf>, board: &BoardConfig) -> Result<Pty, String> {
     let pty = Pty::open().map_err(|e| format!("cannot open a pseudo-terminal: {e}"))?;
     if let Some(link) = link {
+        // Only an old symlink is replaced: anything else there is someone's.
+        refuse_unless_symlink("--link", link)?;
         // Atomic replace: a host never sees the link missing.
-        let tmp = link.with_extension("rdb-sim-tmp");
+        let mut tmp = link.as_os_str().to_owned();
+        tmp.push(".rdb-sim-tmp");
+        let tmp = PathBuf::from(tmp);
+        refuse_unless_symlink("--link's temporary link", &tmp)?;
         let _ = std::fs::remove_file(&tmp);
         std::os::unix::fs::symlink(pty.path(), &tmp)
             .and_then(|()| std::fs::rename(&tmp, link))
@@ -225,6 +231,26 @@ fn open_pty(link: Option<&PathBuf>, board: &BoardConfig) -> Result<Pty, String> 
         "serving the board"
     );
     Ok(pty)
+}
+
+/// Refuses a `path` that exists and is not a symlink (a regular file, a
+/// directory, a device): replacing it by a link would lose it.
+fn refuse_unless_symlink(what: &str, path: &Path) -> Result<(), String> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_symlink() => Err(format!(
+            "{what} {}: exists and is not a symlink ({}); it is not replaced by a link to the \
+             pty: give another path, or remove it",
+            path.display(),
+            if m.is_dir() {
+                "a directory"
+            } else if m.is_file() {
+                "a regular file"
+            } else {
+                "not a regular file"
+            }
+        )),
+        _ => Ok(()),
+    }
 }
 
 fn check_rates(args: &Args) -> Result<(), String> {
