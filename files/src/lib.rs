@@ -17,7 +17,8 @@
 //! Output files: [`write_atomically`] writes through a temporary file
 //! beside the output, fsynced, then renamed over it, so a full disk or a
 //! crash leaves the old file whole; [`same_file`] tells a program that an
-//! output it was given is one of its inputs (which the write would destroy).
+//! output it was given is one of its inputs (which the write would destroy);
+//! [`move_to_free_name`] gives a file a name no other file has.
 //!
 //! std and thiserror only: the simulator and rdb-traj use it without
 //! linking the shared-memory stack.
@@ -254,6 +255,41 @@ fn write_and_rename(
     Ok(())
 }
 
+/// Moves `from` to `<dir>/<stem><suffix>`, or `<stem>-1<suffix>`, `-2`…
+/// when that is taken, never replacing a file (two runs may finish under
+/// the same name): a hard link, which fails if the name exists, then the
+/// old name removed. A plain rename where hard links are not supported.
+/// Returns the name taken.
+pub fn move_to_free_name(from: &Path, dir: &Path, stem: &str, suffix: &str) -> io::Result<PathBuf> {
+    for n in 0u32.. {
+        let path = match n {
+            0 => dir.join(format!("{stem}{suffix}")),
+            n => dir.join(format!("{stem}-{n}{suffix}")),
+        };
+        match std::fs::hard_link(from, &path) {
+            Ok(()) => {
+                std::fs::remove_file(from)?;
+                return Ok(path);
+            }
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::Unsupported | io::ErrorKind::PermissionDenied
+                ) =>
+            {
+                if path.exists() {
+                    continue;
+                }
+                std::fs::rename(from, &path)?;
+                return Ok(path);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    unreachable!("u32 names run out only after 4 billion files")
+}
+
 /// Whether `e`, or an error it wraps, is a write into a pipe whose reader
 /// has gone (`| head`, `| true`): the end of the output, not a failure.
 pub fn is_closed_pipe(e: &(dyn std::error::Error + 'static)) -> bool {
@@ -469,6 +505,25 @@ mod tests {
             .unwrap()
             .file_type()
             .is_char_device());
+    }
+
+    #[test]
+    fn a_free_name_never_replaces_a_file() {
+        let d = dir();
+        let mut taken = Vec::new();
+        for text in ["first", "second", "third"] {
+            let tmp = d.path().join(".tmp");
+            std::fs::write(&tmp, text).unwrap();
+            taken.push(move_to_free_name(&tmp, d.path(), "report", ".json").unwrap());
+            assert!(!tmp.exists());
+        }
+        let names: Vec<_> = taken
+            .iter()
+            .map(|p| p.file_name().unwrap().to_str().unwrap())
+            .collect();
+        assert_eq!(names, ["report.json", "report-1.json", "report-2.json"]);
+        assert_eq!(std::fs::read_to_string(&taken[0]).unwrap(), "first");
+        assert_eq!(std::fs::read_to_string(&taken[2]).unwrap(), "third");
     }
 
     #[test]

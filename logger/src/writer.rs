@@ -611,33 +611,7 @@ pub fn move_to_free_name_with(
     stem: &str,
     suffix: &str,
 ) -> std::io::Result<PathBuf> {
-    for n in 0u32.. {
-        let path = match n {
-            0 => dir.join(format!("{stem}{suffix}")),
-            n => dir.join(format!("{stem}-{n}{suffix}")),
-        };
-        match std::fs::hard_link(from, &path) {
-            Ok(()) => {
-                std::fs::remove_file(from)?;
-                return Ok(path);
-            }
-            Err(e) if e.kind() == ErrorKind::AlreadyExists => continue,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::Unsupported | ErrorKind::PermissionDenied
-                ) =>
-            {
-                if path.exists() {
-                    continue;
-                }
-                std::fs::rename(from, &path)?;
-                return Ok(path);
-            }
-            Err(e) => return Err(e),
-        }
-    }
-    unreachable!("u32 names run out only after 4 billion files")
+    files::move_to_free_name(from, dir, stem, suffix)
 }
 
 /// Adds `M`'s schema (JSON Schema) and its channel (JSON messages on `M::TOPIC`).

@@ -329,6 +329,27 @@ fn into_sim_on_a_loopback_recording_reproduces_it_exactly() {
     assert_eq!(r["identical_samples"], r["compared"], "{r:#}");
     assert!(r["compared"].as_u64().unwrap() > 10_000);
     assert_eq!(r["rolling_angle_error_max_deg"], 0.0);
+
+    // The report is named after the recorded run: a second replay into
+    // the same folder replaced the first's. It takes a new name, says it,
+    // and the first is left as it was.
+    let first = out.join(format!("rdbd-{}-into-sim.json", rec.report["run_id"]));
+    let before = std::fs::read(&first).expect("the first report under the run's name");
+    std::fs::write(&first, b"{\"mine\": 1}").unwrap();
+    let (o, _) = replay(&rec.file, &["--into-sim"], out.path());
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    let second = out.join(format!("rdbd-{}-into-sim-1.json", rec.report["run_id"]));
+    assert!(
+        stdout(&o).contains(&format!("report              {}", second.display())),
+        "{}",
+        stdout(&o)
+    );
+    assert_eq!(std::fs::read(&first).unwrap(), b"{\"mine\": 1}");
+    assert_eq!(
+        std::fs::read(&second).unwrap(),
+        before,
+        "the same comparison"
+    );
 }
 
 #[test]

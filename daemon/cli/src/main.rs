@@ -456,6 +456,22 @@ fn write_json(dir: &Path, name: &str, text: &str) -> Result<PathBuf, CliError> {
     Ok(file)
 }
 
+/// `dir/stem.json`, or `stem-1.json`, `-2`… when that is taken: never over
+/// an earlier report (a fsynced temporary file, then a free name).
+fn write_new_json(dir: &Path, stem: &str, text: &str) -> Result<PathBuf, CliError> {
+    use std::io::Write;
+    let tmp = dir.join(format!(".{stem}.json.tmp{}", std::process::id()));
+    files::write_atomically(&tmp, |w| w.write_all(text.as_bytes()))
+        .and_then(|()| files::move_to_free_name(&tmp, dir, stem, ".json"))
+        .map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
+            CliError::Write {
+                path: dir.join(format!("{stem}.json")),
+                source,
+            }
+        })
+}
+
 /// Prints where the report went, or that it could not be written and why
 /// (the report itself is printed above it); whether it was written.
 fn say_report_file(written: Result<PathBuf, CliError>) -> bool {

@@ -2,8 +2,8 @@
 //! `--into-sim`, and how each reports.
 
 use super::{
-    install_stop_handler, new_run_id, objective, say_report_file, write_json, Cli, CliError,
-    REPORT_NOT_WRITTEN,
+    install_stop_handler, new_run_id, objective, say_report_file, write_json, write_new_json, Cli,
+    CliError, REPORT_NOT_WRITTEN,
 };
 use daemon::report::{ReportContext, RunReport};
 use replay::compare::{comparison_csv, SignalDiff};
@@ -231,9 +231,11 @@ fn into_sim(cli: &Cli, file: &Path) -> Result<ExitCode, CliError> {
         say!("  stopped early       {cut}");
     }
     let json = serde_json::to_string_pretty(&comparison).expect("serialises");
-    let written = say_report_file(write_json(
+    // Named after the recorded run, so each replay of it takes a new name
+    // (`-1`, `-2`…) instead of replacing the last one's report.
+    let written = say_report_file(write_new_json(
         &cli.out_dir,
-        &format!("rdbd-{}-into-sim.json", recording.run_id),
+        &format!("rdbd-{}-into-sim", recording.run_id),
         &json,
     ));
     Ok(if written {
