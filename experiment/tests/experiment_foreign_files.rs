@@ -122,3 +122,65 @@ fn walk(dir: &Path) -> Vec<String> {
     out.sort();
     out
 }
+
+/// Before: `rdbd experiment sim-sweep --out X` made the paths and ran the
+/// whole grid, and only then failed on an X `rdbd experiment` refuses at
+/// once. Now it checks --out the same way first: refused (exit 2, naming
+/// --out), nothing run, not even a path made (the cache stays empty), X
+/// as it was.
+#[test]
+fn sim_sweep_refuses_an_out_it_cannot_use_before_anything_runs() {
+    let dir = temp_dir("rdbd-sweep-out");
+    let file = dir.join("a-file");
+    std::fs::write(&file, "mine").unwrap();
+    let foreign = dir.join("foreign");
+    std::fs::create_dir(&foreign).unwrap();
+    std::fs::write(foreign.join("notes.txt"), "mine").unwrap();
+    let mut cases = vec![
+        (
+            file.clone(),
+            format!("--out {}: is not a directory", file.display()),
+        ),
+        (
+            foreign.clone(),
+            format!(
+                "holds {}, which no grid",
+                foreign.join("notes.txt").display()
+            ),
+        ),
+    ];
+    let read_only = dir.join("read-only");
+    std::fs::create_dir(&read_only).unwrap();
+    let mut perms = std::fs::metadata(&read_only).unwrap().permissions();
+    perms.set_readonly(true);
+    std::fs::set_permissions(&read_only, perms).unwrap();
+    // root writes into it anyway.
+    if std::fs::write(read_only.join("probe"), "").is_err() {
+        cases.push((
+            read_only.clone(),
+            format!("--out {}: cannot be written", read_only.display()),
+        ));
+    }
+    let cache = dir.join("cache");
+    for (out, says) in cases {
+        let o = Command::new(kit::process::bin("rdbd"))
+            .args(["experiment", "sim-sweep", "--lengths", "2", "--rates", "30"])
+            .args(["--gaits", "none", "--runs", "1", "--out"])
+            .arg(&out)
+            .env("RDBD_CACHE_DIR", &cache)
+            .output()
+            .expect("rdbd experiment sim-sweep runs");
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(&says), "{}: {err}", out.display());
+        assert!(o.stdout.is_empty(), "nothing ran: {}", text(&o));
+        let made = if cache.exists() {
+            walk(&cache)
+        } else {
+            Vec::new()
+        };
+        assert!(made.is_empty(), "no path made: {made:?}");
+    }
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+    assert_eq!(walk(&foreign), ["notes.txt"]);
+}

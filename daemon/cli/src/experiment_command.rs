@@ -154,6 +154,21 @@ pub fn run(args: &ExperimentArgs) -> Result<ExitCode, CliError> {
     }
 }
 
+/// The `--out` of a simulated grid (`rdbd experiment`, `sim-sweep`),
+/// refused before the runs, not after them: a directory rdbd can write
+/// into, not a grid on the robot's, holding no file a grid did not write.
+fn check_simulated_out(out: &Path) -> Result<(), CliError> {
+    setup::check_dir_of("--out", out)?;
+    if hardware::state_file(out).is_some() {
+        return Err(experiment::ExperimentError::HardwareDir {
+            dir: out.to_owned(),
+        }
+        .into());
+    }
+    files::check_only_grid_files(out)?;
+    Ok(())
+}
+
 /// The simulator's parameters: `--sim-config`, or the shipped ones.
 fn sim_params(args: &ExperimentArgs) -> Result<(sim::SimParams, String), CliError> {
     let params = setup::load_sim_params(args.sim_config.as_deref())?;
@@ -172,14 +187,7 @@ fn simulated(
     objective: Objective,
     cells: &[batch::Prepared],
 ) -> Result<ExitCode, CliError> {
-    if hardware::state_file(&args.out).is_some() {
-        return Err(experiment::ExperimentError::HardwareDir {
-            dir: args.out.clone(),
-        }
-        .into());
-    }
-    // Refused before the runs, not after them.
-    files::check_only_grid_files(&args.out)?;
+    check_simulated_out(&args.out)?;
     let (sim, sim_name) = sim_params(args)?;
     let specs = grid.runs();
     let started = std::time::Instant::now();

@@ -198,6 +198,10 @@ pub fn run(a: &SimSweepArgs) -> Result<ExitCode, CliError> {
         trace(a, name, &robot, &config, sim)?;
         return Ok(ExitCode::SUCCESS);
     }
+    // As `rdbd experiment` does: before the paths are made and the grid runs.
+    if let Some(out) = &a.out {
+        super::check_simulated_out(out)?;
+    }
     let mut selection = a.selection.selection();
     if a.no_gaits {
         selection.gaits = Some(vec!["none".into()]);
