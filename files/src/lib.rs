@@ -50,8 +50,9 @@ pub const CONFIG: Bound = Bound {
 
 /// A joint path file (the path cache's entries, `rdb-traj show FILE`):
 /// about 150 bytes per sample, 3601 samples at the default 0.1° step (0.5
-/// MiB). 64 MiB holds a path at the finest step anyone would ask `rdb-traj
-/// gen --step` for (0.005°: 72 001 samples, about 11 MiB) with room to spare.
+/// MiB). 64 MiB holds a path at the finest step `rdb-traj gen --step` takes
+/// (`PathSpec::MIN_STEP_DEG`, 0.002°: 180 001 samples, about 26 MiB) with
+/// room to spare.
 pub const PATH_FILE: Bound = Bound {
     what: "path file",
     max_bytes: 64 * MIB,

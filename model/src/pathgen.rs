@@ -94,6 +94,13 @@ pub struct PathSpec {
 
 impl PathSpec {
     pub const DEFAULT_STEP_DEG: f64 = 0.1;
+    /// The finest step a path is generated at: 180 001 samples, about
+    /// 26 MiB as a path file (about 150 bytes a sample), well within the
+    /// 64 MiB a path file may be read back with. A finer one asked memory
+    /// for billions of samples (1e-9: an allocation failure, an abort).
+    pub const MIN_STEP_DEG: f64 = 0.002;
+    /// The coarsest step (a path file's header refuses more).
+    pub const MAX_STEP_DEG: f64 = 10.0;
 
     pub fn new(l_max: f64) -> PathSpec {
         PathSpec {

@@ -400,6 +400,17 @@ fn bad_numbers_are_refused_naming_the_option_and_negative_ones_are_values() {
             &["gen", "--step", "-1"],
             "--step -1: must be in",
         ),
+        // Billions of samples: an allocation failure, SIGABRT, before.
+        (
+            "rdb-traj",
+            &["--no-cache", "gen", "2", "--step", "1e-9"],
+            "--step 0.000000001: finer than the smallest step allowed, 0.002°",
+        ),
+        (
+            "rdb-traj",
+            &["--no-cache", "gen", "2", "--step", "1e-7"],
+            "give --step 0.002 or more",
+        ),
         (
             "rdb-traj",
             &["scene", "closed", "--phi", "nan", "--out", png],

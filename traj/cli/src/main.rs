@@ -58,7 +58,7 @@ enum Command {
     Gen {
         /// L_max values in mm (e.g. 2 8), or trajectory names (8mm_10dps). Default: 2 4 6 8.
         lengths: Vec<String>,
-        /// Resolution in φ, degrees.
+        /// Resolution in φ, degrees (0.002 to 10).
         #[arg(long, default_value_t = PathSpec::DEFAULT_STEP_DEG)]
         step: f64,
         /// Directory for the CSV files.
@@ -290,8 +290,23 @@ fn gen(
     out_dir: &std::path::Path,
     plot: Option<PathBuf>,
 ) -> Result<()> {
-    if !(step > 0.0 && step <= 10.0) {
-        return Err(format!("--step {step}: must be in (0, 10] degrees").into());
+    let (min, max) = (PathSpec::MIN_STEP_DEG, PathSpec::MAX_STEP_DEG);
+    if !(step > 0.0 && step <= max) {
+        return Err(format!("--step {step}: must be in [{min}, {max}] degrees").into());
+    }
+    // Bounds the samples (and the memory) the step asks for.
+    if step < min {
+        let samples = PathSpec {
+            step_deg: min,
+            ..PathSpec::new(1.0)
+        }
+        .sample_count();
+        return Err(format!(
+            "--step {step}: finer than the smallest step allowed, {min}° ({samples} samples a \
+             path; {step}° would ask for {:.3e}): give --step {min} or more",
+            360.0 / step
+        )
+        .into());
     }
     let lengths = if lengths.is_empty() {
         PAPER_LENGTHS_MM.to_vec()
