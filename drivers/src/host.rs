@@ -159,6 +159,20 @@ impl HostLink {
                     let Some((s, applied_us)) = frame.sample() else {
                         continue;
                     };
+                    // A count the announced converter cannot give (docs/
+                    // protocol.md section 4: below 2^adc_bits) is no reading:
+                    // counted as a frame error and dropped, so a board that
+                    // sends only such is a silent link, not a driven one.
+                    let bits = self
+                        .last_hello
+                        .map_or(rdb_protocol::ADC_BITS, |h| h.adc_bits);
+                    let limit = 1u32 << bits.min(16);
+                    let adc = &s.adc;
+                    let counts = adc.pots.iter().chain([&adc.motor_shunt, &adc.magnet_shunt]);
+                    if counts.into_iter().any(|&c| u32::from(c) >= limit) {
+                        self.health.frame_errors += 1;
+                        continue;
+                    }
                     self.health.samples_received += 1;
                     let order = self.seq.observe(s.seq);
                     if order == SeqEvent::Duplicate {
@@ -667,6 +681,37 @@ mod tests {
         let s = h.take_sample().unwrap();
         assert_eq!((s.seq, s.received, s.lost), (8, 1, 0));
         assert_eq!((h.health.samples_received, h.health.board_resets), (5, 0));
+    }
+
+    /// Review (2026-12-25): counts of 0xFFFF from a 12-bit board were taken
+    /// as readings (a motor current far beyond the shunt's range drove on
+    /// for 200 ms until the over-current timer).
+    #[test]
+    fn a_count_beyond_the_announced_converter_is_not_a_reading() {
+        let mut h = HostLink::new();
+        let bad = |seq, pots: [u16; 3], motor_shunt| {
+            wire(Frame::Sample(Sample {
+                seq,
+                adc: rdb_protocol::AdcReadings {
+                    pots,
+                    motor_shunt,
+                    magnet_shunt: 0,
+                },
+                ..Sample::default()
+            }))
+        };
+        assert!(
+            h.on_bytes(&bad(1, [4095, 0, 0], 4095)).0,
+            "4095 is a 12-bit count"
+        );
+        h.take_sample();
+        assert!(!h.on_bytes(&bad(2, [0, 4096, 0], 0)).0);
+        assert!(!h.on_bytes(&bad(3, [0, 0, 0], 0xFFFF)).0);
+        assert_eq!(h.take_sample(), None);
+        assert_eq!(h.health.frame_errors, 2);
+        // The next good one counts the two as lost.
+        assert!(h.on_bytes(&sample(4)).0);
+        assert_eq!(h.take_sample().unwrap().lost, 2);
     }
 
     /// docs/protocol.md section 5: the hardware faults are latched like

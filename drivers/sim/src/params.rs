@@ -352,7 +352,7 @@ impl SimParams {
                 "sensors.shunt_noise_counts",
                 self.sensors.shunt_noise_counts,
             ),
-            ("initial.phi_deg", self.initial.phi_deg.abs()),
+            ("initial.phi_deg", self.initial.phi_deg),
             ("perturbation.start_phi_sd_deg", pert.start_phi_sd_deg),
             (
                 "perturbation.start_theta_halfwidth_deg",

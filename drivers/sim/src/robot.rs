@@ -1423,6 +1423,19 @@ mod tests {
         }
     }
 
+    /// Review (2026-12-25): the check took |φ₀|, so a start behind φ = 0,
+    /// which docs/simulator.md rules out, was taken.
+    #[test]
+    fn a_start_rolling_angle_behind_zero_is_rejected() {
+        let text = DEFAULT_SIM_TOML.replace("\nphi_deg = 0.0", "\nphi_deg = -5.0");
+        assert_ne!(text, DEFAULT_SIM_TOML);
+        let err = SimParams::from_toml_str(&text).unwrap_err().to_string();
+        assert!(
+            err.contains("initial.phi_deg") && err.contains(">= 0"),
+            "{err}"
+        );
+    }
+
     #[test]
     fn a_contact_patch_wider_than_link_0s_half_arc_is_rejected() {
         let text = DEFAULT_SIM_TOML.replace(
