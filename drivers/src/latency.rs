@@ -136,7 +136,11 @@ impl LatencyTracker {
         }
         self.figure.count += 1;
         self.figure.periods = periods;
-        self.figure.us = applied_us.map(|a| a.wrapping_sub(sent.sample_time_us));
+        // Applied before the sample it answers is not a latency (a board
+        // whose clock or stamp is wrong): no µs figure, not 4e9 µs.
+        self.figure.us = applied_us
+            .map(|a| a.wrapping_sub(sent.sample_time_us))
+            .filter(|&us| us < 1 << 31);
     }
 
     /// The newest figure and the clock estimate.
@@ -308,6 +312,18 @@ mod tests {
         t.reset_session();
         assert_eq!(t.figure().count, 1, "the count goes on");
         assert_eq!(t.figure().periods, 0);
+    }
+
+    /// Review (2026-12-25): a `last_command_time_us` before the sample it
+    /// answered gave a control latency of 4 000 004 785 µs.
+    #[test]
+    fn an_application_before_its_sample_is_no_latency() {
+        let mut t = LatencyTracker::new();
+        t.on_sample(10, 10_000, 0, None, None);
+        t.on_command(1);
+        t.on_sample(11, 11_000, 1, Some(9_000), None);
+        let f = t.figure();
+        assert_eq!((f.count, f.periods, f.us), (1, 1, None));
     }
 
     #[test]

@@ -46,12 +46,40 @@ fn moved_sim_toml() -> (String, [f64; 2]) {
     (text, values)
 }
 
-#[test]
-fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable() {
-    let dir = temp_dir("fit-recovery");
+/// `seconds` of 8mm_30dps on the simulator with [`MOVED`]'s values, recorded
+/// by rdb-log into `dir`: the file, the moved sim.toml's text and the moved
+/// values.
+fn record_moved(dir: &kit::dir::TestDir, seconds: &str) -> (std::path::PathBuf, String, [f64; 2]) {
     let (moved, truth) = moved_sim_toml();
     let moved_file = dir.join("moved-sim.toml");
     std::fs::write(&moved_file, &moved).unwrap();
+    let file = support::record(
+        dir.path(),
+        "8mm_30dps",
+        &[
+            "--sim-config".as_ref(),
+            moved_file.as_os_str(),
+            "--duration".as_ref(),
+            seconds.as_ref(),
+        ],
+        LIMIT,
+    );
+    (file, moved, truth)
+}
+
+#[test]
+fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable() {
+    let dir = temp_dir("fit-recovery");
+    // Eight seconds of a run on the moved simulator, recorded by rdb-log. In
+    // three (the first 90° of ψ) the robot has rolled too little to tell
+    // the drive's friction from the carpet's: their correlation sat at the
+    // 0.95 limit, and as the recordings differ a little from run to run the
+    // test failed in about one run of four. In six (to ψ = 180°, the rim
+    // up to joint 2) the joint crossings' decrement of
+    // docs/simulator.md's step 19 leaves the fit's first start in a local
+    // minimum (the next test); eight take it over the crossing and back to
+    // the truth.
+    let (file, moved, truth) = record_moved(&dir, "8");
     let shipped = SimParams::default();
     assert_eq!(
         SimParams::from_toml_str(&moved)
@@ -61,27 +89,6 @@ fn two_moved_parameters_are_recovered_from_a_recording_and_called_identifiable()
         truth[0]
     );
     assert_ne!(truth[0], shipped.motor.gear_coulomb_nm);
-
-    // Eight seconds of a run on the moved simulator, recorded by rdb-log. In
-    // three (the first 90° of ψ) the robot has rolled too little to tell
-    // the drive's friction from the carpet's: their correlation sat at the
-    // 0.95 limit, and as the recordings differ a little from run to run the
-    // test failed in about one run of four. In six (to ψ = 180°, the rim
-    // up to joint 2) the joint crossings' decrement of
-    // docs/simulator.md's step 19 leaves the fit in a local minimum (the
-    // friction +9.5 %, the carpet +14 %, at 2.4e3 times the noise); eight
-    // take it over the crossing and back to the truth.
-    let file = support::record(
-        dir.path(),
-        "8mm_30dps",
-        &[
-            "--sim-config".as_ref(),
-            moved_file.as_os_str(),
-            "--duration".as_ref(),
-            "8".as_ref(),
-        ],
-        LIMIT,
-    );
 
     // Fitted from the shipped parameters: the recording's own simulator
     // document is not what the fit starts from.
@@ -145,20 +152,7 @@ fn a_fit_that_lands_in_a_local_minimum_starts_again_and_recovers_the_truth() {
     // the noise), measured on five recordings of it; a further start gets
     // out of it.
     let dir = temp_dir("fit-restart");
-    let (moved, truth) = moved_sim_toml();
-    let moved_file = dir.join("moved-sim.toml");
-    std::fs::write(&moved_file, &moved).unwrap();
-    let file = support::record(
-        dir.path(),
-        "8mm_30dps",
-        &[
-            "--sim-config".as_ref(),
-            moved_file.as_os_str(),
-            "--duration".as_ref(),
-            "6".as_ref(),
-        ],
-        LIMIT,
-    );
+    let (file, _, truth) = record_moved(&dir, "6");
     let keys = "motor.gear_coulomb_nm,rolling.viscous_nm_s";
     let run = |extra: &[&str]| {
         let out = dir.join(format!("fitted-{}.toml", extra.len()));
