@@ -168,8 +168,8 @@ impl HostLink {
                         .map_or(rdb_protocol::ADC_BITS, |h| h.adc_bits);
                     let limit = 1u32 << bits.min(16);
                     let adc = &s.adc;
-                    let counts = adc.pots.iter().chain([&adc.motor_shunt, &adc.magnet_shunt]);
-                    if counts.into_iter().any(|&c| u32::from(c) >= limit) {
+                    let mut counts = adc.pots.iter().chain([&adc.motor_shunt, &adc.magnet_shunt]);
+                    if counts.any(|&c| u32::from(c) >= limit) {
                         self.health.frame_errors += 1;
                         continue;
                     }

@@ -458,6 +458,18 @@ pub fn further_starts(keys: &[&'static str]) -> Vec<(String, DVector<f64>)> {
         .collect()
 }
 
+impl Fitted {
+    /// The 95 % interval as the report and the written header say it, or
+    /// `unbounded` for a parameter the data do not bound.
+    pub fn interval_text(&self) -> String {
+        if self.high.is_finite() && self.low > 0.0 {
+            format!("{:.4e}..{:.4e}", self.low, self.high)
+        } else {
+            "unbounded".to_string()
+        }
+    }
+}
+
 /// One fitted parameter.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fitted {
@@ -761,15 +773,11 @@ pub fn write_sim_toml(
         env!("CARGO_PKG_VERSION")
     );
     for f in &report.fitted {
-        let interval = if f.high.is_finite() && f.low > 0.0 {
-            format!("{:.4e}..{:.4e}", f.low, f.high)
-        } else {
-            "unbounded".to_string()
-        };
         header += &format!(
-            "#   {} = {:.5e} (95 % {interval}{}), from {:.5e}\n",
+            "#   {} = {:.5e} (95 % {}{}), from {:.5e}\n",
             f.key,
             f.value,
+            f.interval_text(),
             if f.identifiable {
                 ""
             } else {

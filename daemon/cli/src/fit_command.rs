@@ -407,16 +407,6 @@ fn command_line() -> String {
         .join(" ")
 }
 
-/// A fitted value's 95 % interval, or `unbounded` for one the data do not
-/// bound.
-fn interval_text(f: &fit::Fitted) -> String {
-    if f.high.is_finite() && f.low > 0.0 {
-        format!("{:.4e}..{:.4e}", f.low, f.high)
-    } else {
-        "unbounded".to_string()
-    }
-}
-
 /// The report for people.
 fn describe(r: &FitReport) -> String {
     let mut s = format!(
@@ -463,7 +453,7 @@ fn describe(r: &FitReport) -> String {
             f.key,
             f.start,
             f.value,
-            interval_text(f)
+            f.interval_text()
         );
     }
     s += &format!(

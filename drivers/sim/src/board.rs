@@ -61,9 +61,10 @@ pub struct SimHardware {
     lose_next: u32,
     /// The hardware fault lines ([`SimHardware::set_fault_lines`]).
     fault_lines: StatusFlags,
-    /// Repeating one frame ([`SimHardware::repeat_frames`]): the frame, once
-    /// the first after the switch was written.
-    repeating: Option<Option<Vec<u8>>>,
+    /// Repeating one frame ([`SimHardware::repeat_frames`]), and that frame
+    /// (empty until the first one after the switch is written).
+    repeating: bool,
+    stuck: Vec<u8>,
 }
 
 impl SimHardware {
@@ -76,12 +77,14 @@ impl SimHardware {
             rng: Rng::new(seed ^ 0xFA17_FA17),
             lose_next: 0,
             fault_lines: StatusFlags::empty(),
-            repeating: None,
+            repeating: false,
+            stuck: Vec::new(),
         }
     }
 
     /// Holds the hardware's fault lines (supply, magnet driver) as `lines`
-    /// says from now on (rdb-sim's `--board-fault-after-s`); the endpoint
+    /// says from now on (rdb-sim's `--supply-fault-after-s`,
+    /// `--magnet-fault-after-s`); the endpoint
     /// reads them every streamed tick ([`BoardHardware::faults`]).
     pub fn set_fault_lines(&mut self, lines: StatusFlags) {
         self.fault_lines = lines & StatusFlags::HARDWARE;
@@ -91,7 +94,7 @@ impl SimHardware {
     /// board (or USB stack) stuck re-sending one SAMPLE (rdb-sim's
     /// `--repeat-sample-after-s`). Allocates once, at the first frame.
     pub fn repeat_frames(&mut self) {
-        self.repeating = Some(None);
+        self.repeating = true;
     }
 
     /// The robot.
@@ -150,13 +153,13 @@ impl BoardHardware for SimHardware {
     }
 
     fn uart_write(&mut self, frame: &[u8]) -> bool {
-        let stuck;
-        let frame = match &mut self.repeating {
-            None => frame,
-            Some(first) => {
-                stuck = first.get_or_insert_with(|| frame.to_vec()).clone();
-                &stuck[..]
-            }
+        if self.repeating && self.stuck.is_empty() {
+            self.stuck.extend_from_slice(frame);
+        }
+        let frame = if self.repeating {
+            &self.stuck[..]
+        } else {
+            frame
         };
         if self.tx.len() + frame.len() > TX_BUFFER_LEN {
             return false;
